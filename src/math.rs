@@ -1,0 +1,58 @@
+//! Conversions between our math (nalgebra, f64) and parry's glam-based types.
+//! Kept in one place so no other module spells them out.
+
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use parry3d_f64::math::{Pose, Rotation, Vector};
+
+/// nalgebra point → parry vector.
+pub fn to_parry_point(p: &Point3<f64>) -> Vector {
+    Vector::new(p.x, p.y, p.z)
+}
+
+/// nalgebra vector → parry vector.
+pub fn to_parry_vector(v: &Vector3<f64>) -> Vector {
+    Vector::new(v.x, v.y, v.z)
+}
+
+/// parry vector → nalgebra point.
+pub fn from_parry_point(v: Vector) -> Point3<f64> {
+    Point3::new(v.x, v.y, v.z)
+}
+
+/// parry vector → nalgebra vector.
+pub fn from_parry_vector(v: Vector) -> Vector3<f64> {
+    Vector3::new(v.x, v.y, v.z)
+}
+
+/// nalgebra isometry → parry pose.
+pub fn to_parry_pose(iso: &Isometry3<f64>) -> Pose {
+    let q = iso.rotation.quaternion();
+    let rotation = Rotation::from_xyzw(q.i, q.j, q.k, q.w);
+    Pose::from_parts(to_parry_vector(&iso.translation.vector), rotation)
+}
+
+/// parry pose → nalgebra isometry.
+pub fn from_parry_pose(pose: &Pose) -> Isometry3<f64> {
+    let r = pose.rotation;
+    Isometry3::from_parts(
+        Translation3::from(from_parry_vector(pose.translation)),
+        UnitQuaternion::new_normalize(Quaternion::new(r.w, r.x, r.y, r.z)),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pose_round_trip_preserves_point_transform() {
+        let iso = Isometry3::new(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.4, 0.5, -0.6));
+        let pose = to_parry_pose(&iso);
+        let p = Point3::new(0.01, 0.02, -0.03);
+        let via_parry = from_parry_point(pose * to_parry_point(&p));
+        assert!((via_parry - iso * p).norm() < 1e-12);
+        let back = from_parry_pose(&pose);
+        assert!((back.translation.vector - iso.translation.vector).norm() < 1e-12);
+        assert!(back.rotation.angle_to(&iso.rotation) < 1e-12);
+    }
+}
