@@ -2,6 +2,8 @@
 //! (signed distance, closest point, normals), surface sampling, mass properties and
 //! convex decomposition.
 
+pub mod check;
 pub mod load;
 
+pub use check::{BoundingBox, CheckedMesh, MeshReport, check_and_repair};
 pub use load::{MeshFormat, RawMesh, read_mesh_bytes, read_mesh_file};
