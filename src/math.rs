@@ -1,8 +1,8 @@
 //! Conversions between our math (nalgebra, f64) and parry's glam-based types.
 //! Kept in one place so no other module spells them out.
 
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
-use parry3d_f64::math::{Pose, Rotation, Vector};
+use nalgebra::{Isometry3, Matrix3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use parry3d_f64::math::{Matrix, Pose, Rotation, Vector};
 
 /// nalgebra point → parry vector.
 pub fn to_parry_point(p: &Point3<f64>) -> Vector {
@@ -40,6 +40,11 @@ pub fn from_parry_pose(pose: &Pose) -> Isometry3<f64> {
     )
 }
 
+/// parry 3×3 matrix → nalgebra matrix.
+pub fn from_parry_matrix(m: &Matrix) -> Matrix3<f64> {
+    Matrix3::from_column_slice(&m.to_cols_array())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -54,5 +59,17 @@ mod tests {
         let back = from_parry_pose(&pose);
         assert!((back.translation.vector - iso.translation.vector).norm() < 1e-12);
         assert!(back.rotation.angle_to(&iso.rotation) < 1e-12);
+    }
+
+    #[test]
+    fn matrix_conversion_keeps_row_column_layout() {
+        let m = Matrix::from_cols_array(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]);
+        let n = from_parry_matrix(&m);
+        // Column 1, row 0 of the parry matrix is its 4th column-major entry.
+        assert_eq!(n[(0, 1)], 4.0);
+        assert_eq!(n[(2, 0)], 3.0);
+        let v = Vector::new(0.5, -1.0, 2.0);
+        let mv = from_parry_vector(m * v);
+        assert!((mv - n * from_parry_vector(v)).norm() < 1e-12);
     }
 }

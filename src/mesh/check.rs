@@ -13,7 +13,7 @@
 //! as are boundary/non-manifold edge counts and the orientation fix (parry's half-edge
 //! topology refuses inconsistent meshes instead of fixing them).
 
-use std::collections::{HashMap, HashSet, VecDeque};
+use std::collections::{HashMap, VecDeque};
 
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::mass_properties::details::trimesh_signed_volume_and_center_of_mass;
@@ -633,22 +633,22 @@ fn winding_number(vertices: &[Point3<f64>], faces: &[[u32; 3]], p: &Point3<f64>)
     total / (4.0 * std::f64::consts::PI)
 }
 
-/// Set of faces as sorted index triples, for tests comparing meshes regardless of vertex order.
-#[cfg(test)]
-fn face_set(m: &RawMesh) -> HashSet<[u32; 3]> {
-    m.triangles
-        .iter()
-        .map(|t| {
-            let mut s = *t;
-            s.sort_unstable();
-            s
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::HashSet;
+
+    /// Set of faces as sorted index triples, for tests comparing meshes regardless of vertex order.
+    fn face_set(m: &RawMesh) -> HashSet<[u32; 3]> {
+        m.triangles
+            .iter()
+            .map(|t| {
+                let mut s = *t;
+                s.sort_unstable();
+                s
+            })
+            .collect()
+    }
 
     /// Unit cube, outward, 8 shared vertices.
     fn cube() -> RawMesh {

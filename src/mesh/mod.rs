@@ -4,6 +4,13 @@
 
 pub mod check;
 pub mod load;
+pub mod model;
+pub mod primitives;
 
 pub use check::{BoundingBox, CheckedMesh, MeshReport, check_and_repair};
 pub use load::{MeshFormat, RawMesh, read_mesh_bytes, read_mesh_file};
+pub use model::{
+    ConvexPart, MassProperties, MassSpec, ObjectModel, SurfaceQuery, SurfaceSample,
+    simulation_vhacd_parameters,
+};
+pub use primitives::write_object_fixtures;
