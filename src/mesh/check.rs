@@ -331,22 +331,12 @@ fn weld(
             continue;
         }
         let c = cell(p);
-        let mut found = None;
-        'search: for dx in -1..=1 {
-            for dy in -1..=1 {
-                for dz in -1..=1 {
-                    if let Some(ids) = grid.get(&[c.x + dx, c.y + dy, c.z + dz]) {
-                        if let Some(&id) = ids
-                            .iter()
-                            .find(|&&id| (vertices[id as usize] - p).norm() <= tolerance)
-                        {
-                            found = Some(id);
-                            break 'search;
-                        }
-                    }
-                }
-            }
-        }
+        let found = (-1..=1)
+            .flat_map(|dx| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dz| [dx, dy, dz])))
+            .filter_map(|[dx, dy, dz]| grid.get(&[c.x + dx, c.y + dy, c.z + dz]))
+            .flatten()
+            .copied()
+            .find(|&id| (vertices[id as usize] - p).norm() <= tolerance);
         new_index[i] = match found {
             Some(id) => {
                 merged += 1;
