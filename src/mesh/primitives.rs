@@ -52,6 +52,31 @@ fn quad(triangles: &mut Vec<[u32; 3]>, a: u32, b: u32, c: u32, d: u32) {
     triangles.push([a, c, d]);
 }
 
+/// Quads of a (columns × rows) grid of vertices `id(column, row)` (callers wrap indices for
+/// closed directions), except the cells `skip` names. Counter-clockwise when the column
+/// direction × the row direction points outwards.
+fn grid_quads(
+    triangles: &mut Vec<[u32; 3]>,
+    columns: u32,
+    rows: u32,
+    id: impl Fn(u32, u32) -> u32,
+    skip: impl Fn(u32, u32) -> bool,
+) {
+    for i in 0..columns {
+        for j in 0..rows {
+            if !skip(i, j) {
+                quad(
+                    triangles,
+                    id(i, j),
+                    id(i + 1, j),
+                    id(i + 1, j + 1),
+                    id(i, j + 1),
+                );
+            }
+        }
+    }
+}
+
 /// Icosphere of `radius` (m) centred at the origin: an icosahedron whose triangles are split
 /// in four `subdivisions` times, vertices projected onto the sphere (20·4^n faces).
 pub fn icosphere(radius: f64, subdivisions: u32) -> RawMesh {
@@ -189,17 +214,7 @@ pub fn torus(major: f64, minor: f64, major_segments: u32, minor_segments: u32) -
     }
     let id = |i: u32, j: u32| (i % nu) * nv + (j % nv);
     let mut triangles = Vec::with_capacity(2 * (nu * nv) as usize);
-    for i in 0..nu {
-        for j in 0..nv {
-            quad(
-                &mut triangles,
-                id(i, j),
-                id(i + 1, j),
-                id(i + 1, j + 1),
-                id(i, j + 1),
-            );
-        }
-    }
+    grid_quads(&mut triangles, nu, nv, id, |_, _| false);
     RawMesh {
         vertices,
         triangles,
@@ -269,30 +284,8 @@ pub fn mug() -> RawMesh {
         (i == SEGMENTS - 1 || i == 0) && (UPPER_ROWS[..2].contains(&j) || [4, 5].contains(&j))
     };
     let mut triangles = Vec::new();
-    for j in 0..ROWS {
-        for i in 0..SEGMENTS {
-            if !is_hole(i, j) {
-                quad(
-                    &mut triangles,
-                    outer(i, j),
-                    outer(i + 1, j),
-                    outer(i + 1, j + 1),
-                    outer(i, j + 1),
-                );
-            }
-        }
-    }
-    for k in 0..INNER_ROWS {
-        for i in 0..SEGMENTS {
-            quad(
-                &mut triangles,
-                inner(i, k),
-                inner(i + 1, k),
-                inner(i + 1, k + 1),
-                inner(i, k + 1),
-            );
-        }
-    }
+    grid_quads(&mut triangles, SEGMENTS, ROWS, outer, is_hole);
+    grid_quads(&mut triangles, SEGMENTS, INNER_ROWS, inner, |_, _| false);
     for i in 0..SEGMENTS {
         quad(
             &mut triangles,
