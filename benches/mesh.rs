@@ -5,9 +5,11 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use holdfast::math::to_parry_point;
 use holdfast::mesh::ObjectModel;
 use holdfast::mesh::primitives::{TORUS_MAJOR_RADIUS, TORUS_MINOR_RADIUS, torus};
 use nalgebra::Point3;
+use parry3d_f64::query::PointQuery;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -38,6 +40,31 @@ fn bench_queries(c: &mut Criterion) {
         b.iter(|| {
             i = (i + 1) % points.len();
             black_box(model.query(black_box(&points[i])))
+        })
+    });
+    // Contact-like queries: 3 mm off the surface, where synthesis evaluates hand points. Far
+    // inside, near the medial axis, many triangles are almost equally close and the BVH must
+    // visit them all; that is parry's cost (see the raw projection below), not ours.
+    let near: Vec<Point3<f64>> = model
+        .sample_surface(4096, 3)
+        .iter()
+        .map(|s| s.point + s.normal.into_inner() * 0.003)
+        .collect();
+    c.bench_function("signed_distance_10k_triangles_near_surface", |b| {
+        b.iter(|| {
+            i = (i + 1) % near.len();
+            black_box(model.signed_distance(black_box(&near[i])))
+        })
+    });
+    let raw_points: Vec<_> = points.iter().map(to_parry_point).collect();
+    c.bench_function("parry_trimesh_projection_reference", |b| {
+        b.iter(|| {
+            i = (i + 1) % raw_points.len();
+            black_box(
+                model
+                    .trimesh()
+                    .project_local_point(black_box(raw_points[i]), false),
+            )
         })
     });
     let mut group = c.benchmark_group("sampling");
