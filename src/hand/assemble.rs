@@ -1,0 +1,558 @@
+//! Format-independent assembly: a loader fills a [`RawHand`] (links and joints by name);
+//! [`assemble`] checks the tree (unknown links, two parents, cycles, roots), cuts the
+//! subtree at `root_link`, orders links and joints, resolves couplings and computes the
+//! self-collision pairs and surface points.
+
+use std::collections::{HashMap, HashSet};
+use std::path::PathBuf;
+
+use nalgebra::{Isometry3, Unit, Vector3};
+
+use crate::error::Result;
+
+use super::{
+    CollisionShape, Coupling, HandFormat, HandLoadOptions, HandModel, Inertial, Joint, JointKind,
+    Link, invalid, surface,
+};
+
+/// A link as a loader reads it.
+pub(crate) struct RawLink {
+    pub name: String,
+    pub shapes: Vec<CollisionShape>,
+    pub inertial: Option<Inertial>,
+}
+
+/// A joint as a loader reads it (links by name); fields as in [`Joint`].
+pub(crate) struct RawJoint {
+    pub name: String,
+    pub kind: JointKind,
+    pub parent: String,
+    pub child: String,
+    pub origin: Isometry3<f64>,
+    pub axis: Unit<Vector3<f64>>,
+    pub child_offset: Isometry3<f64>,
+    pub lower: f64,
+    pub upper: f64,
+    pub effort: Option<f64>,
+    pub velocity: Option<f64>,
+    pub armature: Option<f64>,
+    pub damping: Option<f64>,
+}
+
+impl RawJoint {
+    /// A fixed joint welding `child` to `parent` at `origin`.
+    pub fn fixed(name: String, parent: String, child: String, origin: Isometry3<f64>) -> Self {
+        RawJoint {
+            name,
+            kind: JointKind::Fixed,
+            parent,
+            child,
+            origin,
+            axis: Vector3::x_axis(),
+            child_offset: Isometry3::identity(),
+            lower: 0.0,
+            upper: 0.0,
+            effort: None,
+            velocity: None,
+            armature: None,
+            damping: None,
+        }
+    }
+}
+
+/// A coupling as a loader reads it (joints by name); fields as in [`Coupling`].
+pub(crate) enum RawCoupling {
+    Mimic {
+        follower: String,
+        leader: String,
+        multiplier: f64,
+        offset: f64,
+    },
+    FixedTendon {
+        name: Option<String>,
+        terms: Vec<(String, f64)>,
+        range: Option<[f64; 2]>,
+    },
+    JointEquality {
+        name: Option<String>,
+        follower: String,
+        leader: Option<String>,
+        polycoef: [f64; 5],
+    },
+}
+
+/// Everything a loader extracts from a file.
+pub(crate) struct RawHand {
+    pub name: String,
+    pub format: HandFormat,
+    pub file: Option<PathBuf>,
+    pub links: Vec<RawLink>,
+    pub joints: Vec<RawJoint>,
+    pub couplings: Vec<RawCoupling>,
+    /// Link pairs the file excludes from collision (MJCF `<contact><exclude>`).
+    pub excluded_pairs: Vec<(String, String)>,
+    /// MJCF joint reference positions by joint name (rad or m), for joint equalities.
+    pub joint_refs: HashMap<String, f64>,
+    pub warnings: Vec<String>,
+}
+
+/// Checks the raw description and builds the hand model.
+pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel> {
+    let RawHand {
+        name,
+        format,
+        file,
+        links: raw_links,
+        joints: raw_joints,
+        couplings: raw_couplings,
+        excluded_pairs,
+        joint_refs,
+        mut warnings,
+    } = raw;
+
+    let link_ids = unique_names(raw_links.iter().map(|l| l.name.as_str()), "link")?;
+    unique_names(raw_joints.iter().map(|j| j.name.as_str()), "joint")?;
+
+    // Parent and child links must exist; a link has at most one parent joint.
+    let mut parent_joint: Vec<Option<usize>> = vec![None; raw_links.len()];
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); raw_links.len()];
+    let mut ends = Vec::with_capacity(raw_joints.len());
+    for (ji, j) in raw_joints.iter().enumerate() {
+        let lookup = |link: &str, role: &str| {
+            link_ids.get(link).copied().ok_or_else(|| {
+                invalid(format!(
+                    "joint '{}' names {role} link '{link}', which does not exist",
+                    j.name
+                ))
+            })
+        };
+        let (p, c) = (lookup(&j.parent, "parent")?, lookup(&j.child, "child")?);
+        if let Some(other) = parent_joint[c] {
+            return Err(invalid(format!(
+                "link '{}' has two parents: joints '{}' and '{}' both name it as child",
+                j.child, raw_joints[other].name, j.name
+            )));
+        }
+        if !(j.lower <= j.upper) {
+            return Err(invalid(format!(
+                "joint '{}' has invalid limits: lower {} must not exceed upper {}",
+                j.name, j.lower, j.upper
+            )));
+        }
+        parent_joint[c] = Some(ji);
+        children[p].push(ji);
+        ends.push((p, c));
+    }
+
+    let roots: Vec<usize> = (0..raw_links.len())
+        .filter(|&l| parent_joint[l].is_none())
+        .collect();
+    if let Some(cycle) = find_cycle(&parent_joint, &ends, &roots) {
+        let names: Vec<&str> = cycle.iter().map(|&l| raw_links[l].name.as_str()).collect();
+        return Err(invalid(format!(
+            "kinematic cycle through links {}",
+            names.join(" → ")
+        )));
+    }
+    let root = match &opts.root_link {
+        Some(wanted) => *link_ids.get(wanted.as_str()).ok_or_else(|| {
+            invalid(format!(
+                "root link '{wanted}' does not exist (links: {})",
+                name_list(raw_links.iter().map(|l| l.name.as_str()))
+            ))
+        })?,
+        None => match roots.as_slice() {
+            [only] => *only,
+            [] => return Err(invalid("the hand has no links")),
+            many => {
+                return Err(invalid(format!(
+                    "the description has {} root links ({}); pick one with root_link",
+                    many.len(),
+                    name_list(many.iter().map(|&l| raw_links[l].name.as_str()))
+                )));
+            }
+        },
+    };
+
+    // Depth-first order from the root, children in file order: links[0] is the root,
+    // joints come after their parent link's joint.
+    let mut link_order = vec![root];
+    let mut joint_order = Vec::new();
+    let mut stack: Vec<usize> = children[root].iter().rev().copied().collect();
+    while let Some(ji) = stack.pop() {
+        joint_order.push(ji);
+        let c = ends[ji].1;
+        link_order.push(c);
+        stack.extend(children[c].iter().rev().copied());
+    }
+    let mut new_link = vec![usize::MAX; raw_links.len()];
+    for (new, &old) in link_order.iter().enumerate() {
+        new_link[old] = new;
+    }
+
+    let mut raw_links: Vec<Option<RawLink>> = raw_links.into_iter().map(Some).collect();
+    let mut raw_joints: Vec<Option<RawJoint>> = raw_joints.into_iter().map(Some).collect();
+    let mut links: Vec<Link> = link_order
+        .iter()
+        .map(|&old| {
+            let l = raw_links[old].take().expect("each link is ordered once");
+            Link {
+                name: l.name,
+                shapes: l.shapes,
+                inertial: l.inertial,
+                parent_joint: None,
+            }
+        })
+        .collect();
+    let mut joints = Vec::with_capacity(joint_order.len());
+    let mut movable_joints = Vec::new();
+    for (new, &old) in joint_order.iter().enumerate() {
+        let j = raw_joints[old].take().expect("each joint is ordered once");
+        let child = new_link[ends[old].1];
+        links[child].parent_joint = Some(new);
+        let dof_index = j.kind.is_movable().then(|| {
+            movable_joints.push(new);
+            movable_joints.len() - 1
+        });
+        joints.push(Joint {
+            name: j.name,
+            kind: j.kind,
+            parent: new_link[ends[old].0],
+            child,
+            origin: j.origin,
+            axis: j.axis,
+            child_offset: j.child_offset,
+            lower: j.lower,
+            upper: j.upper,
+            effort: j.effort,
+            velocity: j.velocity,
+            armature: j.armature,
+            damping: j.damping,
+            dof_index,
+        });
+    }
+    let topological_order: Vec<usize> = (0..joints.len()).collect();
+
+    if links.iter().all(|l| l.shapes.is_empty()) {
+        return Err(invalid(format!(
+            "the hand has no collision geometry (links: {})",
+            name_list(links.iter().map(|l| l.name.as_str()))
+        )));
+    }
+
+    let dof_by_name: HashMap<&str, Option<usize>> = joints
+        .iter()
+        .map(|j| (j.name.as_str(), j.dof_index))
+        .collect();
+    let couplings = resolve_couplings(raw_couplings, &dof_by_name, &joint_refs, &mut warnings)?;
+
+    let mut link_chains: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
+    for j in &joints {
+        let mut chain = link_chains[j.parent].clone();
+        chain.extend(j.dof_index);
+        link_chains[j.child] = chain;
+    }
+
+    let rigid_groups = rigid_groups(&links, &joints);
+    let new_ids: HashMap<&str, usize> = links
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (l.name.as_str(), i))
+        .collect();
+    let mut excluded = HashSet::new();
+    for (a, b) in &excluded_pairs {
+        match (new_ids.get(a.as_str()), new_ids.get(b.as_str())) {
+            (Some(&x), Some(&y)) => {
+                excluded.insert((x.min(y), x.max(y)));
+            }
+            _ => warnings.push(format!(
+                "contact exclude names '{a}' and '{b}', not both links of the hand; ignored"
+            )),
+        }
+    }
+    let self_collision_pairs = self_collision_pairs(&links, &joints, &rigid_groups, &excluded);
+
+    let mut model = HandModel {
+        name,
+        format,
+        file,
+        links,
+        joints,
+        root: 0,
+        topological_order,
+        movable_joints,
+        couplings,
+        self_collision_pairs,
+        contact_candidates: Vec::new(),
+        penetration_keypoints: Vec::new(),
+        warnings,
+        link_chains,
+    };
+    model.contact_candidates =
+        surface::automatic_candidates(&model, &rigid_groups, opts.candidates_per_link, opts.seed);
+    model.penetration_keypoints =
+        surface::penetration_keypoints(&model, &rigid_groups, opts.keypoints_per_link, opts.seed);
+    Ok(model)
+}
+
+/// Name → index, rejecting duplicates.
+fn unique_names<'a>(
+    names: impl Iterator<Item = &'a str>,
+    what: &str,
+) -> Result<HashMap<&'a str, usize>> {
+    let mut ids = HashMap::new();
+    for (i, n) in names.enumerate() {
+        if ids.insert(n, i).is_some() {
+            return Err(invalid(format!("two {what}s are named '{n}'")));
+        }
+    }
+    Ok(ids)
+}
+
+fn name_list<'a>(names: impl Iterator<Item = &'a str>) -> String {
+    let names: Vec<&str> = names.collect();
+    if names.len() > 12 {
+        format!("{}, ... ({} in all)", names[..12].join(", "), names.len())
+    } else {
+        names.join(", ")
+    }
+}
+
+/// A cycle of links, if one exists. Every link has at most one parent, so a link not
+/// reachable from any root lies on (or below) a cycle: walking up from it repeats a link.
+fn find_cycle(
+    parent_joint: &[Option<usize>],
+    ends: &[(usize, usize)],
+    roots: &[usize],
+) -> Option<Vec<usize>> {
+    let n = parent_joint.len();
+    let mut reachable = vec![false; n];
+    let mut stack = roots.to_vec();
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); n];
+    for &(p, c) in ends {
+        children[p].push(c);
+    }
+    while let Some(l) = stack.pop() {
+        if !std::mem::replace(&mut reachable[l], true) {
+            stack.extend(&children[l]);
+        }
+    }
+    let start = (0..n).find(|&l| !reachable[l])?;
+    let mut path = vec![start];
+    let mut seen = HashSet::from([start]);
+    let mut current = start;
+    while let Some(j) = parent_joint[current] {
+        current = ends[j].0;
+        if !seen.insert(current) {
+            let first = path.iter().position(|&l| l == current).unwrap_or(0);
+            let mut cycle: Vec<usize> = path[first..].iter().rev().copied().collect();
+            cycle.push(cycle[0]);
+            return Some(cycle);
+        }
+        path.push(current);
+    }
+    None
+}
+
+/// Couplings by configuration index; unknown or fixed joints are warnings (the coupling is
+/// dropped). Determining couplings come first in an order where every leader is computed
+/// before its follower; a cycle of followers is an error.
+fn resolve_couplings(
+    raw: Vec<RawCoupling>,
+    dof_by_name: &HashMap<&str, Option<usize>>,
+    joint_refs: &HashMap<String, f64>,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<Coupling>> {
+    let mut determining = Vec::new();
+    let mut constraints = Vec::new();
+    for c in raw {
+        let (label, names) = match &c {
+            RawCoupling::Mimic {
+                follower, leader, ..
+            } => (
+                format!("mimic of joint '{follower}'"),
+                vec![follower.clone(), leader.clone()],
+            ),
+            RawCoupling::FixedTendon { name, terms, .. } => (
+                format!("tendon '{}'", name.as_deref().unwrap_or("(unnamed)")),
+                terms.iter().map(|(n, _)| n.clone()).collect(),
+            ),
+            RawCoupling::JointEquality {
+                name,
+                follower,
+                leader,
+                ..
+            } => (
+                format!(
+                    "joint equality '{}'",
+                    name.as_deref().unwrap_or("(unnamed)")
+                ),
+                std::iter::once(follower.clone())
+                    .chain(leader.clone())
+                    .collect(),
+            ),
+        };
+        let mut resolved = Vec::new();
+        for n in &names {
+            match dof_by_name.get(n.as_str()) {
+                Some(Some(k)) => resolved.push(*k),
+                Some(None) => {
+                    warnings.push(format!("{label} names fixed joint '{n}'; coupling ignored"))
+                }
+                None => warnings.push(format!(
+                    "{label} names joint '{n}', which the hand does not contain; coupling ignored"
+                )),
+            }
+        }
+        if resolved.len() != names.len() {
+            continue;
+        }
+        let reference = |n: &str| joint_refs.get(n).copied().unwrap_or(0.0);
+        match c {
+            RawCoupling::Mimic {
+                multiplier, offset, ..
+            } => determining.push(Coupling::Mimic {
+                follower: resolved[0],
+                leader: resolved[1],
+                multiplier,
+                offset,
+            }),
+            RawCoupling::FixedTendon {
+                name, terms, range, ..
+            } => constraints.push(Coupling::FixedTendon {
+                name,
+                terms: resolved
+                    .iter()
+                    .zip(&terms)
+                    .map(|(&k, (_, coef))| (k, *coef))
+                    .collect(),
+                range,
+            }),
+            RawCoupling::JointEquality {
+                name,
+                follower,
+                leader,
+                polycoef,
+            } => determining.push(Coupling::JointEquality {
+                name,
+                follower: resolved[0],
+                leader: resolved.get(1).copied(),
+                polycoef,
+                refs: [
+                    reference(&follower),
+                    leader.as_deref().map_or(0.0, reference),
+                ],
+            }),
+        }
+    }
+
+    // Order determining couplings leader-first; a follower named twice keeps the first.
+    let mut by_follower: HashMap<usize, Coupling> = HashMap::new();
+    let mut followers = Vec::new();
+    for c in determining {
+        let f = follower_of(&c);
+        if by_follower.contains_key(&f) {
+            warnings.push(format!(
+                "configuration entry {f} is the follower of two couplings; the second is ignored"
+            ));
+            continue;
+        }
+        followers.push(f);
+        by_follower.insert(f, c);
+    }
+    let mut ordered = Vec::new();
+    let mut state: HashMap<usize, u8> = HashMap::new(); // 1 visiting, 2 done
+    fn visit(
+        f: usize,
+        by_follower: &HashMap<usize, Coupling>,
+        state: &mut HashMap<usize, u8>,
+        ordered: &mut Vec<Coupling>,
+    ) -> std::result::Result<(), usize> {
+        match state.get(&f) {
+            Some(2) => return Ok(()),
+            Some(_) => return Err(f),
+            None => {}
+        }
+        let Some(c) = by_follower.get(&f) else {
+            return Ok(());
+        };
+        state.insert(f, 1);
+        if let Some(l) = leader_of(c) {
+            visit(l, by_follower, state, ordered)?;
+        }
+        state.insert(f, 2);
+        ordered.push(c.clone());
+        Ok(())
+    }
+    for f in followers {
+        visit(f, &by_follower, &mut state, &mut ordered).map_err(|k| {
+            invalid(format!(
+                "couplings form a cycle through configuration entry {k}: followers depend on each other"
+            ))
+        })?;
+    }
+    ordered.extend(constraints);
+    Ok(ordered)
+}
+
+fn follower_of(c: &Coupling) -> usize {
+    match c {
+        Coupling::Mimic { follower, .. } | Coupling::JointEquality { follower, .. } => *follower,
+        Coupling::FixedTendon { .. } => usize::MAX,
+    }
+}
+
+fn leader_of(c: &Coupling) -> Option<usize> {
+    match c {
+        Coupling::Mimic { leader, .. } => Some(*leader),
+        Coupling::JointEquality { leader, .. } => *leader,
+        Coupling::FixedTendon { .. } => None,
+    }
+}
+
+/// Group id per link: links joined by fixed joints form one rigid body.
+pub(crate) fn rigid_groups(links: &[Link], joints: &[Joint]) -> Vec<usize> {
+    // Joints are topologically ordered, so a welded child inherits its parent's group.
+    let mut group: Vec<usize> = (0..links.len()).collect();
+    for j in joints {
+        if j.kind == JointKind::Fixed {
+            group[j.child] = group[j.parent];
+        }
+    }
+    group
+}
+
+/// Pairs of links with collision geometry that may collide: not in the same rigid body, not
+/// in rigid bodies joined directly by a movable joint, not excluded by the file.
+fn self_collision_pairs(
+    links: &[Link],
+    joints: &[Joint],
+    groups: &[usize],
+    excluded: &HashSet<(usize, usize)>,
+) -> Vec<(usize, usize)> {
+    let adjacent: HashSet<(usize, usize)> = joints
+        .iter()
+        .filter(|j| j.kind.is_movable())
+        .map(|j| {
+            let (a, b) = (groups[j.parent], groups[j.child]);
+            (a.min(b), a.max(b))
+        })
+        .collect();
+    let with_shapes: Vec<usize> = (0..links.len())
+        .filter(|&l| !links[l].shapes.is_empty())
+        .collect();
+    let mut pairs = Vec::new();
+    for (i, &a) in with_shapes.iter().enumerate() {
+        for &b in &with_shapes[i + 1..] {
+            let (ga, gb) = (groups[a], groups[b]);
+            if ga == gb
+                || adjacent.contains(&(ga.min(gb), ga.max(gb)))
+                || excluded.contains(&(a, b))
+            {
+                continue;
+            }
+            pairs.push((a, b));
+        }
+    }
+    pairs
+}

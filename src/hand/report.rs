@@ -1,0 +1,138 @@
+//! The serialisable summary printed by `holdfast inspect-hand`.
+
+use std::collections::BTreeMap;
+
+use serde::Serialize;
+use serde_json::{Value, json};
+
+use super::{Coupling, HandFormat, HandModel, JointKind};
+
+/// Summary of a hand; serialises with exactly the keys `name`, `format`, `links`, `joints`,
+/// `dof`, `couplings`, `contact_candidates`, `self_collision_pairs`, `warnings`.
+#[derive(Debug, Clone, Serialize)]
+pub struct HandReport {
+    /// Model name.
+    pub name: String,
+    /// `urdf` or `mjcf`.
+    pub format: HandFormat,
+    /// Every link with its collision shapes.
+    pub links: Vec<LinkReport>,
+    /// Every joint (fixed ones included).
+    pub joints: Vec<JointReport>,
+    /// Number of movable joints.
+    pub dof: usize,
+    /// Couplings with joints by name (`{"type": "mimic" | "fixed_tendon" | "joint_equality", ...}`).
+    pub couplings: Vec<Value>,
+    /// `{"total": n, "per_link": {link: count}}` for links with candidates.
+    pub contact_candidates: Value,
+    /// Link name pairs that may collide with each other.
+    pub self_collision_pairs: Vec<[String; 2]>,
+    /// Problems that did not stop loading.
+    pub warnings: Vec<String>,
+}
+
+/// One link of a [`HandReport`].
+#[derive(Debug, Clone, Serialize)]
+pub struct LinkReport {
+    /// Link name.
+    pub name: String,
+    /// Number of collision shapes.
+    pub collision_shapes: usize,
+    /// Kind of each collision shape (`box`, `sphere`, `capsule`, `cylinder`, `convex_mesh`).
+    pub shape_kinds: Vec<&'static str>,
+    /// Collision surface area (m²).
+    pub surface_area: f64,
+}
+
+/// One joint of a [`HandReport`].
+#[derive(Debug, Clone, Serialize)]
+pub struct JointReport {
+    /// Joint name.
+    pub name: String,
+    /// `revolute`, `continuous`, `prismatic` or `fixed`.
+    #[serde(rename = "type")]
+    pub kind: JointKind,
+    /// Unit axis in the joint frame.
+    pub axis: [f64; 3],
+    /// `[lower, upper]` (rad or m) for limited movable joints, else `null`.
+    pub limits: Option<[f64; 2]>,
+    /// Parent link name.
+    pub parent: String,
+    /// Child link name.
+    pub child: String,
+}
+
+impl HandModel {
+    /// The `inspect-hand` summary.
+    pub fn report(&self) -> HandReport {
+        let link_name = |l: usize| self.links[l].name.clone();
+        let dof_name = |k: usize| self.dof_joint(k).name.clone();
+        let mut per_link = BTreeMap::new();
+        for c in &self.contact_candidates {
+            *per_link.entry(link_name(c.link)).or_insert(0usize) += 1;
+        }
+        HandReport {
+            name: self.name.clone(),
+            format: self.format,
+            links: self
+                .links
+                .iter()
+                .map(|l| LinkReport {
+                    name: l.name.clone(),
+                    collision_shapes: l.shapes.len(),
+                    shape_kinds: l.shapes.iter().map(|s| s.kind.name()).collect(),
+                    surface_area: l.shapes.iter().map(|s| s.area()).sum(),
+                })
+                .collect(),
+            joints: self
+                .joints
+                .iter()
+                .map(|j| JointReport {
+                    name: j.name.clone(),
+                    kind: j.kind,
+                    axis: [j.axis.x, j.axis.y, j.axis.z],
+                    limits: (j.kind.is_movable() && j.lower.is_finite() && j.upper.is_finite())
+                        .then_some([j.lower, j.upper]),
+                    parent: link_name(j.parent),
+                    child: link_name(j.child),
+                })
+                .collect(),
+            dof: self.dof(),
+            couplings: self
+                .couplings
+                .iter()
+                .map(|c| match c {
+                    Coupling::Mimic {
+                        follower,
+                        leader,
+                        multiplier,
+                        offset,
+                    } => json!({"type": "mimic", "follower": dof_name(*follower),
+                        "leader": dof_name(*leader), "multiplier": multiplier, "offset": offset}),
+                    Coupling::FixedTendon { name, terms, range } => json!({"type": "fixed_tendon",
+                        "name": name, "range": range,
+                        "terms": terms.iter().map(|(k, coef)| json!({"joint": dof_name(*k), "coef": coef})).collect::<Vec<_>>()}),
+                    Coupling::JointEquality {
+                        name,
+                        follower,
+                        leader,
+                        polycoef,
+                        refs,
+                    } => json!({"type": "joint_equality", "name": name,
+                        "follower": dof_name(*follower), "leader": leader.map(dof_name),
+                        "polycoef": polycoef, "refs": refs}),
+                })
+                .collect(),
+            contact_candidates: json!({
+                "total": self.contact_candidates.len(),
+                "per_link": per_link,
+            }),
+            self_collision_pairs: self
+                .self_collision_pairs
+                .iter()
+                .map(|&(a, b)| [link_name(a), link_name(b)])
+                .collect(),
+            warnings: self.warnings.clone(),
+        }
+    }
+}
