@@ -294,3 +294,49 @@ fn automatic_candidates_are_on_the_outer_surface_and_deterministic() {
     .unwrap();
     assert_ne!(a.contact_candidates, other.contact_candidates);
 }
+
+/// Mesh collision geometry becomes the scaled convex hull of the file's vertices, found
+/// through `package://`, relative paths, MJCF `meshdir` and `mesh_dir`.
+#[test]
+fn mesh_collision_geometry_is_the_scaled_convex_hull() {
+    use holdfast::hand::ShapeKind;
+    let objects = repo().join("fixtures/objects");
+    let raw = holdfast::mesh::read_mesh_file(&objects.join("box.stl")).unwrap();
+    let extent = |pts: &mut dyn Iterator<Item = nalgebra::Point3<f64>>| {
+        let pts: Vec<_> = pts.collect();
+        (0..3)
+            .map(|a| {
+                let (lo, hi) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                    (lo.min(p[a]), hi.max(p[a]))
+                });
+                hi - lo
+            })
+            .collect::<Vec<f64>>()
+    };
+    let raw_extent = extent(&mut raw.vertices.iter().copied());
+    let hull_extent = |hand: &HandModel| match &hand.links[0].shapes[0].kind {
+        ShapeKind::ConvexMesh { vertices, .. } => extent(&mut vertices.iter().copied()),
+        other => panic!("{other:?}"),
+    };
+    let urdf = r#"<robot name="m"><link name="palm"><collision><geometry>
+        <mesh filename="package://holdfast/objects/box.stl" scale="2 1 0.5"/>
+        </geometry></collision></link></robot>"#;
+    let hand = HandModel::from_urdf_str(urdf, repo().join("fixtures"), &HandLoadOptions::default())
+        .unwrap();
+    let got = hull_extent(&hand);
+    for (a, s) in [2.0, 1.0, 0.5].iter().enumerate() {
+        assert!((got[a] - s * raw_extent[a]).abs() < 1e-9, "{got:?} {raw_extent:?}");
+    }
+    assert_eq!(hand.contact_candidates.len(), 16);
+    let mjcf = r#"<mujoco><compiler meshdir="objects"/><asset>
+        <mesh name="b" file="box.stl" scale="0.5 0.5 0.5"/></asset>
+        <worldbody><body name="palm"><geom type="mesh" mesh="b"/></body></worldbody></mujoco>"#;
+    let hand = HandModel::from_mjcf_str(mjcf, repo().join("fixtures"), &HandLoadOptions::default())
+        .unwrap();
+    assert!((hull_extent(&hand)[0] - 0.5 * raw_extent[0]).abs() < 1e-9);
+    // The mesh directory option finds meshes the file's own paths miss.
+    let opts = HandLoadOptions { mesh_dir: Some(objects), ..Default::default() };
+    let urdf = r#"<robot name="m"><link name="palm"><collision><geometry>
+        <mesh filename="package://elsewhere/box.stl"/></geometry></collision></link></robot>"#;
+    assert!(HandModel::from_urdf_str(urdf, "/nonexistent", &opts).is_ok());
+}

@@ -242,7 +242,7 @@ impl ShapeKind {
 /// The convex hull of the mesh file `path` with its vertices scaled per axis by `scale`;
 /// `what` names the geometry in errors.
 pub(crate) fn load_mesh_hull(path: &Path, scale: &Vector3<f64>, what: &str) -> Result<ShapeKind> {
-    let mesh = read_mesh_file_pending(path)?;
+    let mesh = crate::mesh::read_mesh_file(path).map_err(|e| e.in_file(path))?;
     let points: Vec<Point3<f64>> = mesh
         .vertices
         .iter()
@@ -486,17 +486,4 @@ mod tests {
             4.0 * PI * (((a * b).powf(p) + (a * c).powf(p) + (b * c).powf(p)) / 3.0).powf(1.0 / p);
         assert!((s[4].area() / approx - 1.0).abs() < 0.03);
     }
-}
-
-// TEMPORARY until branch `mesh` lands `crate::mesh::read_mesh_file`.
-struct PendingMesh {
-    vertices: Vec<Point3<f64>>,
-}
-fn read_mesh_file_pending(path: &Path) -> Result<PendingMesh> {
-    let _ = PendingMesh { vertices: vec![] }.vertices;
-    Err(crate::error::HoldfastError::new(
-        crate::error::ErrorKind::MissingFile,
-        "mesh reading not wired yet",
-    )
-    .in_file(path))
 }
