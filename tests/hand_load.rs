@@ -306,9 +306,11 @@ fn mesh_collision_geometry_is_the_scaled_convex_hull() {
         let pts: Vec<_> = pts.collect();
         (0..3)
             .map(|a| {
-                let (lo, hi) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                    (lo.min(p[a]), hi.max(p[a]))
-                });
+                let (lo, hi) = pts
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                        (lo.min(p[a]), hi.max(p[a]))
+                    });
                 hi - lo
             })
             .collect::<Vec<f64>>()
@@ -325,7 +327,10 @@ fn mesh_collision_geometry_is_the_scaled_convex_hull() {
         .unwrap();
     let got = hull_extent(&hand);
     for (a, s) in [2.0, 1.0, 0.5].iter().enumerate() {
-        assert!((got[a] - s * raw_extent[a]).abs() < 1e-9, "{got:?} {raw_extent:?}");
+        assert!(
+            (got[a] - s * raw_extent[a]).abs() < 1e-9,
+            "{got:?} {raw_extent:?}"
+        );
     }
     assert_eq!(hand.contact_candidates.len(), 16);
     let mjcf = r#"<mujoco><compiler meshdir="objects"/><asset>
@@ -335,7 +340,10 @@ fn mesh_collision_geometry_is_the_scaled_convex_hull() {
         .unwrap();
     assert!((hull_extent(&hand)[0] - 0.5 * raw_extent[0]).abs() < 1e-9);
     // The mesh directory option finds meshes the file's own paths miss.
-    let opts = HandLoadOptions { mesh_dir: Some(objects), ..Default::default() };
+    let opts = HandLoadOptions {
+        mesh_dir: Some(objects),
+        ..Default::default()
+    };
     let urdf = r#"<robot name="m"><link name="palm"><collision><geometry>
         <mesh filename="package://elsewhere/box.stl"/></geometry></collision></link></robot>"#;
     assert!(HandModel::from_urdf_str(urdf, "/nonexistent", &opts).is_ok());

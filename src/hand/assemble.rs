@@ -133,7 +133,8 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
                 j.child, raw_joints[other].name, j.name
             )));
         }
-        if !(j.lower <= j.upper) {
+        // NaN limits fail this comparison too.
+        if j.lower.partial_cmp(&j.upper).is_none_or(|o| o.is_gt()) {
             return Err(invalid(format!(
                 "joint '{}' has invalid limits: lower {} must not exceed upper {}",
                 j.name, j.lower, j.upper

@@ -45,8 +45,7 @@ impl HandModel {
         out[self.root] = *root_pose;
         for &ji in &self.topological_order {
             let j = &self.joints[ji];
-            let frame = out[j.parent] * j.origin * motion(j.kind, &j.axis, j.dof_value(q));
-            out[j.child] = frame * j.child_offset;
+            out[j.child] = out[j.parent] * j.local_transform(j.dof_value(q));
         }
         Ok(())
     }
@@ -70,12 +69,12 @@ impl HandModel {
         poses[self.root] = *root_pose;
         for &ji in &self.topological_order {
             let j = &self.joints[ji];
-            let at_zero = poses[j.parent] * j.origin;
             if let Some(k) = j.dof_index {
-                state.joint_axes[k] = at_zero.rotation * j.axis.into_inner();
-                state.joint_anchors[k] = Point3::from(at_zero.translation.vector);
+                let parent = &poses[j.parent];
+                state.joint_axes[k] = parent.rotation * (j.origin.rotation * j.axis.into_inner());
+                state.joint_anchors[k] = parent * Point3::from(j.origin.translation.vector);
             }
-            poses[j.child] = at_zero * motion(j.kind, &j.axis, j.dof_value(q)) * j.child_offset;
+            poses[j.child] = poses[j.parent] * j.local_transform(j.dof_value(q));
         }
         // A revolute joint's anchor and axis do not move with its own rotation; a prismatic
         // joint's anchor does, but only its (unchanged) axis enters the Jacobian.
@@ -284,18 +283,34 @@ impl super::Joint {
     }
 }
 
-/// The joint motion for value `value`: rotation about or translation along `axis`.
-#[inline]
-fn motion(kind: JointKind, axis: &nalgebra::Unit<Vector3<f64>>, value: f64) -> Isometry3<f64> {
-    match kind {
-        JointKind::Revolute | JointKind::Continuous => Isometry3::from_parts(
-            Translation3::identity(),
-            UnitQuaternion::from_axis_angle(axis, value),
-        ),
-        JointKind::Prismatic => Isometry3::from_parts(
-            Translation3::from(axis.into_inner() * value),
-            UnitQuaternion::identity(),
-        ),
-        JointKind::Fixed => Isometry3::identity(),
+impl super::Joint {
+    /// Parent link frame → child link frame at joint value `value`:
+    /// `origin · motion(value) · child_offset`, composed without full isometry products
+    /// where the factors are pure rotations or translations (the FK hot path).
+    #[inline]
+    fn local_transform(&self, value: f64) -> Isometry3<f64> {
+        let at_value = match self.kind {
+            JointKind::Revolute | JointKind::Continuous => Isometry3::from_parts(
+                self.origin.translation,
+                self.origin.rotation * UnitQuaternion::from_axis_angle(&self.axis, value),
+            ),
+            JointKind::Prismatic => Isometry3::from_parts(
+                Translation3::from(
+                    self.origin.translation.vector
+                        + self.origin.rotation * (self.axis.into_inner() * value),
+                ),
+                self.origin.rotation,
+            ),
+            JointKind::Fixed => self.origin,
+        };
+        // URDF joints (and MJCF joints anchored at the body origin) have no offset.
+        let offset = &self.child_offset;
+        if offset.translation.vector == Vector3::zeros()
+            && offset.rotation.coords == UnitQuaternion::identity().coords
+        {
+            at_value
+        } else {
+            at_value * self.child_offset
+        }
     }
 }

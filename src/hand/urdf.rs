@@ -171,8 +171,7 @@ fn inertial(i: &urdf_rs::Inertial, link: &str) -> Result<Option<Inertial>> {
     if i.mass.value == 0.0 && inertia.iter().all(|v| *v == 0.0) {
         return Ok(None);
     }
-    if !(i.mass.value.is_finite() && i.mass.value >= 0.0) || !inertia.iter().all(|v| v.is_finite())
-    {
+    if !(i.mass.value.is_finite() && i.mass.value >= 0.0 && inertia.iter().all(|v| v.is_finite())) {
         return Err(invalid(format!(
             "link '{link}': inertial mass {} or inertia is not a finite non-negative value",
             i.mass.value
