@@ -22,42 +22,75 @@ pub(crate) struct RawLink {
     pub inertial: Option<Inertial>,
 }
 
-/// A joint as a loader reads it (links by name); fields as in [`Joint`].
+/// A joint as a loader reads it: links by name; `joint.parent`, `joint.child` and
+/// `joint.dof_index` are filled in by [`assemble`].
 pub(crate) struct RawJoint {
-    pub name: String,
-    pub kind: JointKind,
     pub parent: String,
     pub child: String,
+    pub joint: Joint,
+}
+
+impl RawJoint {
+    /// A joint from `parent` to `child` (link names) with the given kinematics (rad or m).
+    pub fn new(parent: String, child: String, joint: JointSpec) -> Self {
+        let JointSpec {
+            name,
+            kind,
+            origin,
+            axis,
+            child_offset,
+            lower,
+            upper,
+        } = joint;
+        RawJoint {
+            parent,
+            child,
+            joint: Joint {
+                name,
+                kind,
+                parent: 0,
+                child: 0,
+                origin,
+                axis,
+                child_offset,
+                lower,
+                upper,
+                effort: None,
+                velocity: None,
+                armature: None,
+                damping: None,
+                dof_index: None,
+            },
+        }
+    }
+
+    /// A fixed joint welding `child` to `parent` at `origin`.
+    pub fn fixed(name: String, parent: String, child: String, origin: Isometry3<f64>) -> Self {
+        RawJoint::new(
+            parent,
+            child,
+            JointSpec {
+                name,
+                kind: JointKind::Fixed,
+                origin,
+                axis: Vector3::x_axis(),
+                child_offset: Isometry3::identity(),
+                lower: 0.0,
+                upper: 0.0,
+            },
+        )
+    }
+}
+
+/// The kinematic part of a joint every format has (fields as in [`Joint`]).
+pub(crate) struct JointSpec {
+    pub name: String,
+    pub kind: JointKind,
     pub origin: Isometry3<f64>,
     pub axis: Unit<Vector3<f64>>,
     pub child_offset: Isometry3<f64>,
     pub lower: f64,
     pub upper: f64,
-    pub effort: Option<f64>,
-    pub velocity: Option<f64>,
-    pub armature: Option<f64>,
-    pub damping: Option<f64>,
-}
-
-impl RawJoint {
-    /// A fixed joint welding `child` to `parent` at `origin`.
-    pub fn fixed(name: String, parent: String, child: String, origin: Isometry3<f64>) -> Self {
-        RawJoint {
-            name,
-            kind: JointKind::Fixed,
-            parent,
-            child,
-            origin,
-            axis: Vector3::x_axis(),
-            child_offset: Isometry3::identity(),
-            lower: 0.0,
-            upper: 0.0,
-            effort: None,
-            velocity: None,
-            armature: None,
-            damping: None,
-        }
-    }
 }
 
 /// A coupling as a loader reads it (joints by name); fields as in [`Coupling`].
@@ -111,7 +144,7 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
     } = raw;
 
     let link_ids = unique_names(raw_links.iter().map(|l| l.name.as_str()), "link")?;
-    unique_names(raw_joints.iter().map(|j| j.name.as_str()), "joint")?;
+    unique_names(raw_joints.iter().map(|j| j.joint.name.as_str()), "joint")?;
 
     // Parent and child links must exist; a link has at most one parent joint.
     let mut parent_joint: Vec<Option<usize>> = vec![None; raw_links.len()];
@@ -122,7 +155,7 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
             link_ids.get(link).copied().ok_or_else(|| {
                 invalid(format!(
                     "joint '{}' names {role} link '{link}', which does not exist",
-                    j.name
+                    j.joint.name
                 ))
             })
         };
@@ -130,14 +163,18 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
         if let Some(other) = parent_joint[c] {
             return Err(invalid(format!(
                 "link '{}' has two parents: joints '{}' and '{}' both name it as child",
-                j.child, raw_joints[other].name, j.name
+                j.child, raw_joints[other].joint.name, j.joint.name
             )));
         }
         // NaN limits fail this comparison too.
-        if j.lower.partial_cmp(&j.upper).is_none_or(|o| o.is_gt()) {
+        if j.joint
+            .lower
+            .partial_cmp(&j.joint.upper)
+            .is_none_or(|o| o.is_gt())
+        {
             return Err(invalid(format!(
                 "joint '{}' has invalid limits: lower {} must not exceed upper {}",
-                j.name, j.lower, j.upper
+                j.joint.name, j.joint.lower, j.joint.upper
             )));
         }
         parent_joint[c] = Some(ji);
@@ -208,7 +245,10 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
     let mut joints = Vec::with_capacity(joint_order.len());
     let mut movable_joints = Vec::new();
     for (new, &old) in joint_order.iter().enumerate() {
-        let j = raw_joints[old].take().expect("each joint is ordered once");
+        let j = raw_joints[old]
+            .take()
+            .expect("each joint is ordered once")
+            .joint;
         let child = new_link[ends[old].1];
         links[child].parent_joint = Some(new);
         let dof_index = j.kind.is_movable().then(|| {
@@ -216,20 +256,10 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
             movable_joints.len() - 1
         });
         joints.push(Joint {
-            name: j.name,
-            kind: j.kind,
             parent: new_link[ends[old].0],
             child,
-            origin: j.origin,
-            axis: j.axis,
-            child_offset: j.child_offset,
-            lower: j.lower,
-            upper: j.upper,
-            effort: j.effort,
-            velocity: j.velocity,
-            armature: j.armature,
-            damping: j.damping,
             dof_index,
+            ..j
         });
     }
     let topological_order: Vec<usize> = (0..joints.len()).collect();

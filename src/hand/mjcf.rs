@@ -18,7 +18,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::math::from_parry_pose;
 
-use super::assemble::{RawCoupling, RawHand, RawJoint, RawLink, assemble};
+use super::assemble::{JointSpec, RawCoupling, RawHand, RawJoint, RawLink, assemble};
 use super::geometry::{CollisionShape, ShapeKind, ellipsoid_points, load_mesh_hull};
 use super::{HandFormat, HandLoadOptions, HandModel, Inertial, JointKind, invalid, unit_axis};
 
@@ -168,24 +168,25 @@ pub(super) fn load(
                 .expect("a joint of a non-root body has a parent link");
             joint_refs.insert(jname.clone(), j.ref_);
             known_joints.insert(jname.clone());
-            joints.push(RawJoint {
-                name: jname,
-                kind,
+            let mut raw = RawJoint::new(
                 parent,
                 child,
-                origin: prefix * Translation3::from(anchor) * unref,
-                axis,
-                child_offset: Isometry3::from_parts(
-                    Translation3::from(-anchor),
-                    UnitQuaternion::identity(),
-                ),
-                lower,
-                upper,
-                effort: None,
-                velocity: None,
-                armature: nonzero(j.armature),
-                damping: nonzero(j.damping),
-            });
+                JointSpec {
+                    name: jname,
+                    kind,
+                    origin: prefix * Translation3::from(anchor) * unref,
+                    axis,
+                    child_offset: Isometry3::from_parts(
+                        Translation3::from(-anchor),
+                        UnitQuaternion::identity(),
+                    ),
+                    lower,
+                    upper,
+                },
+            );
+            raw.joint.armature = nonzero(j.armature);
+            raw.joint.damping = nonzero(j.damping);
+            joints.push(raw);
         }
 
         let mut shapes = Vec::new();

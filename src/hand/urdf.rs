@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 
-use super::assemble::{RawCoupling, RawHand, RawJoint, RawLink, assemble};
+use super::assemble::{JointSpec, RawCoupling, RawHand, RawJoint, RawLink, assemble};
 use super::geometry::{CollisionShape, ShapeKind, load_mesh_hull};
 use super::{
     HandFormat, HandLoadOptions, HandModel, Inertial, JointKind, finite, invalid, unit_axis,
@@ -92,25 +92,27 @@ pub(super) fn load(
             _ => (j.limit.lower, j.limit.upper),
         };
         let positive = |v: f64| (v.is_finite() && v > 0.0).then_some(v);
-        joints.push(RawJoint {
-            name: j.name.clone(),
-            kind,
-            parent: j.parent.link.clone(),
-            child: j.child.link.clone(),
-            origin: pose(&j.origin, &what())?,
-            axis: if kind.is_movable() {
-                unit_axis(Vector3::new(ax, ay, az), &j.name)?
-            } else {
-                Vector3::x_axis()
+        let mut raw = RawJoint::new(
+            j.parent.link.clone(),
+            j.child.link.clone(),
+            JointSpec {
+                name: j.name.clone(),
+                kind,
+                origin: pose(&j.origin, &what())?,
+                axis: if kind.is_movable() {
+                    unit_axis(Vector3::new(ax, ay, az), &j.name)?
+                } else {
+                    Vector3::x_axis()
+                },
+                child_offset: Isometry3::identity(),
+                lower,
+                upper,
             },
-            child_offset: Isometry3::identity(),
-            lower,
-            upper,
-            effort: positive(j.limit.effort),
-            velocity: positive(j.limit.velocity),
-            armature: None,
-            damping: j.dynamics.as_ref().map(|d| d.damping),
-        });
+        );
+        raw.joint.effort = positive(j.limit.effort);
+        raw.joint.velocity = positive(j.limit.velocity);
+        raw.joint.damping = j.dynamics.as_ref().map(|d| d.damping);
+        joints.push(raw);
         if let Some(m) = &j.mimic {
             couplings.push(RawCoupling::Mimic {
                 follower: j.name.clone(),
