@@ -1,6 +1,15 @@
 //! The command line: thin wrappers that parse arguments, call the library and print JSON.
+//!
+//! Every command prints one JSON document on stdout. Bad input exits with code 2 and prints
+//! `{"error": {"kind", "message", "file"}}` on stderr (see [`crate::HoldfastError::to_json`]).
+
+mod inspect;
+
+use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
+
+use crate::error::Result;
 
 /// holdfast: grasp synthesis and physics validation for any hand on any object.
 #[derive(Debug, Parser)]
@@ -13,9 +22,60 @@ pub struct Cli {
 
 /// Subcommands.
 #[derive(Debug, Subcommand)]
-pub enum Command {}
+pub enum Command {
+    /// Load an object mesh (OBJ, STL, PLY), check and repair it, print its report.
+    InspectObject {
+        /// The mesh file.
+        file: PathBuf,
+    },
+    /// Load a hand (URDF or MJCF), print its kinematic and geometric summary.
+    InspectHand {
+        /// The URDF or MJCF file.
+        file: PathBuf,
+        /// Cut the hand out of a larger description: the subtree rooted at this link.
+        #[arg(long)]
+        root_link: Option<String>,
+        /// Directory searched first for mesh files (`package://` and relative paths).
+        #[arg(long)]
+        mesh_dir: Option<PathBuf>,
+        /// Automatic contact candidates per link with collision geometry.
+        #[arg(long, default_value_t = 16)]
+        candidates_per_link: usize,
+    },
+    /// Regenerate the object fixtures from the generators in `src/mesh/primitives.rs`.
+    GenerateFixtures {
+        /// Output directory.
+        #[arg(long, default_value = "fixtures/objects")]
+        out: PathBuf,
+    },
+}
+
+/// Exit code for bad input (the error is printed on stderr as JSON).
+pub const EXIT_BAD_INPUT: i32 = 2;
 
 /// Runs the CLI; returns the process exit code (0 success, 2 bad input).
 pub fn run(cli: Cli) -> i32 {
-    match cli.command {}
+    let outcome = match cli.command {
+        Command::InspectObject { file } => inspect::inspect_object(&file),
+        Command::InspectHand {
+            file,
+            root_link,
+            mesh_dir,
+            candidates_per_link,
+        } => inspect::inspect_hand(&file, root_link, mesh_dir, candidates_per_link),
+        Command::GenerateFixtures { out } => inspect::generate_fixtures(&out),
+    };
+    match outcome.and_then(|doc| print_json(&doc)) {
+        Ok(()) => 0,
+        Err(error) => {
+            eprintln!("{}", error.to_json());
+            EXIT_BAD_INPUT
+        }
+    }
+}
+
+fn print_json(doc: &serde_json::Value) -> Result<()> {
+    let text = serde_json::to_string_pretty(doc).expect("JSON values always serialise");
+    println!("{text}");
+    Ok(())
 }

@@ -81,7 +81,7 @@ impl HandModel {
                     name: l.name.clone(),
                     collision_shapes: l.shapes.len(),
                     shape_kinds: l.shapes.iter().map(|s| s.kind.name()).collect(),
-                    surface_area: l.shapes.iter().map(|s| s.area()).sum(),
+                    surface_area: l.shapes.iter().fold(0.0, |total, s| total + s.area()),
                 })
                 .collect(),
             joints: self

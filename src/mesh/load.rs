@@ -180,7 +180,7 @@ fn read_obj(bytes: &[u8]) -> Result<RawMesh> {
         mesh.vertices.extend(
             m.positions
                 .chunks_exact(3)
-                .map(|p| Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]))),
+                .map(|p| Point3::new(p[0], p[1], p[2])),
         );
         if m.indices.len() % 3 != 0 {
             return Err(parse_error(format!(

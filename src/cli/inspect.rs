@@ -1,0 +1,40 @@
+//! `inspect-object`, `inspect-hand` and `generate-fixtures`.
+
+use std::path::{Path, PathBuf};
+
+use serde_json::{Value, json};
+
+use crate::error::Result;
+use crate::hand::{HandLoadOptions, HandModel};
+use crate::mesh::{check_and_repair, read_mesh_file, write_object_fixtures};
+
+/// The mesh report of `file` after the safe repairs.
+pub fn inspect_object(file: &Path) -> Result<Value> {
+    let raw = read_mesh_file(file)?;
+    let checked = check_and_repair(&raw).map_err(|e| e.in_file(file))?;
+    Ok(serde_json::to_value(&checked.report).expect("reports serialise"))
+}
+
+/// The hand report of `file`.
+pub fn inspect_hand(
+    file: &Path,
+    root_link: Option<String>,
+    mesh_dir: Option<PathBuf>,
+    candidates_per_link: usize,
+) -> Result<Value> {
+    let opts = HandLoadOptions {
+        root_link,
+        mesh_dir,
+        candidates_per_link,
+        ..HandLoadOptions::default()
+    };
+    let hand = HandModel::load(file, &opts)?;
+    Ok(serde_json::to_value(hand.report()).expect("reports serialise"))
+}
+
+/// Writes the generated object fixtures into `out` and lists them.
+pub fn generate_fixtures(out: &Path) -> Result<Value> {
+    std::fs::create_dir_all(out).map_err(|e| crate::HoldfastError::io(out, &e))?;
+    let written = write_object_fixtures(out)?;
+    Ok(json!({ "written": written }))
+}

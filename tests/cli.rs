@@ -1,0 +1,249 @@
+//! End-to-end tests of the `holdfast` binary: JSON on stdout for good input, exit code 2 and
+//! a JSON error naming the problem on stderr for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn shared_hands() -> Option<PathBuf> {
+    let dir = repo().join("../shared/hands");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!(
+            "note: {} absent, skipping shared-hand checks",
+            dir.display()
+        );
+        None
+    }
+}
+
+fn holdfast(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_holdfast"))
+        .args(args)
+        .output()
+        .expect("the holdfast binary runs")
+}
+
+/// Runs a command that must succeed and returns its stdout as JSON.
+fn json_ok(args: &[&str]) -> Value {
+    let out = holdfast(args);
+    assert!(
+        out.status.success(),
+        "{args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("stdout is one JSON document")
+}
+
+/// Runs a command that must fail with exit code 2 and returns the `error` object from stderr.
+fn json_err(args: &[&str]) -> Value {
+    let out = holdfast(args);
+    assert_eq!(
+        out.status.code(),
+        Some(2),
+        "{args:?} should exit 2; stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: Value = serde_json::from_slice(&out.stderr).unwrap_or_else(|e| {
+        panic!(
+            "stderr is not JSON ({e}): {}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    });
+    let error = doc["error"].clone();
+    assert!(error["kind"].is_string(), "error.kind missing: {doc}");
+    assert!(error["message"].is_string(), "error.message missing: {doc}");
+    error
+}
+
+fn write(dir: &Path, name: &str, bytes: &[u8]) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, bytes).unwrap();
+    path.to_str().unwrap().to_owned()
+}
+
+#[test]
+fn inspect_object_sphere_matches_analytic_volume_and_area() {
+    let report = json_ok(&["inspect-object", "fixtures/objects/sphere.obj"]);
+    let radius = 0.04_f64;
+    let volume = report["volume"].as_f64().unwrap();
+    let area = report["surface_area"].as_f64().unwrap();
+    let analytic_volume = 4.0 / 3.0 * std::f64::consts::PI * radius.powi(3);
+    let analytic_area = 4.0 * std::f64::consts::PI * radius.powi(2);
+    assert!(
+        (volume / analytic_volume - 1.0).abs() < 0.01,
+        "volume {volume}"
+    );
+    assert!((area / analytic_area - 1.0).abs() < 0.01, "area {area}");
+    assert_eq!(report["watertight"], true);
+    assert_eq!(report["oriented"], true);
+    assert_eq!(report["components"], 1);
+    for key in [
+        "vertices",
+        "triangles",
+        "bbox",
+        "center_of_mass",
+        "characteristic_length",
+        "repairs",
+        "problems",
+    ] {
+        assert!(!report[key].is_null(), "key {key} missing");
+    }
+}
+
+#[test]
+fn inspect_object_repairs_an_inverted_mesh_and_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = std::fs::read_to_string(repo().join("fixtures/objects/sphere.obj")).unwrap();
+    // Reverse every face's winding: the solid turns inside out.
+    let inverted: String = text
+        .lines()
+        .map(|line| match line.strip_prefix("f ") {
+            Some(rest) => {
+                let mut idx: Vec<&str> = rest.split_whitespace().collect();
+                idx.reverse();
+                format!("f {}\n", idx.join(" "))
+            }
+            None => format!("{line}\n"),
+        })
+        .collect();
+    let path = write(dir.path(), "inverted.obj", inverted.as_bytes());
+    let report = json_ok(&["inspect-object", &path]);
+    assert!(report["volume"].as_f64().unwrap() > 0.0);
+    let repairs = report["repairs"].to_string().to_lowercase();
+    assert!(
+        repairs.contains("orient") || repairs.contains("invert") || repairs.contains("revers"),
+        "repairs do not mention the orientation fix: {repairs}"
+    );
+}
+
+#[test]
+fn every_fixture_loads() {
+    for entry in std::fs::read_dir(repo().join("fixtures/objects")).unwrap() {
+        let path = entry.unwrap().path();
+        let report = json_ok(&["inspect-object", path.to_str().unwrap()]);
+        assert!(
+            report["volume"].as_f64().unwrap() > 0.0,
+            "{}",
+            path.display()
+        );
+        assert_eq!(report["watertight"], true, "{}", path.display());
+    }
+    for entry in std::fs::read_dir(repo().join("fixtures/hands")).unwrap() {
+        let path = entry.unwrap().path();
+        let report = json_ok(&["inspect-hand", path.to_str().unwrap()]);
+        assert!(report["dof"].as_u64().unwrap() >= 1, "{}", path.display());
+    }
+}
+
+#[test]
+fn shared_hands_report_expected_dof() {
+    let Some(hands) = shared_hands() else { return };
+    for (file, dof) in [
+        ("shadow_dexgraspnet/shadow_hand_wrist_free.xml", 22),
+        ("allegro_right/right_hand.xml", 16),
+    ] {
+        let path = hands.join(file);
+        let report = json_ok(&["inspect-hand", path.to_str().unwrap()]);
+        assert_eq!(report["dof"], dof, "{file}");
+        assert_eq!(report["format"], "mjcf", "{file}");
+        for key in [
+            "name",
+            "links",
+            "joints",
+            "couplings",
+            "contact_candidates",
+            "self_collision_pairs",
+            "warnings",
+        ] {
+            assert!(!report[key].is_null(), "{file}: key {key} missing");
+        }
+    }
+}
+
+#[test]
+fn empty_mesh_file_is_refused_with_its_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = write(dir.path(), "empty.stl", b"");
+    let error = json_err(&["inspect-object", &path]);
+    assert!(error["file"].as_str().unwrap().ends_with("empty.stl"));
+}
+
+#[test]
+fn truncated_binary_stl_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(repo().join("fixtures/objects/box.stl")).unwrap();
+    let path = write(dir.path(), "truncated.stl", &bytes[..bytes.len() / 2]);
+    let error = json_err(&["inspect-object", &path]);
+    assert!(error["file"].as_str().unwrap().ends_with("truncated.stl"));
+}
+
+#[test]
+fn urdf_joint_with_unknown_parent_names_joint_and_link() {
+    let dir = tempfile::tempdir().unwrap();
+    let urdf = r#"<robot name="broken">
+  <link name="base"><collision><geometry><box size="0.1 0.1 0.1"/></geometry></collision></link>
+  <link name="finger"><collision><geometry><sphere radius="0.01"/></geometry></collision></link>
+  <joint name="finger_joint" type="revolute">
+    <parent link="no_such_link"/><child link="finger"/>
+    <axis xyz="1 0 0"/><limit lower="0" upper="1" effort="1" velocity="1"/>
+  </joint>
+</robot>"#;
+    let path = write(dir.path(), "broken.urdf", urdf.as_bytes());
+    let error = json_err(&["inspect-hand", &path]);
+    let message = error["message"].as_str().unwrap();
+    assert!(message.contains("finger_joint"), "{message}");
+    assert!(message.contains("no_such_link"), "{message}");
+    assert!(error["file"].as_str().unwrap().ends_with("broken.urdf"));
+}
+
+#[test]
+fn mjcf_unknown_geom_type_names_the_geom() {
+    let dir = tempfile::tempdir().unwrap();
+    let mjcf = r#"<mujoco model="bad"><worldbody>
+  <body name="palm"><geom name="palm_geom" type="box" size="0.05 0.01 0.05"/>
+    <body name="finger" pos="0 0 0.05"><joint name="j" type="hinge" axis="1 0 0" range="0 1"/>
+      <geom name="odd_geom" type="banana" size="0.01"/></body></body>
+</worldbody></mujoco>"#;
+    let path = write(dir.path(), "bad.xml", mjcf.as_bytes());
+    let error = json_err(&["inspect-hand", &path]);
+    let message = error["message"].as_str().unwrap();
+    assert!(
+        message.contains("banana") || message.contains("odd_geom"),
+        "{message}"
+    );
+}
+
+#[test]
+fn mjcf_include_cycle_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    write(
+        dir.path(),
+        "a.xml",
+        br#"<mujoco model="a"><include file="b.xml"/><worldbody><body name="p"><geom type="sphere" size="0.01"/></body></worldbody></mujoco>"#,
+    );
+    write(
+        dir.path(),
+        "b.xml",
+        br#"<mujoco><include file="a.xml"/></mujoco>"#,
+    );
+    let path = dir.path().join("a.xml");
+    let error = json_err(&["inspect-hand", path.to_str().unwrap()]);
+    let message = error["message"].as_str().unwrap().to_lowercase();
+    assert!(
+        message.contains("cycle") || message.contains("recurs"),
+        "{message}"
+    );
+}
+
+#[test]
+fn missing_file_is_refused() {
+    let error = json_err(&["inspect-object", "fixtures/objects/no_such_object.obj"]);
+    assert_eq!(error["kind"], "missing_file");
+}
