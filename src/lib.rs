@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod error;
+pub mod grasp;
 pub mod hand;
 pub mod math;
 pub mod mesh;
