@@ -9,5 +9,6 @@ pub mod error;
 pub mod hand;
 pub mod math;
 pub mod mesh;
+pub mod quality;
 
 pub use error::{ErrorKind, HoldfastError, Result};

@@ -40,6 +40,18 @@ pub fn from_parry_pose(pose: &Pose) -> Isometry3<f64> {
     )
 }
 
+/// Two unit tangents `(t1, t2)` completing the unit vector `n` to a right-handed orthonormal
+/// basis `(t1, t2, n)`. Deterministic and continuous except where `n.z = -1` flips branch
+/// (Duff et al., "Building an orthonormal basis, revisited", JCGT 2017). `n` must be unit.
+pub fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let sign = 1.0_f64.copysign(n.z);
+    let a = -1.0 / (sign + n.z);
+    let b = n.x * n.y * a;
+    let t1 = Vector3::new(1.0 + sign * n.x * n.x * a, sign * b, -sign * n.x);
+    let t2 = Vector3::new(b, sign + n.y * n.y * a, -n.y);
+    (t1, t2)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -54,5 +66,24 @@ mod tests {
         let back = from_parry_pose(&pose);
         assert!((back.translation.vector - iso.translation.vector).norm() < 1e-12);
         assert!(back.rotation.angle_to(&iso.rotation) < 1e-12);
+    }
+
+    #[test]
+    fn tangent_basis_is_right_handed_orthonormal() {
+        for n in [
+            Vector3::new(0.3, -0.4, 0.866),
+            Vector3::new(0.0, 0.0, -1.0),
+            Vector3::new(0.0, 0.0, 1.0),
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(-0.6, 0.0, -0.8),
+        ] {
+            let n = n.normalize();
+            let (t1, t2) = tangent_basis(&n);
+            assert!((t1.norm() - 1.0).abs() < 1e-12 && (t2.norm() - 1.0).abs() < 1e-12);
+            assert!(
+                t1.dot(&n).abs() < 1e-12 && t2.dot(&n).abs() < 1e-12 && t1.dot(&t2).abs() < 1e-12
+            );
+            assert!((t1.cross(&t2) - n).norm() < 1e-12);
+        }
     }
 }

@@ -1,0 +1,267 @@
+//! Exact force-closure tests with Coulomb friction cones, as second-order cone programmes
+//! solved by Clarabel: the margin s*, the minimum friction coefficient μ*, and the independent
+//! simplex check of Boyd & Wegbreit used to confirm verdicts in tests.
+//!
+//! Margin programme (n contacts, forces fᵢ, unit inward normals nᵢ, tangents t1ᵢ, t2ᵢ):
+//!
+//! ```text
+//! maximise s  subject to  G f = 0,  Σᵢ nᵢ·fᵢ = n,  ‖(t1ᵢ·fᵢ, t2ᵢ·fᵢ)‖ ≤ μ nᵢ·fᵢ − s  ∀i
+//! ```
+//!
+//! The normalisation makes the mean normal force 1 N, so s is in newtons per newton of normal
+//! force and has the closed form s* = μ − tan θ for three contacts 120° apart at latitude θ on a
+//! sphere (each carries normal force 1 and tangential force tan θ). It also bounds the
+//! programme: summing the cone constraints gives n s ≤ μ Σ nᵢ·fᵢ = μ n, so s* ≤ μ; in
+//! particular s* ≤ 0 at μ = 0 (the margin measures friction slack, so a frictionless
+//! force-closure grasp has s* = 0, not > 0). When no equilibrium with positive total normal force
+//! exists at all (e.g. a single contact) the programme is infeasible and s* = −∞.
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
+};
+use nalgebra::Vector6;
+
+use super::ContactSet;
+use crate::error::{ErrorKind, HoldfastError, Result};
+
+/// s* above this (N/N) counts as strictly inside the friction cones (the solver's accuracy is
+/// about 1e-8).
+pub const MARGIN_TOLERANCE: f64 = 1e-7;
+
+/// The largest friction coefficient μ* is searched up to; beyond it μ* is reported as infinite.
+pub const MAX_FRICTION_SEARCHED: f64 = 1e3;
+
+/// Bracket width at which the μ* search stops (dimensionless).
+const FRICTION_TOLERANCE: f64 = 1e-9;
+
+fn solver_settings() -> DefaultSettings<f64> {
+    DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(200)
+        .build()
+        .expect("constant Clarabel settings are valid")
+}
+
+/// Appends the rows of G (6 × 3n) as triplets at row offset `row0`, scaled by `sign`.
+fn push_grasp_rows(
+    set: &ContactSet,
+    row0: usize,
+    triplets: &mut (Vec<usize>, Vec<usize>, Vec<f64>),
+) {
+    for (i, p) in set.points.iter().enumerate() {
+        let r = set.scaling.scaled_arm(p);
+        let cross = r.cross_matrix();
+        for a in 0..3 {
+            push(triplets, row0 + a, 3 * i + a, 1.0);
+            for c in 0..3 {
+                if cross[(a, c)] != 0.0 {
+                    push(triplets, row0 + 3 + a, 3 * i + c, cross[(a, c)]);
+                }
+            }
+        }
+    }
+}
+
+fn push(triplets: &mut (Vec<usize>, Vec<usize>, Vec<f64>), row: usize, col: usize, value: f64) {
+    triplets.0.push(row);
+    triplets.1.push(col);
+    triplets.2.push(value);
+}
+
+/// Appends, per contact, the three rows whose slack is `(μ nᵢ·fᵢ − s, t1ᵢ·fᵢ, t2ᵢ·fᵢ)` (Clarabel's
+/// `s = b − A x` with b = 0); `margin_column` is the column of s, if the programme has one.
+fn push_cone_rows(
+    set: &ContactSet,
+    mu: f64,
+    row0: usize,
+    margin_column: Option<usize>,
+    triplets: &mut (Vec<usize>, Vec<usize>, Vec<f64>),
+) -> Vec<SupportedConeT<f64>> {
+    let mut cones = Vec::with_capacity(set.len());
+    for (i, (n, (t1, t2))) in set.normals.iter().zip(&set.frames).enumerate() {
+        let row = row0 + 3 * i;
+        for a in 0..3 {
+            push(triplets, row, 3 * i + a, -mu * n[a]);
+            push(triplets, row + 1, 3 * i + a, -t1[a]);
+            push(triplets, row + 2, 3 * i + a, -t2[a]);
+        }
+        if let Some(col) = margin_column {
+            push(triplets, row, col, 1.0);
+        }
+        cones.push(SupportedConeT::SecondOrderConeT(3));
+    }
+    cones
+}
+
+fn solve(
+    n_vars: usize,
+    q: &[f64],
+    rows: usize,
+    triplets: (Vec<usize>, Vec<usize>, Vec<f64>),
+    b: &[f64],
+    cones: &[SupportedConeT<f64>],
+) -> Result<(SolverStatus, Vec<f64>, f64)> {
+    let p = CscMatrix::zeros((n_vars, n_vars));
+    let a = CscMatrix::new_from_triplets(rows, n_vars, triplets.0, triplets.1, triplets.2);
+    let mut solver = DefaultSolver::new(&p, q, &a, b, cones, solver_settings()).map_err(|e| {
+        HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!("cannot set up the cone programme: {e}"),
+        )
+    })?;
+    solver.solve();
+    let solution = &solver.solution;
+    Ok((solution.status, solution.x.clone(), solution.obj_val))
+}
+
+/// The force-closure margin s* (N per N of mean normal force) of a validated contact set at
+/// friction coefficient `mu`; −∞ when no equilibrium with positive normal force exists.
+pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
+    let n = set.len();
+    let n_vars = 3 * n + 1;
+    let s_col = 3 * n;
+    let mut triplets = (Vec::new(), Vec::new(), Vec::new());
+    push_grasp_rows(set, 0, &mut triplets);
+    for (i, normal) in set.normals.iter().enumerate() {
+        for a in 0..3 {
+            push(&mut triplets, 6, 3 * i + a, normal[a]);
+        }
+    }
+    let mut cones = vec![SupportedConeT::ZeroConeT(7)];
+    cones.extend(push_cone_rows(set, mu, 7, Some(s_col), &mut triplets));
+    let rows = 7 + 3 * n;
+    let mut b = vec![0.0; rows];
+    b[6] = n as f64;
+    let mut q = vec![0.0; n_vars];
+    q[s_col] = -1.0;
+    let (status, x, _) = solve(n_vars, &q, rows, triplets, &b, &cones)?;
+    match status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(x[s_col]),
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
+            Ok(f64::NEG_INFINITY)
+        }
+        // Stalls happen on degenerate sets whose optimum sits on the boundary of every cone;
+        // the last iterate is primal feasible to the solver's tolerance, so its s is a valid
+        // (slightly pessimistic) margin. Unbounded cannot happen (s* ≤ μ).
+        SolverStatus::InsufficientProgress | SolverStatus::MaxIterations
+            if x[s_col].is_finite() =>
+        {
+            tracing::debug!(
+                ?status,
+                "margin programme stopped early; using last iterate"
+            );
+            Ok(x[s_col].min(mu))
+        }
+        other => Err(HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!("force-closure margin programme failed: solver status {other:?}"),
+        )),
+    }
+}
+
+/// Whether contact forces inside the friction cones produce `wrench` (N, N·m/L): the
+/// feasibility programme `G f = w, ‖(t1ᵢ·fᵢ, t2ᵢ·fᵢ)‖ ≤ μ nᵢ·fᵢ`.
+pub(crate) fn resists_wrench(set: &ContactSet, mu: f64, wrench: &Vector6<f64>) -> Result<bool> {
+    let n_vars = 3 * set.len();
+    let mut triplets = (Vec::new(), Vec::new(), Vec::new());
+    push_grasp_rows(set, 0, &mut triplets);
+    let mut cones = vec![SupportedConeT::ZeroConeT(6)];
+    cones.extend(push_cone_rows(set, mu, 6, None, &mut triplets));
+    let rows = 6 + 3 * set.len();
+    let mut b = vec![0.0; rows];
+    b[..6].copy_from_slice(wrench.as_slice());
+    let q = vec![0.0; n_vars];
+    let (status, _, _) = solve(n_vars, &q, rows, triplets, &b, &cones)?;
+    match status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(true),
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Ok(false),
+        other => Err(HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!("wrench feasibility programme failed: solver status {other:?}"),
+        )),
+    }
+}
+
+/// The 7 vertices (unit length) of a regular simplex centred on the origin of wrench space.
+pub fn regular_simplex_wrenches() -> [Vector6<f64>; 7] {
+    // e₁…e₆ and a·(1,…,1) with a = (1 − √7)/6 are a regular simplex (all edges √2).
+    let a = (1.0 - 7.0_f64.sqrt()) / 6.0;
+    let centre = (1.0 + a) / 7.0;
+    std::array::from_fn(|k| {
+        let vertex = if k < 6 {
+            Vector6::from_fn(|i, _| if i == k { 1.0 } else { 0.0 })
+        } else {
+            Vector6::repeat(a)
+        };
+        (vertex - Vector6::repeat(centre)).normalize()
+    })
+}
+
+/// Boyd & Wegbreit's test, independent of the margin programme: the set is force closure iff
+/// forces inside the friction cones produce each vertex of a simplex containing the origin.
+pub(crate) fn simplex_verdict(set: &ContactSet, mu: f64) -> Result<bool> {
+    for w in regular_simplex_wrenches() {
+        if !resists_wrench(set, mu, &w)? {
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
+
+/// μ* (dimensionless) for a validated set: the root of the non-decreasing s*(μ), bracketed by
+/// doubling from μ = 1 and refined by the Illinois variant of regula falsi (s* is piecewise
+/// smooth and often affine in μ, so this converges in a few programmes). `None` (infinite) when
+/// rank G < 6, when no equilibrium exists, or when s* ≤ 0 up to [`MAX_FRICTION_SEARCHED`].
+pub(crate) fn min_friction_of(set: &ContactSet, rank: usize) -> Result<Option<f64>> {
+    if rank < 6 {
+        return Ok(None);
+    }
+    let (mut lo, mut s_lo) = (0.0, margin_of(set, 0.0)?);
+    if s_lo == f64::NEG_INFINITY {
+        return Ok(None);
+    }
+    if s_lo > MARGIN_TOLERANCE {
+        return Ok(Some(0.0));
+    }
+    let (mut hi, mut s_hi) = (1.0, margin_of(set, 1.0)?);
+    while s_hi <= MARGIN_TOLERANCE {
+        if hi >= MAX_FRICTION_SEARCHED {
+            return Ok(None);
+        }
+        (lo, s_lo) = (hi, s_hi);
+        hi *= 2.0;
+        s_hi = margin_of(set, hi)?;
+    }
+    // Illinois: halve the retained end's value when the same end is kept twice running.
+    let mut kept_side = 0i8;
+    for _ in 0..100 {
+        if hi - lo <= FRICTION_TOLERANCE * hi.max(1.0) {
+            break;
+        }
+        let secant = hi - s_hi * (hi - lo) / (s_hi - s_lo);
+        let mu = if secant > lo && secant < hi {
+            secant
+        } else {
+            0.5 * (lo + hi)
+        };
+        let s = margin_of(set, mu)?;
+        if s.abs() < 1e-12 {
+            return Ok(Some(mu));
+        }
+        if s > 0.0 {
+            (hi, s_hi) = (mu, s);
+            if kept_side == -1 {
+                s_lo *= 0.5;
+            }
+            kept_side = -1;
+        } else {
+            (lo, s_lo) = (mu, s);
+            if kept_side == 1 {
+                s_hi *= 0.5;
+            }
+            kept_side = 1;
+        }
+    }
+    Ok(Some(0.5 * (lo + hi)))
+}

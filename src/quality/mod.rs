@@ -1,0 +1,339 @@
+//! Grasp quality: everything that judges a set of contacts on an object.
+//!
+//! - [`fc_estimate`]: the differentiable force-closure estimate (Liu et al. / DexGraspNet) with its
+//!   analytic gradient, allocation-free for optimiser inner loops.
+//! - [`force_closure_margin`], [`min_friction`], [`ferrari_canny`]: exact metrics with Coulomb
+//!   friction (cone programmes, 6-D hull), combined by [`evaluate_contacts`] into a
+//!   [`QualityReport`].
+//!
+//! Conventions: a contact's `normal` points into the object, along the force the contact
+//! applies; torques are taken about [`WrenchScaling::torque_origin`] and divided by the
+//! characteristic length L.
+
+pub mod estimate;
+pub mod grasp_matrix;
+pub mod margin;
+pub mod q1;
+
+use nalgebra::{Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+pub use estimate::{
+    DEFAULT_EIGEN_THRESHOLD, FcEstimateParams, FcEstimateTerms, FcVariant, fc_estimate,
+};
+pub use grasp_matrix::{
+    RANK_RELATIVE_TOLERANCE, WrenchScaling, cone_edge_forces, friction_cone_frame,
+    grasp_gram_matrix, grasp_matrix, grasp_rank,
+};
+pub use margin::{MARGIN_TOLERANCE, MAX_FRICTION_SEARCHED, regular_simplex_wrenches};
+pub use q1::{FerrariCanny, wrench_hull_metrics};
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+
+/// Default Coulomb friction coefficient (dimensionless), the validation protocol's.
+pub const DEFAULT_FRICTION: f64 = 0.6;
+/// Default number of edges of the polyhedral friction cone used by Q1.
+pub const DEFAULT_CONE_EDGES: usize = 8;
+
+/// One contact on the object.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// Contact point (m), in the object's frame.
+    pub point: Point3<f64>,
+    /// Contact normal pointing into the object, along the contact force (unit after validation).
+    pub normal: Vector3<f64>,
+}
+
+/// Settings of [`evaluate_contacts`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QualityParams {
+    /// Coulomb friction coefficient μ (dimensionless, ≥ 0).
+    pub mu: f64,
+    /// Edges of the polyhedral friction cone for Q1 (≥ 3).
+    pub edges: usize,
+    /// Torque origin (m) and characteristic length L (m).
+    pub scaling: WrenchScaling,
+    /// Settings of the force-closure estimate reported beside the exact metrics.
+    pub estimate: FcEstimateParams,
+}
+
+impl Default for QualityParams {
+    fn default() -> Self {
+        Self {
+            mu: DEFAULT_FRICTION,
+            edges: DEFAULT_CONE_EDGES,
+            scaling: WrenchScaling::default(),
+            estimate: FcEstimateParams::default(),
+        }
+    }
+}
+
+/// The quality of a contact set, as printed by `holdfast quality`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QualityReport {
+    /// Force closure at μ: margin > [`MARGIN_TOLERANCE`] and rank G = 6.
+    pub force_closure: bool,
+    /// Margin s* (N per N of mean normal force, torques / L); −∞, serialised as `null`, when no
+    /// equilibrium with positive normal forces exists.
+    #[serde(with = "null_is_negative_infinity")]
+    pub margin: f64,
+    /// Minimum friction coefficient μ* for closure (dimensionless); `None` (`null`) when infinite.
+    pub min_friction: Option<f64>,
+    /// Ferrari–Canny ε (N per N of normal force); ≤ 0 when the origin is outside the hull.
+    pub epsilon_q1: f64,
+    /// Volume of the 6-D wrench hull (dimensionless, torques / L).
+    pub hull_volume: f64,
+    /// The force-closure estimate FC (dimensionless), total of `fc_estimate_terms`.
+    pub fc_estimate: f64,
+    /// The estimate's terms.
+    pub fc_estimate_terms: FcEstimateTerms,
+    /// Rank of the grasp matrix G (0–6).
+    pub rank: usize,
+}
+
+/// The JSON input of `holdfast quality`:
+/// `{"contacts": [{"point": [x,y,z], "normal": [x,y,z]}], "characteristic_length": L?}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactsInput {
+    /// The contacts (points in m, normals into the object).
+    pub contacts: Vec<ContactInput>,
+    /// Characteristic length L (m); the caller defaults it (the object's, else 1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub characteristic_length: Option<f64>,
+}
+
+/// One contact of [`ContactsInput`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactInput {
+    /// Contact point `[x, y, z]` (m).
+    pub point: [f64; 3],
+    /// Normal `[x, y, z]` into the object (any non-zero length; normalised on use).
+    pub normal: [f64; 3],
+}
+
+impl ContactsInput {
+    /// The contacts as library values (not yet validated: [`evaluate_contacts`] does that).
+    pub fn to_contacts(&self) -> Vec<Contact> {
+        self.contacts
+            .iter()
+            .map(|c| Contact {
+                point: Point3::from(c.point),
+                normal: Vector3::from(c.normal),
+            })
+            .collect()
+    }
+}
+
+/// A validated contact set: unit normals, finite points, their cone frames and the scaling.
+#[derive(Debug, Clone)]
+pub(crate) struct ContactSet {
+    pub(crate) points: Vec<Point3<f64>>,
+    pub(crate) normals: Vec<Vector3<f64>>,
+    pub(crate) frames: Vec<(Vector3<f64>, Vector3<f64>)>,
+    pub(crate) scaling: WrenchScaling,
+}
+
+impl ContactSet {
+    /// Checks every contact (naming the first bad one) and normalises the normals.
+    pub(crate) fn new(contacts: &[Contact], scaling: &WrenchScaling) -> Result<Self> {
+        scaling.validate()?;
+        if contacts.is_empty() {
+            return Err(invalid("at least 1 contact is needed, got 0"));
+        }
+        let mut points = Vec::with_capacity(contacts.len());
+        let mut normals = Vec::with_capacity(contacts.len());
+        for (i, c) in contacts.iter().enumerate() {
+            if !c.point.coords.iter().all(|x| x.is_finite()) {
+                return Err(invalid(format!(
+                    "contact {i}: point {:?} is not finite",
+                    c.point.coords.as_slice()
+                )));
+            }
+            let length = c.normal.norm();
+            if !(length.is_finite() && length > 1e-12) {
+                return Err(invalid(format!(
+                    "contact {i}: normal {:?} is zero or not finite",
+                    c.normal.as_slice()
+                )));
+            }
+            points.push(c.point);
+            normals.push(c.normal / length);
+        }
+        let frames = normals.iter().map(friction_cone_frame).collect();
+        Ok(Self {
+            points,
+            normals,
+            frames,
+            scaling: *scaling,
+        })
+    }
+
+    pub(crate) fn len(&self) -> usize {
+        self.points.len()
+    }
+}
+
+fn invalid(message: impl Into<String>) -> HoldfastError {
+    HoldfastError::new(ErrorKind::InvalidArgument, message)
+}
+
+fn check_friction(mu: f64) -> Result<()> {
+    if mu.is_finite() && mu >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(format!(
+            "friction coefficient {mu} must be finite and ≥ 0"
+        )))
+    }
+}
+
+fn check_edges(edges: usize) -> Result<()> {
+    if edges >= 3 {
+        Ok(())
+    } else {
+        Err(invalid(format!(
+            "friction cones need at least 3 edges, got {edges}"
+        )))
+    }
+}
+
+/// The force-closure margin s* (N per N of mean normal force) at friction `mu`; see the
+/// [`margin`] module docs for the programme, its normalisation (s* = μ − tan θ for three contacts
+/// at latitude θ on a sphere) and bounds. −∞ when no equilibrium with positive normal force
+/// exists. Closure needs s* > [`MARGIN_TOLERANCE`] and rank G = 6 (see [`grasp_rank`]).
+pub fn force_closure_margin(contacts: &[Contact], mu: f64, scaling: &WrenchScaling) -> Result<f64> {
+    check_friction(mu)?;
+    margin::margin_of(&ContactSet::new(contacts, scaling)?, mu)
+}
+
+/// The minimum friction coefficient μ* (dimensionless) for force closure, by a bracketed
+/// secant (Illinois) search on s*(μ); `None` when infinite (rank G < 6, no equilibrium, or not
+/// closed below [`MAX_FRICTION_SEARCHED`]).
+pub fn min_friction(contacts: &[Contact], scaling: &WrenchScaling) -> Result<Option<f64>> {
+    let set = ContactSet::new(contacts, scaling)?;
+    let (rank, _) = grasp_rank(&set.points, scaling);
+    margin::min_friction_of(&set, rank)
+}
+
+/// Boyd & Wegbreit's force-closure verdict, independent of the margin programme: whether forces
+/// inside the friction cones (μ) resist each of the 7 vertices of a regular wrench simplex.
+pub fn simplex_force_closure(
+    contacts: &[Contact],
+    mu: f64,
+    scaling: &WrenchScaling,
+) -> Result<bool> {
+    check_friction(mu)?;
+    margin::simplex_verdict(&ContactSet::new(contacts, scaling)?, mu)
+}
+
+/// Ferrari–Canny ε and hull volume with `edges`-edge cones in the deterministic frames of
+/// [`friction_cone_frame`].
+pub fn ferrari_canny(
+    contacts: &[Contact],
+    mu: f64,
+    edges: usize,
+    scaling: &WrenchScaling,
+) -> Result<FerrariCanny> {
+    let set = ContactSet::new(contacts, scaling)?;
+    ferrari_canny_of(&set, &set.frames, mu, edges)
+}
+
+/// Ferrari–Canny ε and hull volume with the polyhedral cones laid in caller-given tangent frames
+/// (`frames[i] = (t1, t2)`, unit, orthogonal to contact i's normal). Rotating contacts and
+/// frames together leaves ε and the volume unchanged; with the default frames they change by
+/// at most the polyhedral approximation's error (cones turn about their normals).
+pub fn ferrari_canny_in_frames(
+    contacts: &[Contact],
+    frames: &[(Vector3<f64>, Vector3<f64>)],
+    mu: f64,
+    edges: usize,
+    scaling: &WrenchScaling,
+) -> Result<FerrariCanny> {
+    let set = ContactSet::new(contacts, scaling)?;
+    if frames.len() != set.len() {
+        return Err(invalid(format!(
+            "{} cone frames for {} contacts",
+            frames.len(),
+            set.len()
+        )));
+    }
+    for (i, ((t1, t2), n)) in frames.iter().zip(&set.normals).enumerate() {
+        let orthonormal = (t1.norm() - 1.0).abs() < 1e-9
+            && (t2.norm() - 1.0).abs() < 1e-9
+            && t1.dot(t2).abs() < 1e-9
+            && t1.dot(n).abs() < 1e-9
+            && t2.dot(n).abs() < 1e-9;
+        if !orthonormal {
+            return Err(invalid(format!(
+                "contact {i}: cone frame is not two orthonormal tangents of the normal"
+            )));
+        }
+    }
+    ferrari_canny_of(&set, frames, mu, edges)
+}
+
+fn ferrari_canny_of(
+    set: &ContactSet,
+    frames: &[(Vector3<f64>, Vector3<f64>)],
+    mu: f64,
+    edges: usize,
+) -> Result<FerrariCanny> {
+    check_friction(mu)?;
+    check_edges(edges)?;
+    q1::wrench_hull_metrics(&q1::cone_edge_wrenches(set, frames, mu, edges))
+}
+
+/// Every metric of `contacts` at `params`: force closure, s*, μ*, Q1, hull volume, the estimate
+/// and the rank. Errors (kind `InvalidArgument`, naming the contact) on no contacts, zero or
+/// non-finite normals, non-finite points, μ < 0 or non-finite, edges < 3, L ≤ 0; degenerate but
+/// valid sets (coincident contacts, too few contacts) give `force_closure: false`.
+pub fn evaluate_contacts(contacts: &[Contact], params: &QualityParams) -> Result<QualityReport> {
+    check_friction(params.mu)?;
+    check_edges(params.edges)?;
+    let set = ContactSet::new(contacts, &params.scaling)?;
+    evaluate_set(&set, params)
+}
+
+pub(crate) fn evaluate_set(set: &ContactSet, params: &QualityParams) -> Result<QualityReport> {
+    let (rank, _) = grasp_rank(&set.points, &set.scaling);
+    let margin = margin::margin_of(set, params.mu)?;
+    let min_friction = margin::min_friction_of(set, rank)?;
+    let q1 = ferrari_canny_of(set, &set.frames, params.mu, params.edges)?;
+    let terms = fc_estimate(
+        &set.points,
+        &set.normals,
+        None,
+        &set.scaling,
+        &params.estimate,
+        None,
+    )?;
+    Ok(QualityReport {
+        force_closure: rank == 6 && margin > MARGIN_TOLERANCE,
+        margin,
+        min_friction,
+        epsilon_q1: q1.epsilon,
+        hull_volume: q1.hull_volume,
+        fc_estimate: terms.total,
+        fc_estimate_terms: terms,
+        rank,
+    })
+}
+
+/// Serialises −∞ as `null` and reads `null` back as −∞ (JSON has no infinities).
+mod null_is_negative_infinity {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(value: &f64, serializer: S) -> Result<S::Ok, S::Error> {
+        if value.is_finite() {
+            serializer.serialize_f64(*value)
+        } else {
+            serializer.serialize_none()
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NEG_INFINITY))
+    }
+}

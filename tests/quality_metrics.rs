@@ -1,0 +1,459 @@
+//! Exact force-closure metrics: closed forms, rank, box grasps, Q1 invariances, the
+//! independent simplex check, input validation and degenerate sets.
+
+use holdfast::ErrorKind;
+use holdfast::quality::{
+    Contact, ContactsInput, MARGIN_TOLERANCE, QualityParams, QualityReport, WrenchScaling,
+    evaluate_contacts, ferrari_canny, ferrari_canny_in_frames, force_closure_margin,
+    friction_cone_frame, min_friction, simplex_force_closure, wrench_hull_metrics,
+};
+use nalgebra::{Point3, Rotation3, Vector3, Vector6};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Three contacts 120° apart at latitude `theta` (rad) on the unit sphere, inward normals.
+fn latitude_triple(theta: f64) -> Vec<Contact> {
+    (0..3)
+        .map(|k| {
+            let phi = std::f64::consts::TAU * k as f64 / 3.0;
+            let p = Vector3::new(
+                theta.cos() * phi.cos(),
+                theta.cos() * phi.sin(),
+                theta.sin(),
+            );
+            Contact {
+                point: Point3::from(p),
+                normal: -p,
+            }
+        })
+        .collect()
+}
+
+fn unit_scaling() -> WrenchScaling {
+    WrenchScaling::default()
+}
+
+#[test]
+fn latitude_triple_min_friction_is_tan_theta() {
+    for degrees in [20.0_f64, 30.0, 45.0] {
+        let theta = degrees.to_radians();
+        let mu_star = min_friction(&latitude_triple(theta), &unit_scaling())
+            .unwrap()
+            .expect("rank 6, so μ* is finite");
+        assert!(
+            (mu_star - theta.tan()).abs() < 1e-4,
+            "θ = {degrees}°: μ* = {mu_star}, tan θ = {}",
+            theta.tan()
+        );
+    }
+}
+
+#[test]
+fn latitude_triple_margin_is_mu_minus_tan_theta() {
+    for degrees in [0.0_f64, 20.0, 30.0, 45.0, 60.0] {
+        let theta = degrees.to_radians();
+        for mu in [0.0, 0.5, 1.2] {
+            let s = force_closure_margin(&latitude_triple(theta), mu, &unit_scaling()).unwrap();
+            assert!(
+                (s - (mu - theta.tan())).abs() < 1e-6,
+                "θ = {degrees}°, μ = {mu}: s* = {s}, expected {}",
+                mu - theta.tan()
+            );
+        }
+    }
+}
+
+#[test]
+fn latitude_triple_closure_verdicts_at_mu_half() {
+    let params = QualityParams {
+        mu: 0.5,
+        ..QualityParams::default()
+    };
+    let closed = evaluate_contacts(&latitude_triple(20f64.to_radians()), &params).unwrap();
+    assert!(closed.force_closure);
+    assert_eq!(closed.rank, 6);
+    assert!(closed.epsilon_q1 > 0.0 && closed.hull_volume > 0.0);
+    let open = evaluate_contacts(&latitude_triple(45f64.to_radians()), &params).unwrap();
+    assert!(!open.force_closure);
+    assert!((open.margin - (0.5 - 1.0)).abs() < 1e-6);
+    // The polyhedral cone lies inside the circular one, so Q1 cannot see closure either.
+    assert!(open.epsilon_q1 <= 0.0);
+    assert!((open.min_friction.unwrap() - 1.0).abs() < 1e-4);
+}
+
+#[test]
+fn two_contacts_never_reach_closure() {
+    // Antipodal pair: the best two-finger grasp, yet torque about the line joining the contacts
+    // needs a third contact.
+    let contacts = [
+        Contact {
+            point: Point3::new(0.0, 0.0, 1.0),
+            normal: Vector3::new(0.0, 0.0, -1.0),
+        },
+        Contact {
+            point: Point3::new(0.0, 0.0, -1.0),
+            normal: Vector3::new(0.0, 0.0, 1.0),
+        },
+    ];
+    for mu in [0.5, 5.0, 100.0] {
+        let params = QualityParams {
+            mu,
+            ..QualityParams::default()
+        };
+        let report = evaluate_contacts(&contacts, &params).unwrap();
+        assert_eq!(report.rank, 5);
+        assert!(!report.force_closure, "μ = {mu}");
+        assert_eq!(report.min_friction, None);
+        // Squeezing is still possible: the margin is finite (= μ, no tangential force needed).
+        assert!((report.margin - mu).abs() < 1e-6);
+        assert!(report.epsilon_q1 <= 0.0);
+    }
+}
+
+/// The fixture box's dimensions (m): 0.06 × 0.04 × 0.10, centred on the origin.
+const BOX_HALF: [f64; 3] = [0.03, 0.02, 0.05];
+
+fn box_scaling() -> WrenchScaling {
+    WrenchScaling {
+        torque_origin: Point3::origin(),
+        characteristic_length: Vector3::from(BOX_HALF).norm(),
+    }
+}
+
+#[test]
+fn antipodal_pair_plus_top_contact_on_box() {
+    // Pair on the ±x faces, third contact on the +z face. The pair alone cannot resist torque
+    // about x (rank 5). The top contact adds that torque through its own friction and is
+    // balanced by the pair's friction, so the set is force closure for every μ > 0 but needs
+    // friction to be: with normal forces (N, N, c), 2N + c = 3, the symmetric optimum balances
+    // μN − c/2 = μc, giving s*(μ) = 3μ² / (1 + 3μ) (μ = 0.6: 27/70), and μ* = 0.
+    let pair = [
+        Contact {
+            point: Point3::new(BOX_HALF[0], 0.0, 0.0),
+            normal: Vector3::new(-1.0, 0.0, 0.0),
+        },
+        Contact {
+            point: Point3::new(-BOX_HALF[0], 0.0, 0.0),
+            normal: Vector3::new(1.0, 0.0, 0.0),
+        },
+    ];
+    let top = Contact {
+        point: Point3::new(0.0, 0.0, BOX_HALF[2]),
+        normal: Vector3::new(0.0, 0.0, -1.0),
+    };
+    let params = QualityParams {
+        mu: 0.6,
+        scaling: box_scaling(),
+        ..QualityParams::default()
+    };
+    let pair_report = evaluate_contacts(&pair, &params).unwrap();
+    assert_eq!(pair_report.rank, 5);
+    assert!(!pair_report.force_closure);
+
+    let triple = [pair[0], pair[1], top];
+    let report = evaluate_contacts(&triple, &params).unwrap();
+    assert_eq!(report.rank, 6);
+    assert!(report.force_closure);
+    assert!(
+        (report.margin - 27.0 / 70.0).abs() < 1e-6,
+        "s* = {}",
+        report.margin
+    );
+    for mu in [0.1, 0.3, 1.0] {
+        let s = force_closure_margin(&triple, mu, &box_scaling()).unwrap();
+        assert!(
+            (s - 3.0 * mu * mu / (1.0 + 3.0 * mu)).abs() < 1e-6,
+            "μ = {mu}"
+        );
+    }
+    // μ* = 0: s* > 0 for every μ > 0 (to the solver's accuracy).
+    let mu_star = report.min_friction.unwrap();
+    assert!(mu_star < 1e-3, "μ* = {mu_star}");
+    assert!(report.epsilon_q1 > 0.0);
+
+    // Moving the top contact off the centre line towards +y leaves the pair's torque balance
+    // intact but the top contact's normal force now twists the object about x, so more
+    // friction is needed: the margin falls.
+    let off_centre = Contact {
+        point: Point3::new(0.0, 0.015, BOX_HALF[2]),
+        ..top
+    };
+    let shifted = evaluate_contacts(&[pair[0], pair[1], off_centre], &params).unwrap();
+    assert!(shifted.margin < report.margin);
+}
+
+fn random_sphere_contacts(rng: &mut ChaCha8Rng, count: usize) -> Vec<Contact> {
+    (0..count)
+        .map(|_| {
+            let p = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            )
+            .normalize();
+            // Inward normals tilted a little, as a hand's contacts would be.
+            let tilt = Vector3::new(
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+                rng.random_range(-0.3..0.3),
+            );
+            Contact {
+                point: Point3::from(p * 0.05),
+                normal: (-p + tilt).normalize(),
+            }
+        })
+        .collect()
+}
+
+#[test]
+fn simplex_check_agrees_with_margin_verdict() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let scaling = WrenchScaling {
+        torque_origin: Point3::origin(),
+        characteristic_length: 0.05,
+    };
+    let params = QualityParams {
+        mu: 0.5,
+        scaling,
+        ..QualityParams::default()
+    };
+    let (mut closed, mut open) = (0, 0);
+    while closed + open < 24 {
+        let count = rng.random_range(2..6);
+        let contacts = random_sphere_contacts(&mut rng, count);
+        let report = evaluate_contacts(&contacts, &params).unwrap();
+        if report.margin.abs() < 1e-3 {
+            continue; // too close to the boundary for two solvers to agree on
+        }
+        let simplex = simplex_force_closure(&contacts, params.mu, &scaling).unwrap();
+        assert_eq!(simplex, report.force_closure, "{contacts:?}: {report:?}");
+        // Q1's inscribed polyhedral cones are stricter than the circular cones.
+        if report.epsilon_q1 > 1e-9 {
+            assert!(report.force_closure, "{report:?}");
+        }
+        if report.force_closure {
+            closed += 1;
+        } else {
+            open += 1;
+        }
+    }
+    assert!(closed >= 3 && open >= 3, "closed {closed}, open {open}");
+}
+
+fn four_finger_grasp() -> Vec<Contact> {
+    let points = [
+        Vector3::new(0.04, 0.01, 0.0),
+        Vector3::new(-0.035, 0.02, 0.01),
+        Vector3::new(0.0, -0.04, 0.01),
+        Vector3::new(0.01, 0.0, 0.04),
+    ];
+    points
+        .iter()
+        .map(|p| Contact {
+            point: Point3::from(*p),
+            normal: -p.normalize(),
+        })
+        .collect()
+}
+
+#[test]
+fn q1_is_invariant_to_rotating_contacts_and_frames() {
+    let contacts = four_finger_grasp();
+    let scaling = WrenchScaling {
+        torque_origin: Point3::origin(),
+        characteristic_length: 0.04,
+    };
+    let frames: Vec<_> = contacts
+        .iter()
+        .map(|c| friction_cone_frame(&c.normal.normalize()))
+        .collect();
+    let reference = ferrari_canny_in_frames(&contacts, &frames, 0.6, 8, &scaling).unwrap();
+    assert!(reference.epsilon > 0.0);
+    let default_frames = ferrari_canny(&contacts, 0.6, 8, &scaling).unwrap();
+    assert_eq!(default_frames, reference);
+    for axis_angle in [
+        Vector3::new(0.3, -1.1, 0.7),
+        Vector3::new(std::f64::consts::PI, 0.0, 0.0),
+        Vector3::new(0.0, 2.0, -0.5),
+    ] {
+        let rotation = Rotation3::new(axis_angle);
+        let rotated: Vec<_> = contacts
+            .iter()
+            .map(|c| Contact {
+                point: rotation * c.point,
+                normal: rotation * c.normal,
+            })
+            .collect();
+        let rotated_frames: Vec<_> = frames
+            .iter()
+            .map(|(t1, t2)| (rotation * t1, rotation * t2))
+            .collect();
+        let q1 = ferrari_canny_in_frames(&rotated, &rotated_frames, 0.6, 8, &scaling).unwrap();
+        assert!((q1.epsilon - reference.epsilon).abs() < 1e-9 * reference.epsilon.max(1.0));
+        assert!((q1.hull_volume - reference.hull_volume).abs() < 1e-9 * reference.hull_volume);
+        // With each contact's default frame the 8-edge cones turn about their normals; the
+        // octagon's inscribed and circumscribed circles differ by cos(π/8), which bounds ε's
+        // change.
+        let default = ferrari_canny(&rotated, 0.6, 8, &scaling).unwrap();
+        let bound = 1.0 - (std::f64::consts::PI / 8.0).cos();
+        assert!((default.epsilon - reference.epsilon).abs() <= bound * reference.epsilon);
+    }
+}
+
+#[test]
+fn q1_and_volume_grow_with_friction() {
+    let contacts = four_finger_grasp();
+    let scaling = WrenchScaling {
+        torque_origin: Point3::origin(),
+        characteristic_length: 0.04,
+    };
+    let mut previous = ferrari_canny(&contacts, 0.05, 8, &scaling).unwrap();
+    for mu in [0.1, 0.2, 0.4, 0.6, 0.8, 1.0, 1.5] {
+        let q1 = ferrari_canny(&contacts, mu, 8, &scaling).unwrap();
+        assert!(q1.epsilon >= previous.epsilon - 1e-12, "μ = {mu}");
+        assert!(q1.hull_volume > previous.hull_volume, "μ = {mu}");
+        previous = q1;
+    }
+    assert!(previous.epsilon > 0.0);
+}
+
+#[test]
+fn hull_metrics_of_a_cube_are_its_half_width_and_volume() {
+    // The 64 vertices of [-1, 1]⁶: every facet is at distance 1, the volume is 2⁶.
+    let cube: Vec<Vector6<f64>> = (0..64u32)
+        .map(|bits| Vector6::from_fn(|i, _| if bits >> i & 1 == 1 { 1.0 } else { -1.0 }))
+        .collect();
+    let q1 = wrench_hull_metrics(&cube).unwrap();
+    assert!((q1.epsilon - 1.0).abs() < 1e-12, "ε = {}", q1.epsilon);
+    assert!(
+        (q1.hull_volume - 64.0).abs() < 1e-9,
+        "volume = {}",
+        q1.hull_volume
+    );
+    // Shifted by 1.5 along the first axis the origin is 0.5 outside the facet x₁ = 0.5.
+    let shifted: Vec<_> = cube.iter().map(|w| w + Vector6::x() * 1.5).collect();
+    let q1 = wrench_hull_metrics(&shifted).unwrap();
+    assert!((q1.epsilon + 0.5).abs() < 1e-12, "ε = {}", q1.epsilon);
+    assert!((q1.hull_volume - 64.0).abs() < 1e-9);
+    // A cube flat in the sixth coordinate has no 6-D volume.
+    let flat: Vec<_> = cube
+        .iter()
+        .map(|w| Vector6::new(w[0], w[1], w[2], w[3], w[4], 0.0))
+        .collect();
+    let q1 = wrench_hull_metrics(&flat).unwrap();
+    assert_eq!((q1.epsilon, q1.hull_volume), (0.0, 0.0));
+}
+
+#[test]
+fn coincident_contacts_are_degenerate_not_errors() {
+    let point = Point3::new(0.01, 0.02, 0.03);
+    let contacts: Vec<_> = [
+        Vector3::new(1.0, 0.0, 0.0),
+        Vector3::new(-1.0, 0.1, 0.0),
+        Vector3::new(0.0, 1.0, -0.2),
+        Vector3::new(0.0, -1.0, 0.0),
+    ]
+    .iter()
+    .map(|n| Contact { point, normal: *n })
+    .collect();
+    let report = evaluate_contacts(&contacts, &QualityParams::default()).unwrap();
+    assert!(!report.force_closure);
+    assert_eq!(report.rank, 3);
+    assert_eq!(report.epsilon_q1, 0.0);
+    assert_eq!(report.hull_volume, 0.0);
+    assert_eq!(report.min_friction, None);
+
+    // All normals equal too: no squeezing equilibrium at all, margin −∞ (null in JSON).
+    let same: Vec<_> = (0..3)
+        .map(|_| Contact {
+            point,
+            normal: Vector3::z(),
+        })
+        .collect();
+    let report = evaluate_contacts(&same, &QualityParams::default()).unwrap();
+    assert!(!report.force_closure);
+    assert_eq!(report.margin, f64::NEG_INFINITY);
+    let json = serde_json::to_value(&report).unwrap();
+    assert!(json["margin"].is_null() && json["min_friction"].is_null());
+    let back: QualityReport = serde_json::from_value(json).unwrap();
+    assert_eq!(back, report);
+
+    // One contact is valid input, never closure.
+    let single = evaluate_contacts(&same[..1], &QualityParams::default()).unwrap();
+    assert!(!single.force_closure);
+    assert_eq!(single.rank, 3);
+}
+
+#[test]
+fn bad_inputs_name_the_contact() {
+    let good = latitude_triple(0.3);
+    let params = QualityParams::default();
+    let expect_error = |contacts: &[Contact], params: &QualityParams, needle: &str| {
+        let err = evaluate_contacts(contacts, params).unwrap_err();
+        assert_eq!(err.kind, ErrorKind::InvalidArgument);
+        assert!(
+            err.message.contains(needle),
+            "{:?} lacks {needle:?}",
+            err.message
+        );
+    };
+    expect_error(&[], &params, "at least 1 contact");
+    let mut zero_normal = good.clone();
+    zero_normal[1].normal = Vector3::zeros();
+    expect_error(&zero_normal, &params, "contact 1: normal");
+    let mut nan_normal = good.clone();
+    nan_normal[2].normal = Vector3::new(f64::NAN, 0.0, 1.0);
+    expect_error(&nan_normal, &params, "contact 2: normal");
+    let mut bad_point = good.clone();
+    bad_point[0].point = Point3::new(0.0, f64::INFINITY, 0.0);
+    expect_error(&bad_point, &params, "contact 0: point");
+    for mu in [-0.1, f64::NAN, f64::INFINITY] {
+        let p = QualityParams { mu, ..params };
+        expect_error(&good, &p, "friction coefficient");
+    }
+    let p = QualityParams { edges: 2, ..params };
+    expect_error(&good, &p, "at least 3 edges");
+    let p = QualityParams {
+        scaling: WrenchScaling {
+            characteristic_length: 0.0,
+            ..WrenchScaling::default()
+        },
+        ..params
+    };
+    expect_error(&good, &p, "characteristic length");
+}
+
+#[test]
+fn json_input_and_report_keys() {
+    let input: ContactsInput = serde_json::from_str(
+        r#"{"contacts": [
+            {"point": [0.9397, 0.0, 0.342], "normal": [-0.9397, 0.0, -0.342]},
+            {"point": [-0.4698, 0.8138, 0.342], "normal": [0.4698, -0.8138, -0.342]},
+            {"point": [-0.4698, -0.8138, 0.342], "normal": [0.4698, 0.8138, -0.342]}
+        ], "characteristic_length": 1.0}"#,
+    )
+    .unwrap();
+    assert_eq!(input.characteristic_length, Some(1.0));
+    let report = evaluate_contacts(&input.to_contacts(), &QualityParams::default()).unwrap();
+    assert!(report.force_closure);
+    let json = serde_json::to_value(&report).unwrap();
+    let mut keys: Vec<_> = json.as_object().unwrap().keys().cloned().collect();
+    keys.sort();
+    assert_eq!(
+        keys,
+        [
+            "epsilon_q1",
+            "fc_estimate",
+            "fc_estimate_terms",
+            "force_closure",
+            "hull_volume",
+            "margin",
+            "min_friction",
+            "rank"
+        ]
+    );
+    assert!(
+        serde_json::from_str::<ContactsInput>(r#"{"contacts": [{"point": [0,0,0]}]}"#).is_err()
+    );
+    assert!(MARGIN_TOLERANCE > 0.0);
+}
