@@ -1,0 +1,104 @@
+//! Grasp-quality timings: the force-closure estimate with its gradient (target ≤ 1 µs for 4–5
+//! contacts), the margin cone programme (target ≤ 100 µs for 4 contacts), μ* and Q1.
+//!
+//! Run: `cargo bench --bench quality -- --warm-up-time 1 --measurement-time 3`.
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use holdfast::quality::{
+    Contact, FcEstimateParams, WrenchScaling, fc_estimate, ferrari_canny, force_closure_margin,
+    min_friction,
+};
+use nalgebra::{Point3, Vector3};
+
+/// `count` contacts spread over a sphere of radius 0.04 m (golden-angle spiral), inward
+/// normals tilted slightly so the estimate's gradient is not trivially zero.
+fn spread_contacts(count: usize) -> Vec<Contact> {
+    let golden = std::f64::consts::PI * (3.0 - 5.0_f64.sqrt());
+    (0..count)
+        .map(|i| {
+            let z = 1.0 - 2.0 * (i as f64 + 0.5) / count as f64;
+            let r = (1.0 - z * z).sqrt();
+            let phi = golden * i as f64;
+            let direction = Vector3::new(r * phi.cos(), r * phi.sin(), z);
+            Contact {
+                point: Point3::from(direction * 0.04),
+                normal: (-direction + Vector3::new(0.05, -0.03, 0.02)).normalize(),
+            }
+        })
+        .collect()
+}
+
+fn scaling() -> WrenchScaling {
+    WrenchScaling {
+        torque_origin: Point3::origin(),
+        characteristic_length: 0.04,
+    }
+}
+
+fn estimate(c: &mut Criterion) {
+    let mut group = c.benchmark_group("fc_estimate_with_gradient");
+    for count in [4, 5] {
+        let contacts = spread_contacts(count);
+        let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
+        let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
+        let mut gradient = vec![Vector3::zeros(); count];
+        let scaling = scaling();
+        // ε = 0.01 with spread contacts: the Cholesky test proves the hinge zero.
+        let params = FcEstimateParams::default();
+        group.bench_function(BenchmarkId::new("hinge_inactive", count), |b| {
+            b.iter(|| {
+                fc_estimate(
+                    black_box(&points),
+                    black_box(&normals),
+                    None,
+                    &scaling,
+                    &params,
+                    Some(&mut gradient),
+                )
+                .unwrap()
+            })
+        });
+        // A large ε keeps every eigenvalue under the hinge: the eigendecomposition path.
+        let active = FcEstimateParams {
+            eigen_threshold: 10.0,
+            ..params
+        };
+        group.bench_function(BenchmarkId::new("hinge_active", count), |b| {
+            b.iter(|| {
+                fc_estimate(
+                    black_box(&points),
+                    black_box(&normals),
+                    None,
+                    &scaling,
+                    &active,
+                    Some(&mut gradient),
+                )
+                .unwrap()
+            })
+        });
+    }
+    group.finish();
+}
+
+fn exact(c: &mut Criterion) {
+    let scaling = scaling();
+    let mut group = c.benchmark_group("exact_metrics");
+    for count in [3, 4, 5] {
+        let contacts = spread_contacts(count);
+        group.bench_function(BenchmarkId::new("margin_socp", count), |b| {
+            b.iter(|| force_closure_margin(black_box(&contacts), 0.6, &scaling).unwrap())
+        });
+        group.bench_function(BenchmarkId::new("min_friction", count), |b| {
+            b.iter(|| min_friction(black_box(&contacts), &scaling).unwrap())
+        });
+        group.bench_function(BenchmarkId::new("ferrari_canny_q1", count), |b| {
+            b.iter(|| ferrari_canny(black_box(&contacts), 0.6, 8, &scaling).unwrap())
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, estimate, exact);
+criterion_main!(benches);
