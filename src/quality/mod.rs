@@ -5,11 +5,13 @@
 //! - [`force_closure_margin`], [`min_friction`], [`ferrari_canny`]: exact metrics with Coulomb
 //!   friction (cone programmes, 6-D hull), combined by [`evaluate_contacts`] into a
 //!   [`QualityReport`].
+//! - [`force_closure_contact_points`]: force-closure contact points on an object alone.
 //!
 //! Conventions: a contact's `normal` points into the object, along the force the contact
 //! applies; torques are taken about [`WrenchScaling::torque_origin`] and divided by the
 //! characteristic length L.
 
+pub mod contact_points;
 pub mod estimate;
 pub mod grasp_matrix;
 pub mod margin;
@@ -18,6 +20,7 @@ pub mod q1;
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+pub use contact_points::{ContactPointsParams, ContactPointsResult, force_closure_contact_points};
 pub use estimate::{
     DEFAULT_EIGEN_THRESHOLD, FcEstimateParams, FcEstimateTerms, FcVariant, fc_estimate,
 };
@@ -97,16 +100,16 @@ pub struct QualityReport {
 #[serde(deny_unknown_fields)]
 pub struct ContactsInput {
     /// The contacts (points in m, normals into the object).
-    pub contacts: Vec<ContactInput>,
+    pub contacts: Vec<ContactRecord>,
     /// Characteristic length L (m); the caller defaults it (the object's, else 1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub characteristic_length: Option<f64>,
 }
 
-/// One contact of [`ContactsInput`].
+/// One contact as JSON, in [`ContactsInput`] and in contact-point results.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ContactInput {
+pub struct ContactRecord {
     /// Contact point `[x, y, z]` (m).
     pub point: [f64; 3],
     /// Normal `[x, y, z]` into the object (any non-zero length; normalised on use).
