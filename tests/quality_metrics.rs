@@ -319,22 +319,23 @@ fn q1_and_volume_grow_with_friction() {
 
 #[test]
 fn hull_metrics_of_a_cube_are_its_half_width_and_volume() {
-    // The 64 vertices of [-1, 1]⁶: every facet is at distance 1, the volume is 2⁶.
+    // The 64 vertices of [-1, 1]⁶: every facet is at distance 1, the volume is 2⁶ (to the
+    // ~1e-10 relative that Qhull's joggled input allows).
     let cube: Vec<Vector6<f64>> = (0..64u32)
         .map(|bits| Vector6::from_fn(|i, _| if bits >> i & 1 == 1 { 1.0 } else { -1.0 }))
         .collect();
     let q1 = wrench_hull_metrics(&cube).unwrap();
-    assert!((q1.epsilon - 1.0).abs() < 1e-12, "ε = {}", q1.epsilon);
+    assert!((q1.epsilon - 1.0).abs() < 1e-9, "ε = {}", q1.epsilon);
     assert!(
-        (q1.hull_volume - 64.0).abs() < 1e-9,
+        (q1.hull_volume - 64.0).abs() < 1e-6,
         "volume = {}",
         q1.hull_volume
     );
     // Shifted by 1.5 along the first axis the origin is 0.5 outside the facet x₁ = 0.5.
     let shifted: Vec<_> = cube.iter().map(|w| w + Vector6::x() * 1.5).collect();
     let q1 = wrench_hull_metrics(&shifted).unwrap();
-    assert!((q1.epsilon + 0.5).abs() < 1e-12, "ε = {}", q1.epsilon);
-    assert!((q1.hull_volume - 64.0).abs() < 1e-9);
+    assert!((q1.epsilon + 0.5).abs() < 1e-9, "ε = {}", q1.epsilon);
+    assert!((q1.hull_volume - 64.0).abs() < 1e-6);
     // A cube flat in the sixth coordinate has no 6-D volume.
     let flat: Vec<_> = cube
         .iter()

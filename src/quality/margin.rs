@@ -36,9 +36,13 @@ pub const MAX_FRICTION_SEARCHED: f64 = 1e3;
 const FRICTION_TOLERANCE: f64 = 1e-9;
 
 fn solver_settings() -> DefaultSettings<f64> {
+    // The programmes are small and already well scaled (entries of G and the normalisation are
+    // O(1)), so equilibration and presolve only cost time (about a third of a solve).
     DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
+        .presolve_enable(false)
+        .equilibrate_enable(false)
         .build()
         .expect("constant Clarabel settings are valid")
 }

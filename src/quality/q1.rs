@@ -70,11 +70,13 @@ pub fn wrench_hull_metrics(wrenches: &[Vector6<f64>]) -> Result<FerrariCanny> {
         return Ok(FerrariCanny::DEGENERATE);
     }
     let coords: Vec<f64> = wrenches.iter().flat_map(|w| w.iter().copied()).collect();
-    // Qt triangulates merged facets so every facet is a 6-vertex simplex (for the volume);
-    // a nearly flat cloud can still defeat exact arithmetic, so retry with joggled input.
-    let hull = build_hull(&coords, &["Qt"]).or_else(|first| {
-        tracing::debug!(%first, "qhull failed; retrying with joggled input");
-        build_hull(&coords, &["QJ"])
+    // Joggled input (QJ): Qhull perturbs the coordinates by about 1e-11 of their range, so
+    // every facet is a 6-vertex simplex (needed for the volume) and no facet merging is needed;
+    // three times faster than merged facets in 6-D (each contact's edge wrenches are coplanar),
+    // with ε and the volume unchanged to ~1e-10. Exact merged facets (Qt) are the fallback.
+    let hull = build_hull(&coords, &["QJ"]).or_else(|first| {
+        tracing::debug!(%first, "qhull with joggled input failed; retrying with merged facets");
+        build_hull(&coords, &["Qt"])
     })?;
 
     let mut epsilon = f64::INFINITY;
