@@ -70,7 +70,7 @@ fn latitude_triple_closure_verdicts_at_mu_half() {
         ..QualityParams::default()
     };
     let closed = evaluate_contacts(&latitude_triple(20f64.to_radians()), &params).unwrap();
-    assert!(closed.force_closure);
+    assert!(closed.force_closure && closed.margin > MARGIN_TOLERANCE);
     assert_eq!(closed.rank, 6);
     assert!(closed.epsilon_q1 > 0.0 && closed.hull_volume > 0.0);
     let open = evaluate_contacts(&latitude_triple(45f64.to_radians()), &params).unwrap();
@@ -456,5 +456,4 @@ fn json_input_and_report_keys() {
     assert!(
         serde_json::from_str::<ContactsInput>(r#"{"contacts": [{"point": [0,0,0]}]}"#).is_err()
     );
-    assert!(MARGIN_TOLERANCE > 0.0);
 }
