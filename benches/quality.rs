@@ -45,39 +45,27 @@ fn estimate(c: &mut Criterion) {
         let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
         let mut gradient = vec![Vector3::zeros(); count];
         let scaling = scaling();
-        // ε = 0.01 with spread contacts: the Cholesky test proves the hinge zero.
-        let params = FcEstimateParams::default();
-        group.bench_function(BenchmarkId::new("hinge_inactive", count), |b| {
-            b.iter(|| {
-                fc_estimate(
-                    black_box(&points),
-                    black_box(&normals),
-                    None,
-                    &scaling,
-                    &params,
-                    Some(&mut gradient),
-                )
-                .unwrap()
-            })
-        });
-        // A large ε keeps every eigenvalue under the hinge: the eigendecomposition path.
-        let active = FcEstimateParams {
-            eigen_threshold: 10.0,
-            ..params
-        };
-        group.bench_function(BenchmarkId::new("hinge_active", count), |b| {
-            b.iter(|| {
-                fc_estimate(
-                    black_box(&points),
-                    black_box(&normals),
-                    None,
-                    &scaling,
-                    &active,
-                    Some(&mut gradient),
-                )
-                .unwrap()
-            })
-        });
+        // ε = 0.01 with spread contacts: the Cholesky test proves the hinge zero. A large ε
+        // keeps every eigenvalue under the hinge: the eigendecomposition path.
+        for (name, eigen_threshold) in [("hinge_inactive", 0.01), ("hinge_active", 10.0)] {
+            let params = FcEstimateParams {
+                eigen_threshold,
+                ..FcEstimateParams::default()
+            };
+            group.bench_function(BenchmarkId::new(name, count), |b| {
+                b.iter(|| {
+                    fc_estimate(
+                        black_box(&points),
+                        black_box(&normals),
+                        None,
+                        &scaling,
+                        &params,
+                        Some(&mut gradient),
+                    )
+                    .unwrap()
+                })
+            });
+        }
     }
     group.finish();
 }

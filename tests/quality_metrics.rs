@@ -256,13 +256,17 @@ fn four_finger_grasp() -> Vec<Contact> {
         .collect()
 }
 
+fn four_finger_scaling() -> WrenchScaling {
+    WrenchScaling {
+        torque_origin: Point3::origin(),
+        characteristic_length: 0.04,
+    }
+}
+
 #[test]
 fn q1_is_invariant_to_rotating_contacts_and_frames() {
     let contacts = four_finger_grasp();
-    let scaling = WrenchScaling {
-        torque_origin: Point3::origin(),
-        characteristic_length: 0.04,
-    };
+    let scaling = four_finger_scaling();
     let frames: Vec<_> = contacts
         .iter()
         .map(|c| friction_cone_frame(&c.normal.normalize()))
@@ -291,9 +295,9 @@ fn q1_is_invariant_to_rotating_contacts_and_frames() {
         let q1 = ferrari_canny_in_frames(&rotated, &rotated_frames, 0.6, 8, &scaling).unwrap();
         assert!((q1.epsilon - reference.epsilon).abs() < 1e-9 * reference.epsilon.max(1.0));
         assert!((q1.hull_volume - reference.hull_volume).abs() < 1e-9 * reference.hull_volume);
-        // With each contact's default frame the 8-edge cones turn about their normals; the
-        // octagon's inscribed and circumscribed circles differ by cos(π/8), which bounds ε's
-        // change.
+        // With each contact's default frame the 8-edge cones turn about their normals, which
+        // moves ε by the order of the octagon's approximation error (its inscribed circle is
+        // cos(π/8) of the cone's); that fraction serves as the tolerance.
         let default = ferrari_canny(&rotated, 0.6, 8, &scaling).unwrap();
         let bound = 1.0 - (std::f64::consts::PI / 8.0).cos();
         assert!((default.epsilon - reference.epsilon).abs() <= bound * reference.epsilon);
@@ -303,10 +307,7 @@ fn q1_is_invariant_to_rotating_contacts_and_frames() {
 #[test]
 fn q1_and_volume_grow_with_friction() {
     let contacts = four_finger_grasp();
-    let scaling = WrenchScaling {
-        torque_origin: Point3::origin(),
-        characteristic_length: 0.04,
-    };
+    let scaling = four_finger_scaling();
     let mut previous = ferrari_canny(&contacts, 0.05, 8, &scaling).unwrap();
     for mu in [0.1, 0.2, 0.4, 0.6, 0.8, 1.0, 1.5] {
         let q1 = ferrari_canny(&contacts, mu, 8, &scaling).unwrap();
@@ -383,6 +384,66 @@ fn coincident_contacts_are_degenerate_not_errors() {
     let single = evaluate_contacts(&same[..1], &QualityParams::default()).unwrap();
     assert!(!single.force_closure);
     assert_eq!(single.rank, 3);
+}
+
+#[test]
+fn valid_degenerate_sets_always_give_a_report() {
+    // Coincident, collinear and coplanar contacts with random normals, 1 to 8 of them: every
+    // one is valid input, so every one must give a report (never an error), and a set without
+    // six independent wrench directions is never force closure.
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let direction = |rng: &mut ChaCha8Rng| {
+        Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        )
+    };
+    for trial in 0..60 {
+        let count = 1 + trial % 8;
+        let anchor = direction(&mut rng) * 0.05;
+        let axis = direction(&mut rng).normalize();
+        let other = axis.cross(&direction(&mut rng)).normalize();
+        let contacts: Vec<_> = (0..count)
+            .map(|k| {
+                let t = rng.random_range(-0.05..0.05);
+                let u = rng.random_range(-0.05..0.05);
+                let offset = match trial % 3 {
+                    0 => Vector3::zeros(),
+                    1 => axis * t,
+                    _ => axis * t + other * u,
+                };
+                // Every other set reuses one normal for all contacts.
+                let normal = if trial % 2 == 0 && k > 0 {
+                    axis
+                } else {
+                    direction(&mut rng)
+                };
+                Contact {
+                    point: Point3::from(anchor + offset),
+                    normal,
+                }
+            })
+            .collect();
+        let report = evaluate_contacts(
+            &contacts,
+            &QualityParams {
+                scaling: WrenchScaling {
+                    torque_origin: Point3::origin(),
+                    characteristic_length: 0.05,
+                },
+                ..QualityParams::default()
+            },
+        )
+        .unwrap_or_else(|e| panic!("trial {trial}: {e}"));
+        if report.rank < 6 {
+            assert!(!report.force_closure, "trial {trial}: {report:?}");
+            assert_eq!(report.min_friction, None);
+        }
+        if trial % 3 == 0 {
+            assert!(report.rank <= 3 && report.hull_volume == 0.0, "{report:?}");
+        }
+    }
 }
 
 #[test]

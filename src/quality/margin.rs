@@ -20,7 +20,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use nalgebra::Vector6;
+use nalgebra::{Vector3, Vector6};
 
 use super::ContactSet;
 use crate::error::{ErrorKind, HoldfastError, Result};
@@ -105,7 +105,7 @@ fn solve(
     triplets: (Vec<usize>, Vec<usize>, Vec<f64>),
     b: &[f64],
     cones: &[SupportedConeT<f64>],
-) -> Result<(SolverStatus, Vec<f64>, f64)> {
+) -> Result<(SolverStatus, Vec<f64>)> {
     let p = CscMatrix::zeros((n_vars, n_vars));
     let a = CscMatrix::new_from_triplets(rows, n_vars, triplets.0, triplets.1, triplets.2);
     let mut solver = DefaultSolver::new(&p, q, &a, b, cones, solver_settings()).map_err(|e| {
@@ -116,7 +116,7 @@ fn solve(
     })?;
     solver.solve();
     let solution = &solver.solution;
-    Ok((solution.status, solution.x.clone(), solution.obj_val))
+    Ok((solution.status, solution.x.clone()))
 }
 
 /// The force-closure margin s* (N per N of mean normal force) of a validated contact set at
@@ -139,29 +139,49 @@ pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
     b[6] = n as f64;
     let mut q = vec![0.0; n_vars];
     q[s_col] = -1.0;
-    let (status, x, _) = solve(n_vars, &q, rows, triplets, &b, &cones)?;
+    let (status, x) = solve(n_vars, &q, rows, triplets, &b, &cones)?;
     match status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(x[s_col]),
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
             Ok(f64::NEG_INFINITY)
         }
-        // Stalls happen on degenerate sets whose optimum sits on the boundary of every cone;
-        // the last iterate is primal feasible to the solver's tolerance, so its s is a valid
-        // (slightly pessimistic) margin. Unbounded cannot happen (s* ≤ μ).
-        SolverStatus::InsufficientProgress | SolverStatus::MaxIterations
-            if x[s_col].is_finite() =>
-        {
-            tracing::debug!(
-                ?status,
-                "margin programme stopped early; using last iterate"
-            );
-            Ok(x[s_col].min(mu))
-        }
-        other => Err(HoldfastError::new(
-            ErrorKind::InvalidArgument,
-            format!("force-closure margin programme failed: solver status {other:?}"),
-        )),
+        // Stalls can happen on degenerate sets whose optimum sits on every cone's boundary. If
+        // the last iterate balances (G f = 0 and the normalisation hold), its worst cone slack
+        // is a certified lower bound on s*, and it is reported instead of failing. Unbounded
+        // cannot happen (s* ≤ μ).
+        other => certified_slack(set, mu, &x[..s_col])
+            .inspect(|s| tracing::debug!(?other, s, "margin programme stalled; lower bound"))
+            .ok_or_else(|| {
+                HoldfastError::new(
+                    ErrorKind::InvalidArgument,
+                    format!("force-closure margin programme failed: solver status {other:?}"),
+                )
+            }),
     }
+}
+
+/// `min_i (μ nᵢ·fᵢ − ‖fᵢ,t‖)` for forces `f` that balance (‖G f‖ and the normalisation's
+/// residual below 1e-7), i.e. a feasible point's margin; `None` if `f` does not balance.
+fn certified_slack(set: &ContactSet, mu: f64, f: &[f64]) -> Option<f64> {
+    let mut wrench = Vector6::zeros();
+    let mut normal_sum = 0.0;
+    let mut slack = f64::INFINITY;
+    for (i, ((p, n), (t1, t2))) in set
+        .points
+        .iter()
+        .zip(&set.normals)
+        .zip(&set.frames)
+        .enumerate()
+    {
+        let force = Vector3::new(f[3 * i], f[3 * i + 1], f[3 * i + 2]);
+        wrench += set.scaling.wrench(p, &force);
+        normal_sum += n.dot(&force);
+        let tangential = t1.dot(&force).hypot(t2.dot(&force));
+        slack = slack.min(mu * n.dot(&force) - tangential);
+    }
+    let balanced =
+        wrench.norm() < 1e-7 && (normal_sum - set.len() as f64).abs() < 1e-7 && slack.is_finite();
+    balanced.then_some(slack)
 }
 
 /// Whether contact forces inside the friction cones produce `wrench` (N, N·m/L): the
@@ -176,7 +196,7 @@ pub(crate) fn resists_wrench(set: &ContactSet, mu: f64, wrench: &Vector6<f64>) -
     let mut b = vec![0.0; rows];
     b[..6].copy_from_slice(wrench.as_slice());
     let q = vec![0.0; n_vars];
-    let (status, _, _) = solve(n_vars, &q, rows, triplets, &b, &cones)?;
+    let (status, _) = solve(n_vars, &q, rows, triplets, &b, &cones)?;
     match status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(true),
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Ok(false),
