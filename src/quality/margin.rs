@@ -20,9 +20,10 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, SolverStatus, SupportedConeT,
 };
-use nalgebra::{Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Vector3, Vector6};
 
 use super::ContactSet;
+use super::grasp_matrix::grasp_matrix;
 use crate::error::{ErrorKind, HoldfastError, Result};
 
 /// s* above this (N/N) counts as strictly inside the friction cones (the solver's accuracy is
@@ -119,44 +120,112 @@ fn solve(
     Ok((solution.status, solution.x.clone()))
 }
 
-/// The force-closure margin s* (N per N of mean normal force) of a validated contact set at
-/// friction coefficient `mu`; −∞ when no equilibrium with positive normal force exists.
-pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
+/// The balanced force sets of a contact set: every f with G f = 0 and Σ nᵢ·fᵢ = n is
+/// `particular + null_space · z`; `None` when no f satisfies both.
+struct BalancedForces {
+    particular: DVector<f64>,
+    null_space: DMatrix<f64>,
+}
+
+/// Eigenvalues of EᵀE below this fraction of the largest count as zero (E = [G; nᵀ]).
+const NULL_SPACE_RELATIVE_TOLERANCE: f64 = 1e-12;
+
+fn balanced_forces(set: &ContactSet) -> Option<BalancedForces> {
     let n = set.len();
-    let n_vars = 3 * n + 1;
-    let s_col = 3 * n;
-    let mut triplets = (Vec::new(), Vec::new(), Vec::new());
-    push_grasp_rows(set, 0, &mut triplets);
+    let mut e = DMatrix::zeros(7, 3 * n);
+    e.view_mut((0, 0), (6, 3 * n))
+        .copy_from(&grasp_matrix(&set.points, &set.scaling));
     for (i, normal) in set.normals.iter().enumerate() {
-        for a in 0..3 {
-            push(&mut triplets, 6, 3 * i + a, normal[a]);
+        e.fixed_view_mut::<1, 3>(6, 3 * i)
+            .copy_from(&normal.transpose());
+    }
+    let mut b = DVector::zeros(7);
+    b[6] = n as f64;
+    let eigen = (e.transpose() * &e).symmetric_eigen();
+    let threshold = NULL_SPACE_RELATIVE_TOLERANCE * eigen.eigenvalues.max().max(f64::MIN_POSITIVE);
+    let etb = e.transpose() * &b;
+    let mut particular = DVector::zeros(3 * n);
+    let mut null_columns = Vec::new();
+    for (j, &lambda) in eigen.eigenvalues.iter().enumerate() {
+        let v = eigen.eigenvectors.column(j);
+        if lambda > threshold {
+            // Minimum-norm least-squares solution through the pseudo-inverse of EᵀE.
+            particular += v * (v.dot(&etb) / lambda);
+        } else {
+            null_columns.push(v.into_owned());
         }
     }
-    let mut cones = vec![SupportedConeT::ZeroConeT(7)];
-    cones.extend(push_cone_rows(set, mu, 7, Some(s_col), &mut triplets));
-    let rows = 7 + 3 * n;
-    let mut b = vec![0.0; rows];
-    b[6] = n as f64;
+    let residual = (&e * &particular - &b).norm();
+    if residual > 1e-9 * n as f64 {
+        return None;
+    }
+    let null_space = if null_columns.is_empty() {
+        DMatrix::zeros(3 * n, 0)
+    } else {
+        DMatrix::from_columns(&null_columns)
+    };
+    Some(BalancedForces {
+        particular,
+        null_space,
+    })
+}
+
+/// The force-closure margin s* (N per N of mean normal force) of a validated contact set at
+/// friction coefficient `mu`; −∞ when no equilibrium with positive normal force exists.
+///
+/// The equalities are eliminated first (f = f₀ + N z over the null space of [G; nᵀ]), which
+/// leaves Clarabel only the cone constraints on (z, s): a smaller KKT system, about twice as
+/// fast as handing it the equalities.
+pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
+    let Some(balanced) = balanced_forces(set) else {
+        return Ok(f64::NEG_INFINITY);
+    };
+    let free = balanced.null_space.ncols();
+    let s_col = free;
+    let n_vars = free + 1;
+    let mut triplets = (Vec::new(), Vec::new(), Vec::new());
+    let mut b = Vec::with_capacity(3 * set.len());
+    let mut cones = Vec::with_capacity(set.len());
+    for (i, (n, (t1, t2))) in set.normals.iter().zip(&set.frames).enumerate() {
+        let f0 = balanced.particular.fixed_rows::<3>(3 * i);
+        let block = balanced.null_space.rows(3 * i, 3);
+        let row = 3 * i;
+        // Slack b − A x = (μ n·f − s, t1·f, t2·f) with f = f₀ + N z.
+        for (k, direction) in [n * mu, *t1, *t2].iter().enumerate() {
+            b.push(direction.dot(&f0));
+            let coefficients = direction.transpose() * &block;
+            for (col, &c) in coefficients.iter().enumerate() {
+                if c != 0.0 {
+                    push(&mut triplets, row + k, col, -c);
+                }
+            }
+        }
+        push(&mut triplets, row, s_col, 1.0);
+        cones.push(SupportedConeT::SecondOrderConeT(3));
+    }
     let mut q = vec![0.0; n_vars];
     q[s_col] = -1.0;
-    let (status, x) = solve(n_vars, &q, rows, triplets, &b, &cones)?;
+    let (status, x) = solve(n_vars, &q, b.len(), triplets, &b, &cones)?;
     match status {
         SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(x[s_col]),
-        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-            Ok(f64::NEG_INFINITY)
+        // Only the cone constraints remain, and (z, s) = (0, −large) satisfies them: the
+        // programme is always feasible, so an infeasibility verdict is a numerical failure.
+        // Stalls can happen on degenerate sets whose optimum sits on every cone's boundary:
+        // the iterate's forces balance by construction, so their worst cone slack is a
+        // certified lower bound on s* and is reported instead of failing. Unbounded cannot
+        // happen (s* ≤ μ).
+        other => {
+            let z = DVector::from_column_slice(&x[..free]);
+            let forces = &balanced.particular + &balanced.null_space * z;
+            certified_slack(set, mu, forces.as_slice())
+                .inspect(|s| tracing::debug!(?other, s, "margin programme stalled; lower bound"))
+                .ok_or_else(|| {
+                    HoldfastError::new(
+                        ErrorKind::InvalidArgument,
+                        format!("force-closure margin programme failed: solver status {other:?}"),
+                    )
+                })
         }
-        // Stalls can happen on degenerate sets whose optimum sits on every cone's boundary. If
-        // the last iterate balances (G f = 0 and the normalisation hold), its worst cone slack
-        // is a certified lower bound on s*, and it is reported instead of failing. Unbounded
-        // cannot happen (s* ≤ μ).
-        other => certified_slack(set, mu, &x[..s_col])
-            .inspect(|s| tracing::debug!(?other, s, "margin programme stalled; lower bound"))
-            .ok_or_else(|| {
-                HoldfastError::new(
-                    ErrorKind::InvalidArgument,
-                    format!("force-closure margin programme failed: solver status {other:?}"),
-                )
-            }),
     }
 }
 
