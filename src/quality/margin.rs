@@ -193,7 +193,7 @@ pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
         // Slack b − A x = (μ n·f − s, t1·f, t2·f) with f = f₀ + N z.
         for (k, direction) in [n * mu, *t1, *t2].iter().enumerate() {
             b.push(direction.dot(&f0));
-            let coefficients = direction.transpose() * &block;
+            let coefficients = direction.transpose() * block;
             for (col, &c) in coefficients.iter().enumerate() {
                 if c != 0.0 {
                     push(&mut triplets, row + k, col, -c);

@@ -10,6 +10,13 @@
 //! Conventions: a contact's `normal` points into the object, along the force the contact
 //! applies; torques are taken about [`WrenchScaling::torque_origin`] and divided by the
 //! characteristic length L.
+//!
+//! Command-line use: `holdfast quality` parses a [`ContactsInput`], builds [`QualityParams`]
+//! (μ, edges; L from the input, else the object's [`crate::mesh::ObjectModel::characteristic_length`],
+//! else 1; torque origin the object's centre of mass, else the origin) and prints the
+//! [`QualityReport`] of [`evaluate_contacts`] as JSON. `holdfast contact-points` prints the
+//! [`ContactPointsResult`] of [`force_closure_contact_points`]. Both return
+//! [`crate::HoldfastError`]s of kind `InvalidArgument` for bad input.
 
 pub mod contact_points;
 pub mod estimate;
