@@ -72,8 +72,9 @@ pub struct FcEstimateTerms {
 /// M − εI is positive definite (a Cholesky factorisation succeeds) the hinge and its gradient
 /// are exactly zero and the eigendecomposition is skipped.
 ///
-/// Allocation-free. Errors (kind `InvalidArgument`) if the slices' lengths disagree or there are
-/// no contacts; non-finite inputs are not checked here (hot path) and give non-finite results.
+/// Allocation-free. Errors (kind `InvalidArgument`) if the slices' lengths disagree, there are
+/// no contacts or L is not positive; non-finite points or normals are not checked here (hot
+/// path) and give non-finite results.
 pub fn fc_estimate(
     points: &[Point3<f64>],
     normals: &[Vector3<f64>],
@@ -83,6 +84,15 @@ pub fn fc_estimate(
     mut gradient: Option<&mut [Vector3<f64>]>,
 ) -> Result<FcEstimateTerms> {
     check_lengths(points, normals, normal_jacobians, gradient.as_deref())?;
+    if scaling.characteristic_length.is_nan() || scaling.characteristic_length <= 0.0 {
+        return Err(HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!(
+                "force-closure estimate: characteristic length {} m must be positive",
+                scaling.characteristic_length
+            ),
+        ));
+    }
     let inv_l = 1.0 / scaling.characteristic_length;
 
     // Normal cancellation: F = Σ nᵢ, T = Σ r̃ᵢ × nᵢ.
