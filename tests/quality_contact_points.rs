@@ -77,6 +77,19 @@ fn box_contact_points_are_force_closure() {
 }
 
 #[test]
+fn non_convex_fixtures_reach_closure_too() {
+    // A mug (handle, open cavity) and a torus: concave regions and a hole must not trap the
+    // search or the projection.
+    for name in ["mug.obj", "torus.stl"] {
+        let object = fixture(name);
+        let result =
+            force_closure_contact_points(&object, 4, 2, &ContactPointsParams::default()).unwrap();
+        assert!(result.quality.force_closure, "{name}: {result:#?}");
+        assert!(result.max_surface_distance < 1e-4);
+    }
+}
+
+#[test]
 fn descent_lowers_the_estimate_of_the_best_start() {
     // One restart and one iteration against the same start and many iterations.
     let object = fixture("sphere.obj");

@@ -267,7 +267,8 @@ pub fn force_closure_contact_points(
             .zip(&set.normals)
             .map(|(p, n)| ContactRecord {
                 point: p.coords.into(),
-                normal: (*n).into(),
+                // + 0.0 turns −0.0 into 0.0 for tidy JSON.
+                normal: n.map(|x| x + 0.0).into(),
             })
             .collect(),
         quality,
