@@ -141,19 +141,23 @@ fn eigen_hinge(
     if shifted.cholesky().is_some() {
         return 0.0;
     }
+    let Some(gradient) = gradient else {
+        // The value alone needs no eigenvectors.
+        return gram
+            .symmetric_eigenvalues()
+            .iter()
+            .map(|&lambda| (threshold - lambda).max(0.0).powi(2))
+            .sum();
+    };
     let eigen = SymmetricEigen::new(gram);
     let inv_l = 1.0 / scaling.characteristic_length;
     let mut hinge = 0.0;
-    let mut gradient = gradient;
     for (j, &lambda) in eigen.eigenvalues.iter().enumerate() {
         let gap = threshold - lambda;
         if gap <= 0.0 {
             continue;
         }
         hinge += gap * gap;
-        let Some(grad) = gradient.as_deref_mut() else {
-            continue;
-        };
         let v = eigen.eigenvectors.column(j);
         let a = Vector3::new(v[0], v[1], v[2]);
         let b = Vector3::new(v[3], v[4], v[5]);
@@ -162,7 +166,7 @@ fn eigen_hinge(
         // vᵀMv = n|a|² + 2 Σ r̃ᵢ·(a × b) + Σ (|r̃ᵢ|²|b|² − (r̃ᵢ·b)²), so
         // ∂λ/∂pᵢ = 2 [(a × b) + |b|² r̃ᵢ − (r̃ᵢ·b) b] / L; d(gap²) = −2 gap dλ.
         let weight = -4.0 * gap * inv_l;
-        for (g, p) in grad.iter_mut().zip(points) {
+        for (g, p) in gradient.iter_mut().zip(points) {
             let r = scaling.scaled_arm(p);
             *g += (ab + r * b2 - b * r.dot(&b)) * weight;
         }
