@@ -10,5 +10,6 @@ pub mod grasp;
 pub mod hand;
 pub mod math;
 pub mod mesh;
+pub mod quality;
 
 pub use error::{ErrorKind, HoldfastError, Result};
