@@ -9,7 +9,7 @@ use holdfast::math::to_parry_point;
 use holdfast::mesh::ObjectModel;
 use holdfast::mesh::primitives::{TORUS_MAJOR_RADIUS, TORUS_MINOR_RADIUS, torus};
 use nalgebra::Point3;
-use parry3d_f64::query::PointQuery;
+use parry3d_f64::query::{PointQuery, PointQueryWithLocation};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -57,6 +57,31 @@ fn bench_queries(c: &mut Criterion) {
         })
     });
     let raw_points: Vec<_> = points.iter().map(to_parry_point).collect();
+    // What signed_distance and query cost before the seed grid: parry's unbounded search.
+    c.bench_function("parry_unbounded_projection_with_location_reference", |b| {
+        b.iter(|| {
+            i = (i + 1) % raw_points.len();
+            black_box(
+                model
+                    .trimesh()
+                    .project_local_point_and_get_location(black_box(raw_points[i]), false),
+            )
+        })
+    });
+    let raw_near: Vec<_> = near.iter().map(to_parry_point).collect();
+    c.bench_function(
+        "parry_unbounded_projection_with_location_near_surface_reference",
+        |b| {
+            b.iter(|| {
+                i = (i + 1) % raw_near.len();
+                black_box(
+                    model
+                        .trimesh()
+                        .project_local_point_and_get_location(black_box(raw_near[i]), false),
+                )
+            })
+        },
+    );
     c.bench_function("parry_trimesh_projection_reference", |b| {
         b.iter(|| {
             i = (i + 1) % raw_points.len();
@@ -71,6 +96,12 @@ fn bench_queries(c: &mut Criterion) {
     group.sample_size(10);
     group.bench_function("farthest_point_2000_from_20000", |b| {
         b.iter(|| black_box(model.sample_surface_farthest_point(2000, black_box(1))))
+    });
+    let torus_mesh = torus(TORUS_MAJOR_RADIUS, TORUS_MINOR_RADIUS, 100, 50);
+    group.bench_function("object_model_from_raw_10k_triangles", |b| {
+        b.iter(|| {
+            black_box(ObjectModel::from_raw(black_box(&torus_mesh)).map(|m| m.query_grid_bytes()))
+        })
     });
     group.finish();
 }

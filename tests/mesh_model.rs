@@ -477,3 +477,62 @@ fn convex_decomposition_splits_the_mug_keeps_the_box_whole_and_is_cached() {
         );
     }
 }
+
+/// Random points in 3× the bounding box, points on the surface and 0.1 µm to 5 mm off it on
+/// both sides: where the BVH search is longest (deep inside, far away) and where ties between
+/// triangles sharing an edge or vertex are common.
+fn acceleration_probe_points(model: &ObjectModel, seed: u64) -> Vec<Point3<f64>> {
+    let mut points = points_around(model, 1500, 1.0, seed);
+    for s in model.sample_surface(300, seed + 1) {
+        for offset in [0.0, 1e-7, -1e-7, 1e-3, -1e-3, 5e-3, -5e-3] {
+            points.push(s.point + s.normal.into_inner() * offset);
+        }
+    }
+    points
+}
+
+#[test]
+fn accelerated_queries_equal_parrys_unbounded_projection() {
+    use parry3d_f64::query::PointQueryWithLocation;
+    for name in ["sphere.obj", "mug.obj", "torus.stl", "blob.ply", "box.stl"] {
+        let model = fixture(name);
+        let scale = model.characteristic_length();
+        let mut tied_triangles = 0;
+        let points = acceleration_probe_points(&model, 17);
+        for p in &points {
+            let (reference, (ref_triangle, _)) = model
+                .trimesh()
+                .project_local_point_and_get_location(holdfast::math::to_parry_point(p), false);
+            let ref_closest = holdfast::math::from_parry_point(reference.point);
+            let ref_distance = (ref_closest - p).norm();
+            let ref_signed = if reference.is_inside {
+                -ref_distance
+            } else {
+                ref_distance
+            };
+            let sd = model.signed_distance(p);
+            let q = model.query(p);
+            for value in [sd, q.signed_distance] {
+                assert!(
+                    (value - ref_signed).abs() <= 1e-12 * ref_distance.max(1e-6 * scale),
+                    "{name} at {p}: {value} vs parry's {ref_signed}"
+                );
+                assert_eq!(
+                    value < 0.0,
+                    ref_signed < 0.0,
+                    "{name} at {p}: sign of {value} vs parry's {ref_signed}"
+                );
+            }
+            if (q.closest_point - ref_closest).norm() > 1e-9 {
+                // A tie: another triangle at the same distance answered.
+                assert_ne!(q.triangle, ref_triangle, "{name} at {p}");
+                tied_triangles += 1;
+            }
+        }
+        assert!(
+            tied_triangles * 100 < points.len(),
+            "{name}: {tied_triangles} ties of {}",
+            points.len()
+        );
+    }
+}

@@ -6,6 +6,7 @@ pub mod check;
 pub mod load;
 pub mod model;
 pub mod primitives;
+mod seed_grid;
 
 pub use check::{BoundingBox, CheckedMesh, MeshReport, check_and_repair};
 pub use load::{MeshFormat, RawMesh, read_mesh_bytes, read_mesh_file};

@@ -8,7 +8,6 @@ use std::sync::OnceLock;
 
 use nalgebra::{Matrix3, Point3, Unit, Vector3};
 use parry3d_f64::mass_properties::MassProperties as ParryMassProperties;
-use parry3d_f64::query::PointQueryWithLocation;
 use parry3d_f64::shape::{TriMesh, TriMeshFlags, TrianglePointLocation};
 use parry3d_f64::transformation::vhacd::{VHACD, VHACDParameters};
 use rand::{RngExt, SeedableRng};
@@ -16,6 +15,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::check::{BoundingBox, MeshReport, check_and_repair, triangle_area};
 use super::load::{RawMesh, read_mesh_file};
+use super::seed_grid::{Projection, SeedGrid};
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::math::{from_parry_matrix, from_parry_point, from_parry_vector, to_parry_point};
 
@@ -92,6 +92,8 @@ pub fn simulation_vhacd_parameters() -> VHACDParameters {
 /// A checked object mesh with its BVH, ready for queries. `Send + Sync`: share it freely.
 pub struct ObjectModel {
     trimesh: TriMesh,
+    /// Distance bounds that keep parry's BVH search short; answers are unchanged.
+    seed_grid: SeedGrid,
     report: MeshReport,
     /// Cumulative triangle areas (m²), for area-weighted sampling.
     area_cdf: Vec<f64>,
@@ -158,8 +160,10 @@ impl ObjectModel {
                 total
             })
             .collect();
+        let seed_grid = SeedGrid::new(&trimesh);
         Ok(Self {
             trimesh,
+            seed_grid,
             report,
             area_cdf,
             convex_parts: OnceLock::new(),
@@ -178,18 +182,14 @@ impl ObjectModel {
 
     /// Signed distance from `p` to the surface (m): negative inside, positive outside.
     pub fn signed_distance(&self, p: &Point3<f64>) -> f64 {
-        let (proj, _) = self
-            .trimesh
-            .project_local_point_and_get_location(to_parry_point(p), false);
+        let (proj, _) = self.project(p);
         let d = (from_parry_point(proj.point) - p).norm();
         if proj.is_inside { -d } else { d }
     }
 
     /// Signed distance, closest point, outward normal and triangle for `p` (m).
     pub fn query(&self, p: &Point3<f64>) -> SurfaceQuery {
-        let (proj, (triangle, location)) = self
-            .trimesh
-            .project_local_point_and_get_location(to_parry_point(p), false);
+        let (proj, (triangle, location)) = self.project(p);
         let closest_point = from_parry_point(proj.point);
         let offset = p - closest_point;
         let d = offset.norm();
@@ -206,6 +206,17 @@ impl ObjectModel {
             normal,
             triangle,
         }
+    }
+
+    /// parry's surface projection of `p` with its inside flag from the pseudo-normals,
+    /// exactly as `TriMesh::project_local_point_and_get_location(p, false)` answers it.
+    fn project(&self, p: &Point3<f64>) -> Projection {
+        self.seed_grid.project(&self.trimesh, to_parry_point(p))
+    }
+
+    /// Bytes the query acceleration grid holds (for memory budgeting).
+    pub fn query_grid_bytes(&self) -> usize {
+        self.seed_grid.memory_bytes()
     }
 
     /// The outward (pseudo-)normal of the face, edge or vertex a projection landed on.
