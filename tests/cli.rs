@@ -247,3 +247,75 @@ fn missing_file_is_refused() {
     let error = json_err(&["inspect-object", "fixtures/objects/no_such_object.obj"]);
     assert_eq!(error["kind"], "missing_file");
 }
+
+/// Three contacts 120° apart at latitude θ on the unit sphere, normals pointing inwards.
+fn latitude_contacts(theta: f64) -> String {
+    let contacts: Vec<Value> = (0..3)
+        .map(|k| {
+            let phi = 2.0 * std::f64::consts::PI * k as f64 / 3.0;
+            let p = [
+                theta.cos() * phi.cos(),
+                theta.cos() * phi.sin(),
+                theta.sin(),
+            ];
+            serde_json::json!({"point": p, "normal": [-p[0], -p[1], -p[2]]})
+        })
+        .collect();
+    serde_json::json!({ "contacts": contacts }).to_string()
+}
+
+#[test]
+fn quality_reproduces_the_three_contact_closed_form() {
+    let dir = tempfile::tempdir().unwrap();
+    let theta = 30f64.to_radians();
+    let path = write(dir.path(), "c.json", latitude_contacts(theta).as_bytes());
+    let report = json_ok(&["quality", "--contacts", &path, "--mu", "0.5"]);
+    let mu_star = report["min_friction"].as_f64().unwrap();
+    assert!((mu_star - theta.tan()).abs() < 1e-4, "mu* {mu_star}");
+    let margin = report["margin"].as_f64().unwrap();
+    assert!(
+        (margin - (0.5 - theta.tan())).abs() < 1e-4,
+        "margin {margin}"
+    );
+    assert_eq!(report["force_closure"], false);
+    assert_eq!(report["rank"], 6);
+    for key in [
+        "epsilon_q1",
+        "hull_volume",
+        "fc_estimate",
+        "fc_estimate_terms",
+    ] {
+        assert!(!report[key].is_null(), "key {key} missing");
+    }
+}
+
+#[test]
+fn quality_refuses_a_zero_normal_naming_the_contact() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = r#"{"contacts": [{"point": [1, 0, 0], "normal": [-1, 0, 0]},
+                                {"point": [-1, 0, 0], "normal": [0, 0, 0]}]}"#;
+    let path = write(dir.path(), "c.json", text.as_bytes());
+    let error = json_err(&["quality", "--contacts", &path]);
+    assert!(
+        error["message"].as_str().unwrap().contains("contact 1"),
+        "{error}"
+    );
+    let error = json_err(&["quality", "--contacts", &path, "--mu", "-0.1"]);
+    assert_eq!(error["kind"], "invalid_argument");
+}
+
+#[test]
+fn contact_points_on_the_sphere_are_force_closure() {
+    let doc = json_ok(&[
+        "contact-points",
+        "--object",
+        "fixtures/objects/sphere.obj",
+        "--count",
+        "3",
+        "--seed",
+        "7",
+    ]);
+    assert_eq!(doc["contacts"].as_array().unwrap().len(), 3);
+    assert_eq!(doc["quality"]["force_closure"], true, "{doc}");
+    assert!(doc["max_surface_distance"].as_f64().unwrap() < 1e-4);
+}

@@ -4,6 +4,7 @@
 //! `{"error": {"kind", "message", "file"}}` on stderr (see [`crate::HoldfastError::to_json`]).
 
 mod inspect;
+mod quality;
 
 use std::path::PathBuf;
 
@@ -42,6 +43,37 @@ pub enum Command {
         #[arg(long, default_value_t = 16)]
         candidates_per_link: usize,
     },
+    /// Exact force-closure metrics and the differentiable estimate of a contact set.
+    Quality {
+        /// JSON `{"contacts": [{"point": [x,y,z], "normal": [x,y,z]}], "characteristic_length": L?}`,
+        /// normals pointing into the object (along the contact force).
+        #[arg(long)]
+        contacts: PathBuf,
+        /// Object mesh: supplies L (its characteristic length) and the torque origin (its centre of mass).
+        #[arg(long)]
+        object: Option<PathBuf>,
+        /// Coulomb friction coefficient.
+        #[arg(long, default_value_t = crate::quality::DEFAULT_FRICTION, allow_negative_numbers = true)]
+        mu: f64,
+        /// Friction-cone edges for the Ferrari–Canny metric.
+        #[arg(long, default_value_t = crate::quality::DEFAULT_CONE_EDGES)]
+        edges: usize,
+    },
+    /// Force-closure contact points on an object alone (hand-agnostic).
+    ContactPoints {
+        /// Object mesh.
+        #[arg(long)]
+        object: PathBuf,
+        /// Number of contact points.
+        #[arg(long)]
+        count: usize,
+        /// Random seed: same seed, same points.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Coulomb friction coefficient used to score the restarts.
+        #[arg(long, default_value_t = crate::quality::DEFAULT_FRICTION, allow_negative_numbers = true)]
+        mu: f64,
+    },
     /// Regenerate the object fixtures from the generators in `src/mesh/primitives.rs`.
     GenerateFixtures {
         /// Output directory.
@@ -63,6 +95,18 @@ pub fn run(cli: Cli) -> i32 {
             mesh_dir,
             candidates_per_link,
         } => inspect::inspect_hand(&file, root_link, mesh_dir, candidates_per_link),
+        Command::Quality {
+            contacts,
+            object,
+            mu,
+            edges,
+        } => quality::quality(&contacts, object.as_deref(), mu, edges),
+        Command::ContactPoints {
+            object,
+            count,
+            seed,
+            mu,
+        } => quality::contact_points(&object, count, seed, mu),
         Command::GenerateFixtures { out } => inspect::generate_fixtures(&out),
     };
     match outcome.and_then(|doc| print_json(&doc)) {

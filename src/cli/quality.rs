@@ -1,0 +1,59 @@
+//! `quality` and `contact-points`.
+
+use std::path::Path;
+
+use serde_json::Value;
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::mesh::ObjectModel;
+use crate::quality::{
+    ContactPointsParams, ContactsInput, QualityParams, WrenchScaling, evaluate_contacts,
+    force_closure_contact_points,
+};
+
+/// Metrics of the contact set in `contacts_file`. L comes from the file, else the object's
+/// characteristic length, else 1 m; torques are about the object's centre of mass, else the origin.
+pub fn quality(
+    contacts_file: &Path,
+    object: Option<&Path>,
+    mu: f64,
+    edges: usize,
+) -> Result<Value> {
+    let text =
+        std::fs::read_to_string(contacts_file).map_err(|e| HoldfastError::io(contacts_file, &e))?;
+    let input: ContactsInput = serde_json::from_str(&text).map_err(|e| {
+        HoldfastError::new(ErrorKind::Parse, format!("contacts file: {e}")).in_file(contacts_file)
+    })?;
+    let object = object.map(ObjectModel::load).transpose()?;
+    let characteristic_length = input
+        .characteristic_length
+        .or(object.as_ref().map(ObjectModel::characteristic_length))
+        .unwrap_or(1.0);
+    let torque_origin = object
+        .as_ref()
+        .map(ObjectModel::center_of_mass)
+        .unwrap_or_else(nalgebra::Point3::origin);
+    let params = QualityParams {
+        mu,
+        edges,
+        scaling: WrenchScaling {
+            torque_origin,
+            characteristic_length,
+        },
+        ..QualityParams::default()
+    };
+    let report =
+        evaluate_contacts(&input.to_contacts(), &params).map_err(|e| e.in_file(contacts_file))?;
+    Ok(serde_json::to_value(report).expect("reports serialise"))
+}
+
+/// `count` force-closure contact points on the object in `object_file`.
+pub fn contact_points(object_file: &Path, count: usize, seed: u64, mu: f64) -> Result<Value> {
+    let object = ObjectModel::load(object_file)?;
+    let params = ContactPointsParams {
+        mu,
+        ..ContactPointsParams::default()
+    };
+    let result = force_closure_contact_points(&object, count, seed, &params)?;
+    Ok(serde_json::to_value(result).expect("results serialise"))
+}
