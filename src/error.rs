@@ -23,6 +23,8 @@ pub enum ErrorKind {
     MissingFile,
     /// A caller-supplied argument is out of range or inconsistent.
     InvalidArgument,
+    /// The caller cancelled a long-running job (validation batch) before it finished.
+    Cancelled,
 }
 
 /// An error with its kind, a human-readable message and, where known, the file it concerns.

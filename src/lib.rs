@@ -10,6 +10,7 @@ pub mod grasp;
 pub mod hand;
 pub mod math;
 pub mod mesh;
+pub mod sim;
 pub mod quality;
 
 pub use error::{ErrorKind, HoldfastError, Result};

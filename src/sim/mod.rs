@@ -1,0 +1,273 @@
+//! Physics validation in Rapier (rapier3d-f64 0.36): the protocols `six_axis_gravity/v1` and
+//! `drop/v1` of DESIGN.md, run on batches of grasps in parallel.
+//!
+//! Per grasp ([`validate_grasps`] runs them with rayon, one world per task, results in input
+//! order and identical for any thread count):
+//! 1. Pre-check: the deepest penetration of any hand collision shape into the object's convex
+//!    decomposition (parry contact queries at the grasp pose). Deeper than
+//!    [`ProtocolParams::max_penetration_m`] ⇒ `penetration`, not simulated.
+//! 2. World: the object frame is the world frame; the hand is a multibody whose root link is
+//!    fixed at the grasp pose, one force-based PD motor per movable joint (coupling followers
+//!    aim at the targets their leaders' targets imply), no contacts between hand links; the
+//!    object is one dynamic body (compound of its convex hulls), sleeping disabled everywhere.
+//! 3. Squeeze: motor targets move past the grasp pose (rule in [`ProtocolParams`]) and the
+//!    world settles for `settle_s` without gravity, the object held in place so the fingers
+//!    reach their forces without shoving it (it is released at the start of every trial).
+//!    No contact carrying force ⇒ `lost_contact`.
+//!    The contact set (link, point, normal, forces) and its quality metrics are recorded.
+//! 4. Trials, each from a clone of the squeezed world: gravity along ±x, ±y, ±z (object frame)
+//!    for `trial_s`; a trial holds while the object's centre of mass moves less than
+//!    `max_displacement_m` and it turns less than `max_rotation_deg` (a trial stops at the
+//!    first violation). `drop/v1` runs one trial along −z for `drop_steps` steps and holds
+//!    while the vertical drop stays under `max_drop_m`. Any body quarantined by Rapier
+//!    (NaN/inf) or leaving `bounds_radius_m` ⇒ `unstable_simulation`.
+
+mod protocol;
+mod run;
+mod world;
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp::GraspRecord;
+use crate::hand::HandModel;
+use crate::mesh::ObjectModel;
+use crate::quality::QualityReport;
+
+pub use protocol::{ProtocolHeader, ProtocolKind, ProtocolParams};
+pub use run::SIX_DIRECTIONS;
+
+/// Why a grasp failed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureReason {
+    /// The pre-check found the hand deeper in the object than allowed; not simulated.
+    Penetration,
+    /// After the squeeze no hand contact carried force on the object.
+    LostContact,
+    /// The object moved or turned too far in a trial (`failed_trial` names the first).
+    Slipped,
+    /// A body became NaN/inf (Rapier quarantine) or left the bounding region.
+    UnstableSimulation,
+}
+
+impl FailureReason {
+    /// The reason as written in outputs (`penetration`, `lost_contact`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            FailureReason::Penetration => "penetration",
+            FailureReason::LostContact => "lost_contact",
+            FailureReason::Slipped => "slipped",
+            FailureReason::UnstableSimulation => "unstable_simulation",
+        }
+    }
+}
+
+/// One gravity trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialResult {
+    /// Gravity direction in the object frame: `+x`, `-x`, `+y`, `-y`, `+z`, `-z`.
+    pub direction: String,
+    /// Displacement of the object's centre of mass from the squeezed state (m), at the end
+    /// of the trial or when it stopped.
+    pub displacement_m: f64,
+    /// Rotation of the object from the squeezed state (degrees), likewise.
+    pub rotation_deg: f64,
+    /// Whether the object held (and the simulation stayed stable) for the whole trial.
+    pub held: bool,
+    /// Steps simulated (fewer than the trial's when it stopped at a violation).
+    pub steps: usize,
+    /// Sum of all hand contact forces (normal + friction) on the object in the last step (N);
+    /// in a held trial it balances gravity: ≈ −m·g.
+    pub contact_force_n: [f64; 3],
+}
+
+/// A hand–object contact after the squeeze, from the solver's impulses (object frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimContact {
+    /// Hand link name.
+    pub link: String,
+    /// Contact point (m), midway between the two surfaces.
+    pub point: [f64; 3],
+    /// Unit normal into the object (the direction of the normal force on it).
+    pub normal: [f64; 3],
+    /// Normal force on the object (N): normal impulse of the step / dt.
+    pub normal_force_n: f64,
+    /// Friction force on the object (N).
+    pub friction_force_n: [f64; 3],
+}
+
+/// The verdict and evidence for one grasp.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GraspResult {
+    /// All trials held.
+    pub success: bool,
+    /// Why not, when not.
+    pub failure_reason: Option<FailureReason>,
+    /// The first failing phase: a trial direction (`+x`, ...) or `squeeze`.
+    pub failed_trial: Option<String>,
+    /// Deepest penetration of the hand into the object at the grasp pose (m; 0 if none).
+    pub max_penetration_m: f64,
+    /// Motor targets of the squeeze (rad or m, configuration order; empty if not simulated).
+    pub squeeze_targets: Vec<f64>,
+    /// Joint values at the end of the squeeze (rad or m, configuration order).
+    pub squeezed_joints: Vec<f64>,
+    /// Mass of the simulated object (kg; 0 when not simulated).
+    pub object_mass_kg: f64,
+    /// Trials in protocol order (empty when not reached).
+    pub trials: Vec<TrialResult>,
+    /// Contacts carrying force after the squeeze.
+    pub contacts: Vec<SimContact>,
+    /// Quality metrics of the contact set (normals into the object, μ = the protocol's
+    /// friction, torques about the object's centre of mass / its characteristic length).
+    pub metrics: Option<QualityReport>,
+    /// Simulation steps run for this grasp.
+    pub steps: usize,
+}
+
+/// Penetration statistics of the pre-check over a batch (m).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PenetrationStats {
+    /// Mean of the grasps' deepest penetration (m).
+    pub mean_m: f64,
+    /// Deepest penetration in the batch (m).
+    pub max_m: f64,
+    /// Grasps rejected by the pre-check.
+    pub rejected: usize,
+}
+
+/// Batch summary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BatchSummary {
+    /// Number of grasps.
+    pub count: usize,
+    /// Fraction of grasps that succeeded (0–1; 0 for an empty batch).
+    pub success_rate: f64,
+    /// Per trial direction: the fraction of all grasps whose trial in that direction held
+    /// (grasps that never reached the trials count as not held).
+    pub per_direction_hold_rate: BTreeMap<String, f64>,
+    /// Failed grasps counted by reason.
+    pub failure_reasons: BTreeMap<String, usize>,
+    /// Pre-check penetration statistics.
+    pub penetration: PenetrationStats,
+    /// Mean number of force-carrying contacts after the squeeze.
+    pub mean_contacts: f64,
+    /// Total simulation steps.
+    pub total_steps: usize,
+}
+
+/// The output of a validation run: `{"protocol", "summary", "results"}`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ValidationOutput {
+    /// Protocol name, version and every parameter.
+    pub protocol: ProtocolHeader,
+    /// Batch summary.
+    pub summary: BatchSummary,
+    /// One result per input grasp, in input order.
+    pub results: Vec<GraspResult>,
+}
+
+/// Validates `grasps` of `hand` on `object` with `protocol`, in parallel on the current rayon
+/// pool (install a pool to choose the thread count; results do not depend on it).
+/// `progress(done, total)` is called after each grasp; setting `cancel` stops the batch with
+/// an error of kind [`ErrorKind::Cancelled`]. Errors name the grasp for bad records (unknown
+/// joints) and reject invalid parameters.
+pub fn validate_grasps(
+    hand: &HandModel,
+    object: &ObjectModel,
+    grasps: &[GraspRecord],
+    protocol: &ProtocolParams,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<ValidationOutput> {
+    protocol.validate()?;
+    let ctx = run::Context {
+        hand,
+        object: world::ObjectBody::new(object, protocol)?,
+        characteristic_length: object.characteristic_length(),
+        params: protocol,
+    };
+    let done = AtomicUsize::new(0);
+    let results: Vec<GraspResult> = grasps
+        .par_iter()
+        .enumerate()
+        .map(|(i, grasp)| {
+            if cancel.load(Ordering::Relaxed) {
+                return Err(cancelled());
+            }
+            let result = run::validate_one(&ctx, grasp, cancel).map_err(|e| {
+                if e.kind == ErrorKind::Cancelled {
+                    e
+                } else {
+                    HoldfastError::new(e.kind, format!("grasp {i}: {}", e.message))
+                }
+            })?;
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, grasps.len());
+            Ok(result)
+        })
+        .collect::<Result<_>>()?;
+    Ok(ValidationOutput {
+        protocol: protocol.header(),
+        summary: summarize(&results, protocol),
+        results,
+    })
+}
+
+fn cancelled() -> HoldfastError {
+    HoldfastError::new(ErrorKind::Cancelled, "validation cancelled")
+}
+
+/// The batch summary of `results`.
+pub fn summarize(results: &[GraspResult], protocol: &ProtocolParams) -> BatchSummary {
+    let count = results.len();
+    let rate = |n: usize| if count == 0 { 0.0 } else { n as f64 / count as f64 };
+    let directions: Vec<&str> = match protocol.protocol {
+        ProtocolKind::SixAxisGravity => SIX_DIRECTIONS.iter().map(|(d, _)| *d).collect(),
+        ProtocolKind::Drop => vec![SIX_DIRECTIONS[5].0],
+    };
+    let per_direction_hold_rate = directions
+        .iter()
+        .map(|d| {
+            let held = results
+                .iter()
+                .filter(|r| r.trials.iter().any(|t| t.direction == *d && t.held))
+                .count();
+            (d.to_string(), rate(held))
+        })
+        .collect();
+    let mut failure_reasons = BTreeMap::new();
+    for reason in results.iter().filter_map(|r| r.failure_reason) {
+        *failure_reasons
+            .entry(reason.as_str().to_string())
+            .or_insert(0) += 1;
+    }
+    let penetrations = results.iter().map(|r| r.max_penetration_m);
+    BatchSummary {
+        count,
+        success_rate: rate(results.iter().filter(|r| r.success).count()),
+        per_direction_hold_rate,
+        failure_reasons,
+        penetration: PenetrationStats {
+            mean_m: if count == 0 {
+                0.0
+            } else {
+                penetrations.clone().sum::<f64>() / count as f64
+            },
+            max_m: penetrations.fold(0.0, f64::max),
+            rejected: results
+                .iter()
+                .filter(|r| r.failure_reason == Some(FailureReason::Penetration))
+                .count(),
+        },
+        mean_contacts: if count == 0 {
+            0.0
+        } else {
+            results.iter().map(|r| r.contacts.len()).sum::<usize>() as f64 / count as f64
+        },
+        total_steps: results.iter().map(|r| r.steps).sum(),
+    }
+}

@@ -1,0 +1,316 @@
+//! One grasp through the protocol: pre-check, squeeze, trials, evidence.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d_f64::query;
+use rapier3d_f64::prelude::PhysicsPipeline;
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp::GraspRecord;
+use crate::hand::{HandModel, JointKind, KinematicState};
+use crate::math::{from_parry_point, from_parry_vector, to_parry_pose};
+use crate::quality::{Contact, QualityParams, WrenchScaling, evaluate_contacts};
+
+use super::protocol::{ProtocolKind, ProtocolParams};
+use super::world::{ObjectBody, RawContact, Scene};
+use super::{FailureReason, GraspResult, SimContact, TrialResult};
+
+/// The six gravity directions of `six_axis_gravity/v1`, in trial order.
+pub const SIX_DIRECTIONS: [(&str, [f64; 3]); 6] = [
+    ("+x", [1.0, 0.0, 0.0]),
+    ("-x", [-1.0, 0.0, 0.0]),
+    ("+y", [0.0, 1.0, 0.0]),
+    ("-y", [0.0, -1.0, 0.0]),
+    ("+z", [0.0, 0.0, 1.0]),
+    ("-z", [0.0, 0.0, -1.0]),
+];
+
+/// What the batch shares: the hand, the object's simulation body, and the scaling of the
+/// quality metrics.
+pub(crate) struct Context<'a> {
+    pub hand: &'a HandModel,
+    pub object: ObjectBody,
+    pub characteristic_length: f64,
+    pub params: &'a ProtocolParams,
+}
+
+/// The nearest point of one hand link to the object at the grasp pose (world frame).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct LinkProximity {
+    pub link: usize,
+    /// Signed distance between link and object (m; negative: penetration depth).
+    pub distance: f64,
+    /// Point on the link surface (m).
+    pub point: Point3<f64>,
+    /// Outward unit normal of the object there.
+    pub object_normal: Vector3<f64>,
+}
+
+/// Nearest points of every link with collision geometry within `max_distance` (m) of the
+/// object: one parry contact query per shape against the object's convex decomposition.
+pub(crate) fn link_proximities(
+    hand: &HandModel,
+    object: &ObjectBody,
+    link_poses: &[Isometry3<f64>],
+    max_distance: f64,
+) -> Vec<LinkProximity> {
+    let object_pose = rapier3d_f64::prelude::Pose::IDENTITY;
+    let mut out = Vec::new();
+    for (index, link) in hand.links.iter().enumerate() {
+        let mut best: Option<LinkProximity> = None;
+        for shape in &link.shapes {
+            let (parry_shape, local) = shape.parry_shape();
+            let pose = to_parry_pose(&(link_poses[index] * local));
+            let Ok(Some(c)) = query::contact(
+                &pose,
+                parry_shape.as_ref(),
+                &object_pose,
+                object.shape.as_ref(),
+                max_distance,
+            ) else {
+                continue;
+            };
+            if best.is_none_or(|b| c.dist < b.distance) {
+                best = Some(LinkProximity {
+                    link: index,
+                    distance: c.dist,
+                    point: from_parry_point(c.point1),
+                    object_normal: from_parry_vector(c.normal2),
+                });
+            }
+        }
+        out.extend(best);
+    }
+    out
+}
+
+/// Squeeze targets: each joint moves from `q` by its squeeze offset times the summed cosine
+/// between the velocity it gives each nearby link's closest point and the inward normal there
+/// (clamped to ±1); coupling followers then follow their leaders; limits clamp everything.
+pub(crate) fn squeeze_targets(
+    hand: &HandModel,
+    state: &KinematicState,
+    q: &[f64],
+    near: &[LinkProximity],
+    params: &ProtocolParams,
+) -> Vec<f64> {
+    let mut cosines = vec![0.0; hand.dof()];
+    for p in near {
+        let inward = -p.object_normal;
+        for &k in &hand.link_chains[p.link] {
+            let joint = hand.dof_joint(k);
+            let axis = state.joint_axes[k];
+            let velocity = match joint.kind {
+                JointKind::Prismatic => axis,
+                _ => axis.cross(&(p.point - state.joint_anchors[k])),
+            };
+            let speed = velocity.norm();
+            if speed > 1e-9 {
+                cosines[k] += velocity.dot(&inward) / speed;
+            }
+        }
+    }
+    let mut targets: Vec<f64> = (0..hand.dof())
+        .map(|k| {
+            let offset = match hand.dof_joint(k).kind {
+                JointKind::Prismatic => params.squeeze_prismatic_m,
+                _ => params.squeeze_revolute_rad,
+            };
+            q[k] + offset * cosines[k].clamp(-1.0, 1.0)
+        })
+        .collect();
+    hand.apply_couplings(&mut targets);
+    for (k, t) in targets.iter_mut().enumerate() {
+        let j = hand.dof_joint(k);
+        *t = t.clamp(j.lower, j.upper);
+    }
+    targets
+}
+
+/// Runs the protocol on one grasp. `Err` only for bad input (unknown joints) or cancellation.
+pub(crate) fn validate_one(
+    ctx: &Context,
+    grasp: &GraspRecord,
+    cancel: &AtomicBool,
+) -> Result<GraspResult> {
+    let hand = ctx.hand;
+    let params = ctx.params;
+    let (root, q) = grasp.configuration(hand)?;
+    let mut state = hand.new_state();
+    hand.update_state(&root, &q, &mut state)?;
+    let near = link_proximities(
+        hand,
+        &ctx.object,
+        &state.link_poses,
+        params.squeeze_contact_distance_m,
+    );
+    let max_penetration = near
+        .iter()
+        .map(|p| -p.distance)
+        .fold(0.0_f64, f64::max);
+    let mut result = GraspResult {
+        success: false,
+        failure_reason: None,
+        failed_trial: None,
+        max_penetration_m: max_penetration,
+        squeeze_targets: Vec::new(),
+        squeezed_joints: Vec::new(),
+        object_mass_kg: 0.0,
+        trials: Vec::new(),
+        contacts: Vec::new(),
+        metrics: None,
+        steps: 0,
+    };
+    if max_penetration > params.max_penetration_m {
+        result.failure_reason = Some(FailureReason::Penetration);
+        return Ok(result);
+    }
+    let targets = squeeze_targets(hand, &state, &q, &near, params);
+    result.squeeze_targets = targets.clone();
+    let mut scene = Scene::build(hand, &ctx.object, &root, &q, &targets, params)?;
+
+    // Squeeze: the motors press towards their targets (object held, no gravity).
+    let mut pipeline = PhysicsPipeline::new();
+    for _ in 0..params.settle_steps() {
+        result.steps += 1;
+        if !scene.sets.step(&mut pipeline, Vector3::zeros())
+            || !scene.within_bounds(params.bounds_radius_m)
+        {
+            result.failure_reason = Some(FailureReason::UnstableSimulation);
+            result.failed_trial = Some("squeeze".to_string());
+            return Ok(result);
+        }
+    }
+    result.squeezed_joints = scene.joint_values();
+    result.object_mass_kg = scene.object_mass();
+    let raw = scene.contacts();
+    result.contacts = raw.iter().map(|c| sim_contact(hand, c)).collect();
+    if raw.is_empty() {
+        result.failure_reason = Some(FailureReason::LostContact);
+        return Ok(result);
+    }
+    result.metrics = contact_metrics(&raw, scene.object_com(), ctx);
+
+    let directions: Vec<(&str, [f64; 3])> = match params.protocol {
+        ProtocolKind::SixAxisGravity => SIX_DIRECTIONS.to_vec(),
+        ProtocolKind::Drop => vec![SIX_DIRECTIONS[5]],
+    };
+    for (name, dir) in directions {
+        if cancel.load(Ordering::Relaxed) {
+            return Err(HoldfastError::new(
+                ErrorKind::Cancelled,
+                "validation cancelled",
+            ));
+        }
+        let trial = run_trial(&scene, name, Vector3::from(dir), params);
+        result.steps += trial.steps;
+        let unstable = trial.unstable;
+        if !trial.result.held && result.failure_reason.is_none() {
+            result.failure_reason = Some(if unstable {
+                FailureReason::UnstableSimulation
+            } else {
+                FailureReason::Slipped
+            });
+            result.failed_trial = Some(name.to_string());
+        }
+        result.trials.push(trial.result);
+    }
+    result.success = result.failure_reason.is_none();
+    Ok(result)
+}
+
+struct TrialRun {
+    result: TrialResult,
+    steps: usize,
+    unstable: bool,
+}
+
+/// One trial from the squeezed snapshot: gravity along `dir` until the trial's end or until
+/// the hold criterion is violated (then the trial has failed and stops early).
+fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolParams) -> TrialRun {
+    let mut scene = squeezed.clone();
+    scene.release_object();
+    let mut pipeline = PhysicsPipeline::new();
+    let com0 = scene.object_com();
+    let rot0 = scene.object_rotation();
+    let gravity = dir * params.gravity_m_s2;
+    let max_rotation = params.max_rotation_deg.to_radians();
+    let mut steps = 0;
+    let mut unstable = false;
+    let mut violated = false;
+    let (mut displacement, mut rotation) = (0.0, 0.0);
+    for _ in 0..params.trial_steps() {
+        steps += 1;
+        if !scene.sets.step(&mut pipeline, gravity) || !scene.within_bounds(params.bounds_radius_m)
+        {
+            unstable = true;
+            break;
+        }
+        let moved = scene.object_com() - com0;
+        displacement = moved.norm();
+        rotation = rot0.angle_to(&scene.object_rotation());
+        violated = match params.protocol {
+            ProtocolKind::SixAxisGravity => {
+                displacement >= params.max_displacement_m || rotation >= max_rotation
+            }
+            // the vertical drop of the centre of mass
+            ProtocolKind::Drop => -moved.z >= params.max_drop_m,
+        };
+        if violated {
+            break;
+        }
+    }
+    let contact_force = scene
+        .contacts()
+        .iter()
+        .map(|c| c.normal * c.normal_force + c.friction_force)
+        .sum::<Vector3<f64>>();
+    TrialRun {
+        result: TrialResult {
+            direction: name.to_string(),
+            displacement_m: displacement,
+            rotation_deg: rotation.to_degrees(),
+            held: !unstable && !violated,
+            steps,
+            contact_force_n: contact_force.into(),
+        },
+        steps,
+        unstable,
+    }
+}
+
+fn sim_contact(hand: &HandModel, c: &RawContact) -> SimContact {
+    SimContact {
+        link: hand.links[c.link].name.clone(),
+        point: c.point.into(),
+        normal: c.normal.into(),
+        normal_force_n: c.normal_force,
+        friction_force_n: c.friction_force.into(),
+    }
+}
+
+/// Quality metrics of the squeezed contact set (torques about the object's centre of mass,
+/// divided by its characteristic length). `None` when the set is rejected (degenerate input).
+fn contact_metrics(
+    raw: &[RawContact],
+    com: Point3<f64>,
+    ctx: &Context,
+) -> Option<crate::quality::QualityReport> {
+    let contacts: Vec<Contact> = raw
+        .iter()
+        .map(|c| Contact {
+            point: c.point,
+            normal: c.normal,
+        })
+        .collect();
+    let params = QualityParams {
+        mu: ctx.params.friction,
+        scaling: WrenchScaling {
+            torque_origin: com,
+            characteristic_length: ctx.characteristic_length,
+        },
+        ..QualityParams::default()
+    };
+    evaluate_contacts(&contacts, &params).ok()
+}

@@ -1,0 +1,504 @@
+//! The Rapier world of one grasp: the hand as a multibody with its root fixed at the grasp
+//! pose and one force-based PD motor per movable joint, the object as one dynamic body with
+//! its convex decomposition. The object frame is the world frame.
+
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use rapier3d_f64::prelude::*;
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::hand::{HandModel, JointKind};
+use crate::math::{from_parry_vector, to_parry_point, to_parry_pose, to_parry_vector};
+use crate::mesh::ObjectModel;
+
+use super::protocol::ProtocolParams;
+
+/// Every Rapier set of a world. All fields are `Clone`, so a snapshot is a clone
+/// (`PhysicsPipeline` is not, and holds only workspace: a fresh one per phase is safe).
+#[derive(Clone)]
+pub(crate) struct Sets {
+    pub params: IntegrationParameters,
+    pub islands: IslandManager,
+    pub broad_phase: BroadPhaseBvh,
+    pub narrow_phase: NarrowPhase,
+    pub bodies: RigidBodySet,
+    pub colliders: ColliderSet,
+    pub impulse_joints: ImpulseJointSet,
+    pub multibody_joints: MultibodyJointSet,
+    pub soft_bodies: SoftBodySet,
+    pub ccd: CCDSolver,
+}
+
+impl Sets {
+    fn new(params: IntegrationParameters) -> Self {
+        Self {
+            params,
+            islands: IslandManager::new(),
+            broad_phase: BroadPhaseBvh::new(),
+            narrow_phase: NarrowPhase::new(),
+            bodies: RigidBodySet::new(),
+            colliders: ColliderSet::new(),
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints: MultibodyJointSet::new(),
+            soft_bodies: SoftBodySet::new(),
+            ccd: CCDSolver::new(),
+        }
+    }
+
+    /// One step under `gravity` (m/s²). False when Rapier quarantined a body (its pose or
+    /// velocity became NaN/inf; Rapier resets and disables it, so positions never show NaN).
+    pub fn step(&mut self, pipeline: &mut PhysicsPipeline, gravity: Vector3<f64>) -> bool {
+        pipeline.step(
+            to_parry_vector(&gravity),
+            &self.params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut self.soft_bodies,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+        pipeline.quarantine().is_empty()
+    }
+}
+
+/// The object's simulation geometry and mass, built once per batch and shared by every world.
+#[derive(Clone)]
+pub(crate) struct ObjectBody {
+    /// Compound of the convex decomposition's hulls (object frame).
+    pub shape: SharedShape,
+    /// Mass (kg) or density (kg/m³) given to the collider.
+    pub mass: MassOrDensity,
+}
+
+#[derive(Clone, Copy)]
+pub(crate) enum MassOrDensity {
+    Mass(f64),
+    Density(f64),
+}
+
+impl ObjectBody {
+    /// The compound of `object`'s convex decomposition; errors when no part forms a hull.
+    pub fn new(object: &ObjectModel, params: &ProtocolParams) -> Result<Self> {
+        let parts: Vec<(Pose, SharedShape)> = object
+            .convex_decomposition()
+            .iter()
+            .filter_map(|part| {
+                let points: Vec<Vector> = part.vertices.iter().map(to_parry_point).collect();
+                SharedShape::convex_hull(&points).map(|s| (Pose::IDENTITY, s))
+            })
+            .collect();
+        if parts.is_empty() {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidMesh,
+                "the object's convex decomposition has no usable hull",
+            ));
+        }
+        let mass = match params.object_density_kg_m3 {
+            Some(rho) => MassOrDensity::Density(rho),
+            None => MassOrDensity::Mass(params.object_mass_kg),
+        };
+        Ok(Self {
+            shape: SharedShape::compound(parts),
+            mass,
+        })
+    }
+}
+
+/// The motor of one configuration entry.
+#[derive(Clone, Copy)]
+pub(crate) struct DofMotor {
+    pub handle: MultibodyJointHandle,
+    /// Index into `Joint::coords()` (0 linear x, 3 angular x).
+    pub coord: usize,
+}
+
+/// One grasp's world and the handles needed to drive and read it.
+#[derive(Clone)]
+pub(crate) struct Scene {
+    pub sets: Sets,
+    pub object: RigidBodyHandle,
+    pub object_collider: ColliderHandle,
+    /// Rapier body of every hand link (index as in `HandModel::links`).
+    pub link_bodies: Vec<RigidBodyHandle>,
+    /// Motor of every configuration entry.
+    pub motors: Vec<DofMotor>,
+}
+
+/// Collider user data of hand colliders: link index + 1 (0 marks the object).
+fn link_tag(link: usize) -> u128 {
+    link as u128 + 1
+}
+
+/// The hand link of a collider, if it is a hand collider.
+pub(crate) fn collider_link(colliders: &ColliderSet, handle: ColliderHandle) -> Option<usize> {
+    colliders
+        .get(handle)
+        .and_then(|c| c.user_data.checked_sub(1))
+        .map(|l| l as usize)
+}
+
+/// Integration parameters of the protocol: stiff contacts for centimetre-scale grasps and
+/// no contact recycling, so that manifold distances stay fresh for reporting.
+pub(crate) fn integration_parameters(params: &ProtocolParams) -> IntegrationParameters {
+    let mut p = IntegrationParameters {
+        dt: params.dt_s,
+        num_solver_iterations: params.solver_iterations,
+        contact_recycling: false,
+        ..IntegrationParameters::default()
+    };
+    let softness =
+        SpringCoefficients::new(params.contact_frequency_hz, params.contact_damping_ratio);
+    p.contact_softness = softness;
+    p.static_contact_softness = softness;
+    p
+}
+
+impl Scene {
+    /// Builds the world: the hand at root pose `root` and configuration `q`, motors aiming at
+    /// `targets` (rad or m, configuration order), the object at rest at the world origin.
+    pub fn build(
+        hand: &HandModel,
+        object: &ObjectBody,
+        root: &Isometry3<f64>,
+        q: &[f64],
+        targets: &[f64],
+        params: &ProtocolParams,
+    ) -> Result<Scene> {
+        let mut sets = Sets::new(integration_parameters(params));
+        let object_builder = ColliderBuilder::new(object.shape.clone()).friction(params.friction);
+        let object_builder = match object.mass {
+            MassOrDensity::Mass(m) => object_builder.mass(m),
+            MassOrDensity::Density(rho) => object_builder.density(rho),
+        };
+        let object_body = sets
+            .bodies
+            .insert(RigidBodyBuilder::dynamic().can_sleep(false));
+        let object_collider =
+            sets.colliders
+                .insert_with_parent(object_builder, object_body, &mut sets.bodies);
+        // Held in place during the squeeze (mass properties already computed as dynamic):
+        // the fingers reach their contact forces without shoving the object around.
+        sets.bodies[object_body].set_body_type(RigidBodyType::Fixed, false);
+
+        let mut link_poses = Vec::new();
+        hand.forward_kinematics(root, q, &mut link_poses)?;
+        let mut link_bodies = Vec::with_capacity(hand.links.len());
+        for (index, link) in hand.links.iter().enumerate() {
+            let builder = if index == hand.root {
+                RigidBodyBuilder::fixed()
+            } else {
+                RigidBodyBuilder::dynamic().can_sleep(false)
+            }
+            .pose(to_parry_pose(&link_poses[index]));
+            let (builder, collider_density) = link_mass(link, params, builder);
+            let body = sets.bodies.insert(builder);
+            for shape in &link.shapes {
+                let (parry_shape, pose) = shape.parry_shape();
+                let collider = ColliderBuilder::new(parry_shape.clone())
+                    .position(to_parry_pose(pose))
+                    .density(collider_density)
+                    .friction(params.friction)
+                    .user_data(link_tag(index));
+                sets.colliders
+                    .insert_with_parent(collider, body, &mut sets.bodies);
+            }
+            link_bodies.push(body);
+        }
+
+        let mut joint_handles = vec![None; hand.joints.len()];
+        for &ji in &hand.topological_order {
+            let joint = &hand.joints[ji];
+            let data = multibody_joint(hand, ji, targets, params);
+            let handle = sets
+                .multibody_joints
+                .insert(
+                    link_bodies[joint.parent],
+                    link_bodies[joint.child],
+                    data,
+                    true,
+                )
+                .ok_or_else(|| {
+                    HoldfastError::new(
+                        ErrorKind::InvalidHand,
+                        format!("joint '{}' closes a loop in the multibody", joint.name),
+                    )
+                })?;
+            joint_handles[ji] = Some(handle);
+        }
+        let motors: Vec<DofMotor> = hand
+            .movable_joints
+            .iter()
+            .map(|&ji| {
+                DofMotor {
+                    handle: joint_handles[ji].expect("every joint was inserted"),
+                    coord: joint_axis(hand.joints[ji].kind).1,
+                }
+            })
+            .collect();
+
+        let mut scene = Scene {
+            sets,
+            object: object_body,
+            object_collider,
+            link_bodies,
+            motors,
+        };
+        scene.set_configuration(hand, q);
+        Ok(scene)
+    }
+
+    /// Puts the multibody at configuration `q` (from the zero coordinates it is built with)
+    /// and moves the link bodies there, so the first step sees the hand where it is.
+    fn set_configuration(&mut self, hand: &HandModel, q: &[f64]) {
+        let Some(link_id) = self
+            .sets
+            .multibody_joints
+            .rigid_body_link(self.link_bodies[hand.root])
+            .copied()
+        else {
+            return; // a hand without joints: only the fixed root
+        };
+        let mb = self
+            .sets
+            .multibody_joints
+            .get_multibody_mut(link_id.multibody)
+            .expect("the root's multibody exists");
+        mb.set_self_contacts_enabled(false);
+        let mut displacement = vec![0.0; mb.ndofs()];
+        for (motor, value) in self.motors.iter().zip(q) {
+            let link = self
+                .sets
+                .multibody_joints
+                .get(motor.handle)
+                .and_then(|(mb, id)| mb.link(id))
+                .expect("motor joints belong to the hand multibody");
+            displacement[link.assembly_id()] = *value;
+        }
+        let mb = self
+            .sets
+            .multibody_joints
+            .get_multibody_mut(link_id.multibody)
+            .expect("the root's multibody exists");
+        mb.apply_displacements(&displacement);
+        mb.forward_kinematics(&self.sets.bodies, true);
+        mb.update_rigid_bodies(&mut self.sets.bodies, true);
+    }
+
+    /// Releases the object: from now on it is a dynamic body.
+    pub fn release_object(&mut self) {
+        self.sets.bodies[self.object].set_body_type(RigidBodyType::Dynamic, true);
+    }
+
+    /// Current joint values (rad or m, configuration order).
+    pub fn joint_values(&self) -> Vec<f64> {
+        self.motors
+            .iter()
+            .map(|m| {
+                let (mb, id) = self
+                    .sets
+                    .multibody_joints
+                    .get(m.handle)
+                    .expect("motor joints exist");
+                mb.link(id).expect("motor links exist").joint().coords()[m.coord]
+            })
+            .collect()
+    }
+
+    /// World pose of hand link `link`'s frame (m).
+    #[cfg(test)]
+    pub fn link_pose(&self, link: usize) -> Isometry3<f64> {
+        crate::math::from_parry_pose(self.sets.bodies[self.link_bodies[link]].position())
+    }
+
+    /// World position of the object's centre of mass (m).
+    pub fn object_com(&self) -> Point3<f64> {
+        Point3::from(from_parry_vector(
+            self.sets.bodies[self.object].center_of_mass(),
+        ))
+    }
+
+    /// World orientation of the object.
+    pub fn object_rotation(&self) -> UnitQuaternion<f64> {
+        crate::math::from_parry_pose(self.sets.bodies[self.object].position()).rotation
+    }
+
+    /// Mass of the object body (kg).
+    pub fn object_mass(&self) -> f64 {
+        self.sets.bodies[self.object].mass()
+    }
+
+    /// Whether the object and every hand link are within `radius` (m) of the origin.
+    pub fn within_bounds(&self, radius: f64) -> bool {
+        std::iter::once(self.object)
+            .chain(self.link_bodies.iter().copied())
+            .all(|h| {
+                let t = self.sets.bodies[h].translation();
+                t.is_finite() && t.length() <= radius
+            })
+    }
+
+    /// The contacts between the hand and the object that carried force in the last step.
+    pub fn contacts(&self) -> Vec<RawContact> {
+        let dt = self.sets.params.dt;
+        let mut out = Vec::new();
+        for pair in self
+            .sets
+            .narrow_phase
+            .contact_pairs_with(self.object_collider)
+        {
+            let (other, sign) = if pair.collider1 == self.object_collider {
+                (pair.collider2, -1.0)
+            } else {
+                (pair.collider1, 1.0)
+            };
+            let Some(link) = collider_link(&self.sets.colliders, other) else {
+                continue;
+            };
+            for manifold in pair.solver_manifolds() {
+                // `normal` points from collider 1 to collider 2; `sign` turns it into the
+                // direction of the force on the object (into the object).
+                let normal = manifold.data.normal * sign;
+                for sc in &manifold.data.solver_contacts {
+                    let point = &manifold.points[sc.contact_indices()[0] as usize];
+                    if point.data.impulse <= 0.0 {
+                        continue; // speculative contact: no force
+                    }
+                    let (p1, p2) = manifold
+                        .data
+                        .solver_contact_world_points(sc, &self.sets.bodies);
+                    let normal_force = point.data.impulse / dt;
+                    // Friction impulse of the last substep, scaled to the whole step by the
+                    // ratio of accumulated to last-substep tangent impulse magnitudes.
+                    let last = point.data.warmstart_tangent_impulse.norm();
+                    let friction = if last > 0.0 {
+                        -point.data.warmstart_tangent_world
+                            * (point.data.tangent_impulse.norm() / last / dt)
+                            * sign
+                    } else {
+                        Vector::ZERO
+                    };
+                    out.push(RawContact {
+                        link,
+                        point: Point3::from(from_parry_vector((p1 + p2) * 0.5)),
+                        normal: from_parry_vector(normal),
+                        normal_force,
+                        friction_force: from_parry_vector(friction),
+                    });
+                }
+            }
+        }
+        out
+    }
+}
+
+/// A contact read from the solver (world frame = object frame).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct RawContact {
+    pub link: usize,
+    pub point: Point3<f64>,
+    /// Unit normal into the object (direction of the normal force on it).
+    pub normal: Vector3<f64>,
+    /// Normal force on the object (N).
+    pub normal_force: f64,
+    /// Friction force on the object (N).
+    pub friction_force: Vector3<f64>,
+}
+
+/// Rapier axis and coordinate index of a joint kind's free DoF (local x of the joint frame).
+fn joint_axis(kind: JointKind) -> (JointAxis, usize) {
+    match kind {
+        JointKind::Prismatic => (JointAxis::LinX, 0),
+        _ => (JointAxis::AngX, 3),
+    }
+}
+
+/// The link's mass: the file's inertial when given (colliders then weigh nothing), else
+/// colliders at `link_density_kg_m3`, else a small ball of `massless_link_mass_kg` so that
+/// the multibody's mass matrix stays invertible.
+fn link_mass(
+    link: &crate::hand::Link,
+    params: &ProtocolParams,
+    builder: RigidBodyBuilder,
+) -> (RigidBodyBuilder, f64) {
+    if let Some(inertial) = &link.inertial
+        && inertial.mass > 0.0
+    {
+        let r = inertial.pose.rotation.to_rotation_matrix();
+        let inertia = r.matrix() * inertial.inertia * r.matrix().transpose();
+        let mprops = MassProperties::with_inertia_matrix(
+            to_parry_vector(&inertial.pose.translation.vector),
+            inertial.mass,
+            Matrix::from_cols_array(
+                inertia
+                    .as_slice()
+                    .try_into()
+                    .expect("a 3×3 matrix has 9 entries"),
+            ),
+        );
+        (builder.additional_mass_properties(mprops), 0.0)
+    } else if !link.shapes.is_empty() {
+        (builder, params.link_density_kg_m3)
+    } else {
+        let m = params.massless_link_mass_kg;
+        let ball_inertia = 0.4 * m * 0.01 * 0.01; // solid ball of radius 1 cm
+        let mprops = MassProperties::new(Vector::ZERO, m, Vector::splat(ball_inertia));
+        (builder.additional_mass_properties(mprops), 0.0)
+    }
+}
+
+/// The Rapier joint of hand joint `ji`: free DoF along the local x of a joint frame whose x is
+/// the joint axis, limits from the file, a force-based PD motor aiming at the joint's target,
+/// and no contacts between the two links it connects.
+fn multibody_joint(
+    hand: &HandModel,
+    ji: usize,
+    targets: &[f64],
+    params: &ProtocolParams,
+) -> GenericJoint {
+    let joint = &hand.joints[ji];
+    let align = Rotation::from_rotation_arc(Vector::X, to_parry_vector(&joint.axis));
+    let frame1 = to_parry_pose(&joint.origin) * Pose::from_rotation(align);
+    let frame2 = to_parry_pose(&joint.child_offset.inverse()) * Pose::from_rotation(align);
+    let mask = match joint.kind {
+        JointKind::Revolute | JointKind::Continuous => JointAxesMask::LOCKED_REVOLUTE_AXES,
+        JointKind::Prismatic => JointAxesMask::LOCKED_PRISMATIC_AXES,
+        JointKind::Fixed => JointAxesMask::LOCKED_FIXED_AXES,
+    };
+    let mut data = GenericJointBuilder::new(mask)
+        .local_frame1(frame1)
+        .local_frame2(frame2)
+        .contacts_enabled(false)
+        .build();
+    let Some(k) = joint.dof_index else {
+        return data;
+    };
+    let (axis, _) = joint_axis(joint.kind);
+    if joint.lower.is_finite() && joint.upper.is_finite() {
+        data.set_limits(axis, [joint.lower, joint.upper]);
+    }
+    let (stiffness, damping, default_max) = match joint.kind {
+        JointKind::Prismatic => (
+            params.prismatic_stiffness_n_per_m,
+            params.prismatic_damping_ns_per_m,
+            params.prismatic_max_force_n,
+        ),
+        _ => (
+            params.revolute_stiffness_nm_per_rad,
+            params.revolute_damping_nms_per_rad,
+            params.revolute_max_torque_nm,
+        ),
+    };
+    let max_force = match joint.effort {
+        Some(effort) if params.use_file_effort_limits && effort > 0.0 => effort,
+        _ => default_max,
+    };
+    data.set_motor_model(axis, MotorModel::ForceBased);
+    data.set_motor_position(axis, targets[k], stiffness, damping);
+    data.set_motor_max_force(axis, max_force);
+    data
+}
