@@ -1,51 +1,162 @@
-//! Known-good fixture grasps hold in `six_axis_gravity/v1`; known-bad ones fail for the right
-//! reason; results are deterministic.
+//! `six_axis_gravity/v1` on the fixture hands: analytic known-good grasps hold with contacts on
+//! the expected links and contact forces that balance gravity; known-bad grasps fail for the
+//! right reason.
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+mod sim_common;
 
-use holdfast::grasp::{GraspRecord, RootPose};
-use holdfast::hand::{HandLoadOptions, HandModel};
-use holdfast::mesh::ObjectModel;
-use holdfast::sim::{ProtocolParams, ValidationOutput, validate_grasps};
-use nalgebra::{Isometry3, Vector3};
+use holdfast::sim::{FailureReason, ProtocolParams};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use sim_common::*;
 
-fn fixture(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures").join(rel)
-}
-
-fn hand(name: &str) -> HandModel {
-    HandModel::load(fixture(&format!("hands/{name}")), &HandLoadOptions::default()).unwrap()
-}
-
-fn object(name: &str) -> ObjectModel {
-    ObjectModel::load(&fixture(&format!("objects/{name}"))).unwrap()
-}
-
-fn grasp(root: Isometry3<f64>, joints: &[(&str, f64)]) -> GraspRecord {
-    GraspRecord {
-        root: RootPose::from_isometry(&root),
-        joints: joints.iter().map(|(n, v)| (n.to_string(), *v)).collect::<BTreeMap<_, _>>(),
-        contacts: vec![],
-        energy: BTreeMap::new(),
-        passed_filter: None,
+#[test]
+fn parallel_jaw_squeezing_the_box_holds_with_mimic_honoured() {
+    let h = hand("parallel_jaw.urdf");
+    let o = object("box.stl");
+    let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
+    assert_touching(&h, &o, &g);
+    let out = run(&h, &o, &[g], &ProtocolParams::default());
+    let r = &out.results[0];
+    assert_holds(r, "jaw/box");
+    assert_contact_links(r, &["left_finger", "right_finger"], &["palm"]);
+    assert_force_balance(r, 9.81, "jaw/box");
+    // The follower (right) joint tracks the leader through its coupled motor target.
+    assert!((r.squeezed_joints[0] - r.squeezed_joints[1]).abs() < 2e-4, "{:?}", r.squeezed_joints);
+    assert!(r.squeezed_joints[0] < 0.02, "fingers closed past the faces: {:?}", r.squeezed_joints);
+    // Each jaw presses with the PD force k·(q − target) ≈ 2000 N/m × 5 mm = 10 N.
+    for link in ["left_finger", "right_finger"] {
+        let f: f64 = r.contacts.iter().filter(|c| c.link == link).map(|c| c.normal_force_n).sum();
+        assert!((f - 10.0).abs() < 1.5, "{link} presses with {f} N");
     }
-}
-
-fn run(hand: &HandModel, object: &ObjectModel, grasps: &[GraspRecord], params: &ProtocolParams) -> ValidationOutput {
-    let start = std::time::Instant::now();
-    let out = validate_grasps(hand, object, grasps, params, &|_, _| {}, &AtomicBool::new(false)).unwrap();
-    eprintln!("{} grasps in {:.0} ms", grasps.len(), start.elapsed().as_secs_f64() * 1e3);
-    out
+    assert!(r.metrics.as_ref().unwrap().force_closure);
 }
 
 #[test]
-fn parallel_jaw_squeezing_the_box_holds() {
+fn three_finger_around_the_cylinder_holds() {
+    let h = hand("three_finger.urdf");
+    let o = object("cylinder.ply");
+    let g = three_finger_cylinder_grasp(&h, &o);
+    let out = run(&h, &o, &[g], &ProtocolParams::default());
+    let r = &out.results[0];
+    assert_holds(r, "three_finger/cylinder");
+    assert_contact_links(r, &["finger_a_", "finger_b_", "finger_c_"], &[]);
+    assert_force_balance(r, 9.81, "three_finger/cylinder");
+}
+
+#[test]
+fn five_finger_enveloping_the_sphere_holds() {
+    let h = hand("five_finger.xml");
+    let o = object("sphere.obj");
+    let g = five_finger_sphere_grasp(&h, &o);
+    let out = run(&h, &o, &[g], &ProtocolParams::default());
+    let r = &out.results[0];
+    assert_holds(r, "five_finger/sphere");
+    assert_contact_links(r, &["th_", "ff_", "mf_"], &[]);
+    assert_force_balance(r, 9.81, "five_finger/sphere");
+}
+
+#[test]
+fn hand_five_centimetres_away_loses_contact() {
     let h = hand("parallel_jaw.urdf");
     let o = object("box.stl");
-    let g = grasp(Isometry3::translation(0.0, 0.0, -0.08), &[("left_finger_joint", 0.02)]);
-    let out = run(&h, &o, &[g], &ProtocolParams::default());
-    eprintln!("{}", serde_json::to_string_pretty(&out.results[0]).unwrap());
-    assert!(out.results[0].success);
+    let g = grasp(&jaw_root(-0.05), &[("left_finger_joint", 0.02)]);
+    let r = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
+    assert_eq!(r.failure_reason, Some(FailureReason::LostContact), "{r:?}");
+    assert!(r.contacts.is_empty() && r.trials.is_empty());
+}
+
+#[test]
+fn single_fingertip_touching_slips() {
+    // The jaw shifted along −y so that only the left finger touches the box's +y face.
+    let h = hand("parallel_jaw.urdf");
+    let o = object("box.stl");
+    let root = Isometry3::translation(0.0, -0.03, -0.08);
+    let g = grasp(&root, &[("left_finger_joint", 0.05)]);
+    assert_touching(&h, &o, &g);
+    let r = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
+    assert_eq!(r.failure_reason, Some(FailureReason::Slipped), "{r:?}");
+    assert!(r.contacts.iter().all(|c| c.link == "left_finger"), "{:?}", r.contacts);
+    assert!(!r.trials[0].held);
+}
+
+#[test]
+fn deeply_penetrating_pose_fails_the_pre_check_without_simulating() {
+    let h = hand("parallel_jaw.urdf");
+    let o = object("box.stl");
+    // Jaws 1 cm inside the box faces.
+    let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.01)]);
+    let r = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
+    assert_eq!(r.failure_reason, Some(FailureReason::Penetration));
+    assert!((r.max_penetration_m - 0.01).abs() < 1e-3, "{}", r.max_penetration_m);
+    assert_eq!(r.steps, 0);
+    assert!(r.trials.is_empty());
+}
+
+#[test]
+fn object_a_hundred_times_heavier_slips() {
+    let h = hand("parallel_jaw.urdf");
+    let o = object("box.stl");
+    let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
+    // 10 kg: friction 2 × 0.6 × 10 N = 12 N cannot carry 98 N.
+    let params = ProtocolParams {
+        object_mass_kg: 10.0,
+        ..ProtocolParams::default()
+    };
+    let r = &run(&h, &o, &[g], &params).results[0];
+    assert_eq!(r.failure_reason, Some(FailureReason::Slipped), "{r:?}");
+    assert!((r.object_mass_kg - 10.0).abs() < 1e-9);
+    // The squeeze itself still made contact: it is the trials that fail.
+    assert!(!r.contacts.is_empty());
+    let held = r.trials.iter().filter(|t| t.held).count();
+    assert!(held < 6);
+}
+
+/// The analytic three-finger grasp: cylinder axis along the hand's x (object z), centre 4 cm
+/// above the palm face, proximal links turned in until they touch it.
+fn three_finger_cylinder_grasp(
+    h: &holdfast::hand::HandModel,
+    o: &holdfast::mesh::ObjectModel,
+) -> holdfast::grasp::GraspRecord {
+    // Hand x → object z, hand y → object x, hand z → object y.
+    let r = Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0));
+    let zc = 0.04;
+    let root = Isometry3::from_parts(
+        Translation3::new(0.0, -zc, 0.0),
+        UnitQuaternion::from_rotation_matrix(&r),
+    );
+    // Closed form: the proximal inner face touches the circle when 0.05 cos θ − zc sin θ = 0.043.
+    let (a, b) = (0.05_f64, zc);
+    let theta = (0.043 / a.hypot(b)).acos() - b.atan2(a);
+    let joints: Vec<(&str, f64)> = ["finger_a", "finger_b", "finger_c"]
+        .iter()
+        .flat_map(|f| [(leak(format!("{f}_proximal_joint")), theta), (leak(format!("{f}_medial_joint")), 0.0)])
+        .collect();
+    let g = grasp(&root, &joints);
+    assert_touching(h, o, &g);
+    g
+}
+
+/// The analytic five-finger grasp: sphere centre in front of the palm (−y), fingers curled
+/// (MCP = PIP = DIP) and the thumb flexed until each touches it.
+fn five_finger_sphere_grasp(
+    h: &holdfast::hand::HandModel,
+    o: &holdfast::mesh::ObjectModel,
+) -> holdfast::grasp::GraspRecord {
+    let centre = Vector3::new(0.0, -0.011 - 0.040 - 0.001, 0.085);
+    let root = Isometry3::translation(-centre.x, -centre.y, -centre.z);
+    let mut joints: Vec<(&str, f64)> = vec![];
+    for f in ["ff", "mf", "rf", "lf"] {
+        let names = [leak(format!("{f}_mcp")), leak(format!("{f}_pip")), leak(format!("{f}_dip"))];
+        let s = close_until_touch(h, o, &root, &joints, &names.map(|n| (n, 1.0)), f, 1.4);
+        joints.extend(names.map(|n| (n, s)));
+    }
+    let names = [("th_mcp", 1.0), ("th_ip", 1.0)];
+    let s = close_until_touch(h, o, &root, &joints, &names, "th_", 1.3);
+    joints.extend(names.map(|(n, w)| (n, w * s)));
+    let g = grasp(&root, &joints);
+    assert_touching(h, o, &g);
+    g
+}
+
+fn leak(s: String) -> &'static str {
+    Box::leak(s.into_boxed_str())
 }

@@ -81,8 +81,9 @@ pub struct TrialResult {
     pub held: bool,
     /// Steps simulated (fewer than the trial's when it stopped at a violation).
     pub steps: usize,
-    /// Sum of all hand contact forces (normal + friction) on the object in the last step (N);
-    /// in a held trial it balances gravity: ≈ −m·g.
+    /// Sum of all hand contact forces (normal + friction) on the object (N), averaged over
+    /// the last tenth of the trial (0 when the trial stopped early); in a held trial it
+    /// balances gravity: ≈ −m·g.
     pub contact_force_n: [f64; 3],
 }
 
@@ -215,6 +216,43 @@ pub fn validate_grasps(
         summary: summarize(&results, protocol),
         results,
     })
+}
+
+/// The nearest point of a hand link to the object.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LinkDistance {
+    /// Hand link name.
+    pub link: String,
+    /// Signed distance between link and object (m); negative: penetration depth.
+    pub distance_m: f64,
+    /// Nearest point on the link surface (m, object frame).
+    pub point: [f64; 3],
+    /// Outward unit normal of the object there.
+    pub object_normal: [f64; 3],
+}
+
+/// Distances of the hand links closer than `max_distance` (m) to the object at root pose
+/// `root` and configuration `q`, measured as the pre-check measures penetration (hand
+/// collision shapes against the object's convex decomposition).
+pub fn link_object_distances(
+    hand: &HandModel,
+    object: &ObjectModel,
+    root: &nalgebra::Isometry3<f64>,
+    q: &[f64],
+    max_distance: f64,
+) -> Result<Vec<LinkDistance>> {
+    let mut poses = Vec::new();
+    hand.forward_kinematics(root, q, &mut poses)?;
+    let shape = world::object_compound(object)?;
+    Ok(run::link_proximities(hand, &shape, &poses, max_distance)
+        .into_iter()
+        .map(|p| LinkDistance {
+            link: hand.links[p.link].name.clone(),
+            distance_m: p.distance,
+            point: p.point.into(),
+            object_normal: p.object_normal.into(),
+        })
+        .collect())
 }
 
 fn cancelled() -> HoldfastError {

@@ -4,6 +4,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::query;
+use parry3d_f64::shape::SharedShape;
 use rapier3d_f64::prelude::PhysicsPipeline;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
@@ -51,7 +52,7 @@ pub(crate) struct LinkProximity {
 /// object: one parry contact query per shape against the object's convex decomposition.
 pub(crate) fn link_proximities(
     hand: &HandModel,
-    object: &ObjectBody,
+    object: &SharedShape,
     link_poses: &[Isometry3<f64>],
     max_distance: f64,
 ) -> Vec<LinkProximity> {
@@ -66,7 +67,7 @@ pub(crate) fn link_proximities(
                 &pose,
                 parry_shape.as_ref(),
                 &object_pose,
-                object.shape.as_ref(),
+                object.as_ref(),
                 max_distance,
             ) else {
                 continue;
@@ -141,7 +142,7 @@ pub(crate) fn validate_one(
     hand.update_state(&root, &q, &mut state)?;
     let near = link_proximities(
         hand,
-        &ctx.object,
+        &ctx.object.shape,
         &state.link_poses,
         params.squeeze_contact_distance_m,
     );
@@ -236,11 +237,17 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
     let rot0 = scene.object_rotation();
     let gravity = dir * params.gravity_m_s2;
     let max_rotation = params.max_rotation_deg.to_radians();
+    let total_steps = params.trial_steps();
+    // The support force is averaged over the last tenth of the trial: single steps carry
+    // stick–slip noise that averages out.
+    let average_from = total_steps - (total_steps / 10).max(1);
+    let mut support = Vector3::zeros();
+    let mut support_steps = 0usize;
     let mut steps = 0;
     let mut unstable = false;
     let mut violated = false;
     let (mut displacement, mut rotation) = (0.0, 0.0);
-    for _ in 0..params.trial_steps() {
+    for step in 0..total_steps {
         steps += 1;
         if !scene.sets.step(&mut pipeline, gravity) || !scene.within_bounds(params.bounds_radius_m)
         {
@@ -260,12 +267,16 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
         if violated {
             break;
         }
+        if step >= average_from {
+            support += scene
+                .contacts()
+                .iter()
+                .map(|c| c.normal * c.normal_force + c.friction_force)
+                .sum::<Vector3<f64>>();
+            support_steps += 1;
+        }
     }
-    let contact_force = scene
-        .contacts()
-        .iter()
-        .map(|c| c.normal * c.normal_force + c.friction_force)
-        .sum::<Vector3<f64>>();
+    let contact_force = support / support_steps.max(1) as f64;
     TrialRun {
         result: TrialResult {
             direction: name.to_string(),

@@ -82,31 +82,46 @@ pub(crate) enum MassOrDensity {
 }
 
 impl ObjectBody {
-    /// The compound of `object`'s convex decomposition; errors when no part forms a hull.
+    /// The object's compound and the protocol's mass or density.
     pub fn new(object: &ObjectModel, params: &ProtocolParams) -> Result<Self> {
-        let parts: Vec<(Pose, SharedShape)> = object
-            .convex_decomposition()
-            .iter()
-            .filter_map(|part| {
-                let points: Vec<Vector> = part.vertices.iter().map(to_parry_point).collect();
-                SharedShape::convex_hull(&points).map(|s| (Pose::IDENTITY, s))
-            })
-            .collect();
-        if parts.is_empty() {
-            return Err(HoldfastError::new(
-                ErrorKind::InvalidMesh,
-                "the object's convex decomposition has no usable hull",
-            ));
-        }
         let mass = match params.object_density_kg_m3 {
             Some(rho) => MassOrDensity::Density(rho),
             None => MassOrDensity::Mass(params.object_mass_kg),
         };
         Ok(Self {
-            shape: SharedShape::compound(parts),
+            shape: object_compound(object)?,
             mass,
         })
     }
+}
+
+/// The object's simulation shape (object frame): its convex hull when the object is convex
+/// (hull volume within 1 % of the mesh volume: a decomposition could only approximate it, at
+/// many times the contact cost), else the compound of its convex decomposition. Errors when
+/// no part forms a hull.
+pub(crate) fn object_compound(object: &ObjectModel) -> Result<SharedShape> {
+    let hull = SharedShape::convex_hull(object.trimesh().vertices());
+    if let Some(hull) = hull {
+        let hull_volume = hull.mass_properties(1.0).mass();
+        if hull_volume <= 1.01 * object.report().volume {
+            return Ok(hull);
+        }
+    }
+    let parts: Vec<(Pose, SharedShape)> = object
+        .convex_decomposition()
+        .iter()
+        .filter_map(|part| {
+            let points: Vec<Vector> = part.vertices.iter().map(to_parry_point).collect();
+            SharedShape::convex_hull(&points).map(|s| (Pose::IDENTITY, s))
+        })
+        .collect();
+    if parts.is_empty() {
+        return Err(HoldfastError::new(
+            ErrorKind::InvalidMesh,
+            "the object's convex decomposition has no usable hull",
+        ));
+    }
+    Ok(SharedShape::compound(parts))
 }
 
 /// The motor of one configuration entry.
