@@ -74,8 +74,10 @@ fn single_fingertip_touching_slips() {
     assert_touching(&h, &o, &g);
     let r = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
     assert_eq!(r.failure_reason, Some(FailureReason::Slipped), "{r:?}");
+    // It presses alone: nothing opposes it, so the released box is shoved out of the grasp.
+    assert_eq!(r.failed_trial.as_deref(), Some("release"));
+    assert!(!r.contacts.is_empty());
     assert!(r.contacts.iter().all(|c| c.link == "left_finger"), "{:?}", r.contacts);
-    assert!(!r.trials[0].held);
 }
 
 #[test]

@@ -12,8 +12,10 @@
 //!    object is one dynamic body (compound of its convex hulls), sleeping disabled everywhere.
 //! 3. Squeeze: motor targets move past the grasp pose (rule in [`ProtocolParams`]) and the
 //!    world settles for `settle_s` without gravity, the object held in place so the fingers
-//!    reach their forces without shoving it (it is released at the start of every trial).
-//!    No contact carrying force ⇒ `lost_contact`.
+//!    reach their forces without shoving it. No contact carrying force ⇒ `lost_contact`.
+//!    Then the object is released and settles into the grasp for `release_s`, still without
+//!    gravity; if it moves or turns past the hold thresholds meanwhile ⇒ `slipped` (trial
+//!    `release`). The contact set after the release and its quality metrics are recorded.
 //!    The contact set (link, point, normal, forces) and its quality metrics are recorded.
 //! 4. Trials, each from a clone of the squeezed world: gravity along ±x, ±y, ±z (object frame)
 //!    for `trial_s`; a trial holds while the object's centre of mass moves less than
@@ -109,19 +111,19 @@ pub struct GraspResult {
     pub success: bool,
     /// Why not, when not.
     pub failure_reason: Option<FailureReason>,
-    /// The first failing phase: a trial direction (`+x`, ...) or `squeeze`.
+    /// The first failing phase: a trial direction (`+x`, ...), `squeeze` or `release`.
     pub failed_trial: Option<String>,
     /// Deepest penetration of the hand into the object at the grasp pose (m; 0 if none).
     pub max_penetration_m: f64,
     /// Motor targets of the squeeze (rad or m, configuration order; empty if not simulated).
     pub squeeze_targets: Vec<f64>,
-    /// Joint values at the end of the squeeze (rad or m, configuration order).
+    /// Joint values after the squeeze and release (rad or m, configuration order).
     pub squeezed_joints: Vec<f64>,
     /// Mass of the simulated object (kg; 0 when not simulated).
     pub object_mass_kg: f64,
     /// Trials in protocol order (empty when not reached).
     pub trials: Vec<TrialResult>,
-    /// Contacts carrying force after the squeeze.
+    /// Contacts carrying force after the squeeze and release (the trials' starting state).
     pub contacts: Vec<SimContact>,
     /// Quality metrics of the contact set (normals into the object, μ = the protocol's
     /// friction, torques about the object's centre of mass / its characteristic length).
@@ -255,7 +257,7 @@ pub fn link_object_distances(
         .collect())
 }
 
-fn cancelled() -> HoldfastError {
+pub(crate) fn cancelled() -> HoldfastError {
     HoldfastError::new(ErrorKind::Cancelled, "validation cancelled")
 }
 

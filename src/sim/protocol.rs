@@ -71,8 +71,10 @@ pub struct ProtocolParams {
     pub squeeze_revolute_rad: f64,
     /// Squeeze offset of prismatic joint targets past the grasp pose (m).
     pub squeeze_prismatic_m: f64,
-    /// Duration of the squeeze phase, without gravity (s).
+    /// Duration of the squeeze phase, object held, without gravity (s).
     pub settle_s: f64,
+    /// Duration of the release phase: the object free, no gravity (s).
+    pub release_s: f64,
     /// Duration of each gravity trial (s).
     pub trial_s: f64,
     /// Gravity magnitude during the trials (m/s²).
@@ -128,6 +130,7 @@ impl Default for ProtocolParams {
             squeeze_revolute_rad: 0.2,
             squeeze_prismatic_m: 0.005,
             settle_s: 0.25,
+            release_s: 0.1,
             trial_s: 1.0,
             gravity_m_s2: 9.81,
             max_displacement_m: 0.02,
@@ -171,6 +174,7 @@ impl ProtocolParams {
             ("squeeze_revolute_rad", self.squeeze_revolute_rad, true),
             ("squeeze_prismatic_m", self.squeeze_prismatic_m, true),
             ("settle_s", self.settle_s, true),
+            ("release_s", self.release_s, true),
             ("trial_s", self.trial_s, false),
             ("gravity_m_s2", self.gravity_m_s2, true),
             ("max_displacement_m", self.max_displacement_m, false),
@@ -233,6 +237,11 @@ impl ProtocolParams {
     /// Steps of the squeeze phase (at least one).
     pub fn settle_steps(&self) -> usize {
         ((self.settle_s / self.dt_s).round() as usize).max(1)
+    }
+
+    /// Steps of the release phase (zero when `release_s` is 0).
+    pub fn release_steps(&self) -> usize {
+        (self.release_s / self.dt_s).round() as usize
     }
 
     /// Steps of one gravity trial (at least one).

@@ -7,7 +7,7 @@ use parry3d_f64::query;
 use parry3d_f64::shape::SharedShape;
 use rapier3d_f64::prelude::PhysicsPipeline;
 
-use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::error::Result;
 use crate::grasp::GraspRecord;
 use crate::hand::{HandModel, JointKind, KinematicState};
 use crate::math::{from_parry_point, from_parry_vector, to_parry_pose};
@@ -183,6 +183,35 @@ pub(crate) fn validate_one(
             return Ok(result);
         }
     }
+    // Evidence if the release fails; replaced by the released contact set otherwise.
+    result.contacts = scene.contacts().iter().map(|c| sim_contact(hand, c)).collect();
+    if result.contacts.is_empty() {
+        result.failure_reason = Some(FailureReason::LostContact);
+        return Ok(result);
+    }
+
+    // Release: the object becomes dynamic and settles into the grasp, still without gravity.
+    // A grasp that cannot even hold it then (unbalanced forces shove it out) has slipped.
+    scene.release_object();
+    let com0 = scene.object_com();
+    let rot0 = scene.object_rotation();
+    for _ in 0..params.release_steps() {
+        result.steps += 1;
+        if !scene.sets.step(&mut pipeline, Vector3::zeros())
+            || !scene.within_bounds(params.bounds_radius_m)
+        {
+            result.failure_reason = Some(FailureReason::UnstableSimulation);
+            result.failed_trial = Some("release".to_string());
+            return Ok(result);
+        }
+        if (scene.object_com() - com0).norm() >= params.max_displacement_m
+            || rot0.angle_to(&scene.object_rotation()) >= params.max_rotation_deg.to_radians()
+        {
+            result.failure_reason = Some(FailureReason::Slipped);
+            result.failed_trial = Some("release".to_string());
+            return Ok(result);
+        }
+    }
     result.squeezed_joints = scene.joint_values();
     result.object_mass_kg = scene.object_mass();
     let raw = scene.contacts();
@@ -199,10 +228,7 @@ pub(crate) fn validate_one(
     };
     for (name, dir) in directions {
         if cancel.load(Ordering::Relaxed) {
-            return Err(HoldfastError::new(
-                ErrorKind::Cancelled,
-                "validation cancelled",
-            ));
+            return Err(super::cancelled());
         }
         let trial = run_trial(&scene, name, Vector3::from(dir), params);
         result.steps += trial.steps;
@@ -231,7 +257,6 @@ struct TrialRun {
 /// the hold criterion is violated (then the trial has failed and stops early).
 fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolParams) -> TrialRun {
     let mut scene = squeezed.clone();
-    scene.release_object();
     let mut pipeline = PhysicsPipeline::new();
     let com0 = scene.object_com();
     let rot0 = scene.object_rotation();
