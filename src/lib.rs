@@ -10,7 +10,7 @@ pub mod grasp;
 pub mod hand;
 pub mod math;
 pub mod mesh;
-pub mod sim;
 pub mod quality;
+pub mod sim;
 
 pub use error::{ErrorKind, HoldfastError, Result};

@@ -5,7 +5,7 @@
 mod sim_common;
 
 use holdfast::sim::{FailureReason, ProtocolParams};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::Isometry3;
 use sim_common::*;
 
 #[test]
@@ -20,11 +20,24 @@ fn parallel_jaw_squeezing_the_box_holds_with_mimic_honoured() {
     assert_contact_links(r, &["left_finger", "right_finger"], &["palm"]);
     assert_force_balance(r, 9.81, "jaw/box");
     // The follower (right) joint tracks the leader through its coupled motor target.
-    assert!((r.squeezed_joints[0] - r.squeezed_joints[1]).abs() < 2e-4, "{:?}", r.squeezed_joints);
-    assert!(r.squeezed_joints[0] < 0.02, "fingers closed past the faces: {:?}", r.squeezed_joints);
+    assert!(
+        (r.squeezed_joints[0] - r.squeezed_joints[1]).abs() < 2e-4,
+        "{:?}",
+        r.squeezed_joints
+    );
+    assert!(
+        r.squeezed_joints[0] < 0.02,
+        "fingers closed past the faces: {:?}",
+        r.squeezed_joints
+    );
     // Each jaw presses with the PD force k·(q − target) ≈ 2000 N/m × 5 mm = 10 N.
     for link in ["left_finger", "right_finger"] {
-        let f: f64 = r.contacts.iter().filter(|c| c.link == link).map(|c| c.normal_force_n).sum();
+        let f: f64 = r
+            .contacts
+            .iter()
+            .filter(|c| c.link == link)
+            .map(|c| c.normal_force_n)
+            .sum();
         assert!((f - 10.0).abs() < 1.5, "{link} presses with {f} N");
     }
     assert!(r.metrics.as_ref().unwrap().force_closure);
@@ -77,7 +90,11 @@ fn single_fingertip_touching_slips() {
     // It presses alone: nothing opposes it, so the released box is shoved out of the grasp.
     assert_eq!(r.failed_trial.as_deref(), Some("release"));
     assert!(!r.contacts.is_empty());
-    assert!(r.contacts.iter().all(|c| c.link == "left_finger"), "{:?}", r.contacts);
+    assert!(
+        r.contacts.iter().all(|c| c.link == "left_finger"),
+        "{:?}",
+        r.contacts
+    );
 }
 
 #[test]
@@ -88,7 +105,11 @@ fn deeply_penetrating_pose_fails_the_pre_check_without_simulating() {
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.01)]);
     let r = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
     assert_eq!(r.failure_reason, Some(FailureReason::Penetration));
-    assert!((r.max_penetration_m - 0.01).abs() < 1e-3, "{}", r.max_penetration_m);
+    assert!(
+        (r.max_penetration_m - 0.01).abs() < 1e-3,
+        "{}",
+        r.max_penetration_m
+    );
     assert_eq!(r.steps, 0);
     assert!(r.trials.is_empty());
 }
@@ -110,55 +131,4 @@ fn object_a_hundred_times_heavier_slips() {
     assert!(!r.contacts.is_empty());
     let held = r.trials.iter().filter(|t| t.held).count();
     assert!(held < 6);
-}
-
-/// The analytic three-finger grasp: cylinder axis along the hand's x (object z), centre 4 cm
-/// above the palm face, proximal links turned in until they touch it.
-fn three_finger_cylinder_grasp(
-    h: &holdfast::hand::HandModel,
-    o: &holdfast::mesh::ObjectModel,
-) -> holdfast::grasp::GraspRecord {
-    // Hand x → object z, hand y → object x, hand z → object y.
-    let r = Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0));
-    let zc = 0.04;
-    let root = Isometry3::from_parts(
-        Translation3::new(0.0, -zc, 0.0),
-        UnitQuaternion::from_rotation_matrix(&r),
-    );
-    // Closed form: the proximal inner face touches the circle when 0.05 cos θ − zc sin θ = 0.043.
-    let (a, b) = (0.05_f64, zc);
-    let theta = (0.043 / a.hypot(b)).acos() - b.atan2(a);
-    let joints: Vec<(&str, f64)> = ["finger_a", "finger_b", "finger_c"]
-        .iter()
-        .flat_map(|f| [(leak(format!("{f}_proximal_joint")), theta), (leak(format!("{f}_medial_joint")), 0.0)])
-        .collect();
-    let g = grasp(&root, &joints);
-    assert_touching(h, o, &g);
-    g
-}
-
-/// The analytic five-finger grasp: sphere centre in front of the palm (−y), fingers curled
-/// (MCP = PIP = DIP) and the thumb flexed until each touches it.
-fn five_finger_sphere_grasp(
-    h: &holdfast::hand::HandModel,
-    o: &holdfast::mesh::ObjectModel,
-) -> holdfast::grasp::GraspRecord {
-    let centre = Vector3::new(0.0, -0.011 - 0.040 - 0.001, 0.085);
-    let root = Isometry3::translation(-centre.x, -centre.y, -centre.z);
-    let mut joints: Vec<(&str, f64)> = vec![];
-    for f in ["ff", "mf", "rf", "lf"] {
-        let names = [leak(format!("{f}_mcp")), leak(format!("{f}_pip")), leak(format!("{f}_dip"))];
-        let s = close_until_touch(h, o, &root, &joints, &names.map(|n| (n, 1.0)), f, 1.4);
-        joints.extend(names.map(|n| (n, s)));
-    }
-    let names = [("th_mcp", 1.0), ("th_ip", 1.0)];
-    let s = close_until_touch(h, o, &root, &joints, &names, "th_", 1.3);
-    joints.extend(names.map(|(n, w)| (n, w * s)));
-    let g = grasp(&root, &joints);
-    assert_touching(h, o, &g);
-    g
-}
-
-fn leak(s: String) -> &'static str {
-    Box::leak(s.into_boxed_str())
 }

@@ -24,7 +24,10 @@ fn results_are_identical_across_reruns_and_thread_counts() {
     let grasps = jaw_batch();
     let params = ProtocolParams::default();
     let in_pool = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| serde_json::to_string(&run(&h, &o, &grasps, &params)).unwrap())
     };
     let one = in_pool(1);
@@ -40,7 +43,12 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     let reasons: Vec<_> = out.results.iter().map(|r| r.failure_reason).collect();
     assert_eq!(
         reasons,
-        [None, Some(FailureReason::Penetration), None, Some(FailureReason::LostContact)]
+        [
+            None,
+            Some(FailureReason::Penetration),
+            None,
+            Some(FailureReason::LostContact)
+        ]
     );
     let s = &out.summary;
     assert_eq!(s.count, 4);
@@ -61,7 +69,11 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     for key in ["link", "point", "normal", "normal_force_n"] {
         assert!(contact.get(key).is_some(), "{key} missing in {contact}");
     }
-    assert!(json["results"][0]["metrics"]["force_closure"].as_bool().unwrap());
+    assert!(
+        json["results"][0]["metrics"]["force_closure"]
+            .as_bool()
+            .unwrap()
+    );
     // Round trip.
     let back: holdfast::sim::ValidationOutput = serde_json::from_value(json).unwrap();
     assert_eq!(back.results.len(), 4);
@@ -95,7 +107,8 @@ fn bad_parameters_and_protocol_names_are_refused_by_name() {
         dt_s: 0.0,
         ..ProtocolParams::default()
     };
-    let err = validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
+    let err =
+        validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
     assert!(err.message.contains("dt_s"), "{}", err.message);
     assert!(ProtocolKind::parse("drop/v1").is_ok());
     let err = ProtocolKind::parse("shake").unwrap_err();
@@ -106,8 +119,20 @@ fn bad_parameters_and_protocol_names_are_refused_by_name() {
     assert_eq!(partial.object_mass_kg, 0.1);
     // An unknown joint names the grasp.
     let g = grasp(&jaw_root(0.0), &[("no_such_joint", 0.02)]);
-    let err = validate_grasps(&h, &o, &[g], &ProtocolParams::default(), &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
-    assert!(err.message.starts_with("grasp 0:") && err.message.contains("no_such_joint"), "{}", err.message);
+    let err = validate_grasps(
+        &h,
+        &o,
+        &[g],
+        &ProtocolParams::default(),
+        &|_, _| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap_err();
+    assert!(
+        err.message.starts_with("grasp 0:") && err.message.contains("no_such_joint"),
+        "{}",
+        err.message
+    );
 }
 
 #[test]
@@ -116,13 +141,29 @@ fn progress_is_reported_and_cancellation_stops_the_batch() {
     let o = object("box.stl");
     let grasps = jaw_batch();
     let calls = AtomicUsize::new(0);
-    let out = validate_grasps(&h, &o, &grasps, &ProtocolParams::default(), &|done, total| {
-        assert!(done <= total && total == 4);
-        calls.fetch_add(1, Ordering::Relaxed);
-    }, &AtomicBool::new(false)).unwrap();
+    let out = validate_grasps(
+        &h,
+        &o,
+        &grasps,
+        &ProtocolParams::default(),
+        &|done, total| {
+            assert!(done <= total && total == 4);
+            calls.fetch_add(1, Ordering::Relaxed);
+        },
+        &AtomicBool::new(false),
+    )
+    .unwrap();
     assert_eq!(out.results.len(), 4);
     assert_eq!(calls.load(Ordering::Relaxed), 4);
     let cancel = AtomicBool::new(true);
-    let err = validate_grasps(&h, &o, &grasps, &ProtocolParams::default(), &|_, _| {}, &cancel).unwrap_err();
+    let err = validate_grasps(
+        &h,
+        &o,
+        &grasps,
+        &ProtocolParams::default(),
+        &|_, _| {},
+        &cancel,
+    )
+    .unwrap_err();
     assert_eq!(err.kind, ErrorKind::Cancelled);
 }

@@ -264,7 +264,13 @@ pub(crate) fn cancelled() -> HoldfastError {
 /// The batch summary of `results`.
 pub fn summarize(results: &[GraspResult], protocol: &ProtocolParams) -> BatchSummary {
     let count = results.len();
-    let rate = |n: usize| if count == 0 { 0.0 } else { n as f64 / count as f64 };
+    let rate = |n: usize| {
+        if count == 0 {
+            0.0
+        } else {
+            n as f64 / count as f64
+        }
+    };
     let directions: Vec<&str> = match protocol.protocol {
         ProtocolKind::SixAxisGravity => SIX_DIRECTIONS.iter().map(|(d, _)| *d).collect(),
         ProtocolKind::Drop => vec![SIX_DIRECTIONS[5].0],

@@ -170,7 +170,11 @@ impl ProtocolParams {
             ("friction", self.friction, true),
             ("object_mass_kg", self.object_mass_kg, false),
             ("max_penetration_m", self.max_penetration_m, true),
-            ("squeeze_contact_distance_m", self.squeeze_contact_distance_m, true),
+            (
+                "squeeze_contact_distance_m",
+                self.squeeze_contact_distance_m,
+                true,
+            ),
             ("squeeze_revolute_rad", self.squeeze_revolute_rad, true),
             ("squeeze_prismatic_m", self.squeeze_prismatic_m, true),
             ("settle_s", self.settle_s, true),

@@ -146,10 +146,7 @@ pub(crate) fn validate_one(
         &state.link_poses,
         params.squeeze_contact_distance_m,
     );
-    let max_penetration = near
-        .iter()
-        .map(|p| -p.distance)
-        .fold(0.0_f64, f64::max);
+    let max_penetration = near.iter().map(|p| -p.distance).fold(0.0_f64, f64::max);
     let mut result = GraspResult {
         success: false,
         failure_reason: None,
@@ -184,7 +181,11 @@ pub(crate) fn validate_one(
         }
     }
     // Evidence if the release fails; replaced by the released contact set otherwise.
-    result.contacts = scene.contacts().iter().map(|c| sim_contact(hand, c)).collect();
+    result.contacts = scene
+        .contacts()
+        .iter()
+        .map(|c| sim_contact(hand, c))
+        .collect();
     if result.contacts.is_empty() {
         result.failure_reason = Some(FailureReason::LostContact);
         return Ok(result);

@@ -248,11 +248,9 @@ impl Scene {
         let motors: Vec<DofMotor> = hand
             .movable_joints
             .iter()
-            .map(|&ji| {
-                DofMotor {
-                    handle: joint_handles[ji].expect("every joint was inserted"),
-                    coord: joint_axis(hand.joints[ji].kind).1,
-                }
+            .map(|&ji| DofMotor {
+                handle: joint_handles[ji].expect("every joint was inserted"),
+                coord: joint_axis(hand.joints[ji].kind).1,
             })
             .collect();
 
@@ -516,4 +514,43 @@ fn multibody_joint(
     data.set_motor_position(axis, targets[k], stiffness, damping);
     data.set_motor_max_force(axis, max_force);
     data
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hand::HandLoadOptions;
+
+    /// The multibody starts where the hand model's forward kinematics puts every link, and
+    /// the object weighs what the protocol says.
+    #[test]
+    fn built_world_matches_forward_kinematics_and_object_mass() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let hand = HandModel::load(
+            dir.join("hands/three_finger.urdf"),
+            &HandLoadOptions::default(),
+        )
+        .unwrap();
+        let object = ObjectModel::load(&dir.join("objects/box.stl")).unwrap();
+        let params = ProtocolParams::default();
+        let body = ObjectBody::new(&object, &params).unwrap();
+        let root = Isometry3::new(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.3, 0.2, -0.1));
+        let q: Vec<f64> = (0..hand.dof()).map(|k| 0.1 + 0.05 * k as f64).collect();
+        let scene = Scene::build(&hand, &body, &root, &q, &q, &params).unwrap();
+        let mut fk = Vec::new();
+        hand.forward_kinematics(&root, &q, &mut fk).unwrap();
+        for (l, pose) in fk.iter().enumerate() {
+            let sim = scene.link_pose(l);
+            assert!(
+                (sim.translation.vector - pose.translation.vector).norm() < 1e-9,
+                "link {l}"
+            );
+            assert!(sim.rotation.angle_to(&pose.rotation) < 1e-9, "link {l}");
+        }
+        let values = scene.joint_values();
+        for (a, b) in values.iter().zip(&q) {
+            assert!((a - b).abs() < 1e-9, "{values:?} vs {q:?}");
+        }
+        assert!((scene.object_mass() - 0.1).abs() < 1e-12);
+    }
 }

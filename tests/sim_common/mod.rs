@@ -11,14 +11,20 @@ use holdfast::mesh::ObjectModel;
 use holdfast::sim::{
     GraspResult, ProtocolParams, ValidationOutput, link_object_distances, validate_grasps,
 };
-use nalgebra::{Isometry3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 pub fn fixture(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures").join(rel)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(rel)
 }
 
 pub fn hand(name: &str) -> HandModel {
-    HandModel::load(fixture(&format!("hands/{name}")), &HandLoadOptions::default()).unwrap()
+    HandModel::load(
+        fixture(&format!("hands/{name}")),
+        &HandLoadOptions::default(),
+    )
+    .unwrap()
 }
 
 pub fn object(name: &str) -> ObjectModel {
@@ -28,7 +34,10 @@ pub fn object(name: &str) -> ObjectModel {
 pub fn grasp(root: &Isometry3<f64>, joints: &[(&str, f64)]) -> GraspRecord {
     GraspRecord {
         root: RootPose::from_isometry(root),
-        joints: joints.iter().map(|(n, v)| (n.to_string(), *v)).collect::<BTreeMap<_, _>>(),
+        joints: joints
+            .iter()
+            .map(|(n, v)| (n.to_string(), *v))
+            .collect::<BTreeMap<_, _>>(),
         contacts: vec![],
         energy: BTreeMap::new(),
         passed_filter: None,
@@ -48,8 +57,15 @@ pub fn run(
     params: &ProtocolParams,
 ) -> ValidationOutput {
     let start = std::time::Instant::now();
-    let out = validate_grasps(hand, object, grasps, params, &|_, _| {}, &AtomicBool::new(false))
-        .unwrap();
+    let out = validate_grasps(
+        hand,
+        object,
+        grasps,
+        params,
+        &|_, _| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap();
     eprintln!(
         "{} on {} grasp(s): {:.0} ms",
         hand.name,
@@ -65,7 +81,10 @@ pub fn assert_touching(hand: &HandModel, object: &ObjectModel, g: &GraspRecord) 
     let d = link_object_distances(hand, object, &root, &q, 0.01).unwrap();
     let min = d.iter().map(|l| l.distance_m).fold(f64::INFINITY, f64::min);
     assert!(min < 5e-4, "nearest link is {min} m away: {d:?}");
-    assert!(min > -ProtocolParams::default().max_penetration_m, "penetrates {min} m");
+    assert!(
+        min > -ProtocolParams::default().max_penetration_m,
+        "penetrates {min} m"
+    );
 }
 
 /// The smallest s in [0, s_max] at which a link whose name starts with `prefix` touches the
@@ -114,7 +133,11 @@ pub fn assert_holds(r: &GraspResult, what: &str) {
             t.held
         );
     }
-    assert!(r.success, "{what}: {:?} on {:?}", r.failure_reason, r.failed_trial);
+    assert!(
+        r.success,
+        "{what}: {:?} on {:?}",
+        r.failure_reason, r.failed_trial
+    );
     assert_eq!(r.trials.len(), 6);
     assert!(r.trials.iter().all(|t| t.held));
 }
@@ -123,7 +146,10 @@ pub fn assert_holds(r: &GraspResult, what: &str) {
 pub fn assert_contact_links(r: &GraspResult, expected: &[&str], forbidden: &[&str]) {
     let links: Vec<&str> = r.contacts.iter().map(|c| c.link.as_str()).collect();
     for e in expected {
-        assert!(links.iter().any(|l| l.starts_with(e)), "no contact on {e}*: {links:?}");
+        assert!(
+            links.iter().any(|l| l.starts_with(e)),
+            "no contact on {e}*: {links:?}"
+        );
     }
     for f in forbidden {
         assert!(!links.contains(f), "unexpected contact on {f}: {links:?}");
@@ -139,8 +165,15 @@ pub fn assert_force_balance(r: &GraspResult, g: f64, what: &str) {
         let f = Vector3::from(t.contact_force_n);
         let ratio = f.dot(&-dir) / weight;
         let residual = (f + dir * weight).norm() / weight;
-        eprintln!("{what} {}: support ratio {ratio:.4}, residual {residual:.4}", t.direction);
-        assert!(residual <= 0.1, "{what} {}: F = {f:?}, m g = {weight}", t.direction);
+        eprintln!(
+            "{what} {}: support ratio {ratio:.4}, residual {residual:.4}",
+            t.direction
+        );
+        assert!(
+            residual <= 0.1,
+            "{what} {}: F = {f:?}, m g = {weight}",
+            t.direction
+        );
     }
 }
 
@@ -151,4 +184,65 @@ pub fn direction(name: &str) -> Vector3<f64> {
         .unwrap()
         .1;
     Vector3::from(v)
+}
+
+/// The analytic three-finger grasp: cylinder axis along the hand's x (object z), centre 4 cm
+/// above the palm face, proximal links turned in until they touch it.
+pub fn three_finger_cylinder_grasp(
+    h: &holdfast::hand::HandModel,
+    o: &holdfast::mesh::ObjectModel,
+) -> holdfast::grasp::GraspRecord {
+    // Hand x → object z, hand y → object x, hand z → object y.
+    let r =
+        Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0));
+    let zc = 0.04;
+    let root = Isometry3::from_parts(
+        Translation3::new(0.0, -zc, 0.0),
+        UnitQuaternion::from_rotation_matrix(&r),
+    );
+    // Closed form: the proximal inner face touches the circle when 0.05 cos θ − zc sin θ = 0.043.
+    let (a, b) = (0.05_f64, zc);
+    let theta = (0.043 / a.hypot(b)).acos() - b.atan2(a);
+    let joints: Vec<(&str, f64)> = ["finger_a", "finger_b", "finger_c"]
+        .iter()
+        .flat_map(|f| {
+            [
+                (leak(format!("{f}_proximal_joint")), theta),
+                (leak(format!("{f}_medial_joint")), 0.0),
+            ]
+        })
+        .collect();
+    let g = grasp(&root, &joints);
+    assert_touching(h, o, &g);
+    g
+}
+
+/// The analytic five-finger grasp: sphere centre in front of the palm (−y), fingers curled
+/// (MCP = PIP = DIP) and the thumb flexed until each touches it.
+pub fn five_finger_sphere_grasp(
+    h: &holdfast::hand::HandModel,
+    o: &holdfast::mesh::ObjectModel,
+) -> holdfast::grasp::GraspRecord {
+    let centre = Vector3::new(0.0, -0.011 - 0.040 - 0.001, 0.085);
+    let root = Isometry3::translation(-centre.x, -centre.y, -centre.z);
+    let mut joints: Vec<(&str, f64)> = vec![];
+    for f in ["ff", "mf", "rf", "lf"] {
+        let names = [
+            leak(format!("{f}_mcp")),
+            leak(format!("{f}_pip")),
+            leak(format!("{f}_dip")),
+        ];
+        let s = close_until_touch(h, o, &root, &joints, &names.map(|n| (n, 1.0)), f, 1.4);
+        joints.extend(names.map(|n| (n, s)));
+    }
+    let names = [("th_mcp", 1.0), ("th_ip", 1.0)];
+    let s = close_until_touch(h, o, &root, &joints, &names, "th_", 1.3);
+    joints.extend(names.map(|(n, w)| (n, w * s)));
+    let g = grasp(&root, &joints);
+    assert_touching(h, o, &g);
+    g
+}
+
+fn leak(s: String) -> &'static str {
+    Box::leak(s.into_boxed_str())
 }
