@@ -1,0 +1,248 @@
+//! Helpers shared by the simulation tests: fixtures, analytic grasps, assertions.
+#![allow(dead_code)]
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+use holdfast::grasp::{GraspRecord, RootPose};
+use holdfast::hand::{HandLoadOptions, HandModel};
+use holdfast::mesh::ObjectModel;
+use holdfast::sim::{
+    GraspResult, ProtocolParams, ValidationOutput, link_object_distances, validate_grasps,
+};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+pub fn fixture(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(rel)
+}
+
+pub fn hand(name: &str) -> HandModel {
+    HandModel::load(
+        fixture(&format!("hands/{name}")),
+        &HandLoadOptions::default(),
+    )
+    .unwrap()
+}
+
+pub fn object(name: &str) -> ObjectModel {
+    ObjectModel::load(&fixture(&format!("objects/{name}"))).unwrap()
+}
+
+pub fn grasp(root: &Isometry3<f64>, joints: &[(&str, f64)]) -> GraspRecord {
+    GraspRecord {
+        root: RootPose::from_isometry(root),
+        joints: joints
+            .iter()
+            .map(|(n, v)| (n.to_string(), *v))
+            .collect::<BTreeMap<_, _>>(),
+        contacts: vec![],
+        energy: BTreeMap::new(),
+        passed_filter: None,
+    }
+}
+
+/// The jaw below the box (0.06 × 0.04 × 0.10 m, centred): fingers along +z overlap the box's
+/// lower 3 cm and close on its ±y faces; `dz` shifts the hand along z.
+pub fn jaw_root(dz: f64) -> Isometry3<f64> {
+    Isometry3::translation(0.0, 0.0, -0.08 + dz)
+}
+
+pub fn run(
+    hand: &HandModel,
+    object: &ObjectModel,
+    grasps: &[GraspRecord],
+    params: &ProtocolParams,
+) -> ValidationOutput {
+    let start = std::time::Instant::now();
+    let out = validate_grasps(
+        hand,
+        object,
+        grasps,
+        params,
+        &|_, _| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap();
+    eprintln!(
+        "{} on {} grasp(s): {:.0} ms",
+        hand.name,
+        grasps.len(),
+        start.elapsed().as_secs_f64() * 1e3
+    );
+    out
+}
+
+/// Some link touches the object (within 0.5 mm) and none penetrates beyond the pre-check.
+pub fn assert_touching(hand: &HandModel, object: &ObjectModel, g: &GraspRecord) {
+    let (root, q) = g.configuration(hand).unwrap();
+    let d = link_object_distances(hand, object, &root, &q, 0.01).unwrap();
+    let min = d.iter().map(|l| l.distance_m).fold(f64::INFINITY, f64::min);
+    assert!(min < 5e-4, "nearest link is {min} m away: {d:?}");
+    assert!(
+        min > -ProtocolParams::default().max_penetration_m,
+        "penetrates {min} m"
+    );
+}
+
+/// The smallest s in [0, s_max] at which a link whose name starts with `prefix` touches the
+/// object, with `joints` at s·weight (others as in `base`).
+pub fn close_until_touch(
+    hand: &HandModel,
+    object: &ObjectModel,
+    root: &Isometry3<f64>,
+    base: &[(&str, f64)],
+    joints: &[(&str, f64)],
+    prefix: &str,
+    s_max: f64,
+) -> f64 {
+    let gap = |s: f64| {
+        let mut all: Vec<(&str, f64)> = base.to_vec();
+        all.extend(joints.iter().map(|(n, w)| (*n, w * s)));
+        let (root, q) = grasp(root, &all).configuration(hand).unwrap();
+        link_object_distances(hand, object, &root, &q, 0.05)
+            .unwrap()
+            .iter()
+            .filter(|l| l.link.starts_with(prefix))
+            .map(|l| l.distance_m)
+            .fold(0.05, f64::min)
+    };
+    let mut lo = 0.0;
+    let mut hi = lo;
+    while gap(hi) > 0.0 {
+        lo = hi;
+        hi += 0.02;
+        assert!(hi <= s_max, "{prefix} never reaches the object");
+    }
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if gap(mid) > 0.0 { lo = mid } else { hi = mid }
+    }
+    hi
+}
+
+pub fn assert_holds(r: &GraspResult, what: &str) {
+    for t in &r.trials {
+        eprintln!(
+            "{what} {}: displacement {:.3} mm, rotation {:.3}°, held {}",
+            t.direction,
+            t.displacement_m * 1e3,
+            t.rotation_deg,
+            t.held
+        );
+    }
+    assert!(
+        r.success,
+        "{what}: {:?} on {:?}",
+        r.failure_reason, r.failed_trial
+    );
+    assert_eq!(r.trials.len(), 6);
+    assert!(r.trials.iter().all(|t| t.held));
+}
+
+/// Every `expected` prefix names at least one contact link; no contact on `forbidden` links.
+pub fn assert_contact_links(r: &GraspResult, expected: &[&str], forbidden: &[&str]) {
+    let links: Vec<&str> = r.contacts.iter().map(|c| c.link.as_str()).collect();
+    for e in expected {
+        assert!(
+            links.iter().any(|l| l.starts_with(e)),
+            "no contact on {e}*: {links:?}"
+        );
+    }
+    for f in forbidden {
+        assert!(!links.contains(f), "unexpected contact on {f}: {links:?}");
+    }
+}
+
+/// In every held trial the summed contact force (normal + friction) on the object balances
+/// gravity: |F + m·g| ≤ 10 % of m·|g|. Prints the ratio F·(−ĝ) / (m |g|).
+pub fn assert_force_balance(r: &GraspResult, g: f64, what: &str) {
+    let weight = r.object_mass_kg * g;
+    for t in &r.trials {
+        let dir = direction(&t.direction);
+        let f = Vector3::from(t.contact_force_n);
+        let ratio = f.dot(&-dir) / weight;
+        let residual = (f + dir * weight).norm() / weight;
+        eprintln!(
+            "{what} {}: support ratio {ratio:.4}, residual {residual:.4}",
+            t.direction
+        );
+        assert!(
+            residual <= 0.1,
+            "{what} {}: F = {f:?}, m g = {weight}",
+            t.direction
+        );
+    }
+}
+
+pub fn direction(name: &str) -> Vector3<f64> {
+    let v = holdfast::sim::SIX_DIRECTIONS
+        .iter()
+        .find(|(d, _)| *d == name)
+        .unwrap()
+        .1;
+    Vector3::from(v)
+}
+
+/// The analytic three-finger grasp: cylinder axis along the hand's x (object z), centre 4 cm
+/// above the palm face, proximal links turned in until they touch it.
+pub fn three_finger_cylinder_grasp(
+    h: &holdfast::hand::HandModel,
+    o: &holdfast::mesh::ObjectModel,
+) -> holdfast::grasp::GraspRecord {
+    // Hand x → object z, hand y → object x, hand z → object y.
+    let r =
+        Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0));
+    let zc = 0.04;
+    let root = Isometry3::from_parts(
+        Translation3::new(0.0, -zc, 0.0),
+        UnitQuaternion::from_rotation_matrix(&r),
+    );
+    // Closed form: the proximal inner face touches the circle when 0.05 cos θ − zc sin θ = 0.043.
+    let (a, b) = (0.05_f64, zc);
+    let theta = (0.043 / a.hypot(b)).acos() - b.atan2(a);
+    let joints: Vec<(&str, f64)> = ["finger_a", "finger_b", "finger_c"]
+        .iter()
+        .flat_map(|f| {
+            [
+                (leak(format!("{f}_proximal_joint")), theta),
+                (leak(format!("{f}_medial_joint")), 0.0),
+            ]
+        })
+        .collect();
+    let g = grasp(&root, &joints);
+    assert_touching(h, o, &g);
+    g
+}
+
+/// The analytic five-finger grasp: sphere centre in front of the palm (−y), fingers curled
+/// (MCP = PIP = DIP) and the thumb flexed until each touches it.
+pub fn five_finger_sphere_grasp(
+    h: &holdfast::hand::HandModel,
+    o: &holdfast::mesh::ObjectModel,
+) -> holdfast::grasp::GraspRecord {
+    let centre = Vector3::new(0.0, -0.011 - 0.040 - 0.001, 0.085);
+    let root = Isometry3::translation(-centre.x, -centre.y, -centre.z);
+    let mut joints: Vec<(&str, f64)> = vec![];
+    for f in ["ff", "mf", "rf", "lf"] {
+        let names = [
+            leak(format!("{f}_mcp")),
+            leak(format!("{f}_pip")),
+            leak(format!("{f}_dip")),
+        ];
+        let s = close_until_touch(h, o, &root, &joints, &names.map(|n| (n, 1.0)), f, 1.4);
+        joints.extend(names.map(|n| (n, s)));
+    }
+    let names = [("th_mcp", 1.0), ("th_ip", 1.0)];
+    let s = close_until_touch(h, o, &root, &joints, &names, "th_", 1.3);
+    joints.extend(names.map(|(n, w)| (n, w * s)));
+    let g = grasp(&root, &joints);
+    assert_touching(h, o, &g);
+    g
+}
+
+fn leak(s: String) -> &'static str {
+    Box::leak(s.into_boxed_str())
+}
