@@ -319,3 +319,79 @@ fn contact_points_on_the_sphere_are_force_closure() {
     assert_eq!(doc["quality"]["force_closure"], true, "{doc}");
     assert!(doc["max_surface_distance"].as_f64().unwrap() < 1e-4);
 }
+
+#[test]
+fn validate_holds_the_jaw_on_the_box_and_drops_it_from_afar() {
+    let dir = tempfile::tempdir().unwrap();
+    // Fingers along +z overlap the box's lower 3 cm and touch its ±y faces (box 0.04 m in y);
+    // the second grasp is the same 5 cm lower: the fingers end below the box.
+    let grasps = serde_json::json!({"grasps": [
+        {"root": {"position": [0.0, 0.0, -0.08], "quat_wxyz": [1.0, 0.0, 0.0, 0.0]},
+         "joints": {"left_finger_joint": 0.02}},
+        {"root": {"position": [0.0, 0.0, -0.13], "quat_wxyz": [1.0, 0.0, 0.0, 0.0]},
+         "joints": {"left_finger_joint": 0.02}}
+    ]});
+    let grasps_path = write(dir.path(), "grasps.json", grasps.to_string().as_bytes());
+    let out_path = dir.path().join("validation.json");
+    let out = holdfast(&[
+        "validate",
+        "--hand",
+        "fixtures/hands/parallel_jaw.urdf",
+        "--object",
+        "fixtures/objects/box.stl",
+        "--grasps",
+        &grasps_path,
+        "--out",
+        out_path.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let doc: Value = serde_json::from_slice(&std::fs::read(&out_path).unwrap()).unwrap();
+    assert_eq!(doc["protocol"]["name"], "six_axis_gravity");
+    assert_eq!(doc["summary"]["count"], 2);
+    assert_eq!(doc["summary"]["success_rate"], 0.5);
+    let results = doc["results"].as_array().unwrap();
+    assert_eq!(results[0]["success"], true, "{}", results[0]);
+    assert_eq!(results[0]["trials"].as_array().unwrap().len(), 6);
+    let links: Vec<&str> = results[0]["contacts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["link"].as_str().unwrap())
+        .collect();
+    assert!(
+        links.contains(&"left_finger") && links.contains(&"right_finger"),
+        "{links:?}"
+    );
+    assert_eq!(results[1]["success"], false);
+    assert_eq!(results[1]["failure_reason"], "lost_contact");
+}
+
+#[test]
+fn validate_refuses_an_unknown_protocol_and_a_bad_grasp_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let grasps_path = write(dir.path(), "grasps.json", br#"{"grasps": [{"root": {}}]}"#);
+    let args = |protocol: &'static str| {
+        vec![
+            "validate",
+            "--hand",
+            "fixtures/hands/parallel_jaw.urdf",
+            "--object",
+            "fixtures/objects/box.stl",
+            "--grasps",
+            Box::leak(grasps_path.clone().into_boxed_str()),
+            "--protocol",
+            protocol,
+        ]
+    };
+    let error = json_err(&args("wiggle/v9"));
+    assert!(error["message"].as_str().unwrap().contains("wiggle/v9"));
+    let error = json_err(&args("six_axis_gravity/v1"));
+    assert!(
+        error["message"].as_str().unwrap().starts_with("grasp 0:"),
+        "{error}"
+    );
+}

@@ -5,6 +5,7 @@
 
 mod inspect;
 mod quality;
+mod validate;
 
 use std::path::PathBuf;
 
@@ -74,6 +75,33 @@ pub enum Command {
         #[arg(long, default_value_t = crate::quality::DEFAULT_FRICTION, allow_negative_numbers = true)]
         mu: f64,
     },
+    /// Verify grasps in physics (Rapier): the six-axis gravity protocol or the drop test.
+    Validate {
+        /// Hand description (URDF or MJCF).
+        #[arg(long)]
+        hand: PathBuf,
+        /// Object mesh.
+        #[arg(long)]
+        object: PathBuf,
+        /// JSON file with a `grasps` list of grasp records (e.g. `holdfast synthesize` output).
+        #[arg(long)]
+        grasps: PathBuf,
+        /// Protocol: `six_axis_gravity/v1` or `drop/v1`.
+        #[arg(long, default_value = "six_axis_gravity/v1")]
+        protocol: String,
+        /// Coulomb friction of hand and object.
+        #[arg(long, default_value_t = 0.6, allow_negative_numbers = true)]
+        mu: f64,
+        /// Object mass (kg).
+        #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
+        mass: f64,
+        /// Cut the hand out of a larger description at this link.
+        #[arg(long)]
+        root_link: Option<String>,
+        /// Write the result here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Regenerate the object fixtures from the generators in `src/mesh/primitives.rs`.
     GenerateFixtures {
         /// Output directory.
@@ -88,28 +116,50 @@ pub const EXIT_BAD_INPUT: i32 = 2;
 /// Runs the CLI; returns the process exit code (0 success, 2 bad input).
 pub fn run(cli: Cli) -> i32 {
     let outcome = match cli.command {
-        Command::InspectObject { file } => inspect::inspect_object(&file),
+        Command::InspectObject { file } => inspect::inspect_object(&file).map(|doc| (doc, None)),
         Command::InspectHand {
             file,
             root_link,
             mesh_dir,
             candidates_per_link,
-        } => inspect::inspect_hand(&file, root_link, mesh_dir, candidates_per_link),
+        } => inspect::inspect_hand(&file, root_link, mesh_dir, candidates_per_link)
+            .map(|doc| (doc, None)),
         Command::Quality {
             contacts,
             object,
             mu,
             edges,
-        } => quality::quality(&contacts, object.as_deref(), mu, edges),
+        } => quality::quality(&contacts, object.as_deref(), mu, edges).map(|doc| (doc, None)),
         Command::ContactPoints {
             object,
             count,
             seed,
             mu,
-        } => quality::contact_points(&object, count, seed, mu),
-        Command::GenerateFixtures { out } => inspect::generate_fixtures(&out),
+        } => quality::contact_points(&object, count, seed, mu).map(|doc| (doc, None)),
+        Command::Validate {
+            hand,
+            object,
+            grasps,
+            protocol,
+            mu,
+            mass,
+            root_link,
+            out,
+        } => validate::validate(&validate::ValidateArgs {
+            hand,
+            object,
+            grasps,
+            protocol,
+            mu,
+            mass,
+            root_link,
+        })
+        .map(|doc| (doc, out)),
+        Command::GenerateFixtures { out } => {
+            inspect::generate_fixtures(&out).map(|doc| (doc, None))
+        }
     };
-    match outcome.and_then(|doc| print_json(&doc)) {
+    match outcome.and_then(|(doc, out)| write_json(&doc, out.as_deref())) {
         Ok(()) => 0,
         Err(error) => {
             eprintln!("{}", error.to_json());
@@ -118,8 +168,14 @@ pub fn run(cli: Cli) -> i32 {
     }
 }
 
-fn print_json(doc: &serde_json::Value) -> Result<()> {
+/// Prints `doc` on stdout, or writes it to `out`.
+fn write_json(doc: &serde_json::Value, out: Option<&std::path::Path>) -> Result<()> {
     let text = serde_json::to_string_pretty(doc).expect("JSON values always serialise");
-    println!("{text}");
+    match out {
+        None => println!("{text}"),
+        Some(path) => {
+            std::fs::write(path, text + "\n").map_err(|e| crate::HoldfastError::io(path, &e))?
+        }
+    }
     Ok(())
 }
