@@ -11,5 +11,6 @@ pub mod hand;
 pub mod math;
 pub mod mesh;
 pub mod quality;
+pub mod synth;
 
 pub use error::{ErrorKind, HoldfastError, Result};

@@ -1,0 +1,531 @@
+//! The grasp energy E(H, c) and its analytic gradient with respect to the configuration H
+//! (root translation, root rotation vector, free joints) through the hand's point Jacobians.
+//!
+//! E = w_fc FC + w_dis Σᵢ |d(xᵢ)| + w_pen E_pen + w_spen E_spen + w_joints E_joints + w_prior E_prior
+//! - FC: the quality module's force-closure estimate over the contact points xᵢ with normals
+//!   into the object at their projections; the normals' Jacobians (from the object's closest
+//!   feature) enter the gradient, so it is exact, not a frozen-normal approximation.
+//! - Σ|d(xᵢ)|: contact distance (m) to the object surface.
+//! - E_pen (m): Σ over object surface samples of their depth inside the hand (union of link
+//!   shapes), plus Σ over hand penetration keypoints of their depth inside the object. Pruned:
+//!   each link only looks at the object samples inside its world bounding sphere (a uniform
+//!   grid over the samples), and its keypoints are queried only when object samples come
+//!   within a sample spacing of that sphere or its centre lies inside the object.
+//! - E_spen (m): Σ over self-collision pairs with overlapping bounding spheres of each link's
+//!   keypoint depths inside the other link.
+//! - E_joints (rad or m): joint-limit violations plus tendon-slab distances ([`JointSpace::violation`]).
+//! - E_prior (dimensionless): Σ over free bounded joints of ((q − mid)/range)², a weak pull to
+//!   the middle of the joint range.
+
+use nalgebra::{Matrix3, Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use super::config::{HandConfig, JointSpace};
+use super::geometry::{HandGeometry, PointGrid, object_distance_with_normal_jacobian};
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::hand::{HandModel, KinematicState};
+use crate::mesh::ObjectModel;
+use crate::quality::{FcEstimateParams, FcVariant, WrenchScaling, fc_estimate};
+
+/// Weights of the energy terms (dimensionless multipliers; each term's unit is in
+/// [`EnergyTerms`]). Defaults: DexGraspNet's 1 / 100 / 100 / 10 / 1 and a weak prior.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnergyWeights {
+    /// Force-closure estimate.
+    pub force_closure: f64,
+    /// Contact distance Σ|d| (per m).
+    pub distance: f64,
+    /// Penetration (per m).
+    pub penetration: f64,
+    /// Self-penetration (per m).
+    pub self_penetration: f64,
+    /// Joint-limit and tendon violation (per rad).
+    pub joints: f64,
+    /// Pose prior.
+    pub prior: f64,
+}
+
+impl Default for EnergyWeights {
+    fn default() -> Self {
+        Self {
+            force_closure: 1.0,
+            distance: 100.0,
+            penetration: 100.0,
+            self_penetration: 10.0,
+            joints: 1.0,
+            prior: 0.01,
+        }
+    }
+}
+
+/// Settings of the energy model.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EnergyParams {
+    /// Term weights.
+    pub weights: EnergyWeights,
+    /// Object surface samples (farthest-point) tested against the hand (DexGraspNet: 2000).
+    pub object_samples: usize,
+    /// Which force-closure estimate to use.
+    pub fc_variant: FcVariant,
+}
+
+impl Default for EnergyParams {
+    fn default() -> Self {
+        Self {
+            weights: EnergyWeights::default(),
+            object_samples: 2000,
+            fc_variant: FcVariant::HingeAndCancellation,
+        }
+    }
+}
+
+/// The value of every energy term (unweighted) and the weighted total.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EnergyTerms {
+    /// Force-closure estimate (dimensionless).
+    pub force_closure: f64,
+    /// Σ|d(xᵢ)| over contacts (m).
+    pub distance: f64,
+    /// Penetration depth sum (m).
+    pub penetration: f64,
+    /// Self-penetration depth sum (m).
+    pub self_penetration: f64,
+    /// Joint-limit and tendon violation (rad or m).
+    pub joints: f64,
+    /// Pose prior (dimensionless).
+    pub prior: f64,
+    /// Weighted sum (dimensionless).
+    pub total: f64,
+}
+
+impl EnergyTerms {
+    /// `(name, value)` of every term and `total`, as the grasp record's energy map names them.
+    pub fn named(&self) -> [(&'static str, f64); 7] {
+        [
+            ("force_closure", self.force_closure),
+            ("distance", self.distance),
+            ("penetration", self.penetration),
+            ("self_penetration", self.self_penetration),
+            ("joints", self.joints),
+            ("prior", self.prior),
+            ("total", self.total),
+        ]
+    }
+}
+
+/// Everything the energy needs about one hand and one object, precomputed once per job and
+/// shared (read-only) by all chains.
+pub struct EnergyModel<'a> {
+    /// The hand.
+    pub hand: &'a HandModel,
+    /// The object.
+    pub object: &'a ObjectModel,
+    /// Term weights (public so tests and callers can switch terms on and off).
+    pub weights: EnergyWeights,
+    /// How the joints move.
+    pub space: JointSpace,
+    pub(crate) geometry: HandGeometry,
+    /// Object surface samples (object frame, m).
+    pub(crate) samples: Vec<Point3<f64>>,
+    grid: PointGrid,
+    /// Typical distance between neighbouring samples (m).
+    sample_spacing: f64,
+    /// Penetration keypoints per link (link frame, m).
+    keypoints: Vec<Vec<Point3<f64>>>,
+    scaling: WrenchScaling,
+    fc_params: FcEstimateParams,
+    prior_mid: Vec<f64>,
+    prior_inv_range: Vec<f64>,
+}
+
+/// Per-thread buffers of the energy evaluation (no allocation after the first call).
+#[derive(Debug, Clone, Default)]
+pub struct EnergyScratch {
+    /// Kinematic state of the last evaluation.
+    pub state: KinematicState,
+    grad: Vec<f64>,
+    points: Vec<Point3<f64>>,
+    normals: Vec<Vector3<f64>>,
+    normal_jacobians: Vec<Matrix3<f64>>,
+    point_gradients: Vec<Vector3<f64>>,
+    /// Deepest link per object sample: (depth, link, outward gradient in world), valid where
+    /// `stamp == generation`.
+    deepest: Vec<(f64, usize, Vector3<f64>)>,
+    stamp: Vec<u32>,
+    touched: Vec<usize>,
+    generation: u32,
+    near_link: Vec<bool>,
+    sphere_world: Vec<Point3<f64>>,
+}
+
+impl<'a> EnergyModel<'a> {
+    /// Precomputes samples, grid, bounding spheres and keypoints. Errors if the hand has no
+    /// collision geometry or `object_samples` is 0.
+    pub fn new(
+        hand: &'a HandModel,
+        object: &'a ObjectModel,
+        params: &EnergyParams,
+    ) -> Result<Self> {
+        if params.object_samples == 0 {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                "object_samples must be at least 1",
+            ));
+        }
+        let geometry = HandGeometry::new(hand);
+        if !(0..hand.links.len()).any(|l| geometry.has_shapes(l)) {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidHand,
+                format!("hand '{}' has no collision geometry", hand.name),
+            ));
+        }
+        let samples: Vec<Point3<f64>> = object
+            .sample_surface_farthest_point(params.object_samples, 0x0B1E_C7)
+            .into_iter()
+            .map(|s| s.point)
+            .collect();
+        // Farthest-point samples cover the surface about uniformly: spacing ≈ 2·√(A/(πN))
+        // doubled for safety.
+        let sample_spacing = 4.0
+            * (object.report().surface_area / (std::f64::consts::PI * samples.len() as f64)).sqrt();
+        let typical_radius = {
+            let radii: Vec<f64> = geometry
+                .sphere_radius
+                .iter()
+                .copied()
+                .filter(|r| *r > 0.0)
+                .collect();
+            radii.iter().sum::<f64>() / radii.len() as f64
+        };
+        let grid = PointGrid::new(&samples, typical_radius.max(sample_spacing));
+        let mut keypoints = vec![Vec::new(); hand.links.len()];
+        for k in &hand.penetration_keypoints {
+            keypoints[k.link].push(k.point);
+        }
+        let space = JointSpace::new(hand);
+        let (prior_mid, prior_inv_range) = space
+            .limits
+            .iter()
+            .zip(&space.free)
+            .map(|([lo, hi], free)| {
+                if *free && lo.is_finite() && hi.is_finite() && hi > lo {
+                    (0.5 * (lo + hi), 1.0 / (hi - lo))
+                } else {
+                    (0.0, 0.0)
+                }
+            })
+            .unzip();
+        Ok(Self {
+            hand,
+            object,
+            weights: params.weights,
+            space,
+            geometry,
+            samples,
+            grid,
+            sample_spacing,
+            keypoints,
+            scaling: WrenchScaling {
+                torque_origin: object.center_of_mass(),
+                characteristic_length: object.characteristic_length(),
+            },
+            fc_params: FcEstimateParams {
+                variant: params.fc_variant,
+                ..FcEstimateParams::default()
+            },
+            prior_mid,
+            prior_inv_range,
+        })
+    }
+
+    /// Number of gradient coordinates: 3 translation + 3 rotation + dof.
+    pub fn coordinates(&self) -> usize {
+        6 + self.hand.dof()
+    }
+
+    /// The energy of `config` with contacts at candidate indices `contacts`; when `grad` is
+    /// given (length [`EnergyModel::coordinates`]) it receives ∂E/∂H over translation (1/m),
+    /// world rotation vector (1/rad) and joints (zero for coupling followers, whose influence
+    /// is chained into their leaders). `config.q` must satisfy the couplings.
+    pub fn evaluate(
+        &self,
+        config: &HandConfig,
+        contacts: &[usize],
+        scratch: &mut EnergyScratch,
+        grad: Option<&mut [f64]>,
+    ) -> EnergyTerms {
+        let hand = self.hand;
+        let w = self.weights;
+        let want_grad = grad.is_some();
+        hand.update_state(&config.root_pose(), &config.q, &mut scratch.state)
+            .expect("configuration has the hand's dof");
+        let n = self.coordinates();
+        scratch.grad.clear();
+        scratch.grad.resize(n, 0.0);
+        let mut terms = EnergyTerms::default();
+
+        self.contact_terms(contacts, scratch, want_grad, &mut terms);
+        terms.penetration = self.penetration(scratch, want_grad);
+        terms.self_penetration = self.self_penetration(scratch, want_grad);
+        let q = &config.q;
+        terms.joints = self
+            .space
+            .violation(q, want_grad.then_some((&mut scratch.grad[..], 6, w.joints)));
+        for (k, &v) in q.iter().enumerate() {
+            let u = (v - self.prior_mid[k]) * self.prior_inv_range[k];
+            terms.prior += u * u;
+            scratch.grad[6 + k] += w.prior * 2.0 * u * self.prior_inv_range[k];
+        }
+        terms.total = w.force_closure * terms.force_closure
+            + w.distance * terms.distance
+            + w.penetration * terms.penetration
+            + w.self_penetration * terms.self_penetration
+            + w.joints * terms.joints
+            + w.prior * terms.prior;
+        if let Some(grad) = grad {
+            self.space.chain_gradient(q, &mut scratch.grad, 6);
+            grad.copy_from_slice(&scratch.grad);
+        }
+        terms
+    }
+
+    /// Force closure and contact distance, with their gradients added to `scratch.grad`.
+    fn contact_terms(
+        &self,
+        contacts: &[usize],
+        scratch: &mut EnergyScratch,
+        want_grad: bool,
+        terms: &mut EnergyTerms,
+    ) {
+        let hand = self.hand;
+        let w = self.weights;
+        scratch.points.clear();
+        scratch.normals.clear();
+        scratch.normal_jacobians.clear();
+        for &c in contacts {
+            let cand = &hand.contact_candidates[c];
+            let x = scratch.state.link_poses[cand.link] * cand.point;
+            let (d, normal, jacobian) = object_distance_with_normal_jacobian(self.object, &x);
+            terms.distance += d.abs();
+            if want_grad {
+                let force = normal * (w.distance * d.signum());
+                hand.add_jacobian_transpose(
+                    &scratch.state,
+                    cand.link,
+                    &x,
+                    &force,
+                    &mut scratch.grad,
+                );
+            }
+            scratch.points.push(x);
+            // The estimate wants normals along the contact force: into the object.
+            scratch.normals.push(-normal);
+            scratch.normal_jacobians.push(-jacobian);
+        }
+        if contacts.is_empty() {
+            return;
+        }
+        scratch.point_gradients.clear();
+        scratch
+            .point_gradients
+            .resize(contacts.len(), Vector3::zeros());
+        let fc = fc_estimate(
+            &scratch.points,
+            &scratch.normals,
+            Some(&scratch.normal_jacobians),
+            &self.scaling,
+            &self.fc_params,
+            want_grad.then_some(&mut scratch.point_gradients[..]),
+        )
+        .expect("contact buffers have matching lengths and L > 0");
+        terms.force_closure = fc.total;
+        if want_grad {
+            for (i, &c) in contacts.iter().enumerate() {
+                let link = hand.contact_candidates[c].link;
+                let force = scratch.point_gradients[i] * w.force_closure;
+                hand.add_jacobian_transpose(
+                    &scratch.state,
+                    link,
+                    &scratch.points[i],
+                    &force,
+                    &mut scratch.grad,
+                );
+            }
+        }
+    }
+
+    /// Object samples inside the hand and hand keypoints inside the object (m).
+    fn penetration(&self, scratch: &mut EnergyScratch, want_grad: bool) -> f64 {
+        let hand = self.hand;
+        let weight = self.weights.penetration;
+        let links = hand.links.len();
+        scratch
+            .deepest
+            .resize(self.samples.len(), (0.0, 0, Vector3::zeros()));
+        scratch.stamp.resize(self.samples.len(), 0);
+        scratch.generation = scratch.generation.wrapping_add(1);
+        if scratch.generation == 0 {
+            scratch.stamp.fill(0);
+            scratch.generation = 1;
+        }
+        let generation = scratch.generation;
+        scratch.touched.clear();
+        scratch.near_link.clear();
+        scratch.near_link.resize(links, false);
+        scratch.sphere_world.clear();
+        for link in 0..links {
+            let pose = &scratch.state.link_poses[link];
+            let center = pose * self.geometry.sphere_center[link];
+            scratch.sphere_world.push(center);
+            if !self.geometry.has_shapes(link) {
+                continue;
+            }
+            let radius = self.geometry.sphere_radius[link];
+            let reach = radius + self.sample_spacing;
+            let (reach2, radius2) = (reach * reach, radius * radius);
+            let inverse = pose.inverse();
+            let EnergyScratch {
+                deepest,
+                stamp,
+                touched,
+                near_link,
+                ..
+            } = scratch;
+            self.grid.for_each_near(&center, reach, |i| {
+                let s = &self.samples[i];
+                let d2 = (s - center).norm_squared();
+                if d2 > reach2 {
+                    return;
+                }
+                near_link[link] = true;
+                if d2 > radius2 {
+                    return;
+                }
+                let Some((sd, g)) = self.geometry.signed_distance_gradient(link, &(inverse * s))
+                else {
+                    return;
+                };
+                if sd >= 0.0 {
+                    return;
+                }
+                let depth = -sd;
+                if stamp[i] != generation {
+                    stamp[i] = generation;
+                    touched.push(i);
+                    deepest[i] = (depth, link, pose.rotation * g);
+                } else if depth > deepest[i].0 {
+                    deepest[i] = (depth, link, pose.rotation * g);
+                }
+            });
+        }
+        let mut total = 0.0;
+        for &i in &scratch.touched {
+            let (depth, link, g) = scratch.deepest[i];
+            total += depth;
+            if want_grad {
+                // The sample is fixed; the link moving by Jv moves it by −Jv in link terms:
+                // ∂depth/∂H = Jᵀ ∇sd (world).
+                hand.add_jacobian_transpose(
+                    &scratch.state,
+                    link,
+                    &self.samples[i],
+                    &(g * weight),
+                    &mut scratch.grad,
+                );
+            }
+        }
+        // Hand keypoints inside the object, only for links near the surface or inside.
+        let bbox = self.object.bounding_box();
+        for link in 0..links {
+            if self.keypoints[link].is_empty() {
+                continue;
+            }
+            if !scratch.near_link[link] {
+                let c = scratch.sphere_world[link];
+                let in_box = (0..3).all(|a| c[a] >= bbox.min[a] && c[a] <= bbox.max[a]);
+                if !in_box || self.object.signed_distance(&c) > 0.0 {
+                    continue;
+                }
+            }
+            let pose = scratch.state.link_poses[link];
+            for k in &self.keypoints[link] {
+                let x = pose * k;
+                let query = self.object.query(&x);
+                if query.signed_distance < 0.0 {
+                    total -= query.signed_distance;
+                    if want_grad {
+                        let force = -query.normal.into_inner() * weight;
+                        hand.add_jacobian_transpose(
+                            &scratch.state,
+                            link,
+                            &x,
+                            &force,
+                            &mut scratch.grad,
+                        );
+                    }
+                }
+            }
+        }
+        total
+    }
+
+    /// Keypoints of each link of a self-collision pair inside the other link (m).
+    fn self_penetration(&self, scratch: &mut EnergyScratch, want_grad: bool) -> f64 {
+        let hand = self.hand;
+        let weight = self.weights.self_penetration;
+        let mut total = 0.0;
+        for &(a, b) in &hand.self_collision_pairs {
+            let reach = self.geometry.sphere_radius[a] + self.geometry.sphere_radius[b];
+            if (scratch.sphere_world[a] - scratch.sphere_world[b]).norm_squared() > reach * reach {
+                continue;
+            }
+            for (from, into) in [(a, b), (b, a)] {
+                if !self.geometry.has_shapes(into) {
+                    continue;
+                }
+                let pose_from = scratch.state.link_poses[from];
+                let pose_into = scratch.state.link_poses[into];
+                let to_into = pose_into.inverse();
+                for k in &self.keypoints[from] {
+                    let x = pose_from * k;
+                    let Some((sd, g)) =
+                        self.geometry.signed_distance_gradient(into, &(to_into * x))
+                    else {
+                        continue;
+                    };
+                    if sd >= 0.0 {
+                        continue;
+                    }
+                    total -= sd;
+                    if want_grad {
+                        // depth = −sd(x_from relative to into): x moves with `from`,
+                        // the surface with `into`.
+                        let g = pose_into.rotation * g * weight;
+                        hand.add_jacobian_transpose(
+                            &scratch.state,
+                            from,
+                            &x,
+                            &(-g),
+                            &mut scratch.grad,
+                        );
+                        hand.add_jacobian_transpose(
+                            &scratch.state,
+                            into,
+                            &x,
+                            &g,
+                            &mut scratch.grad,
+                        );
+                    }
+                }
+            }
+        }
+        total
+    }
+
+    /// Object surface samples used by the penetration term (object frame, m).
+    pub fn object_samples(&self) -> &[Point3<f64>] {
+        &self.samples
+    }
+}

@@ -1,0 +1,190 @@
+//! The acceptance filter and the grasp record of a finished chain.
+//!
+//! The seed's eq. 5.12 (‖G c‖ < 0.5, Σ d² < 0.02, E_pen < 0.02) is stated in the units of a
+//! normalised object; in metres, with objects of 5–20 cm, we check the quantities the
+//! validation protocol and the targets care about directly:
+//! - force-closure estimate FC ≤ 0.5 (the seed's ‖G c‖ < 0.5 bounds the normal-cancellation
+//!   residual ‖G n‖; we allow ‖G n‖² ≤ 0.5, i.e. an unbalanced net normal force below ~0.7 of
+//!   one contact's, with torques scaled by the object's characteristic length);
+//! - every contact within 5 mm of the surface (|d(xᵢ)| ≤ 0.005 m: the seed's Σ d² < 0.02 at
+//!   a 10 cm object scale allows about 7 mm per contact);
+//! - max penetration ≤ 2 mm, measured densely (every object sample's depth in the hand and
+//!   dense hand surface samples' depth in the object), well below the validation pre-check's
+//!   5 mm;
+//! - max self-penetration (keypoint depth) ≤ 2 mm and joint/tendon violation ≤ 0.01 rad.
+
+use std::collections::BTreeMap;
+
+use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
+
+use super::energy::EnergyModel;
+use super::sampler::ChainResult;
+use crate::grasp::{GraspContact, GraspRecord};
+
+/// Thresholds of the acceptance filter.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FilterParams {
+    /// Largest force-closure estimate (dimensionless).
+    pub max_force_closure: f64,
+    /// Largest |d| of any contact to the surface (m).
+    pub max_contact_distance: f64,
+    /// Largest penetration depth between hand and object (m).
+    pub max_penetration: f64,
+    /// Largest self-penetration depth (m).
+    pub max_self_penetration: f64,
+    /// Largest joint-limit plus tendon violation (rad or m).
+    pub max_joint_violation: f64,
+}
+
+impl Default for FilterParams {
+    fn default() -> Self {
+        Self {
+            max_force_closure: 0.5,
+            max_contact_distance: 0.005,
+            max_penetration: 0.002,
+            max_self_penetration: 0.002,
+            max_joint_violation: 0.01,
+        }
+    }
+}
+
+/// Exact-ish measurements of a grasp, beside its energy (what the filter decides on).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GraspMetrics {
+    /// Deepest penetration between hand geometry and object (m), dense samples.
+    pub max_penetration: f64,
+    /// Deepest self-penetration at the keypoints (m).
+    pub max_self_penetration: f64,
+    /// Mean |d| of the contacts to the surface (m).
+    pub mean_contact_distance: f64,
+    /// Largest |d| of a contact to the surface (m).
+    pub max_contact_distance: f64,
+    /// Force-closure estimate (dimensionless).
+    pub force_closure: f64,
+    /// Joint-limit plus tendon violation (rad or m).
+    pub joint_violation: f64,
+    /// Fraction of accepted annealing proposals.
+    pub acceptance: f64,
+}
+
+impl FilterParams {
+    /// Whether `metrics` pass.
+    pub fn passes(&self, m: &GraspMetrics) -> bool {
+        m.force_closure <= self.max_force_closure
+            && m.max_contact_distance <= self.max_contact_distance
+            && m.max_penetration <= self.max_penetration
+            && m.max_self_penetration <= self.max_self_penetration
+            && m.joint_violation <= self.max_joint_violation
+    }
+}
+
+/// Dense hand surface samples per link used to measure penetration into the object.
+pub const PENETRATION_CHECK_SAMPLES_PER_LINK: usize = 128;
+
+/// Hand surface samples (link, point in link frame) for the dense penetration check.
+pub(crate) fn dense_hand_samples(model: &EnergyModel<'_>) -> Vec<Vec<Point3<f64>>> {
+    (0..model.hand.links.len())
+        .map(|l| {
+            model
+                .hand
+                .surface_samples(l, PENETRATION_CHECK_SAMPLES_PER_LINK, 0xDE05E)
+                .into_iter()
+                .map(|s| s.point)
+                .collect()
+        })
+        .collect()
+}
+
+/// Measures the chain's final grasp and builds its record.
+pub(crate) fn finish(
+    model: &EnergyModel<'_>,
+    dense: &[Vec<Point3<f64>>],
+    filter: &FilterParams,
+    chain: &ChainResult,
+) -> (GraspRecord, GraspMetrics) {
+    let hand = model.hand;
+    let object = model.object;
+    let mut poses = Vec::new();
+    hand.forward_kinematics(&chain.config.root_pose(), &chain.config.q, &mut poses)
+        .expect("configuration has the hand's dof");
+    let mut max_penetration: f64 = 0.0;
+    let mut max_self: f64 = 0.0;
+    for (link, pose) in poses.iter().enumerate() {
+        if !model.geometry.has_shapes(link) {
+            continue;
+        }
+        let inverse = pose.inverse();
+        let center = pose * model.geometry.sphere_center[link];
+        let radius = model.geometry.sphere_radius[link];
+        if object.signed_distance(&center) > radius {
+            continue;
+        }
+        for s in model.object_samples() {
+            if (s - center).norm() <= radius
+                && let Some((sd, _)) = model
+                    .geometry
+                    .signed_distance_gradient(link, &(inverse * s))
+            {
+                max_penetration = max_penetration.max(-sd);
+            }
+        }
+        for p in &dense[link] {
+            max_penetration = max_penetration.max(-object.signed_distance(&(pose * p)));
+        }
+    }
+    for &(a, b) in &hand.self_collision_pairs {
+        for (from, into) in [(a, b), (b, a)] {
+            let to_into = poses[into].inverse() * poses[from];
+            for k in hand.penetration_keypoints.iter().filter(|k| k.link == from) {
+                if let Some((sd, _)) = model
+                    .geometry
+                    .signed_distance_gradient(into, &(to_into * k.point))
+                {
+                    max_self = max_self.max(-sd);
+                }
+            }
+        }
+    }
+    let contacts: Vec<GraspContact> = chain
+        .contacts
+        .iter()
+        .map(|&c| {
+            let cand = &hand.contact_candidates[c];
+            let x = poses[cand.link] * cand.point;
+            let q = object.query(&x);
+            GraspContact {
+                link: hand.links[cand.link].name.clone(),
+                point: [x.x, x.y, x.z],
+                normal: [q.normal.x, q.normal.y, q.normal.z],
+                distance: q.signed_distance,
+            }
+        })
+        .collect();
+    let distances: Vec<f64> = contacts.iter().map(|c| c.distance.abs()).collect();
+    let metrics = GraspMetrics {
+        max_penetration,
+        max_self_penetration: max_self,
+        mean_contact_distance: distances.iter().sum::<f64>() / distances.len().max(1) as f64,
+        max_contact_distance: distances.iter().copied().fold(0.0, f64::max),
+        force_closure: chain.energy.force_closure,
+        joint_violation: chain.energy.joints,
+        acceptance: chain.acceptance,
+    };
+    let energy: BTreeMap<String, f64> = chain
+        .energy
+        .named()
+        .iter()
+        .map(|(k, v)| (k.to_string(), *v))
+        .collect();
+    let joints = hand.joint_map(&chain.config.q).into_iter().collect();
+    let record = GraspRecord {
+        root: chain.config.root_record(),
+        joints,
+        contacts,
+        energy,
+        passed_filter: Some(filter.passes(&metrics)),
+    };
+    (record, metrics)
+}

@@ -1,0 +1,335 @@
+//! Grasp synthesis: an energy with analytic gradients ([`energy`]), initialisation on the
+//! object's inflated convex hull ([`init`]), an annealed Langevin sampler with contact
+//! switching and a refinement ([`sampler`]), and the acceptance filter ([`filter`]).
+//!
+//! Entry point: [`synthesize`] runs `count` independent chains in parallel (rayon). Chain i's
+//! randomness comes from a ChaCha8 generator seeded with the job seed on stream i, and results
+//! are collected in chain order, so the output is identical for any number of threads.
+//!
+//! CLI/service use: deserialise [`SynthParams`] from JSON (every field has a default), call
+//! [`synthesize`], write `{"hand", "object", "seed", "grasps": output.grasps,
+//! "stats": output.stats}`; [`SynthOutput::metrics`] holds per-grasp measurements (same order).
+
+pub mod config;
+pub mod energy;
+pub mod filter;
+mod geometry;
+pub mod init;
+pub mod sampler;
+
+use std::collections::HashSet;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Instant;
+
+use rand::SeedableRng;
+use rand::seq::IndexedRandom;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+pub use config::{HandConfig, JointSpace};
+pub use energy::{EnergyModel, EnergyParams, EnergyScratch, EnergyTerms, EnergyWeights};
+pub use filter::{FilterParams, GraspMetrics};
+pub use init::{Approach, InitParams};
+pub use sampler::{ChainResult, SamplerParams};
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp::GraspRecord;
+use crate::hand::HandModel;
+use crate::mesh::ObjectModel;
+
+/// Largest number of grasps one call accepts.
+pub const MAX_COUNT: usize = 1_000_000;
+
+/// At most this many distinct hull starting points are spread by farthest-point sampling;
+/// further chains reuse them (with their own random margin, tilt, roll and joints).
+const MAX_HULL_POINTS: usize = 1024;
+
+/// Everything a synthesis job needs besides the hand and the object. Every field has a
+/// default, so `{}` is a valid JSON request.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SynthParams {
+    /// Number of grasps (chains), 1..=[`MAX_COUNT`].
+    pub count: usize,
+    /// Job seed: same seed ⇒ same grasps.
+    pub seed: u64,
+    /// Contacts per grasp.
+    pub contacts: usize,
+    /// Restrict contacts to candidates on these links (grasp types, e.g. thumb and index
+    /// fingertips for a pinch). `None`: every candidate.
+    pub contact_links: Option<Vec<String>>,
+    /// Restrict contacts to these candidate indices (intersected with `contact_links`).
+    pub contact_candidates: Option<Vec<usize>>,
+    /// Sampler and refinement settings.
+    pub sampler: SamplerParams,
+    /// Energy settings.
+    pub energy: EnergyParams,
+    /// Initialisation settings.
+    pub init: InitParams,
+    /// Acceptance filter thresholds.
+    pub filter: FilterParams,
+}
+
+impl Default for SynthParams {
+    fn default() -> Self {
+        Self {
+            count: 64,
+            seed: 0,
+            contacts: 4,
+            contact_links: None,
+            contact_candidates: None,
+            sampler: SamplerParams::default(),
+            energy: EnergyParams::default(),
+            init: InitParams::default(),
+            filter: FilterParams::default(),
+        }
+    }
+}
+
+/// Summary of a synthesis run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SynthStats {
+    /// Grasps requested.
+    pub requested: usize,
+    /// Grasps that passed the filter.
+    pub passed_filter: usize,
+    /// Wall-clock time (s).
+    pub seconds: f64,
+    /// Filter-passing grasps per second of wall-clock time (1/s).
+    pub grasps_per_second: f64,
+    /// Whether the run was cancelled (then `grasps` holds only the finished chains).
+    pub cancelled: bool,
+}
+
+/// The result of [`synthesize`].
+#[derive(Debug, Clone)]
+pub struct SynthOutput {
+    /// One grasp per finished chain, in chain order.
+    pub grasps: Vec<GraspRecord>,
+    /// Measurements of each grasp (same order).
+    pub metrics: Vec<GraspMetrics>,
+    /// Non-fatal remarks (e.g. an object much smaller or larger than the hand).
+    pub warnings: Vec<String>,
+    /// Summary.
+    pub stats: SynthStats,
+}
+
+/// Synthesises `params.count` grasps of `hand` on `object`. `progress(done, total)` is called
+/// after each finished chain (from worker threads); setting `cancel` stops the chains soon
+/// after (the output then holds the chains that finished). Errors (`InvalidArgument`,
+/// `InvalidHand`) on count 0 or above [`MAX_COUNT`], no usable contact candidates, unknown
+/// contact links or indices, fewer candidates than contacts, nonsensical sampler settings,
+/// or an object whose size is absurd for the hand (more than 50× smaller or larger: a unit
+/// mistake).
+pub fn synthesize(
+    hand: &HandModel,
+    object: &ObjectModel,
+    params: &SynthParams,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<SynthOutput> {
+    let start = Instant::now();
+    let allowed = allowed_candidates(hand, params)?;
+    check_params(params)?;
+    let model = EnergyModel::new(hand, object, &params.energy)?;
+    let approach = init::approach(hand, &model.space, &allowed)?;
+    let warnings = size_warnings(hand, object, &approach)?;
+    let hull = init::hull_points(object, params.count.min(MAX_HULL_POINTS), params.seed)?;
+    let dense = filter::dense_hand_samples(&model);
+    let done = AtomicUsize::new(0);
+    let cancelled = || cancel.load(Ordering::Relaxed);
+
+    let results: Vec<Option<(GraspRecord, GraspMetrics)>> = (0..params.count)
+        .into_par_iter()
+        .map_init(EnergyScratch::default, |scratch, i| {
+            if cancelled() {
+                return None;
+            }
+            let mut rng = chain_rng(params.seed, i);
+            let config = init::initial_config(
+                hand,
+                object,
+                &model.space,
+                &approach,
+                &hull[i % hull.len()],
+                &params.init,
+                &mut rng,
+            );
+            let contacts: Vec<usize> = allowed.sample(&mut rng, params.contacts).copied().collect();
+            let chain = sampler::run_chain(
+                &model,
+                &params.sampler,
+                &allowed,
+                config,
+                contacts,
+                &mut rng,
+                scratch,
+                &cancelled,
+            )?;
+            let out = filter::finish(&model, &dense, &params.filter, &chain);
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, params.count);
+            Some(out)
+        })
+        .collect();
+
+    let (grasps, metrics): (Vec<_>, Vec<_>) = results.into_iter().flatten().unzip();
+    let passed = grasps
+        .iter()
+        .filter(|g: &&GraspRecord| g.passed_filter == Some(true))
+        .count();
+    let seconds = start.elapsed().as_secs_f64();
+    Ok(SynthOutput {
+        stats: SynthStats {
+            requested: params.count,
+            passed_filter: passed,
+            seconds,
+            grasps_per_second: passed as f64 / seconds.max(1e-9),
+            cancelled: cancel.load(Ordering::Relaxed),
+        },
+        grasps,
+        metrics,
+        warnings,
+    })
+}
+
+/// The random generator of chain `index` of job `seed`.
+pub fn chain_rng(seed: u64, index: usize) -> ChaCha8Rng {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(index as u64);
+    rng
+}
+
+/// Candidate indices the request allows, sorted, checked against the contact count.
+pub fn allowed_candidates(hand: &HandModel, params: &SynthParams) -> Result<Vec<usize>> {
+    let invalid = |m: String| HoldfastError::new(ErrorKind::InvalidArgument, m);
+    if hand.contact_candidates.is_empty() {
+        return Err(HoldfastError::new(
+            ErrorKind::InvalidHand,
+            format!(
+                "hand '{}' has no contact candidates (no collision geometry, or 0 candidates \
+                 per link requested)",
+                hand.name
+            ),
+        ));
+    }
+    let mut allowed: Vec<usize> = (0..hand.contact_candidates.len()).collect();
+    if let Some(links) = &params.contact_links {
+        let mut wanted = HashSet::new();
+        for name in links {
+            let link = hand.resolve_link_name(name)?;
+            if !hand.contact_candidates.iter().any(|c| c.link == link) {
+                return Err(invalid(format!(
+                    "contact link '{name}' has no contact candidates (no collision geometry)"
+                )));
+            }
+            wanted.insert(link);
+        }
+        allowed.retain(|&c| wanted.contains(&hand.contact_candidates[c].link));
+    }
+    if let Some(indices) = &params.contact_candidates {
+        if let Some(bad) = indices
+            .iter()
+            .find(|&&i| i >= hand.contact_candidates.len())
+        {
+            return Err(invalid(format!(
+                "contact candidate index {bad} is out of range (hand '{}' has {})",
+                hand.name,
+                hand.contact_candidates.len()
+            )));
+        }
+        let wanted: HashSet<usize> = indices.iter().copied().collect();
+        allowed.retain(|c| wanted.contains(c));
+    }
+    if params.contacts == 0 {
+        return Err(invalid("contacts must be at least 1".into()));
+    }
+    if allowed.len() < params.contacts {
+        return Err(invalid(format!(
+            "{} contacts requested but only {} contact candidates are allowed",
+            params.contacts,
+            allowed.len()
+        )));
+    }
+    Ok(allowed)
+}
+
+fn check_params(params: &SynthParams) -> Result<()> {
+    let invalid = |m: String| Err(HoldfastError::new(ErrorKind::InvalidArgument, m));
+    if params.count == 0 {
+        return invalid("count must be at least 1".into());
+    }
+    if params.count > MAX_COUNT {
+        return invalid(format!(
+            "count {} exceeds the maximum of {MAX_COUNT} grasps per call",
+            params.count
+        ));
+    }
+    let s = &params.sampler;
+    let positive = [
+        ("sampler.step_size", s.step_size),
+        ("sampler.temperature", s.temperature),
+        ("sampler.step_decay", s.step_decay),
+        ("sampler.temperature_decay", s.temperature_decay),
+        ("sampler.temperature_period", s.temperature_period),
+        ("sampler.step_period", s.step_period),
+    ];
+    for (name, v) in positive {
+        if !(v.is_finite() && v > 0.0) {
+            return invalid(format!("{name} must be finite and positive, got {v}"));
+        }
+    }
+    let unit = [
+        ("sampler.langevin_probability", s.langevin_probability),
+        ("sampler.rmsprop_decay", s.rmsprop_decay),
+    ];
+    for (name, v) in unit {
+        if !(0.0..=1.0).contains(&v) {
+            return invalid(format!("{name} must be in [0, 1], got {v}"));
+        }
+    }
+    if !(s.noise.is_finite() && s.noise >= 0.0) {
+        return invalid(format!(
+            "sampler.noise must be finite and ≥ 0, got {}",
+            s.noise
+        ));
+    }
+    let i = &params.init;
+    if !(i.distance_min >= 0.0 && i.distance_max >= i.distance_min && i.distance_max.is_finite()) {
+        return invalid(format!(
+            "init distances must satisfy 0 ≤ distance_min ≤ distance_max, got {} and {}",
+            i.distance_min, i.distance_max
+        ));
+    }
+    Ok(())
+}
+
+/// Refuses an object more than 50× smaller or larger than the hand (a unit mistake such as a
+/// mesh in millimetres); warns beyond 10×.
+fn size_warnings(
+    hand: &HandModel,
+    object: &ObjectModel,
+    approach: &Approach,
+) -> Result<Vec<String>> {
+    let object_size = object.characteristic_length();
+    let hand_size = approach.reach;
+    let ratio = object_size / hand_size;
+    let describe = format!(
+        "object characteristic length {object_size:.4} m vs hand '{}' reach {hand_size:.4} m",
+        hand.name
+    );
+    if !(1.0 / 50.0..=50.0).contains(&ratio) {
+        return Err(HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!(
+                "{describe}: the object is {ratio:.3}× the hand's size; is the mesh in the wrong unit (mm instead of m)?"
+            ),
+        ));
+    }
+    if !(1.0 / 10.0..=10.0).contains(&ratio) {
+        return Ok(vec![format!(
+            "{describe}: the object is {ratio:.3}× the hand's size; grasps may be poor"
+        )]);
+    }
+    Ok(Vec::new())
+}

@@ -1,0 +1,201 @@
+//! One chain of the sampler (the seed's Algorithm 2) and its refinement.
+//!
+//! Annealing, step t = 0..steps: with probability ρ a Langevin proposal on H,
+//! `x* = x − s·P∇E + s·σ·√(T/T₀)·ξ` with P the RMSProp preconditioner (per-coordinate
+//! 1/√(mean ∇E²), so translation (m), rotation (rad) and joints (rad) each move by about s per
+//! step whatever their units), ξ standard normal, the noise annealed with the temperature;
+//! otherwise one contact slot is resampled uniformly among the allowed candidates not in use.
+//! Either proposal is accepted with probability min(1, exp((E − E*)/T)) (plain Metropolis on
+//! the energy, as the seed and DexGraspNet do: no proposal-density correction). The step size
+//! and temperature decay geometrically (DexGraspNet: ×0.95 every 50 and 30 of 6 000 steps;
+//! here the periods scale with `steps`). Refinement: `refine_steps` RMSProp gradient steps
+//! with contacts fixed, kept only when they lower the energy (the step halves otherwise).
+
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::config::HandConfig;
+use super::energy::{EnergyModel, EnergyScratch, EnergyTerms};
+use super::init::standard_normal;
+
+/// Settings of the annealed sampler and the refinement.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SamplerParams {
+    /// Annealing steps per chain.
+    pub steps: usize,
+    /// Gradient-descent refinement steps with contacts fixed.
+    pub refine_steps: usize,
+    /// Probability ρ of a Langevin move (else a contact switch).
+    pub langevin_probability: f64,
+    /// Initial step size s (m for translation, rad for rotation and joints, after RMSProp
+    /// normalisation).
+    pub step_size: f64,
+    /// Step size multiplier per step period.
+    pub step_decay: f64,
+    /// Initial temperature T₀ (energy units).
+    pub temperature: f64,
+    /// Temperature multiplier per temperature period.
+    pub temperature_decay: f64,
+    /// Temperature period as a fraction of `steps` (DexGraspNet: 30 / 6000).
+    pub temperature_period: f64,
+    /// Step period as a fraction of `steps` (DexGraspNet: 50 / 6000).
+    pub step_period: f64,
+    /// Langevin noise σ relative to the step size (dimensionless).
+    pub noise: f64,
+    /// RMSProp decay of the running mean of squared gradients.
+    pub rmsprop_decay: f64,
+}
+
+impl Default for SamplerParams {
+    fn default() -> Self {
+        Self {
+            steps: 1000,
+            refine_steps: 200,
+            langevin_probability: 0.85,
+            step_size: 0.005,
+            step_decay: 0.95,
+            temperature: 18.0,
+            temperature_decay: 0.95,
+            temperature_period: 30.0 / 6000.0,
+            step_period: 50.0 / 6000.0,
+            noise: 1.0,
+            rmsprop_decay: 0.98,
+        }
+    }
+}
+
+/// What one chain ends with.
+#[derive(Debug, Clone)]
+pub struct ChainResult {
+    /// Final configuration.
+    pub config: HandConfig,
+    /// Final contact candidate indices.
+    pub contacts: Vec<usize>,
+    /// Final energy terms.
+    pub energy: EnergyTerms,
+    /// Accepted annealing proposals / annealing steps.
+    pub acceptance: f64,
+}
+
+/// Runs one chain from `config` with `contacts`; `None` if `cancelled` turns true.
+pub fn run_chain(
+    model: &EnergyModel<'_>,
+    params: &SamplerParams,
+    allowed: &[usize],
+    mut config: HandConfig,
+    mut contacts: Vec<usize>,
+    rng: &mut ChaCha8Rng,
+    scratch: &mut EnergyScratch,
+    cancelled: &dyn Fn() -> bool,
+) -> Option<ChainResult> {
+    let n = model.coordinates();
+    let free: Vec<bool> = (0..n).map(|k| k < 6 || model.space.free[k - 6]).collect();
+    let mut grad = vec![0.0; n];
+    let mut energy = model.evaluate(&config, &contacts, scratch, Some(&mut grad));
+    let mut ema: Vec<f64> = grad.iter().map(|g| g * g).collect();
+    let mut proposal_grad = vec![0.0; n];
+    let mut delta = vec![0.0; n];
+    let temperature_period =
+        ((params.temperature_period * params.steps as f64).round() as usize).max(1);
+    let step_period = ((params.step_period * params.steps as f64).round() as usize).max(1);
+    let mut accepted = 0usize;
+
+    for t in 0..params.steps {
+        if t % 64 == 0 && cancelled() {
+            return None;
+        }
+        let temperature = params.temperature
+            * params
+                .temperature_decay
+                .powi((t / temperature_period) as i32);
+        let step = params.step_size * params.step_decay.powi((t / step_period) as i32);
+        let mut proposal = config.clone();
+        let mut proposal_contacts = contacts.clone();
+        if rng.random::<f64>() < params.langevin_probability || allowed.len() <= contacts.len() {
+            let noise = params.noise * (temperature / params.temperature).sqrt();
+            for k in 0..n {
+                ema[k] = params.rmsprop_decay * ema[k]
+                    + (1.0 - params.rmsprop_decay) * grad[k] * grad[k];
+                delta[k] = if free[k] {
+                    -step * grad[k] / (ema[k].sqrt() + 1e-12) + step * noise * standard_normal(rng)
+                } else {
+                    0.0
+                };
+            }
+            proposal.step(&delta);
+            model.space.project(&mut proposal.q);
+        } else {
+            let slot = rng.random_range(0..contacts.len());
+            loop {
+                let c = allowed[rng.random_range(0..allowed.len())];
+                if !contacts.contains(&c) {
+                    proposal_contacts[slot] = c;
+                    break;
+                }
+            }
+        }
+        let proposal_energy = model.evaluate(
+            &proposal,
+            &proposal_contacts,
+            scratch,
+            Some(&mut proposal_grad),
+        );
+        let accept = proposal_energy.total.is_finite()
+            && (proposal_energy.total <= energy.total
+                || rng.random::<f64>()
+                    < ((energy.total - proposal_energy.total) / temperature).exp());
+        if accept {
+            config = proposal;
+            contacts = proposal_contacts;
+            energy = proposal_energy;
+            std::mem::swap(&mut grad, &mut proposal_grad);
+            accepted += 1;
+        }
+    }
+
+    // Refinement: monotone RMSProp descent with contacts fixed.
+    let mut step = params.step_size * params.step_decay.powi((params.steps / step_period) as i32);
+    step = step.max(params.step_size * 0.05);
+    for t in 0..params.refine_steps {
+        if t % 64 == 0 && cancelled() {
+            return None;
+        }
+        for k in 0..n {
+            ema[k] =
+                params.rmsprop_decay * ema[k] + (1.0 - params.rmsprop_decay) * grad[k] * grad[k];
+            delta[k] = if free[k] {
+                -step * grad[k] / (ema[k].sqrt() + 1e-12)
+            } else {
+                0.0
+            };
+        }
+        let mut proposal = config.clone();
+        proposal.step(&delta);
+        model.space.project(&mut proposal.q);
+        let proposal_energy =
+            model.evaluate(&proposal, &contacts, scratch, Some(&mut proposal_grad));
+        if proposal_energy.total < energy.total {
+            config = proposal;
+            energy = proposal_energy;
+            std::mem::swap(&mut grad, &mut proposal_grad);
+            step = (step * 1.2).min(params.step_size);
+        } else {
+            step *= 0.5;
+            if step < 1e-3 * params.step_size {
+                break;
+            }
+        }
+    }
+    Some(ChainResult {
+        config,
+        contacts,
+        energy,
+        acceptance: if params.steps > 0 {
+            accepted as f64 / params.steps as f64
+        } else {
+            0.0
+        },
+    })
+}

@@ -1,0 +1,175 @@
+//! The synthesis energy's analytic gradient equals central finite differences of the energy
+//! (relative error < 1e-4) for every term separately, on every fixture hand and both shared
+//! hands, at random configurations near and inside the object (so every term is active).
+
+use std::path::PathBuf;
+
+use holdfast::hand::{HandLoadOptions, HandModel};
+use holdfast::mesh::ObjectModel;
+use holdfast::synth::{
+    EnergyModel, EnergyParams, EnergyScratch, EnergyWeights, HandConfig, InitParams, chain_rng,
+    init,
+};
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::RngExt;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn hands() -> Vec<HandModel> {
+    let mut paths = vec![
+        root().join("fixtures/hands/three_finger.urdf"),
+        root().join("fixtures/hands/parallel_jaw.urdf"),
+        root().join("fixtures/hands/five_finger.xml"),
+    ];
+    for shared in [
+        "../shared/hands/allegro_right/right_hand.xml",
+        "../shared/hands/shadow_dexgraspnet/shadow_hand_wrist_free.xml",
+    ] {
+        let p = root().join(shared);
+        if p.exists() {
+            paths.push(p);
+        } else {
+            eprintln!("note: {} absent; skipped", p.display());
+        }
+    }
+    paths
+        .iter()
+        .map(|p| HandModel::load(p, &HandLoadOptions::default()).expect("hand loads"))
+        .collect()
+}
+
+const TERMS: [&str; 6] = [
+    "force_closure",
+    "distance",
+    "penetration",
+    "self_penetration",
+    "joints",
+    "prior",
+];
+
+fn one_hot(term: &str) -> EnergyWeights {
+    let mut w = EnergyWeights {
+        force_closure: 0.0,
+        distance: 0.0,
+        penetration: 0.0,
+        self_penetration: 0.0,
+        joints: 0.0,
+        prior: 0.0,
+    };
+    match term {
+        "force_closure" => w.force_closure = 1.0,
+        "distance" => w.distance = 1.0,
+        "penetration" => w.penetration = 1.0,
+        "self_penetration" => w.self_penetration = 1.0,
+        "joints" => w.joints = 1.0,
+        _ => w.prior = 1.0,
+    }
+    w
+}
+
+/// Random configurations: an initial pose pushed towards the object, joints anywhere in
+/// (and a little beyond) their limits.
+fn configurations(model: &EnergyModel<'_>, count: usize) -> Vec<HandConfig> {
+    let hand = model.hand;
+    let allowed: Vec<usize> = (0..hand.contact_candidates.len()).collect();
+    let approach = init::approach(hand, &model.space, &allowed).unwrap();
+    let hull = init::hull_points(model.object, count, 7).unwrap();
+    (0..count)
+        .map(|i| {
+            let mut rng = chain_rng(11, i);
+            let mut c = init::initial_config(
+                hand,
+                model.object,
+                &model.space,
+                &approach,
+                &hull[i],
+                &InitParams::default(),
+                &mut rng,
+            );
+            let push = approach.reach * (0.2 + 0.4 * rng.random::<f64>());
+            c.translation += c.rotation * approach.axis.into_inner() * push;
+            for (k, q) in c.q.iter_mut().enumerate() {
+                let [lo, hi] = model.space.limits[k];
+                let (lo, hi) = (lo.max(-3.0), hi.min(3.0));
+                *q = lo - 0.1 + (hi - lo + 0.2) * rng.random::<f64>();
+            }
+            model.space.apply_couplings(&mut c.q);
+            c
+        })
+        .collect()
+}
+
+fn perturbed(c: &HandConfig, model: &EnergyModel<'_>, k: usize, h: f64) -> HandConfig {
+    let mut c = c.clone();
+    match k {
+        0..3 => c.translation[k] += h,
+        3..6 => {
+            c.rotation = UnitQuaternion::from_scaled_axis(Vector3::ith(k - 3, h)) * c.rotation;
+        }
+        _ => {
+            c.q[k - 6] += h;
+            model.space.apply_couplings(&mut c.q);
+        }
+    }
+    c
+}
+
+#[test]
+fn energy_gradient_matches_finite_differences_for_every_term_and_hand() {
+    let object = ObjectModel::load(&root().join("fixtures/objects/sphere.obj")).unwrap();
+    let mut scratch = EnergyScratch::default();
+    for hand in hands() {
+        let mut model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
+        let n = model.coordinates();
+        let configs = configurations(&model, 4);
+        let mut rng = chain_rng(5, 0);
+        let contacts: Vec<usize> = (0..4)
+            .map(|_| rng.random_range(0..hand.contact_candidates.len()))
+            .collect();
+        for term in TERMS {
+            model.weights = one_hot(term);
+            let mut active = 0;
+            for (ci, c) in configs.iter().enumerate() {
+                let mut grad = vec![0.0; n];
+                let e = model.evaluate(c, &contacts, &mut scratch, Some(&mut grad));
+                if e.total != 0.0 {
+                    active += 1;
+                }
+                // Small enough that few of the energy's kinks (relu at the surface, medial planes of
+                // boxes, the deepest of several links) fall within ±h of a sample.
+                let h = 1e-7;
+                let mut fd = vec![0.0; n];
+                for (k, slot) in fd.iter_mut().enumerate() {
+                    if k >= 6 && !model.space.free[k - 6] {
+                        continue;
+                    }
+                    let plus =
+                        model.evaluate(&perturbed(c, &model, k, h), &contacts, &mut scratch, None);
+                    let minus =
+                        model.evaluate(&perturbed(c, &model, k, -h), &contacts, &mut scratch, None);
+                    *slot = (plus.total - minus.total) / (2.0 * h);
+                }
+                let error: f64 = grad
+                    .iter()
+                    .zip(&fd)
+                    .map(|(a, b)| (a - b).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                let scale: f64 = fd.iter().map(|v| v * v).sum::<f64>().sqrt();
+                assert!(
+                    // 1e-8: the central difference's round-off floor (ε·|E|/h) for |E| ≲ 100.
+                    error <= 1e-4 * scale + 1e-8,
+                    "hand '{}', term {term}, config {ci}: |analytic − fd| = {error:.3e}, |fd| = {scale:.3e}\nanalytic {grad:?}\nfd {fd:?}",
+                    hand.name
+                );
+            }
+            assert!(
+                active > 0 || (term == "self_penetration" && hand.self_collision_pairs.len() < 2),
+                "hand '{}': term {term} is zero at every test configuration, so the check proves nothing",
+                hand.name
+            );
+        }
+    }
+}
