@@ -88,8 +88,11 @@ fn configurations(model: &EnergyModel<'_>, count: usize) -> Vec<HandConfig> {
                 &InitParams::default(),
                 &mut rng,
             );
-            let push = approach.reach * (0.2 + 0.4 * rng.random::<f64>());
-            c.translation += c.rotation * approach.axis.into_inner() * push;
+            // Move the grasp centre from its backed-off start to just inside the hull.
+            let (point, normal) = hull[i];
+            let target = point - normal * (approach.reach * 0.5 * rng.random::<f64>());
+            let centre = c.rotation * approach.centre.coords + c.translation;
+            c.translation += target.coords - centre;
             for (k, q) in c.q.iter_mut().enumerate() {
                 let [lo, hi] = model.space.limits[k];
                 let (lo, hi) = (lo.max(-3.0), hi.min(3.0));

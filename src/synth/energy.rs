@@ -129,11 +129,16 @@ pub struct EnergyModel<'a> {
     pub(crate) geometry: HandGeometry,
     /// Object surface samples (object frame, m).
     pub(crate) samples: Vec<Point3<f64>>,
+    /// Outward unit normals of the samples.
+    sample_normals: Vec<Vector3<f64>>,
+    /// Self-collision pairs that do not already overlap in the canonical pose (pairs that
+    /// do, e.g. a thumb base sunk into the palm, are the hand's design, not a collision).
+    pub(crate) self_pairs: Vec<(usize, usize)>,
     grid: PointGrid,
     /// Typical distance between neighbouring samples (m).
     sample_spacing: f64,
     /// Penetration keypoints per link (link frame, m).
-    keypoints: Vec<Vec<Point3<f64>>>,
+    pub(crate) keypoints: Vec<Vec<Point3<f64>>>,
     scaling: WrenchScaling,
     fc_params: FcEstimateParams,
     prior_mid: Vec<f64>,
@@ -181,11 +186,10 @@ impl<'a> EnergyModel<'a> {
                 format!("hand '{}' has no collision geometry", hand.name),
             ));
         }
-        let samples: Vec<Point3<f64>> = object
-            .sample_surface_farthest_point(params.object_samples, 0x0B1E_C7)
-            .into_iter()
-            .map(|s| s.point)
-            .collect();
+        let surface = object.sample_surface_farthest_point(params.object_samples, 0x0B1E_C7);
+        let samples: Vec<Point3<f64>> = surface.iter().map(|s| s.point).collect();
+        let sample_normals: Vec<Vector3<f64>> =
+            surface.iter().map(|s| s.normal.into_inner()).collect();
         // Farthest-point samples cover the surface about uniformly: spacing ≈ 2·√(A/(πN))
         // doubled for safety.
         let sample_spacing = 4.0
@@ -217,6 +221,21 @@ impl<'a> EnergyModel<'a> {
                 }
             })
             .unzip();
+        let self_pairs = {
+            let mut poses = Vec::new();
+            hand.forward_kinematics(
+                &nalgebra::Isometry3::identity(),
+                &hand.canonical_pose(),
+                &mut poses,
+            )?;
+            hand.self_collision_pairs
+                .iter()
+                .copied()
+                .filter(|&(a, b)| {
+                    pair_depth(&geometry, &keypoints, &poses, a, b, |_, _, _, _| {}) <= 0.0
+                })
+                .collect()
+        };
         Ok(Self {
             hand,
             object,
@@ -224,6 +243,8 @@ impl<'a> EnergyModel<'a> {
             space,
             geometry,
             samples,
+            sample_normals,
+            self_pairs,
             grid,
             sample_spacing,
             keypoints,
@@ -403,8 +424,11 @@ impl<'a> EnergyModel<'a> {
                 if d2 > radius2 {
                     return;
                 }
-                let Some((sd, g)) = self.geometry.signed_distance_gradient(link, &(inverse * s))
-                else {
+                let local = inverse * s;
+                if !self.geometry.in_box(link, &local) {
+                    return;
+                }
+                let Some((sd, g)) = self.geometry.signed_distance_gradient(link, &local) else {
                     return;
                 };
                 if sd >= 0.0 {
@@ -436,22 +460,37 @@ impl<'a> EnergyModel<'a> {
                 );
             }
         }
-        // Hand keypoints inside the object, only for links near the surface or inside.
+        // Hand keypoints inside the object. A keypoint within two sample spacings of the
+        // surface is queried unless the nearest sample's tangent plane puts it clearly
+        // outside; one farther away is inside only if its link lies inside, which one query
+        // of the link's sphere centre decides (only for links whose sphere is in the box).
         let bbox = self.object.bounding_box();
         for link in 0..links {
             if self.keypoints[link].is_empty() {
                 continue;
             }
-            if !scratch.near_link[link] {
-                let c = scratch.sphere_world[link];
-                let in_box = (0..3).all(|a| c[a] >= bbox.min[a] && c[a] <= bbox.max[a]);
-                if !in_box || self.object.signed_distance(&c) > 0.0 {
-                    continue;
-                }
+            let c = scratch.sphere_world[link];
+            let mut link_inside = None;
+            let mut centre_inside = || {
+                *link_inside.get_or_insert_with(|| {
+                    (0..3).all(|a| c[a] >= bbox.min[a] && c[a] <= bbox.max[a])
+                        && self.object.signed_distance(&c) < 0.0
+                })
+            };
+            if !scratch.near_link[link] && !centre_inside() {
+                continue;
             }
             let pose = scratch.state.link_poses[link];
             for k in &self.keypoints[link] {
                 let x = pose * k;
+                let query = match self.maybe_inside(&x) {
+                    Some(false) => continue,
+                    Some(true) => true,
+                    None => centre_inside(),
+                };
+                if !query {
+                    continue;
+                }
                 let query = self.object.query(&x);
                 if query.signed_distance < 0.0 {
                     total -= query.signed_distance;
@@ -476,56 +515,90 @@ impl<'a> EnergyModel<'a> {
         let hand = self.hand;
         let weight = self.weights.self_penetration;
         let mut total = 0.0;
-        for &(a, b) in &hand.self_collision_pairs {
+        let EnergyScratch {
+            state,
+            grad,
+            sphere_world,
+            ..
+        } = scratch;
+        for &(a, b) in &self.self_pairs {
             let reach = self.geometry.sphere_radius[a] + self.geometry.sphere_radius[b];
-            if (scratch.sphere_world[a] - scratch.sphere_world[b]).norm_squared() > reach * reach {
+            if (sphere_world[a] - sphere_world[b]).norm_squared() > reach * reach {
                 continue;
             }
-            for (from, into) in [(a, b), (b, a)] {
-                if !self.geometry.has_shapes(into) {
-                    continue;
-                }
-                let pose_from = scratch.state.link_poses[from];
-                let pose_into = scratch.state.link_poses[into];
-                let to_into = pose_into.inverse();
-                for k in &self.keypoints[from] {
-                    let x = pose_from * k;
-                    let Some((sd, g)) =
-                        self.geometry.signed_distance_gradient(into, &(to_into * x))
-                    else {
-                        continue;
-                    };
-                    if sd >= 0.0 {
-                        continue;
-                    }
-                    total -= sd;
+            total += pair_depth(
+                &self.geometry,
+                &self.keypoints,
+                &state.link_poses,
+                a,
+                b,
+                |from, into, x, g| {
                     if want_grad {
-                        // depth = −sd(x_from relative to into): x moves with `from`,
-                        // the surface with `into`.
-                        let g = pose_into.rotation * g * weight;
-                        hand.add_jacobian_transpose(
-                            &scratch.state,
-                            from,
-                            &x,
-                            &(-g),
-                            &mut scratch.grad,
-                        );
-                        hand.add_jacobian_transpose(
-                            &scratch.state,
-                            into,
-                            &x,
-                            &g,
-                            &mut scratch.grad,
-                        );
+                        // depth = −sd(x relative to `into`): x moves with `from`, the
+                        // surface with `into`.
+                        let g = g * weight;
+                        hand.add_jacobian_transpose(state, from, x, &(-g), grad);
+                        hand.add_jacobian_transpose(state, into, x, &g, grad);
                     }
-                }
-            }
+                },
+            );
         }
         total
+    }
+
+    /// Whether world point `x` may be inside the object, judged cheaply from the nearest
+    /// object sample's tangent plane: points more than a quarter sample spacing above it are
+    /// outside (exact for convex regions, and for concave ones with radii of curvature above
+    /// about two sample spacings). Points with no sample within two spacings count as
+    /// possibly inside only if their link was found deep (the caller decides).
+    pub(crate) fn maybe_inside(&self, x: &Point3<f64>) -> Option<bool> {
+        let mut best = (f64::INFINITY, 0usize);
+        let radius = 2.0 * self.sample_spacing;
+        self.grid.for_each_near(x, radius, |i| {
+            let d2 = (self.samples[i] - x).norm_squared();
+            if d2 < best.0 {
+                best = (d2, i);
+            }
+        });
+        if best.0 > radius * radius {
+            return None;
+        }
+        let i = best.1;
+        Some((x - self.samples[i]).dot(&self.sample_normals[i]) < 0.25 * self.sample_spacing)
     }
 
     /// Object surface samples used by the penetration term (object frame, m).
     pub fn object_samples(&self) -> &[Point3<f64>] {
         &self.samples
     }
+}
+
+/// Σ depth of `a`'s keypoints inside `b` and of `b`'s inside `a` (m) for link poses `poses`;
+/// `on_hit(from, into, x_world, outward gradient of into's distance at x (world))` is called
+/// for every penetrating keypoint.
+pub(crate) fn pair_depth(
+    geometry: &HandGeometry,
+    keypoints: &[Vec<Point3<f64>>],
+    poses: &[nalgebra::Isometry3<f64>],
+    a: usize,
+    b: usize,
+    mut on_hit: impl FnMut(usize, usize, &Point3<f64>, Vector3<f64>),
+) -> f64 {
+    let mut total = 0.0;
+    for (from, into) in [(a, b), (b, a)] {
+        if !geometry.has_shapes(into) {
+            continue;
+        }
+        let to_into = poses[into].inverse();
+        for k in &keypoints[from] {
+            let x = poses[from] * k;
+            if let Some((sd, g)) = geometry.signed_distance_gradient(into, &(to_into * x))
+                && sd < 0.0
+            {
+                total -= sd;
+                on_hit(from, into, &x, poses[into].rotation * g);
+            }
+        }
+    }
+    total
 }

@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
-use super::energy::EnergyModel;
+use super::energy::{EnergyModel, pair_depth};
 use super::sampler::ChainResult;
 use crate::grasp::{GraspContact, GraspRecord};
 
@@ -131,21 +131,25 @@ pub(crate) fn finish(
             }
         }
         for p in &dense[link] {
-            max_penetration = max_penetration.max(-object.signed_distance(&(pose * p)));
-        }
-    }
-    for &(a, b) in &hand.self_collision_pairs {
-        for (from, into) in [(a, b), (b, a)] {
-            let to_into = poses[into].inverse() * poses[from];
-            for k in hand.penetration_keypoints.iter().filter(|k| k.link == from) {
-                if let Some((sd, _)) = model
-                    .geometry
-                    .signed_distance_gradient(into, &(to_into * k.point))
-                {
-                    max_self = max_self.max(-sd);
-                }
+            let x = pose * p;
+            if model.maybe_inside(&x) != Some(false) {
+                max_penetration = max_penetration.max(-object.signed_distance(&x));
             }
         }
+    }
+    for &(a, b) in &model.self_pairs {
+        pair_depth(
+            &model.geometry,
+            &model.keypoints,
+            &poses,
+            a,
+            b,
+            |_, _, x, _| {
+                // The depth of this keypoint alone: the pair's sum restricted to one point.
+                let depth = pair_depth_of_point(model, &poses, x, a, b);
+                max_self = max_self.max(depth);
+            },
+        );
     }
     let contacts: Vec<GraspContact> = chain
         .contacts
@@ -187,4 +191,23 @@ pub(crate) fn finish(
         passed_filter: Some(filter.passes(&metrics)),
     };
     (record, metrics)
+}
+
+/// Depth (m) of world point `x` inside whichever of links `a`, `b` it penetrates most.
+fn pair_depth_of_point(
+    model: &EnergyModel<'_>,
+    poses: &[nalgebra::Isometry3<f64>],
+    x: &Point3<f64>,
+    a: usize,
+    b: usize,
+) -> f64 {
+    [a, b]
+        .iter()
+        .filter_map(|&l| {
+            model
+                .geometry
+                .signed_distance_gradient(l, &(poses[l].inverse() * x))
+        })
+        .map(|(sd, _)| -sd)
+        .fold(0.0, f64::max)
 }

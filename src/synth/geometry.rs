@@ -28,6 +28,8 @@ pub(crate) struct HandGeometry {
     pub(crate) sphere_center: Vec<Point3<f64>>,
     /// Bounding sphere radius of each link (m); 0 without shapes.
     pub(crate) sphere_radius: Vec<f64>,
+    /// Link-frame bounding box of each link (m).
+    boxes: Vec<(Vector3<f64>, Vector3<f64>)>,
 }
 
 impl HandGeometry {
@@ -35,6 +37,7 @@ impl HandGeometry {
         let mut shapes = Vec::with_capacity(hand.links.len());
         let mut sphere_center = Vec::with_capacity(hand.links.len());
         let mut sphere_radius = Vec::with_capacity(hand.links.len());
+        let mut boxes = Vec::with_capacity(hand.links.len());
         for link in &hand.links {
             let mut mins = Vector3::repeat(f64::INFINITY);
             let mut maxs = Vector3::repeat(f64::NEG_INFINITY);
@@ -58,12 +61,21 @@ impl HandGeometry {
                 sphere_radius.push((maxs - mins).norm() * 0.5);
             }
             shapes.push(entries);
+            boxes.push((mins, maxs));
         }
         Self {
             shapes,
             sphere_center,
             sphere_radius,
+            boxes,
         }
+    }
+
+    /// Whether `p` (link frame) lies in the link's bounding box (a cheap test before
+    /// [`HandGeometry::signed_distance_gradient`] for points that matter only inside).
+    pub(crate) fn in_box(&self, link: usize, p: &Point3<f64>) -> bool {
+        let (lo, hi) = &self.boxes[link];
+        (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a])
     }
 
     /// Whether `link` has collision geometry.
@@ -110,20 +122,26 @@ pub(crate) fn object_distance_with_normal_jacobian(
     object: &ObjectModel,
     p: &Point3<f64>,
 ) -> (f64, Vector3<f64>, Matrix3<f64>) {
-    let q = object.query(p);
-    let n = q.normal.into_inner();
-    let d = q.signed_distance.abs();
-    if d <= 1e-9 * object.characteristic_length() {
-        return (q.signed_distance, n, Matrix3::zeros());
-    }
-    let (_, (triangle, location)) = object
+    let (proj, (triangle, location)) = object
         .trimesh()
         .project_local_point_and_get_location(to_parry_point(p), false);
+    let offset = p - from_parry_point(proj.point);
+    let d = offset.norm();
+    let sign = if proj.is_inside { -1.0 } else { 1.0 };
+    if d <= 1e-9 * object.characteristic_length() {
+        // On the surface: the object model's feature normal, locally constant.
+        return (
+            sign * d,
+            object.query(p).normal.into_inner(),
+            Matrix3::zeros(),
+        );
+    }
+    let n = offset * (sign / d);
     let tri = object.trimesh().triangle(triangle);
     let vertices = [tri.a, tri.b, tri.c].map(from_parry_point);
     let free = match location {
         TrianglePointLocation::OnFace(..) | TrianglePointLocation::OnSolid => {
-            return (q.signed_distance, n, Matrix3::zeros());
+            return (sign * d, n, Matrix3::zeros());
         }
         TrianglePointLocation::OnEdge(i, _) => {
             let (a, b) = match i {
@@ -136,9 +154,8 @@ pub(crate) fn object_distance_with_normal_jacobian(
         }
         TrianglePointLocation::OnVertex(_) => Matrix3::identity(),
     };
-    let sign = q.signed_distance.signum();
     let jacobian = (Matrix3::identity() - n * n.transpose()) * free * (sign / d);
-    (q.signed_distance, n, jacobian)
+    (sign * d, n, jacobian)
 }
 
 /// A uniform grid over points (object surface samples), cells stored contiguously.

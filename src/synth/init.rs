@@ -203,8 +203,19 @@ pub fn initial_config(
             + params.joint_jitter * range * standard_normal(rng);
     }
     space.project(&mut q);
+    // Back off along the approach so that no contact candidate reaches past the hull point:
+    // open fingers that point along the approach would otherwise start deep in the object.
+    let mut poses = Vec::new();
+    let root = nalgebra::Isometry3::from_parts(translation.into(), rotation);
+    hand.forward_kinematics(&root, &q, &mut poses)
+        .expect("configuration has the hand's dof");
+    let overshoot = hand
+        .contact_candidates
+        .iter()
+        .map(|c| (poses[c.link] * c.point - p).dot(&direction))
+        .fold(0.0, f64::max);
     HandConfig {
-        translation,
+        translation: translation - direction.into_inner() * overshoot,
         rotation,
         q,
     }

@@ -38,9 +38,11 @@ pub struct SamplerParams {
     pub temperature: f64,
     /// Temperature multiplier per temperature period.
     pub temperature_decay: f64,
-    /// Temperature period as a fraction of `steps` (DexGraspNet: 30 / 6000).
+    /// Temperature period as a fraction of `steps` (DexGraspNet: 30 / 6000; default 0.01,
+    /// so T ends at T₀·0.95¹⁰⁰ ≈ 0.006·T₀).
     pub temperature_period: f64,
-    /// Step period as a fraction of `steps` (DexGraspNet: 50 / 6000).
+    /// Step period as a fraction of `steps` (DexGraspNet: 50 / 6000; default 0.025, so the
+    /// step ends at s·0.95⁴⁰ ≈ 0.13·s: short runs keep moving until refinement).
     pub step_period: f64,
     /// Langevin noise σ relative to the step size (dimensionless).
     pub noise: f64,
@@ -51,15 +53,15 @@ pub struct SamplerParams {
 impl Default for SamplerParams {
     fn default() -> Self {
         Self {
-            steps: 1000,
+            steps: 2000,
             refine_steps: 200,
             langevin_probability: 0.85,
             step_size: 0.005,
             step_decay: 0.95,
             temperature: 18.0,
             temperature_decay: 0.95,
-            temperature_period: 30.0 / 6000.0,
-            step_period: 50.0 / 6000.0,
+            temperature_period: 0.01,
+            step_period: 0.025,
             noise: 1.0,
             rmsprop_decay: 0.98,
         }
