@@ -186,7 +186,7 @@ impl<'a> EnergyModel<'a> {
                 format!("hand '{}' has no collision geometry", hand.name),
             ));
         }
-        let surface = object.sample_surface_farthest_point(params.object_samples, 0x0B1E_C7);
+        let surface = object.sample_surface_farthest_point(params.object_samples, 0x000B_1EC7);
         let samples: Vec<Point3<f64>> = surface.iter().map(|s| s.point).collect();
         let sample_normals: Vec<Vector3<f64>> =
             surface.iter().map(|s| s.normal.into_inner()).collect();
@@ -232,7 +232,7 @@ impl<'a> EnergyModel<'a> {
                 .iter()
                 .copied()
                 .filter(|&(a, b)| {
-                    pair_depth(&geometry, &keypoints, &poses, a, b, |_, _, _, _| {}) <= 0.0
+                    pair_depth(&geometry, &keypoints, &poses, a, b, |_, _, _, _, _| {}) <= 0.0
                 })
                 .collect()
         };
@@ -532,7 +532,7 @@ impl<'a> EnergyModel<'a> {
                 &state.link_poses,
                 a,
                 b,
-                |from, into, x, g| {
+                |from, into, x, g, _| {
                     if want_grad {
                         // depth = −sd(x relative to `into`): x moves with `from`, the
                         // surface with `into`.
@@ -574,15 +574,15 @@ impl<'a> EnergyModel<'a> {
 }
 
 /// Σ depth of `a`'s keypoints inside `b` and of `b`'s inside `a` (m) for link poses `poses`;
-/// `on_hit(from, into, x_world, outward gradient of into's distance at x (world))` is called
-/// for every penetrating keypoint.
+/// `on_hit(from, into, x_world, outward gradient of into's distance at x (world), depth (m))`
+/// is called for every penetrating keypoint.
 pub(crate) fn pair_depth(
     geometry: &HandGeometry,
     keypoints: &[Vec<Point3<f64>>],
     poses: &[nalgebra::Isometry3<f64>],
     a: usize,
     b: usize,
-    mut on_hit: impl FnMut(usize, usize, &Point3<f64>, Vector3<f64>),
+    mut on_hit: impl FnMut(usize, usize, &Point3<f64>, Vector3<f64>, f64),
 ) -> f64 {
     let mut total = 0.0;
     for (from, into) in [(a, b), (b, a)] {
@@ -596,7 +596,7 @@ pub(crate) fn pair_depth(
                 && sd < 0.0
             {
                 total -= sd;
-                on_hit(from, into, &x, poses[into].rotation * g);
+                on_hit(from, into, &x, poses[into].rotation * g, -sd);
             }
         }
     }

@@ -144,9 +144,7 @@ pub(crate) fn finish(
             &poses,
             a,
             b,
-            |_, _, x, _| {
-                // The depth of this keypoint alone: the pair's sum restricted to one point.
-                let depth = pair_depth_of_point(model, &poses, x, a, b);
+            |_, _, _, _, depth| {
                 max_self = max_self.max(depth);
             },
         );
@@ -191,23 +189,4 @@ pub(crate) fn finish(
         passed_filter: Some(filter.passes(&metrics)),
     };
     (record, metrics)
-}
-
-/// Depth (m) of world point `x` inside whichever of links `a`, `b` it penetrates most.
-fn pair_depth_of_point(
-    model: &EnergyModel<'_>,
-    poses: &[nalgebra::Isometry3<f64>],
-    x: &Point3<f64>,
-    a: usize,
-    b: usize,
-) -> f64 {
-    [a, b]
-        .iter()
-        .filter_map(|&l| {
-            model
-                .geometry
-                .signed_distance_gradient(l, &(poses[l].inverse() * x))
-        })
-        .map(|(sd, _)| -sd)
-        .fold(0.0, f64::max)
 }

@@ -31,7 +31,7 @@ pub use config::{HandConfig, JointSpace};
 pub use energy::{EnergyModel, EnergyParams, EnergyScratch, EnergyTerms, EnergyWeights};
 pub use filter::{FilterParams, GraspMetrics};
 pub use init::{Approach, InitParams};
-pub use sampler::{ChainResult, SamplerParams};
+pub use sampler::{ChainResult, ChainStart, SamplerParams};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;
@@ -161,8 +161,7 @@ pub fn synthesize(
                 &model,
                 &params.sampler,
                 &allowed,
-                config,
-                contacts,
+                sampler::ChainStart { config, contacts },
                 &mut rng,
                 scratch,
                 &cancelled,

@@ -81,17 +81,30 @@ pub struct ChainResult {
     pub acceptance: f64,
 }
 
-/// Runs one chain from `config` with `contacts`; `None` if `cancelled` turns true.
+/// Where a chain starts.
+#[derive(Debug, Clone)]
+pub struct ChainStart {
+    /// Initial configuration (couplings satisfied).
+    pub config: HandConfig,
+    /// Initial contact candidate indices (distinct, among the allowed ones).
+    pub contacts: Vec<usize>,
+}
+
+/// Runs one chain from `start`, switching contacts among `allowed` candidate indices; `None`
+/// if `cancelled` turns true.
 pub fn run_chain(
     model: &EnergyModel<'_>,
     params: &SamplerParams,
     allowed: &[usize],
-    mut config: HandConfig,
-    mut contacts: Vec<usize>,
+    start: ChainStart,
     rng: &mut ChaCha8Rng,
     scratch: &mut EnergyScratch,
     cancelled: &dyn Fn() -> bool,
 ) -> Option<ChainResult> {
+    let ChainStart {
+        mut config,
+        mut contacts,
+    } = start;
     let n = model.coordinates();
     let free: Vec<bool> = (0..n).map(|k| k < 6 || model.space.free[k - 6]).collect();
     let mut grad = vec![0.0; n];
