@@ -12,5 +12,6 @@ pub mod math;
 pub mod mesh;
 pub mod quality;
 pub mod sim;
+pub mod synth;
 
 pub use error::{ErrorKind, HoldfastError, Result};
