@@ -395,3 +395,57 @@ fn validate_refuses_an_unknown_protocol_and_a_bad_grasp_file() {
         "{error}"
     );
 }
+
+#[test]
+fn synthesize_writes_grasp_records_that_validate_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let grasps_path = dir.path().join("grasps.json");
+    let args = [
+        "synthesize",
+        "--hand",
+        "fixtures/hands/three_finger.urdf",
+        "--object",
+        "fixtures/objects/sphere.obj",
+        "--count",
+        "2",
+        "--steps",
+        "40",
+        "--seed",
+        "3",
+        "--out",
+        grasps_path.to_str().unwrap(),
+    ];
+    let out = holdfast(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let first = std::fs::read(&grasps_path).unwrap();
+    let doc: Value = serde_json::from_slice(&first).unwrap();
+    assert_eq!(doc["seed"], 3);
+    assert_eq!(doc["stats"]["requested"], 2);
+    let grasps = doc["grasps"].as_array().unwrap();
+    assert_eq!(grasps.len(), 2);
+    for grasp in grasps {
+        assert_eq!(grasp["contacts"].as_array().unwrap().len(), 4);
+        assert!(grasp["energy"]["total"].as_f64().unwrap().is_finite());
+        assert!(grasp["passed_filter"].is_boolean());
+    }
+    // Same seed, same grasps (the timing in `stats` aside).
+    let again = holdfast(&args);
+    assert!(again.status.success());
+    let doc2: Value = serde_json::from_slice(&std::fs::read(&grasps_path).unwrap()).unwrap();
+    assert_eq!(doc["grasps"], doc2["grasps"]);
+    // The synthesize output is a valid validate input.
+    let validation = json_ok(&[
+        "validate",
+        "--hand",
+        "fixtures/hands/three_finger.urdf",
+        "--object",
+        "fixtures/objects/sphere.obj",
+        "--grasps",
+        grasps_path.to_str().unwrap(),
+    ]);
+    assert_eq!(validation["summary"]["count"], 2);
+}

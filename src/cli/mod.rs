@@ -5,6 +5,7 @@
 
 mod inspect;
 mod quality;
+mod synthesize;
 mod validate;
 
 use std::path::PathBuf;
@@ -75,6 +76,36 @@ pub enum Command {
         #[arg(long, default_value_t = crate::quality::DEFAULT_FRICTION, allow_negative_numbers = true)]
         mu: f64,
     },
+    /// Synthesize grasps of a hand on an object (annealed Langevin sampler, then refinement).
+    Synthesize {
+        /// Hand description (URDF or MJCF).
+        #[arg(long)]
+        hand: PathBuf,
+        /// Object mesh.
+        #[arg(long)]
+        object: PathBuf,
+        /// Number of grasps (one sampler chain each).
+        #[arg(long, default_value_t = 64)]
+        count: usize,
+        /// Random seed: same seed, same grasps, for any thread count.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Contact points per grasp.
+        #[arg(long, default_value_t = 4)]
+        contacts: usize,
+        /// Sampler steps per chain (default: the sampler's).
+        #[arg(long)]
+        steps: Option<usize>,
+        /// Only these links may carry contacts (comma-separated), e.g. for a pinch.
+        #[arg(long, value_delimiter = ',')]
+        contact_links: Option<Vec<String>>,
+        /// Cut the hand out of a larger description at this link.
+        #[arg(long)]
+        root_link: Option<String>,
+        /// Write the result here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Verify grasps in physics (Rapier): the six-axis gravity protocol or the drop test.
     Validate {
         /// Hand description (URDF or MJCF).
@@ -136,6 +167,27 @@ pub fn run(cli: Cli) -> i32 {
             seed,
             mu,
         } => quality::contact_points(&object, count, seed, mu).map(|doc| (doc, None)),
+        Command::Synthesize {
+            hand,
+            object,
+            count,
+            seed,
+            contacts,
+            steps,
+            contact_links,
+            root_link,
+            out,
+        } => synthesize::synthesize(&synthesize::SynthesizeArgs {
+            hand,
+            object,
+            count,
+            seed,
+            contacts,
+            steps,
+            contact_links,
+            root_link,
+        })
+        .map(|doc| (doc, out)),
         Command::Validate {
             hand,
             object,
