@@ -30,6 +30,28 @@ fn spread_contacts(count: usize) -> Vec<Contact> {
         .collect()
 }
 
+/// `count` contacts clustered on a cap of half-angle 0.08 rad of the same sphere, as early in
+/// a synthesis run: torques about the cap's axis are weak, so some eigenvalues of G Gᵀ fall
+/// under the default ε = 0.01 and the eigendecomposition path runs.
+fn clustered_contacts(count: usize) -> Vec<Contact> {
+    let golden = std::f64::consts::PI * (3.0 - 5.0_f64.sqrt());
+    (0..count)
+        .map(|i| {
+            let polar = 0.08 * ((i as f64 + 0.5) / count as f64).sqrt();
+            let phi = golden * i as f64;
+            let direction = Vector3::new(
+                polar.sin() * phi.cos(),
+                polar.sin() * phi.sin(),
+                polar.cos(),
+            );
+            Contact {
+                point: Point3::from(direction * 0.04),
+                normal: (-direction + Vector3::new(0.05, -0.03, 0.02)).normalize(),
+            }
+        })
+        .collect()
+}
+
 fn scaling() -> WrenchScaling {
     WrenchScaling {
         torque_origin: Point3::origin(),
@@ -40,18 +62,29 @@ fn scaling() -> WrenchScaling {
 fn estimate(c: &mut Criterion) {
     let mut group = c.benchmark_group("fc_estimate_with_gradient");
     for count in [4, 5] {
-        let contacts = spread_contacts(count);
-        let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
-        let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
-        let mut gradient = vec![Vector3::zeros(); count];
-        let scaling = scaling();
-        // ε = 0.01 with spread contacts: the Cholesky test proves the hinge zero. A large ε
-        // keeps every eigenvalue under the hinge: the eigendecomposition path.
-        for (name, eigen_threshold) in [("hinge_inactive", 0.01), ("hinge_active", 10.0)] {
+        // ε = 0.01 with spread contacts: the Cholesky test proves the hinge zero. Clustered
+        // contacts put some eigenvalues under ε = 0.01 (the realistic active case); ε = 10
+        // puts all six under the hinge.
+        let cases = [
+            ("hinge_inactive", spread_contacts(count), 0.01),
+            ("hinge_active_clustered", clustered_contacts(count), 0.01),
+            ("hinge_active", spread_contacts(count), 10.0),
+        ];
+        for (name, contacts, eigen_threshold) in cases {
+            let points: Vec<_> = contacts.iter().map(|c| c.point).collect();
+            let normals: Vec<_> = contacts.iter().map(|c| c.normal).collect();
+            let mut gradient = vec![Vector3::zeros(); count];
+            let scaling = scaling();
             let params = FcEstimateParams {
                 eigen_threshold,
                 ..FcEstimateParams::default()
             };
+            let terms = fc_estimate(&points, &normals, None, &scaling, &params, None).unwrap();
+            assert_eq!(
+                terms.eigen_hinge > 0.0,
+                name != "hinge_inactive",
+                "{name}/{count}: {terms:?}"
+            );
             group.bench_function(BenchmarkId::new(name, count), |b| {
                 b.iter(|| {
                     fc_estimate(
