@@ -13,6 +13,7 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 
 use crate::error::Result;
+use crate::hand::{HandLoadOptions, HandModel};
 
 /// holdfast: grasp synthesis and physics validation for any hand on any object.
 #[derive(Debug, Parser)]
@@ -77,68 +78,26 @@ pub enum Command {
         mu: f64,
     },
     /// Synthesize grasps of a hand on an object (annealed Langevin sampler, then refinement).
-    Synthesize {
-        /// Hand description (URDF or MJCF).
-        #[arg(long)]
-        hand: PathBuf,
-        /// Object mesh.
-        #[arg(long)]
-        object: PathBuf,
-        /// Number of grasps (one sampler chain each).
-        #[arg(long, default_value_t = 64)]
-        count: usize,
-        /// Random seed: same seed, same grasps, for any thread count.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Contact points per grasp.
-        #[arg(long, default_value_t = 4)]
-        contacts: usize,
-        /// Sampler steps per chain (default: the sampler's).
-        #[arg(long)]
-        steps: Option<usize>,
-        /// Only these links may carry contacts (comma-separated), e.g. for a pinch.
-        #[arg(long, value_delimiter = ',')]
-        contact_links: Option<Vec<String>>,
-        /// Cut the hand out of a larger description at this link.
-        #[arg(long)]
-        root_link: Option<String>,
-        /// Write the result here instead of stdout.
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
+    Synthesize(synthesize::SynthesizeArgs),
     /// Verify grasps in physics (Rapier): the six-axis gravity protocol or the drop test.
-    Validate {
-        /// Hand description (URDF or MJCF).
-        #[arg(long)]
-        hand: PathBuf,
-        /// Object mesh.
-        #[arg(long)]
-        object: PathBuf,
-        /// JSON file with a `grasps` list of grasp records (e.g. `holdfast synthesize` output).
-        #[arg(long)]
-        grasps: PathBuf,
-        /// Protocol: `six_axis_gravity/v1` or `drop/v1`.
-        #[arg(long, default_value = "six_axis_gravity/v1")]
-        protocol: String,
-        /// Coulomb friction of hand and object.
-        #[arg(long, default_value_t = 0.6, allow_negative_numbers = true)]
-        mu: f64,
-        /// Object mass (kg).
-        #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
-        mass: f64,
-        /// Cut the hand out of a larger description at this link.
-        #[arg(long)]
-        root_link: Option<String>,
-        /// Write the result here instead of stdout.
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
+    Validate(validate::ValidateArgs),
     /// Regenerate the object fixtures from the generators in `src/mesh/primitives.rs`.
     GenerateFixtures {
         /// Output directory.
         #[arg(long, default_value = "fixtures/objects")]
         out: PathBuf,
     },
+}
+
+/// Loads the hand of a command, cut at `root_link` if given.
+pub fn load_hand(path: &std::path::Path, root_link: Option<&str>) -> Result<HandModel> {
+    HandModel::load(
+        path,
+        &HandLoadOptions {
+            root_link: root_link.map(str::to_owned),
+            ..HandLoadOptions::default()
+        },
+    )
 }
 
 /// Exit code for bad input (the error is printed on stderr as JSON).
@@ -167,46 +126,10 @@ pub fn run(cli: Cli) -> i32 {
             seed,
             mu,
         } => quality::contact_points(&object, count, seed, mu).map(|doc| (doc, None)),
-        Command::Synthesize {
-            hand,
-            object,
-            count,
-            seed,
-            contacts,
-            steps,
-            contact_links,
-            root_link,
-            out,
-        } => synthesize::synthesize(&synthesize::SynthesizeArgs {
-            hand,
-            object,
-            count,
-            seed,
-            contacts,
-            steps,
-            contact_links,
-            root_link,
-        })
-        .map(|doc| (doc, out)),
-        Command::Validate {
-            hand,
-            object,
-            grasps,
-            protocol,
-            mu,
-            mass,
-            root_link,
-            out,
-        } => validate::validate(&validate::ValidateArgs {
-            hand,
-            object,
-            grasps,
-            protocol,
-            mu,
-            mass,
-            root_link,
-        })
-        .map(|doc| (doc, out)),
+        Command::Synthesize(args) => {
+            synthesize::synthesize(&args).map(|doc| (doc, args.out.clone()))
+        }
+        Command::Validate(args) => validate::validate(&args).map(|doc| (doc, args.out.clone())),
         Command::GenerateFixtures { out } => {
             inspect::generate_fixtures(&out).map(|doc| (doc, None))
         }

@@ -7,40 +7,45 @@ use std::sync::atomic::AtomicBool;
 use serde_json::{Value, json};
 
 use crate::error::Result;
-use crate::hand::{HandLoadOptions, HandModel};
 use crate::mesh::ObjectModel;
 use crate::synth::{SynthParams, synthesize as run_synthesis};
 
 /// Arguments of `holdfast synthesize`.
+#[derive(Debug, clap::Args)]
 pub struct SynthesizeArgs {
-    /// Hand description.
+    /// Hand description (URDF or MJCF).
+    #[arg(long)]
     pub hand: PathBuf,
     /// Object mesh.
+    #[arg(long)]
     pub object: PathBuf,
-    /// Number of grasps.
+    /// Number of grasps (one sampler chain each).
+    #[arg(long, default_value_t = 64)]
     pub count: usize,
-    /// Random seed.
+    /// Random seed: same seed, same grasps, for any thread count.
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Contacts per grasp.
+    /// Contact points per grasp.
+    #[arg(long, default_value_t = 4)]
     pub contacts: usize,
-    /// Sampler steps per chain, if not the default.
+    /// Sampler steps per chain (default: the sampler's).
+    #[arg(long)]
     pub steps: Option<usize>,
-    /// Links allowed to carry contacts.
+    /// Only these links may carry contacts (comma-separated), e.g. for a pinch.
+    #[arg(long, value_delimiter = ',')]
     pub contact_links: Option<Vec<String>>,
-    /// Optional root link of the hand.
+    /// Cut the hand out of a larger description at this link.
+    #[arg(long)]
     pub root_link: Option<String>,
+    /// Write the result here instead of stdout.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// Runs synthesis; the document holds the hand and object files, the seed, the grasps (with
 /// their energy terms, contacts and filter verdicts), per-grasp metrics, warnings and stats.
 pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
-    let hand = HandModel::load(
-        &args.hand,
-        &HandLoadOptions {
-            root_link: args.root_link.clone(),
-            ..HandLoadOptions::default()
-        },
-    )?;
+    let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
     let object = ObjectModel::load(&args.object)?;
     let mut params = SynthParams {
         count: args.count,

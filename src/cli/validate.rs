@@ -7,26 +7,36 @@ use serde_json::Value;
 
 use crate::error::{HoldfastError, Result};
 use crate::grasp::parse_grasps;
-use crate::hand::{HandLoadOptions, HandModel};
 use crate::mesh::ObjectModel;
 use crate::sim::{ProtocolKind, ProtocolParams, validate_grasps};
 
 /// Arguments of `holdfast validate`.
+#[derive(Debug, clap::Args)]
 pub struct ValidateArgs {
-    /// Hand description.
+    /// Hand description (URDF or MJCF).
+    #[arg(long)]
     pub hand: PathBuf,
     /// Object mesh.
+    #[arg(long)]
     pub object: PathBuf,
-    /// File with a `grasps` list.
+    /// JSON file with a `grasps` list of grasp records (e.g. `holdfast synthesize` output).
+    #[arg(long)]
     pub grasps: PathBuf,
-    /// Protocol name (`six_axis_gravity/v1`, `drop/v1`).
+    /// Protocol: `six_axis_gravity/v1` or `drop/v1`.
+    #[arg(long, default_value = "six_axis_gravity/v1")]
     pub protocol: String,
-    /// Coulomb friction (dimensionless).
+    /// Coulomb friction of hand and object (dimensionless).
+    #[arg(long, default_value_t = 0.6, allow_negative_numbers = true)]
     pub mu: f64,
     /// Object mass (kg).
+    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
     pub mass: f64,
-    /// Optional root link of the hand.
+    /// Cut the hand out of a larger description at this link.
+    #[arg(long)]
     pub root_link: Option<String>,
+    /// Write the result here instead of stdout.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// Runs the protocol on every grasp of the file; the output lists results in input order.
@@ -35,13 +45,7 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
     protocol.friction = args.mu;
     protocol.object_mass_kg = args.mass;
     protocol.validate()?;
-    let hand = HandModel::load(
-        &args.hand,
-        &HandLoadOptions {
-            root_link: args.root_link.clone(),
-            ..HandLoadOptions::default()
-        },
-    )?;
+    let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
     let object = ObjectModel::load(&args.object)?;
     let text =
         std::fs::read_to_string(&args.grasps).map_err(|e| HoldfastError::io(&args.grasps, &e))?;

@@ -237,6 +237,35 @@ impl Coupling {
         }
     }
 
+    /// For a coupling that determines a follower: `(follower, leader, d follower / d leader)`
+    /// at `q` (the leader is `None` for an equality that pins its joint to a constant; the
+    /// slope is then 0). `None` for fixed tendons.
+    pub fn follower_slope(&self, q: &[f64]) -> Option<(usize, Option<usize>, f64)> {
+        match self {
+            Coupling::Mimic {
+                follower,
+                leader,
+                multiplier,
+                ..
+            } => Some((*follower, Some(*leader), *multiplier)),
+            Coupling::JointEquality {
+                follower,
+                leader,
+                polycoef,
+                refs,
+                ..
+            } => {
+                let x = leader.map_or(0.0, |l| q[l] - refs[1]);
+                // d/dx Σ a_k x^k.
+                let slope = (1..5)
+                    .rev()
+                    .fold(0.0, |acc, k| acc * x + k as f64 * polycoef[k]);
+                Some((*follower, *leader, slope))
+            }
+            Coupling::FixedTendon { .. } => None,
+        }
+    }
+
     /// How far `q` is from satisfying the coupling (rad or m for joint couplings, m for
     /// tendons; 0 when satisfied).
     pub fn violation(&self, q: &[f64]) -> f64 {

@@ -151,28 +151,8 @@ impl JointSpace {
     /// (reverse coupling order) and zeroed.
     pub fn chain_gradient(&self, q: &[f64], grad: &mut [f64], offset: usize) {
         for c in self.couplings.iter().rev() {
-            let (follower, leader, slope) = match c {
-                Coupling::Mimic {
-                    follower,
-                    leader,
-                    multiplier,
-                    ..
-                } => (*follower, Some(*leader), *multiplier),
-                Coupling::JointEquality {
-                    follower,
-                    leader,
-                    polycoef,
-                    refs,
-                    ..
-                } => {
-                    let x = leader.map_or(0.0, |l| q[l] - refs[1]);
-                    // d/dx Σ a_k x^k.
-                    let slope = (1..5)
-                        .rev()
-                        .fold(0.0, |acc, k| acc * x + k as f64 * polycoef[k]);
-                    (*follower, *leader, slope)
-                }
-                Coupling::FixedTendon { .. } => continue,
+            let Some((follower, leader, slope)) = c.follower_slope(q) else {
+                continue;
             };
             let g = std::mem::take(&mut grad[offset + follower]);
             if let Some(l) = leader {
