@@ -6,10 +6,12 @@
 //! 1. Pre-check: the deepest penetration of any hand collision shape into the object's convex
 //!    decomposition (parry contact queries at the grasp pose). Deeper than
 //!    [`ProtocolParams::max_penetration_m`] ⇒ `penetration`, not simulated.
-//! 2. World: the object frame is the world frame; the hand is a multibody whose root link is
-//!    fixed at the grasp pose, one force-based PD motor per movable joint (coupling followers
-//!    aim at the targets their leaders' targets imply), no contacts between hand links; the
-//!    object is one dynamic body (compound of its convex hulls), sleeping disabled everywhere.
+//! 2. World: the object frame is the world frame; the hand's root link (and links welded to it
+//!    by fixed joints) is fixed at the grasp pose, every subtree hanging from it (a finger) is
+//!    a Rapier multibody on a fixed anchor there, one force-based PD motor per movable joint
+//!    (coupling followers aim at the targets their leaders' targets imply), no contacts
+//!    between hand links (collision groups); the object is one dynamic body (compound of its
+//!    convex hulls), sleeping disabled everywhere, Coulomb friction per contact point.
 //! 3. Squeeze: motor targets move past the grasp pose (rule in [`ProtocolParams`]) and the
 //!    world settles for `settle_s` without gravity, the object held in place so the fingers
 //!    reach their forces without shoving it. No contact carrying force ⇒ `lost_contact`.

@@ -144,6 +144,27 @@ pub(crate) struct Scene {
     pub motors: Vec<DofMotor>,
 }
 
+/// Hand colliders touch only the object (the hand has no self-contacts).
+const HAND_GROUPS: InteractionGroups =
+    InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
+/// The object touches only the hand.
+const OBJECT_GROUPS: InteractionGroups =
+    InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
+
+/// Which links are welded to the hand's root: the root and links reached from it through
+/// fixed joints only (index as in `HandModel::links`).
+fn welded_to_root(hand: &HandModel) -> Vec<bool> {
+    let mut welded = vec![false; hand.links.len()];
+    welded[hand.root] = true;
+    for &ji in &hand.topological_order {
+        let joint = &hand.joints[ji];
+        if joint.kind == JointKind::Fixed && welded[joint.parent] {
+            welded[joint.child] = true;
+        }
+    }
+    welded
+}
+
 /// Collider user data of hand colliders: link index + 1 (0 marks the object).
 fn link_tag(link: usize) -> u128 {
     link as u128 + 1
@@ -164,6 +185,9 @@ pub(crate) fn integration_parameters(params: &ProtocolParams) -> IntegrationPara
         dt: params.dt_s,
         num_solver_iterations: params.solver_iterations,
         contact_recycling: false,
+        // Per-point Coulomb friction for contacts with fixed hand links too (multibody links
+        // always use it): the reported friction forces are read per contact point.
+        friction_model: FrictionModel::Coulomb,
         ..IntegrationParameters::default()
     };
     let softness =
@@ -185,7 +209,9 @@ impl Scene {
         params: &ProtocolParams,
     ) -> Result<Scene> {
         let mut sets = Sets::new(integration_parameters(params));
-        let object_builder = ColliderBuilder::new(object.shape.clone()).friction(params.friction);
+        let object_builder = ColliderBuilder::new(object.shape.clone())
+            .friction(params.friction)
+            .collision_groups(OBJECT_GROUPS);
         let object_builder = match object.mass {
             MassOrDensity::Mass(m) => object_builder.mass(m),
             MassOrDensity::Density(rho) => object_builder.density(rho),
@@ -202,9 +228,16 @@ impl Scene {
 
         let mut link_poses = Vec::new();
         hand.forward_kinematics(root, q, &mut link_poses)?;
+        // Links welded to the fixed root (through fixed joints only) are fixed bodies; every
+        // joint from such a link to a moving one starts its own multibody, rooted at a fixed
+        // anchor body at the parent's pose. With the root fixed the fingers are dynamically
+        // independent, so this is the same mechanics as one multibody for the whole hand, but
+        // Rapier's dense mass matrix and its factorisation (per substep, cubic in the DoFs)
+        // then cost per finger instead of per hand.
+        let welded = welded_to_root(hand);
         let mut link_bodies = Vec::with_capacity(hand.links.len());
         for (index, link) in hand.links.iter().enumerate() {
-            let builder = if index == hand.root {
+            let builder = if welded[index] {
                 RigidBodyBuilder::fixed()
             } else {
                 RigidBodyBuilder::dynamic().can_sleep(false)
@@ -218,6 +251,7 @@ impl Scene {
                     .position(to_parry_pose(pose))
                     .density(collider_density)
                     .friction(params.friction)
+                    .collision_groups(HAND_GROUPS)
                     .user_data(link_tag(index));
                 sets.colliders
                     .insert_with_parent(collider, body, &mut sets.bodies);
@@ -228,15 +262,20 @@ impl Scene {
         let mut joint_handles = vec![None; hand.joints.len()];
         for &ji in &hand.topological_order {
             let joint = &hand.joints[ji];
+            if welded[joint.child] {
+                continue; // both links are fixed bodies already
+            }
+            let parent_body = if welded[joint.parent] {
+                sets.bodies.insert(
+                    RigidBodyBuilder::fixed().pose(to_parry_pose(&link_poses[joint.parent])),
+                )
+            } else {
+                link_bodies[joint.parent]
+            };
             let data = multibody_joint(hand, ji, targets, params);
             let handle = sets
                 .multibody_joints
-                .insert(
-                    link_bodies[joint.parent],
-                    link_bodies[joint.child],
-                    data,
-                    true,
-                )
+                .insert(parent_body, link_bodies[joint.child], data, true)
                 .ok_or_else(|| {
                     HoldfastError::new(
                         ErrorKind::InvalidHand,
@@ -261,45 +300,49 @@ impl Scene {
             link_bodies,
             motors,
         };
-        scene.set_configuration(hand, q);
+        scene.set_configuration(q);
         Ok(scene)
     }
 
-    /// Puts the multibody at configuration `q` (from the zero coordinates it is built with)
-    /// and moves the link bodies there, so the first step sees the hand where it is.
-    fn set_configuration(&mut self, hand: &HandModel, q: &[f64]) {
-        let Some(link_id) = self
-            .sets
-            .multibody_joints
-            .rigid_body_link(self.link_bodies[hand.root])
-            .copied()
-        else {
-            return; // a hand without joints: only the fixed root
-        };
-        let mb = self
-            .sets
-            .multibody_joints
-            .get_multibody_mut(link_id.multibody)
-            .expect("the root's multibody exists");
-        mb.set_self_contacts_enabled(false);
-        let mut displacement = vec![0.0; mb.ndofs()];
+    /// Puts every multibody at configuration `q` (from the zero coordinates it is built
+    /// with) and moves the link bodies there, so the first step sees the hand where it is.
+    fn set_configuration(&mut self, q: &[f64]) {
+        let joints = &mut self.sets.multibody_joints;
+        let mut displacements: Vec<(MultibodyIndex, Vec<f64>)> = Vec::new();
         for (motor, value) in self.motors.iter().zip(q) {
-            let link = self
-                .sets
-                .multibody_joints
+            let child = joints
                 .get(motor.handle)
                 .and_then(|(mb, id)| mb.link(id))
-                .expect("motor joints belong to the hand multibody");
-            displacement[link.assembly_id()] = *value;
+                .expect("motor joints belong to a hand multibody")
+                .rigid_body_handle();
+            let link = *joints
+                .rigid_body_link(child)
+                .expect("motor links belong to a hand multibody");
+            let entry = match displacements.iter().position(|(i, _)| *i == link.multibody) {
+                Some(at) => at,
+                None => {
+                    let ndofs = joints
+                        .get_multibody_mut(link.multibody)
+                        .expect("the link's multibody exists")
+                        .ndofs();
+                    displacements.push((link.multibody, vec![0.0; ndofs]));
+                    displacements.len() - 1
+                }
+            };
+            let mb = joints
+                .get_multibody_mut(link.multibody)
+                .expect("the link's multibody exists");
+            let assembly_id = mb.link(link.id).expect("the link exists").assembly_id();
+            displacements[entry].1[assembly_id] = *value;
         }
-        let mb = self
-            .sets
-            .multibody_joints
-            .get_multibody_mut(link_id.multibody)
-            .expect("the root's multibody exists");
-        mb.apply_displacements(&displacement);
-        mb.forward_kinematics(&self.sets.bodies, true);
-        mb.update_rigid_bodies(&mut self.sets.bodies, true);
+        for (index, displacement) in displacements {
+            let mb = joints
+                .get_multibody_mut(index)
+                .expect("the link's multibody exists");
+            mb.apply_displacements(&displacement);
+            mb.forward_kinematics(&self.sets.bodies, true);
+            mb.update_rigid_bodies(&mut self.sets.bodies, true);
+        }
     }
 
     /// Releases the object: from now on it is a dynamic body.
