@@ -3,8 +3,9 @@
 //!
 //! Per grasp ([`validate_grasps`] runs them with rayon, one world per task, results in input
 //! order and identical for any thread count):
-//! 1. Pre-check: the deepest penetration of any hand collision shape into the object's convex
-//!    decomposition (parry contact queries at the grasp pose). Deeper than
+//! 1. Pre-check: the deepest penetration of any hand collision shape into the object's
+//!    simulation shape (its hull or convex decomposition, each hull limited to
+//!    [`ProtocolParams::max_hull_vertices`]; parry contact queries at the grasp pose). Deeper than
 //!    [`ProtocolParams::max_penetration_m`] ⇒ `penetration`, not simulated.
 //! 2. World: the object frame is the world frame; the hand's root link (and links welded to it
 //!    by fixed joints) is fixed at the grasp pose, every subtree hanging from it (a finger) is
@@ -236,18 +237,19 @@ pub struct LinkDistance {
 }
 
 /// Distances of the hand links closer than `max_distance` (m) to the object at root pose
-/// `root` and configuration `q`, measured as the pre-check measures penetration (hand
-/// collision shapes against the object's convex decomposition).
+/// `root` and configuration `q`, measured as the pre-check of `protocol` measures penetration
+/// (hand collision shapes against the object's simulation shape).
 pub fn link_object_distances(
     hand: &HandModel,
     object: &ObjectModel,
     root: &nalgebra::Isometry3<f64>,
     q: &[f64],
     max_distance: f64,
+    protocol: &ProtocolParams,
 ) -> Result<Vec<LinkDistance>> {
     let mut poses = Vec::new();
     hand.forward_kinematics(root, q, &mut poses)?;
-    let shape = world::object_compound(object)?;
+    let shape = world::object_compound(object, protocol.max_hull_vertices)?;
     Ok(run::link_proximities(hand, &shape, &poses, max_distance)
         .into_iter()
         .map(|p| LinkDistance {

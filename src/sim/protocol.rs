@@ -62,6 +62,12 @@ pub struct ProtocolParams {
     pub object_density_kg_m3: Option<f64>,
     /// Coulomb friction coefficient of hand and object colliders (dimensionless).
     pub friction: f64,
+    /// Most vertices of each simulated convex hull of the object (0: no limit). A finer hull
+    /// is replaced by the hull of a farthest-point subset of its vertices, which lies inside
+    /// it (the pre-check measures against the same shape). Contact queries visit every hull
+    /// vertex, so this bounds their cost. 512 shrinks the 2562-vertex fixture sphere (r = 40 mm)
+    /// by at most 0.39 mm (volume −1 %); 256: 0.68 mm; 128: 1.34 mm.
+    pub max_hull_vertices: usize,
     /// Pre-check: the grasp fails with `penetration` when any hand collision shape penetrates
     /// the object's convex decomposition deeper than this (m).
     pub max_penetration_m: f64,
@@ -125,6 +131,7 @@ impl Default for ProtocolParams {
             object_mass_kg: 0.1,
             object_density_kg_m3: None,
             friction: 0.6,
+            max_hull_vertices: 512,
             max_penetration_m: 0.005,
             squeeze_contact_distance_m: 0.01,
             squeeze_revolute_rad: 0.2,

@@ -89,7 +89,7 @@ impl ObjectBody {
             None => MassOrDensity::Mass(params.object_mass_kg),
         };
         Ok(Self {
-            shape: object_compound(object)?,
+            shape: object_compound(object, params.max_hull_vertices)?,
             mass,
         })
     }
@@ -97,14 +97,18 @@ impl ObjectBody {
 
 /// The object's simulation shape (object frame): its convex hull when the object is convex
 /// (hull volume within 1 % of the mesh volume: a decomposition could only approximate it, at
-/// many times the contact cost), else the compound of its convex decomposition. Errors when
-/// no part forms a hull.
-pub(crate) fn object_compound(object: &ObjectModel) -> Result<SharedShape> {
+/// many times the contact cost), else the compound of its convex decomposition. Every hull
+/// keeps at most `max_hull_vertices` vertices (0: all), see [`limit_hull_vertices`]. Errors
+/// when no part forms a hull.
+pub(crate) fn object_compound(
+    object: &ObjectModel,
+    max_hull_vertices: usize,
+) -> Result<SharedShape> {
     let hull = SharedShape::convex_hull(object.trimesh().vertices());
     if let Some(hull) = hull {
         let hull_volume = hull.mass_properties(1.0).mass();
         if hull_volume <= 1.01 * object.report().volume {
-            return Ok(hull);
+            return Ok(limit_hull_vertices(hull, max_hull_vertices));
         }
     }
     let parts: Vec<(Pose, SharedShape)> = object
@@ -112,7 +116,8 @@ pub(crate) fn object_compound(object: &ObjectModel) -> Result<SharedShape> {
         .iter()
         .filter_map(|part| {
             let points: Vec<Vector> = part.vertices.iter().map(to_parry_point).collect();
-            SharedShape::convex_hull(&points).map(|s| (Pose::IDENTITY, s))
+            SharedShape::convex_hull(&points)
+                .map(|s| (Pose::IDENTITY, limit_hull_vertices(s, max_hull_vertices)))
         })
         .collect();
     if parts.is_empty() {
@@ -122,6 +127,43 @@ pub(crate) fn object_compound(object: &ObjectModel) -> Result<SharedShape> {
         ));
     }
     Ok(SharedShape::compound(parts))
+}
+
+/// `hull` with at most `max_vertices` vertices (0: unchanged): the hull of a farthest-point
+/// subset of its vertices (deterministic: it starts at the vertex farthest from the centroid,
+/// ties to the lowest index). The subset hull lies inside the original; contact queries on a
+/// convex polyhedron visit every vertex, so this bounds their cost.
+pub(crate) fn limit_hull_vertices(hull: SharedShape, max_vertices: usize) -> SharedShape {
+    let Some(points) = hull.as_convex_polyhedron().map(|c| c.points().to_vec()) else {
+        return hull;
+    };
+    if max_vertices == 0 || points.len() <= max_vertices {
+        return hull;
+    }
+    let centroid = points.iter().copied().sum::<Vector>() / points.len() as f64;
+    let farthest = |d: &[f64]| {
+        d.iter()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |best, (i, &v)| {
+                if v > best.1 { (i, v) } else { best }
+            })
+            .0
+    };
+    let mut nearest: Vec<f64> = points
+        .iter()
+        .map(|p| p.distance_squared(centroid))
+        .collect();
+    let mut chosen = Vec::with_capacity(max_vertices);
+    let mut next = farthest(&nearest);
+    while chosen.len() < max_vertices {
+        let p = points[next];
+        chosen.push(p);
+        for (d, q) in nearest.iter_mut().zip(&points) {
+            *d = d.min(q.distance_squared(p));
+        }
+        next = farthest(&nearest);
+    }
+    SharedShape::convex_hull(&chosen).unwrap_or(hull)
 }
 
 /// The motor of one configuration entry.
@@ -563,6 +605,49 @@ fn multibody_joint(
 mod tests {
     use super::*;
     use crate::hand::HandLoadOptions;
+
+    /// The fixture sphere's 2562-vertex hull limited to the default 512 vertices: a subset
+    /// hull inside the original, shrunk by less than 1 % of the radius (0.385 mm of 40 mm: the
+    /// farthest original vertex outside it), and the same subset on every call.
+    #[test]
+    fn limited_hull_is_a_close_inner_subset() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let object = ObjectModel::load(&dir.join("objects/sphere.obj")).unwrap();
+        let full = object_compound(&object, 0).unwrap();
+        let n = ProtocolParams::default().max_hull_vertices;
+        let limited = object_compound(&object, n).unwrap();
+        let full_points = full.as_convex_polyhedron().unwrap().points().to_vec();
+        let points = limited.as_convex_polyhedron().unwrap().points().to_vec();
+        assert!(
+            full_points.len() > 600 && points.len() <= n,
+            "{}",
+            points.len()
+        );
+        assert!(points.iter().all(|p| full_points.contains(p)));
+        let radius = full_points.iter().map(|p| p.length()).fold(0.0, f64::max);
+        let shrink = full_points
+            .iter()
+            .map(|p| {
+                let proj = limited.project_local_point(*p, true);
+                if proj.is_inside {
+                    0.0
+                } else {
+                    proj.point.distance(*p)
+                }
+            })
+            .fold(0.0, f64::max);
+        let volume = |s: &SharedShape| s.mass_properties(1.0).mass();
+        eprintln!(
+            "sphere r = {radius:.4} m: {} -> {} vertices, shrink {:.3} mm, volume ratio {:.4}",
+            full_points.len(),
+            points.len(),
+            shrink * 1e3,
+            volume(&limited) / volume(&full)
+        );
+        assert!(shrink > 0.0 && shrink < 0.01 * radius, "{shrink}");
+        let again = object_compound(&object, n).unwrap();
+        assert_eq!(again.as_convex_polyhedron().unwrap().points(), &points[..]);
+    }
 
     /// The multibody starts where the hand model's forward kinematics puts every link, and
     /// the object weighs what the protocol says.

@@ -78,7 +78,8 @@ pub fn run(
 /// Some link touches the object (within 0.5 mm) and none penetrates beyond the pre-check.
 pub fn assert_touching(hand: &HandModel, object: &ObjectModel, g: &GraspRecord) {
     let (root, q) = g.configuration(hand).unwrap();
-    let d = link_object_distances(hand, object, &root, &q, 0.01).unwrap();
+    let d =
+        link_object_distances(hand, object, &root, &q, 0.01, &ProtocolParams::default()).unwrap();
     let min = d.iter().map(|l| l.distance_m).fold(f64::INFINITY, f64::min);
     assert!(min < 5e-4, "nearest link is {min} m away: {d:?}");
     assert!(
@@ -102,7 +103,7 @@ pub fn close_until_touch(
         let mut all: Vec<(&str, f64)> = base.to_vec();
         all.extend(joints.iter().map(|(n, w)| (*n, w * s)));
         let (root, q) = grasp(root, &all).configuration(hand).unwrap();
-        link_object_distances(hand, object, &root, &q, 0.05)
+        link_object_distances(hand, object, &root, &q, 0.05, &ProtocolParams::default())
             .unwrap()
             .iter()
             .filter(|l| l.link.starts_with(prefix))
