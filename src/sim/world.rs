@@ -89,7 +89,7 @@ impl ObjectBody {
             None => MassOrDensity::Mass(params.object_mass_kg),
         };
         Ok(Self {
-            shape: object_compound(object)?,
+            shape: object_compound(object, params.max_hull_vertices)?,
             mass,
         })
     }
@@ -97,14 +97,18 @@ impl ObjectBody {
 
 /// The object's simulation shape (object frame): its convex hull when the object is convex
 /// (hull volume within 1 % of the mesh volume: a decomposition could only approximate it, at
-/// many times the contact cost), else the compound of its convex decomposition. Errors when
-/// no part forms a hull.
-pub(crate) fn object_compound(object: &ObjectModel) -> Result<SharedShape> {
+/// many times the contact cost), else the compound of its convex decomposition. Every hull
+/// keeps at most `max_hull_vertices` vertices (0: all), see [`limit_hull_vertices`]. Errors
+/// when no part forms a hull.
+pub(crate) fn object_compound(
+    object: &ObjectModel,
+    max_hull_vertices: usize,
+) -> Result<SharedShape> {
     let hull = SharedShape::convex_hull(object.trimesh().vertices());
     if let Some(hull) = hull {
         let hull_volume = hull.mass_properties(1.0).mass();
         if hull_volume <= 1.01 * object.report().volume {
-            return Ok(hull);
+            return Ok(limit_hull_vertices(hull, max_hull_vertices));
         }
     }
     let parts: Vec<(Pose, SharedShape)> = object
@@ -112,7 +116,8 @@ pub(crate) fn object_compound(object: &ObjectModel) -> Result<SharedShape> {
         .iter()
         .filter_map(|part| {
             let points: Vec<Vector> = part.vertices.iter().map(to_parry_point).collect();
-            SharedShape::convex_hull(&points).map(|s| (Pose::IDENTITY, s))
+            SharedShape::convex_hull(&points)
+                .map(|s| (Pose::IDENTITY, limit_hull_vertices(s, max_hull_vertices)))
         })
         .collect();
     if parts.is_empty() {
@@ -122,6 +127,43 @@ pub(crate) fn object_compound(object: &ObjectModel) -> Result<SharedShape> {
         ));
     }
     Ok(SharedShape::compound(parts))
+}
+
+/// `hull` with at most `max_vertices` vertices (0: unchanged): the hull of a farthest-point
+/// subset of its vertices (deterministic: it starts at the vertex farthest from the centroid,
+/// ties to the lowest index). The subset hull lies inside the original; contact queries on a
+/// convex polyhedron visit every vertex, so this bounds their cost.
+pub(crate) fn limit_hull_vertices(hull: SharedShape, max_vertices: usize) -> SharedShape {
+    let Some(points) = hull.as_convex_polyhedron().map(|c| c.points().to_vec()) else {
+        return hull;
+    };
+    if max_vertices == 0 || points.len() <= max_vertices {
+        return hull;
+    }
+    let centroid = points.iter().copied().sum::<Vector>() / points.len() as f64;
+    let farthest = |d: &[f64]| {
+        d.iter()
+            .enumerate()
+            .fold((0, f64::NEG_INFINITY), |best, (i, &v)| {
+                if v > best.1 { (i, v) } else { best }
+            })
+            .0
+    };
+    let mut nearest: Vec<f64> = points
+        .iter()
+        .map(|p| p.distance_squared(centroid))
+        .collect();
+    let mut chosen = Vec::with_capacity(max_vertices);
+    let mut next = farthest(&nearest);
+    while chosen.len() < max_vertices {
+        let p = points[next];
+        chosen.push(p);
+        for (d, q) in nearest.iter_mut().zip(&points) {
+            *d = d.min(q.distance_squared(p));
+        }
+        next = farthest(&nearest);
+    }
+    SharedShape::convex_hull(&chosen).unwrap_or(hull)
 }
 
 /// The motor of one configuration entry.
@@ -144,6 +186,27 @@ pub(crate) struct Scene {
     pub motors: Vec<DofMotor>,
 }
 
+/// Hand colliders touch only the object (the hand has no self-contacts).
+const HAND_GROUPS: InteractionGroups =
+    InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
+/// The object touches only the hand.
+const OBJECT_GROUPS: InteractionGroups =
+    InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
+
+/// Which links are welded to the hand's root: the root and links reached from it through
+/// fixed joints only (index as in `HandModel::links`).
+fn welded_to_root(hand: &HandModel) -> Vec<bool> {
+    let mut welded = vec![false; hand.links.len()];
+    welded[hand.root] = true;
+    for &ji in &hand.topological_order {
+        let joint = &hand.joints[ji];
+        if joint.kind == JointKind::Fixed && welded[joint.parent] {
+            welded[joint.child] = true;
+        }
+    }
+    welded
+}
+
 /// Collider user data of hand colliders: link index + 1 (0 marks the object).
 fn link_tag(link: usize) -> u128 {
     link as u128 + 1
@@ -164,6 +227,9 @@ pub(crate) fn integration_parameters(params: &ProtocolParams) -> IntegrationPara
         dt: params.dt_s,
         num_solver_iterations: params.solver_iterations,
         contact_recycling: false,
+        // Per-point Coulomb friction for contacts with fixed hand links too (multibody links
+        // always use it): the reported friction forces are read per contact point.
+        friction_model: FrictionModel::Coulomb,
         ..IntegrationParameters::default()
     };
     let softness =
@@ -185,7 +251,9 @@ impl Scene {
         params: &ProtocolParams,
     ) -> Result<Scene> {
         let mut sets = Sets::new(integration_parameters(params));
-        let object_builder = ColliderBuilder::new(object.shape.clone()).friction(params.friction);
+        let object_builder = ColliderBuilder::new(object.shape.clone())
+            .friction(params.friction)
+            .collision_groups(OBJECT_GROUPS);
         let object_builder = match object.mass {
             MassOrDensity::Mass(m) => object_builder.mass(m),
             MassOrDensity::Density(rho) => object_builder.density(rho),
@@ -202,9 +270,16 @@ impl Scene {
 
         let mut link_poses = Vec::new();
         hand.forward_kinematics(root, q, &mut link_poses)?;
+        // Links welded to the fixed root (through fixed joints only) are fixed bodies; every
+        // joint from such a link to a moving one starts its own multibody, rooted at a fixed
+        // anchor body at the parent's pose. With the root fixed the fingers are dynamically
+        // independent, so this is the same mechanics as one multibody for the whole hand, but
+        // Rapier's dense mass matrix and its factorisation (per substep, cubic in the DoFs)
+        // then cost per finger instead of per hand.
+        let welded = welded_to_root(hand);
         let mut link_bodies = Vec::with_capacity(hand.links.len());
         for (index, link) in hand.links.iter().enumerate() {
-            let builder = if index == hand.root {
+            let builder = if welded[index] {
                 RigidBodyBuilder::fixed()
             } else {
                 RigidBodyBuilder::dynamic().can_sleep(false)
@@ -218,6 +293,7 @@ impl Scene {
                     .position(to_parry_pose(pose))
                     .density(collider_density)
                     .friction(params.friction)
+                    .collision_groups(HAND_GROUPS)
                     .user_data(link_tag(index));
                 sets.colliders
                     .insert_with_parent(collider, body, &mut sets.bodies);
@@ -228,15 +304,20 @@ impl Scene {
         let mut joint_handles = vec![None; hand.joints.len()];
         for &ji in &hand.topological_order {
             let joint = &hand.joints[ji];
+            if welded[joint.child] {
+                continue; // both links are fixed bodies already
+            }
+            let parent_body = if welded[joint.parent] {
+                sets.bodies.insert(
+                    RigidBodyBuilder::fixed().pose(to_parry_pose(&link_poses[joint.parent])),
+                )
+            } else {
+                link_bodies[joint.parent]
+            };
             let data = multibody_joint(hand, ji, targets, params);
             let handle = sets
                 .multibody_joints
-                .insert(
-                    link_bodies[joint.parent],
-                    link_bodies[joint.child],
-                    data,
-                    true,
-                )
+                .insert(parent_body, link_bodies[joint.child], data, true)
                 .ok_or_else(|| {
                     HoldfastError::new(
                         ErrorKind::InvalidHand,
@@ -261,45 +342,49 @@ impl Scene {
             link_bodies,
             motors,
         };
-        scene.set_configuration(hand, q);
+        scene.set_configuration(q);
         Ok(scene)
     }
 
-    /// Puts the multibody at configuration `q` (from the zero coordinates it is built with)
-    /// and moves the link bodies there, so the first step sees the hand where it is.
-    fn set_configuration(&mut self, hand: &HandModel, q: &[f64]) {
-        let Some(link_id) = self
-            .sets
-            .multibody_joints
-            .rigid_body_link(self.link_bodies[hand.root])
-            .copied()
-        else {
-            return; // a hand without joints: only the fixed root
-        };
-        let mb = self
-            .sets
-            .multibody_joints
-            .get_multibody_mut(link_id.multibody)
-            .expect("the root's multibody exists");
-        mb.set_self_contacts_enabled(false);
-        let mut displacement = vec![0.0; mb.ndofs()];
+    /// Puts every multibody at configuration `q` (from the zero coordinates it is built
+    /// with) and moves the link bodies there, so the first step sees the hand where it is.
+    fn set_configuration(&mut self, q: &[f64]) {
+        let joints = &mut self.sets.multibody_joints;
+        let mut displacements: Vec<(MultibodyIndex, Vec<f64>)> = Vec::new();
         for (motor, value) in self.motors.iter().zip(q) {
-            let link = self
-                .sets
-                .multibody_joints
+            let child = joints
                 .get(motor.handle)
                 .and_then(|(mb, id)| mb.link(id))
-                .expect("motor joints belong to the hand multibody");
-            displacement[link.assembly_id()] = *value;
+                .expect("motor joints belong to a hand multibody")
+                .rigid_body_handle();
+            let link = *joints
+                .rigid_body_link(child)
+                .expect("motor links belong to a hand multibody");
+            let entry = match displacements.iter().position(|(i, _)| *i == link.multibody) {
+                Some(at) => at,
+                None => {
+                    let ndofs = joints
+                        .get_multibody_mut(link.multibody)
+                        .expect("the link's multibody exists")
+                        .ndofs();
+                    displacements.push((link.multibody, vec![0.0; ndofs]));
+                    displacements.len() - 1
+                }
+            };
+            let mb = joints
+                .get_multibody_mut(link.multibody)
+                .expect("the link's multibody exists");
+            let assembly_id = mb.link(link.id).expect("the link exists").assembly_id();
+            displacements[entry].1[assembly_id] = *value;
         }
-        let mb = self
-            .sets
-            .multibody_joints
-            .get_multibody_mut(link_id.multibody)
-            .expect("the root's multibody exists");
-        mb.apply_displacements(&displacement);
-        mb.forward_kinematics(&self.sets.bodies, true);
-        mb.update_rigid_bodies(&mut self.sets.bodies, true);
+        for (index, displacement) in displacements {
+            let mb = joints
+                .get_multibody_mut(index)
+                .expect("the link's multibody exists");
+            mb.apply_displacements(&displacement);
+            mb.forward_kinematics(&self.sets.bodies, true);
+            mb.update_rigid_bodies(&mut self.sets.bodies, true);
+        }
     }
 
     /// Releases the object: from now on it is a dynamic body.
@@ -520,6 +605,49 @@ fn multibody_joint(
 mod tests {
     use super::*;
     use crate::hand::HandLoadOptions;
+
+    /// The fixture sphere's 2562-vertex hull limited to the default 512 vertices: a subset
+    /// hull inside the original, shrunk by less than 1 % of the radius (0.385 mm of 40 mm: the
+    /// farthest original vertex outside it), and the same subset on every call.
+    #[test]
+    fn limited_hull_is_a_close_inner_subset() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let object = ObjectModel::load(&dir.join("objects/sphere.obj")).unwrap();
+        let full = object_compound(&object, 0).unwrap();
+        let n = ProtocolParams::default().max_hull_vertices;
+        let limited = object_compound(&object, n).unwrap();
+        let full_points = full.as_convex_polyhedron().unwrap().points().to_vec();
+        let points = limited.as_convex_polyhedron().unwrap().points().to_vec();
+        assert!(
+            full_points.len() > 600 && points.len() <= n,
+            "{}",
+            points.len()
+        );
+        assert!(points.iter().all(|p| full_points.contains(p)));
+        let radius = full_points.iter().map(|p| p.length()).fold(0.0, f64::max);
+        let shrink = full_points
+            .iter()
+            .map(|p| {
+                let proj = limited.project_local_point(*p, true);
+                if proj.is_inside {
+                    0.0
+                } else {
+                    proj.point.distance(*p)
+                }
+            })
+            .fold(0.0, f64::max);
+        let volume = |s: &SharedShape| s.mass_properties(1.0).mass();
+        eprintln!(
+            "sphere r = {radius:.4} m: {} -> {} vertices, shrink {:.3} mm, volume ratio {:.4}",
+            full_points.len(),
+            points.len(),
+            shrink * 1e3,
+            volume(&limited) / volume(&full)
+        );
+        assert!(shrink > 0.0 && shrink < 0.01 * radius, "{shrink}");
+        let again = object_compound(&object, n).unwrap();
+        assert_eq!(again.as_convex_polyhedron().unwrap().points(), &points[..]);
+    }
 
     /// The multibody starts where the hand model's forward kinematics puts every link, and
     /// the object weighs what the protocol says.
