@@ -18,8 +18,8 @@
 //!    reach their forces without shoving it. No contact carrying force ⇒ `lost_contact`.
 //!    Then the object is released and settles into the grasp for `release_s`, still without
 //!    gravity; if it moves or turns past the hold thresholds meanwhile ⇒ `slipped` (trial
-//!    `release`). The contact set after the release and its quality metrics are recorded.
-//!    The contact set (link, point, normal, forces) and its quality metrics are recorded.
+//!    `release`). The contact set after the release (link, point, normal, forces)
+//!    and its quality metrics are recorded.
 //! 4. Trials, each from a clone of the squeezed world: gravity along ±x, ±y, ±z (object frame)
 //!    for `trial_s`; a trial holds while the object's centre of mass moves less than
 //!    `max_displacement_m` and it turns less than `max_rotation_deg` (a trial stops at the
