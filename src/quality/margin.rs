@@ -38,12 +38,16 @@ const FRICTION_TOLERANCE: f64 = 1e-9;
 
 fn solver_settings() -> DefaultSettings<f64> {
     // The programmes are small and already well scaled (entries of G and the normalisation are
-    // O(1)), so equilibration and presolve only cost time (about a third of a solve).
+    // O(1)), so equilibration and presolve only cost time (about a third of a solve). Presolve
+    // off also keeps the data-updating path of the reused margin solvers available.
     DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(200)
         .presolve_enable(false)
         .equilibrate_enable(false)
+        // The KKT systems are tiny (≤ 40 rows) and regularised; refinement costs about a
+        // quarter of each solve's instructions and changes s* by < 1e-12 on the benchmarks.
+        .iterative_refinement_enable(false)
         .build()
         .expect("constant Clarabel settings are valid")
 }
@@ -127,13 +131,19 @@ struct BalancedForces {
     null_space: DMatrix<f64>,
 }
 
-/// Eigenvalues of EᵀE below this fraction of the largest count as zero (E = [G; nᵀ]).
+/// Eigenvalues of E Eᵀ below this fraction of the largest count as zero (E = [G; nᵀ]).
 const NULL_SPACE_RELATIVE_TOLERANCE: f64 = 1e-12;
 
+/// The minimum-norm f with E f = b (E = [G; nᵀ], b = (0, n)) and an orthonormal basis of
+/// E's null space. Works on the 7 × 7 matrix E Eᵀ rather than the 3n × 3n EᵀE: its eigenvectors
+/// uⱼ give the orthonormal row-space basis wⱼ = Eᵀuⱼ / √λⱼ, and the null space is completed by
+/// pivoted Gram–Schmidt on the unit vectors (each step takes the one with the largest remainder,
+/// at least 1/√(3n) in norm, so the basis is well conditioned even for degenerate sets).
 fn balanced_forces(set: &ContactSet) -> Option<BalancedForces> {
     let n = set.len();
-    let mut e = DMatrix::zeros(7, 3 * n);
-    e.view_mut((0, 0), (6, 3 * n))
+    let dim = 3 * n;
+    let mut e = DMatrix::zeros(7, dim);
+    e.view_mut((0, 0), (6, dim))
         .copy_from(&grasp_matrix(&set.points, &set.scaling));
     for (i, normal) in set.normals.iter().enumerate() {
         e.fixed_view_mut::<1, 3>(6, 3 * i)
@@ -141,28 +151,59 @@ fn balanced_forces(set: &ContactSet) -> Option<BalancedForces> {
     }
     let mut b = DVector::zeros(7);
     b[6] = n as f64;
-    let eigen = (e.transpose() * &e).symmetric_eigen();
+    let eigen = (&e * e.transpose()).symmetric_eigen();
     let threshold = NULL_SPACE_RELATIVE_TOLERANCE * eigen.eigenvalues.max().max(f64::MIN_POSITIVE);
-    let etb = e.transpose() * &b;
-    let mut particular = DVector::zeros(3 * n);
-    let mut null_columns = Vec::new();
+    let mut particular = DVector::zeros(dim);
+    let mut orthonormal: Vec<DVector<f64>> = Vec::with_capacity(dim);
     for (j, &lambda) in eigen.eigenvalues.iter().enumerate() {
-        let v = eigen.eigenvectors.column(j);
         if lambda > threshold {
-            // Minimum-norm least-squares solution through the pseudo-inverse of EᵀE.
-            particular += v * (v.dot(&etb) / lambda);
-        } else {
-            null_columns.push(v.into_owned());
+            let u = eigen.eigenvectors.column(j);
+            let w = e.tr_mul(&u) / lambda.sqrt();
+            particular += &w * (u.dot(&b) / lambda.sqrt());
+            orthonormal.push(w);
         }
     }
     let residual = (&e * &particular - &b).norm();
     if residual > 1e-9 * n as f64 {
         return None;
     }
-    let null_space = if null_columns.is_empty() {
-        DMatrix::zeros(3 * n, 0)
+    let rank = orthonormal.len();
+    let mut remainders: Vec<DVector<f64>> = (0..dim)
+        .map(|k| {
+            let mut unit = DVector::zeros(dim);
+            unit[k] = 1.0;
+            for w in &orthonormal {
+                unit.axpy(-w[k], w, 1.0);
+            }
+            unit
+        })
+        .collect();
+    for _ in rank..dim {
+        let (best, _) = remainders
+            .iter()
+            .enumerate()
+            .map(|(k, r)| (k, r.norm_squared()))
+            .fold(
+                (0, -1.0),
+                |acc, item| if item.1 > acc.1 { item } else { acc },
+            );
+        let mut v = remainders[best].clone();
+        // Second orthogonalisation pass keeps the basis orthonormal to rounding.
+        for w in &orthonormal {
+            let c = w.dot(&v);
+            v.axpy(-c, w, 1.0);
+        }
+        v.normalize_mut();
+        for r in remainders.iter_mut() {
+            let c = v.dot(r);
+            r.axpy(-c, &v, 1.0);
+        }
+        orthonormal.push(v);
+    }
+    let null_space = if rank == dim {
+        DMatrix::zeros(dim, 0)
     } else {
-        DMatrix::from_columns(&null_columns)
+        DMatrix::from_columns(&orthonormal[rank..])
     };
     Some(BalancedForces {
         particular,
@@ -175,39 +216,51 @@ fn balanced_forces(set: &ContactSet) -> Option<BalancedForces> {
 ///
 /// The equalities are eliminated first (f = f₀ + N z over the null space of [G; nᵀ]), which
 /// leaves Clarabel only the cone constraints on (z, s): a smaller KKT system, about twice as
-/// fast as handing it the equalities.
+/// fast as handing it the equalities. The constraint matrix is stored dense, so its sparsity
+/// pattern depends only on (contacts, null-space dimension) and one solver per pattern and thread
+/// is kept and updated in place ([`with_margin_solver`]): this skips Clarabel's set-up (symbolic
+/// factorisation, allocations), about a sixth of a solve, in optimiser loops and μ* searches.
 pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
     let Some(balanced) = balanced_forces(set) else {
         return Ok(f64::NEG_INFINITY);
     };
+    let contacts = set.len();
     let free = balanced.null_space.ncols();
-    let s_col = free;
-    let n_vars = free + 1;
-    let mut triplets = (Vec::new(), Vec::new(), Vec::new());
-    let mut b = Vec::with_capacity(3 * set.len());
-    let mut cones = Vec::with_capacity(set.len());
-    for (i, (n, (t1, t2))) in set.normals.iter().zip(&set.frames).enumerate() {
-        let f0 = balanced.particular.fixed_rows::<3>(3 * i);
-        let block = balanced.null_space.rows(3 * i, 3);
-        let row = 3 * i;
-        // Slack b − A x = (μ n·f − s, t1·f, t2·f) with f = f₀ + N z.
-        for (k, direction) in [n * mu, *t1, *t2].iter().enumerate() {
-            b.push(direction.dot(&f0));
-            let coefficients = direction.transpose() * block;
-            for (col, &c) in coefficients.iter().enumerate() {
-                if c != 0.0 {
-                    push(&mut triplets, row + k, col, -c);
-                }
+    let rows = 3 * contacts;
+    // Column-major values of A (rows × (free + 1)): the z columns are dense, the s column has
+    // one entry per cone (its first row).
+    let mut a_values = Vec::with_capacity(rows * free + contacts);
+    let mut b = vec![0.0; rows];
+    let directions: Vec<[Vector3<f64>; 3]> = set
+        .normals
+        .iter()
+        .zip(&set.frames)
+        .map(|(n, (t1, t2))| [n * mu, *t1, *t2])
+        .collect();
+    for col in 0..free {
+        let basis_column = balanced.null_space.column(col);
+        for (i, cone_directions) in directions.iter().enumerate() {
+            let block = basis_column.fixed_rows::<3>(3 * i);
+            for direction in cone_directions {
+                // Slack b − A x = (μ n·f − s, t1·f, t2·f) with f = f₀ + N z.
+                a_values.push(-direction.dot(&block));
             }
         }
-        push(&mut triplets, row, s_col, 1.0);
-        cones.push(SupportedConeT::SecondOrderConeT(3));
     }
-    let mut q = vec![0.0; n_vars];
-    q[s_col] = -1.0;
-    let (status, x) = solve(n_vars, &q, b.len(), triplets, &b, &cones)?;
+    for (i, cone_directions) in directions.iter().enumerate() {
+        let f0 = balanced.particular.fixed_rows::<3>(3 * i);
+        for (k, direction) in cone_directions.iter().enumerate() {
+            b[3 * i + k] = direction.dot(&f0);
+        }
+        a_values.push(1.0);
+    }
+    let x = with_margin_solver(contacts, free, a_values, b, |solver| {
+        let solution = &solver.solution;
+        (solution.status, solution.x.clone())
+    })?;
+    let (status, x) = x;
     match status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(x[s_col]),
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(x[free]),
         // Only the cone constraints remain, and (z, s) = (0, −large) satisfies them: the
         // programme is always feasible, so an infeasibility verdict is a numerical failure.
         // Stalls can happen on degenerate sets whose optimum sits on every cone's boundary:
@@ -227,6 +280,69 @@ pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
                 })
         }
     }
+}
+
+/// Margin solvers kept per thread, by (contacts, null-space dimension): at most a handful of
+/// shapes occur (contact counts 1–8 or so, dimensions 3n − rank).
+type MarginSolvers = Vec<((usize, usize), DefaultSolver<f64>)>;
+
+thread_local! {
+    static MARGIN_SOLVERS: std::cell::RefCell<MarginSolvers> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Solves the margin programme `max s` over (z, s) with cone rows `b − A x ∈ SOC(3)ⁿ`, where A
+/// has the dense layout of [`margin_of`] (`a_values` column-major), and hands the solved solver to
+/// `read`. Reuses this thread's solver for the shape, updating A and b in place; builds (and
+/// keeps) one the first time a shape occurs.
+fn with_margin_solver<R>(
+    contacts: usize,
+    free: usize,
+    a_values: Vec<f64>,
+    b: Vec<f64>,
+    read: impl FnOnce(&DefaultSolver<f64>) -> R,
+) -> Result<R> {
+    let setup_error = |e: &dyn std::fmt::Display| {
+        HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!("cannot set up the cone programme: {e}"),
+        )
+    };
+    MARGIN_SOLVERS.with_borrow_mut(|solvers| {
+        let key = (contacts, free);
+        let index = match solvers.iter().position(|(k, _)| *k == key) {
+            Some(index) => {
+                let solver = &mut solvers[index].1;
+                solver.update_A(&a_values).map_err(|e| setup_error(&e))?;
+                solver.update_b(&b).map_err(|e| setup_error(&e))?;
+                index
+            }
+            None => {
+                let rows = 3 * contacts;
+                let n_vars = free + 1;
+                let mut colptr = Vec::with_capacity(n_vars + 1);
+                let mut rowval = Vec::with_capacity(a_values.len());
+                for _ in 0..free {
+                    colptr.push(rowval.len());
+                    rowval.extend(0..rows);
+                }
+                colptr.push(rowval.len());
+                rowval.extend((0..contacts).map(|i| 3 * i));
+                colptr.push(rowval.len());
+                let a = CscMatrix::new(rows, n_vars, colptr, rowval, a_values);
+                let p = CscMatrix::zeros((n_vars, n_vars));
+                let mut q = vec![0.0; n_vars];
+                q[free] = -1.0;
+                let cones = vec![SupportedConeT::SecondOrderConeT(3); contacts];
+                let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, solver_settings())
+                    .map_err(|e| setup_error(&e))?;
+                solvers.push((key, solver));
+                solvers.len() - 1
+            }
+        };
+        let solver = &mut solvers[index].1;
+        solver.solve();
+        Ok(read(solver))
+    })
 }
 
 /// `min_i (μ nᵢ·fᵢ − ‖fᵢ,t‖)` for forces `f` that balance (‖G f‖ and the normalisation's
