@@ -108,7 +108,20 @@ fn main() {
                     );
                 }
             }
+            // Why grasps fail: how many exceed each filter threshold (a grasp may exceed several).
+            let f = &params.filter;
+            let exceed = |pred: &dyn Fn(&holdfast::synth::GraspMetrics) -> bool| {
+                m.iter().filter(|x| pred(x)).count()
+            };
+            let failures = serde_json::json!({
+                "force_closure": exceed(&|x| x.force_closure > f.max_force_closure),
+                "contact_distance": exceed(&|x| x.max_contact_distance > f.max_contact_distance),
+                "penetration": exceed(&|x| x.max_penetration > f.max_penetration),
+                "self_penetration": exceed(&|x| x.max_self_penetration > f.max_self_penetration),
+                "joints": exceed(&|x| x.joint_violation > f.max_joint_violation),
+            });
             let report = serde_json::json!({
+                "failures": failures,
                 "hand": hand_name,
                 "object": object_name,
                 "requested": out.stats.requested,
@@ -129,8 +142,32 @@ fn main() {
                 "warnings": out.warnings,
             });
             if std::env::var("SYNTH_DEBUG").is_ok() {
-                for (g, m) in out.grasps.iter().zip(m).take(4) {
-                    eprintln!("{:?}\n  {:?}", g.energy, m);
+                // Per contact: distance (mm) and the cosine between the hand surface normal
+                // and the object's outward normal (−1: the candidate faces the object).
+                for (g, m) in out.grasps.iter().zip(m) {
+                    let (root_pose, q) = g.configuration(&hand).expect("own grasp");
+                    let mut poses = Vec::new();
+                    hand.forward_kinematics(&root_pose, &q, &mut poses).expect("dof");
+                    let contacts: Vec<String> = g
+                        .contacts
+                        .iter()
+                        .map(|c| {
+                            let link = hand.link_index(&c.link).expect("own link");
+                            let x = nalgebra::Point3::from(c.point);
+                            let local = poses[link].inverse() * x;
+                            let n = poses[link].rotation
+                                * hand.link_surface_normal(link, &local).expect("shapes");
+                            let facing = n.dot(&nalgebra::Vector3::from(c.normal));
+                            format!("{}:{:.1}mm/{:+.2}", c.link, 1e3 * c.distance, facing)
+                        })
+                        .collect();
+                    eprintln!(
+                        "pass={} fc={:.3} pen={:.2}mm {}",
+                        g.passed_filter == Some(true),
+                        m.force_closure,
+                        1e3 * m.max_penetration,
+                        contacts.join(" ")
+                    );
                 }
             }
             println!("{report}");

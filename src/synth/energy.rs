@@ -552,6 +552,14 @@ impl<'a> EnergyModel<'a> {
     /// about two sample spacings). Points with no sample within two spacings count as
     /// possibly inside only if their link was found deep (the caller decides).
     pub(crate) fn maybe_inside(&self, x: &Point3<f64>) -> Option<bool> {
+        self.nearest_sample_plane(x)
+            .map(|(height, _)| height < 0.25 * self.sample_spacing)
+    }
+
+    /// The height (m) of world point `x` above the tangent plane of its nearest object sample
+    /// and that sample's outward normal, if a sample lies within two sample spacings (a cheap
+    /// signed-distance estimate near the surface: grid lookups only, no mesh query).
+    pub(crate) fn nearest_sample_plane(&self, x: &Point3<f64>) -> Option<(f64, Vector3<f64>)> {
         let mut best = (f64::INFINITY, 0usize);
         let radius = 2.0 * self.sample_spacing;
         self.grid.for_each_near(x, radius, |i| {
@@ -564,7 +572,8 @@ impl<'a> EnergyModel<'a> {
             return None;
         }
         let i = best.1;
-        Some((x - self.samples[i]).dot(&self.sample_normals[i]) < 0.25 * self.sample_spacing)
+        let n = self.sample_normals[i];
+        Some(((x - self.samples[i]).dot(&n), n))
     }
 
     /// Object surface samples used by the penetration term (object frame, m).

@@ -48,6 +48,12 @@ pub struct SamplerParams {
     pub noise: f64,
     /// RMSProp decay of the running mean of squared gradients.
     pub rmsprop_decay: f64,
+    /// Probability that a contact switch draws among candidates near the surface and facing
+    /// it (see `guided_switch_scale`) rather than uniformly.
+    pub guided_switch_probability: f64,
+    /// Height scale (m) of the guided switch: a candidate h above (or below) the surface is
+    /// drawn with relative weight exp(−|h|/scale).
+    pub guided_switch_scale: f64,
 }
 
 impl Default for SamplerParams {
@@ -64,6 +70,8 @@ impl Default for SamplerParams {
             step_period: 0.025,
             noise: 1.0,
             rmsprop_decay: 0.98,
+            guided_switch_probability: 0.5,
+            guided_switch_scale: 0.005,
         }
     }
 }
@@ -116,6 +124,8 @@ pub fn run_chain(
         ((params.temperature_period * params.steps as f64).round() as usize).max(1);
     let step_period = ((params.step_period * params.steps as f64).round() as usize).max(1);
     let mut accepted = 0usize;
+    let mut poses = Vec::new();
+    let mut weights = Vec::new();
 
     for t in 0..params.steps {
         if t % 64 == 0 && cancelled() {
@@ -143,13 +153,17 @@ pub fn run_chain(
             model.space.project(&mut proposal.q);
         } else {
             let slot = rng.random_range(0..contacts.len());
-            loop {
+            proposal_contacts[slot] = if rng.random::<f64>() < params.guided_switch_probability {
+                guided_candidate(model, params, allowed, &config, &contacts, &mut poses, &mut weights, rng)
+            } else {
+                None
+            }
+            .unwrap_or_else(|| loop {
                 let c = allowed[rng.random_range(0..allowed.len())];
                 if !contacts.contains(&c) {
-                    proposal_contacts[slot] = c;
-                    break;
+                    break c;
                 }
-            }
+            });
         }
         let proposal_energy = model.evaluate(
             &proposal,
@@ -170,13 +184,16 @@ pub fn run_chain(
         }
     }
 
-    // Refinement: monotone RMSProp descent with contacts fixed.
-    let mut step = params.step_size * params.step_decay.powi((params.steps / step_period) as i32);
-    step = step.max(params.step_size * 0.05);
+    // Refinement: noise-free RMSProp descent with contacts fixed and a decaying step,
+    // keeping the lowest-energy configuration met (the energy is non-smooth — |d| kinks,
+    // discrete samples — so a monotone line search stalls within a few steps).
+    let start_step = params.step_size * params.step_decay.powi((params.steps / step_period) as i32);
+    let mut best = (config.clone(), energy);
     for t in 0..params.refine_steps {
         if t % 64 == 0 && cancelled() {
             return None;
         }
+        let step = start_step * (1.0 - 0.9 * t as f64 / params.refine_steps as f64);
         for k in 0..n {
             ema[k] =
                 params.rmsprop_decay * ema[k] + (1.0 - params.rmsprop_decay) * grad[k] * grad[k];
@@ -186,23 +203,14 @@ pub fn run_chain(
                 0.0
             };
         }
-        let mut proposal = config.clone();
-        proposal.step(&delta);
-        model.space.project(&mut proposal.q);
-        let proposal_energy =
-            model.evaluate(&proposal, &contacts, scratch, Some(&mut proposal_grad));
-        if proposal_energy.total < energy.total {
-            config = proposal;
-            energy = proposal_energy;
-            std::mem::swap(&mut grad, &mut proposal_grad);
-            step = (step * 1.2).min(params.step_size);
-        } else {
-            step *= 0.5;
-            if step < 1e-3 * params.step_size {
-                break;
-            }
+        config.step(&delta);
+        model.space.project(&mut config.q);
+        energy = model.evaluate(&config, &contacts, scratch, Some(&mut grad));
+        if energy.total < best.1.total {
+            best = (config.clone(), energy);
         }
     }
+    let (config, energy) = best;
     Some(ChainResult {
         config,
         contacts,
@@ -213,4 +221,61 @@ pub fn run_chain(
             0.0
         },
     })
+}
+
+/// A contact candidate drawn with probability ∝ exp(−|h|/scale)·max(0, −n_c·n_o) among the
+/// allowed ones not in use, where h is the candidate's height above the object surface and
+/// n_c, n_o the candidate's and the object's outward normals (both estimated from the nearest
+/// object sample): candidates that touch the surface and face it. `None` when no candidate is
+/// near the surface and facing it (the caller then draws uniformly).
+#[allow(clippy::too_many_arguments)]
+fn guided_candidate(
+    model: &EnergyModel<'_>,
+    params: &SamplerParams,
+    allowed: &[usize],
+    config: &HandConfig,
+    contacts: &[usize],
+    poses: &mut Vec<nalgebra::Isometry3<f64>>,
+    weights: &mut Vec<f64>,
+    rng: &mut ChaCha8Rng,
+) -> Option<usize> {
+    let hand = model.hand;
+    hand.forward_kinematics(&config.root_pose(), &config.q, poses)
+        .expect("configuration has the hand's dof");
+    weights.clear();
+    let mut total = 0.0;
+    for &c in allowed {
+        let cand = &hand.contact_candidates[c];
+        let w = if contacts.contains(&c) {
+            0.0
+        } else {
+            let pose = &poses[cand.link];
+            model
+                .nearest_sample_plane(&(pose * cand.point))
+                .map_or(0.0, |(height, n)| {
+                    let facing = -(pose.rotation * cand.normal).dot(&n);
+                    (-height.abs() / params.guided_switch_scale).exp() * facing.max(0.0)
+                })
+        };
+        total += w;
+        weights.push(w);
+    }
+    if total <= 0.0 {
+        return None;
+    }
+    let mut pick = rng.random::<f64>() * total;
+    for (&c, &w) in allowed.iter().zip(weights.iter()) {
+        if w > 0.0 {
+            if pick < w {
+                return Some(c);
+            }
+            pick -= w;
+        }
+    }
+    allowed
+        .iter()
+        .zip(weights.iter())
+        .rev()
+        .find(|(_, w)| **w > 0.0)
+        .map(|(c, _)| *c)
 }
