@@ -8,9 +8,10 @@
 //! - Σ|d(xᵢ)|: contact distance (m) to the object surface.
 //! - E_pen (m): Σ over object surface samples of their depth inside the hand (union of link
 //!   shapes), plus Σ over hand penetration keypoints of their depth inside the object. Pruned:
-//!   each link only looks at the object samples inside its world bounding sphere (a uniform
-//!   grid over the samples), and its keypoints are queried only when object samples come
-//!   within a sample spacing of that sphere or its centre lies inside the object.
+//!   each link only looks at the object samples inside its world bounding capsule (a uniform
+//!   grid over the samples, cells about one sample apart), and its keypoints are queried only
+//!   when object samples come within a sample spacing of that capsule or the centre of its
+//!   bounding sphere lies inside the object.
 //! - E_spen (m): Σ over self-collision pairs with overlapping bounding spheres of each link's
 //!   keypoint depths inside the other link.
 //! - E_joints (rad or m): joint-limit violations plus tendon-slab distances ([`JointSpace::violation`]).
@@ -21,7 +22,9 @@ use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::config::{HandConfig, JointSpace};
-use super::geometry::{HandGeometry, PointGrid, object_distance_with_normal_jacobian};
+use super::geometry::{
+    HandGeometry, PointGrid, object_distance_with_normal_jacobian, segment_distance_squared,
+};
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{HandModel, KinematicState};
 use crate::mesh::ObjectModel;
@@ -194,16 +197,9 @@ impl<'a> EnergyModel<'a> {
         // doubled for safety.
         let sample_spacing = 4.0
             * (object.report().surface_area / (std::f64::consts::PI * samples.len() as f64)).sqrt();
-        let typical_radius = {
-            let radii: Vec<f64> = geometry
-                .sphere_radius
-                .iter()
-                .copied()
-                .filter(|r| *r > 0.0)
-                .collect();
-            radii.iter().sum::<f64>() / radii.len() as f64
-        };
-        let grid = PointGrid::new(&samples, typical_radius.max(sample_spacing));
+        // Cells about one sample apart: a query visits little beyond the region it asks for
+        // (rows of cells are contiguous, so small cells cost little).
+        let grid = PointGrid::new(&samples, 0.5 * sample_spacing);
         let mut keypoints = vec![Vec::new(); hand.links.len()];
         for k in &hand.penetration_keypoints {
             keypoints[k.link].push(k.point);
@@ -403,9 +399,12 @@ impl<'a> EnergyModel<'a> {
             if !self.geometry.has_shapes(link) {
                 continue;
             }
-            let radius = self.geometry.sphere_radius[link];
+            let ([a, b], radius) = self.geometry.capsule[link];
+            let (a, b) = (pose * a, pose * b);
             let reach = radius + self.sample_spacing;
             let (reach2, radius2) = (reach * reach, radius * radius);
+            let margin = Vector3::repeat(reach);
+            let (lo, hi) = (a.inf(&b) - margin, a.sup(&b) + margin);
             let inverse = pose.inverse();
             let EnergyScratch {
                 deepest,
@@ -414,9 +413,9 @@ impl<'a> EnergyModel<'a> {
                 near_link,
                 ..
             } = scratch;
-            self.grid.for_each_near(&center, reach, |i| {
+            self.grid.for_each_in_box(&lo, &hi, |i| {
                 let s = &self.samples[i];
-                let d2 = (s - center).norm_squared();
+                let d2 = segment_distance_squared(s, &a, &b);
                 if d2 > reach2 {
                     return;
                 }
@@ -611,3 +610,4 @@ pub(crate) fn pair_depth(
     }
     total
 }
+

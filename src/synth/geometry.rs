@@ -30,6 +30,9 @@ pub(crate) struct HandGeometry {
     pub(crate) sphere_radius: Vec<f64>,
     /// Link-frame bounding box of each link (m).
     boxes: Vec<(Vector3<f64>, Vector3<f64>)>,
+    /// Bounding capsule of each link (link frame): segment end points (m) and radius (m),
+    /// around the bounding box's longest axis; much tighter than the sphere for fingers.
+    pub(crate) capsule: Vec<([Point3<f64>; 2], f64)>,
 }
 
 impl HandGeometry {
@@ -38,6 +41,7 @@ impl HandGeometry {
         let mut sphere_center = Vec::with_capacity(hand.links.len());
         let mut sphere_radius = Vec::with_capacity(hand.links.len());
         let mut boxes = Vec::with_capacity(hand.links.len());
+        let mut capsule = Vec::with_capacity(hand.links.len());
         for link in &hand.links {
             let mut mins = Vector3::repeat(f64::INFINITY);
             let mut maxs = Vector3::repeat(f64::NEG_INFINITY);
@@ -60,6 +64,11 @@ impl HandGeometry {
                 sphere_center.push(Point3::from((mins + maxs) * 0.5));
                 sphere_radius.push((maxs - mins).norm() * 0.5);
             }
+            capsule.push(if entries.is_empty() {
+                ([Point3::origin(); 2], 0.0)
+            } else {
+                bounding_capsule(&mins, &maxs)
+            });
             shapes.push(entries);
             boxes.push((mins, maxs));
         }
@@ -68,6 +77,7 @@ impl HandGeometry {
             sphere_center,
             sphere_radius,
             boxes,
+            capsule,
         }
     }
 
@@ -111,6 +121,30 @@ impl HandGeometry {
         }
         best
     }
+}
+
+/// The capsule around the box `mins..maxs` whose segment runs along the box's longest axis
+/// through its centre, spanning that axis, with radius the half diagonal of the other two:
+/// every point of the box is within the radius of the segment.
+fn bounding_capsule(mins: &Vector3<f64>, maxs: &Vector3<f64>) -> ([Point3<f64>; 2], f64) {
+    let half = (maxs - mins) * 0.5;
+    let centre = Point3::from((mins + maxs) * 0.5);
+    let axis = half.imax();
+    let along = Vector3::ith(axis, half[axis]);
+    let radius = (half.norm_squared() - half[axis] * half[axis]).max(0.0).sqrt();
+    ([centre - along, centre + along], radius)
+}
+
+/// Squared distance (m²) from `p` to the segment `a`–`b`.
+pub(crate) fn segment_distance_squared(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - a - ab * t).norm_squared()
 }
 
 /// Signed distance (m), outward normal (its gradient) and the normal's Jacobian ∂n/∂p (1/m)
@@ -225,17 +259,24 @@ impl PointGrid {
 
     /// Calls `visit(i)` for every point index in cells overlapping the cube of half edge
     /// `radius` around `center` (a superset of the points within `radius`).
-    pub(crate) fn for_each_near(
+    pub(crate) fn for_each_near(&self, center: &Point3<f64>, radius: f64, visit: impl FnMut(usize)) {
+        let r = Vector3::repeat(radius);
+        self.for_each_in_box(&(center - r), &(center + r), visit);
+    }
+
+    /// Calls `visit(i)` for every point index in cells overlapping the box `lo..hi`
+    /// (a superset of the points in the box).
+    pub(crate) fn for_each_in_box(
         &self,
-        center: &Point3<f64>,
-        radius: f64,
+        min: &Point3<f64>,
+        max: &Point3<f64>,
         mut visit: impl FnMut(usize),
     ) {
         let mut lo = [0usize; 3];
         let mut hi = [0usize; 3];
         for a in 0..3 {
-            let l = self.coord(center[a] - radius, a);
-            let h = self.coord(center[a] + radius, a);
+            let l = self.coord(min[a], a);
+            let h = self.coord(max[a], a);
             if h < 0 || l >= self.dims[a] as isize {
                 return;
             }

@@ -60,7 +60,7 @@ impl Default for SamplerParams {
     fn default() -> Self {
         Self {
             steps: 2000,
-            refine_steps: 200,
+            refine_steps: 1000,
             langevin_probability: 0.85,
             step_size: 0.005,
             step_decay: 0.95,
@@ -70,7 +70,7 @@ impl Default for SamplerParams {
             step_period: 0.025,
             noise: 1.0,
             rmsprop_decay: 0.98,
-            guided_switch_probability: 0.5,
+            guided_switch_probability: 0.9,
             guided_switch_scale: 0.005,
         }
     }
