@@ -31,7 +31,8 @@ use crate::mesh::ObjectModel;
 use crate::quality::{FcEstimateParams, FcVariant, WrenchScaling, fc_estimate};
 
 /// Weights of the energy terms (dimensionless multipliers; each term's unit is in
-/// [`EnergyTerms`]). Defaults: DexGraspNet's 1 / 100 / 100 / 10 / 1 and a weak prior.
+/// [`EnergyTerms`]). Defaults: DexGraspNet's 1 / 100 / 100 / 10 / 1 with penetration
+/// raised to 300 (with 100, fingers sank > 2 mm into the mug fixture) and a weak prior.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnergyWeights {
@@ -54,7 +55,7 @@ impl Default for EnergyWeights {
         Self {
             force_closure: 1.0,
             distance: 100.0,
-            penetration: 100.0,
+            penetration: 300.0,
             self_penetration: 10.0,
             joints: 1.0,
             prior: 0.01,

@@ -59,7 +59,7 @@ pub struct SamplerParams {
 impl Default for SamplerParams {
     fn default() -> Self {
         Self {
-            steps: 2000,
+            steps: 3000,
             refine_steps: 1000,
             langevin_probability: 0.85,
             step_size: 0.005,
