@@ -147,7 +147,8 @@ fn main() {
                 for (g, m) in out.grasps.iter().zip(m) {
                     let (root_pose, q) = g.configuration(&hand).expect("own grasp");
                     let mut poses = Vec::new();
-                    hand.forward_kinematics(&root_pose, &q, &mut poses).expect("dof");
+                    hand.forward_kinematics(&root_pose, &q, &mut poses)
+                        .expect("dof");
                     let contacts: Vec<String> = g
                         .contacts
                         .iter()

@@ -18,6 +18,10 @@ fn root() -> PathBuf {
 }
 
 fn hands() -> Vec<HandModel> {
+    hands_with(&HandLoadOptions::default())
+}
+
+fn hands_with(opts: &HandLoadOptions) -> Vec<HandModel> {
     let mut paths = vec![
         root().join("fixtures/hands/three_finger.urdf"),
         root().join("fixtures/hands/parallel_jaw.urdf"),
@@ -36,7 +40,7 @@ fn hands() -> Vec<HandModel> {
     }
     paths
         .iter()
-        .map(|p| HandModel::load(p, &HandLoadOptions::default()).expect("hand loads"))
+        .map(|p| HandModel::load(p, opts).expect("hand loads"))
         .collect()
 }
 
@@ -175,4 +179,48 @@ fn energy_gradient_matches_finite_differences_for_every_term_and_hand() {
             );
         }
     }
+}
+
+/// The pruned object-sample penetration (grid cells, link bounding capsules, link boxes)
+/// equals a scan of every object sample against every link: hands loaded without
+/// penetration keypoints, so the term holds only the object samples' depths in the hand.
+#[test]
+fn pruned_penetration_equals_a_brute_force_scan() {
+    let object = ObjectModel::load(&root().join("fixtures/objects/mug.obj")).unwrap();
+    let opts = HandLoadOptions {
+        keypoints_per_link: 0,
+        ..HandLoadOptions::default()
+    };
+    let mut scratch = EnergyScratch::default();
+    let mut poses = Vec::new();
+    let mut checked = 0;
+    for hand in hands_with(&opts) {
+        let mut model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
+        model.weights = one_hot("penetration");
+        for config in configurations(&model, 8) {
+            let pruned = model.evaluate(&config, &[], &mut scratch, None).penetration;
+            hand.forward_kinematics(&config.root_pose(), &config.q, &mut poses)
+                .unwrap();
+            let brute: f64 = model
+                .object_samples()
+                .iter()
+                .map(|s| {
+                    (0..hand.links.len())
+                        .filter_map(|l| hand.link_signed_distance(l, &(poses[l].inverse() * s)))
+                        .map(|sd| -sd)
+                        .fold(0.0, f64::max)
+                })
+                .sum();
+            assert!(
+                (pruned - brute).abs() <= 1e-9 * brute.max(1e-6),
+                "{}: pruned {pruned} vs brute force {brute}",
+                hand.name
+            );
+            checked += usize::from(brute > 0.0);
+        }
+    }
+    assert!(
+        checked > 4,
+        "too few penetrating configurations ({checked})"
+    );
 }

@@ -611,4 +611,3 @@ pub(crate) fn pair_depth(
     }
     total
 }
-

@@ -131,7 +131,9 @@ fn bounding_capsule(mins: &Vector3<f64>, maxs: &Vector3<f64>) -> ([Point3<f64>; 
     let centre = Point3::from((mins + maxs) * 0.5);
     let axis = half.imax();
     let along = Vector3::ith(axis, half[axis]);
-    let radius = (half.norm_squared() - half[axis] * half[axis]).max(0.0).sqrt();
+    let radius = (half.norm_squared() - half[axis] * half[axis])
+        .max(0.0)
+        .sqrt();
     ([centre - along, centre + along], radius)
 }
 
@@ -259,7 +261,12 @@ impl PointGrid {
 
     /// Calls `visit(i)` for every point index in cells overlapping the cube of half edge
     /// `radius` around `center` (a superset of the points within `radius`).
-    pub(crate) fn for_each_near(&self, center: &Point3<f64>, radius: f64, visit: impl FnMut(usize)) {
+    pub(crate) fn for_each_near(
+        &self,
+        center: &Point3<f64>,
+        radius: f64,
+        visit: impl FnMut(usize),
+    ) {
         let r = Vector3::repeat(radius);
         self.for_each_in_box(&(center - r), &(center + r), visit);
     }
@@ -299,6 +306,36 @@ impl PointGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bounding_capsule_contains_its_box() {
+        for (mins, maxs) in [
+            (
+                Vector3::new(-0.01, -0.02, -0.005),
+                Vector3::new(0.03, 0.01, 0.004),
+            ),
+            (Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.01, 0.01, 0.01)),
+            (
+                Vector3::new(-0.05, 0.0, -0.01),
+                Vector3::new(-0.04, 0.09, 0.0),
+            ),
+        ] {
+            let ([a, b], radius) = bounding_capsule(&mins, &maxs);
+            for corner in 0..8 {
+                let p = Point3::from(Vector3::from_fn(|k, _| {
+                    if corner >> k & 1 == 1 {
+                        maxs[k]
+                    } else {
+                        mins[k]
+                    }
+                }));
+                assert!(segment_distance_squared(&p, &a, &b).sqrt() <= radius * (1.0 + 1e-12));
+            }
+            // Tight: the middle of the box's longest edge lies on the capsule surface.
+            let half = (maxs - mins) * 0.5;
+            assert!(radius < half.norm());
+        }
+    }
 
     #[test]
     fn grid_finds_exactly_the_points_a_scan_finds() {

@@ -154,14 +154,25 @@ pub fn run_chain(
         } else {
             let slot = rng.random_range(0..contacts.len());
             proposal_contacts[slot] = if rng.random::<f64>() < params.guided_switch_probability {
-                guided_candidate(model, params, allowed, &config, &contacts, &mut poses, &mut weights, rng)
+                guided_candidate(
+                    model,
+                    params,
+                    allowed,
+                    &config,
+                    &contacts,
+                    &mut poses,
+                    &mut weights,
+                    rng,
+                )
             } else {
                 None
             }
-            .unwrap_or_else(|| loop {
-                let c = allowed[rng.random_range(0..allowed.len())];
-                if !contacts.contains(&c) {
-                    break c;
+            .unwrap_or_else(|| {
+                loop {
+                    let c = allowed[rng.random_range(0..allowed.len())];
+                    if !contacts.contains(&c) {
+                        break c;
+                    }
                 }
             });
         }
@@ -278,4 +289,83 @@ fn guided_candidate(
         .rev()
         .find(|(_, w)| **w > 0.0)
         .map(|(c, _)| *c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hand::{HandLoadOptions, HandModel};
+    use crate::mesh::ObjectModel;
+    use crate::synth::{EnergyParams, InitParams, chain_rng, init};
+
+    /// Guided switches return unused allowed candidates that face the surface, and are much
+    /// nearer to it than uniformly drawn ones.
+    #[test]
+    fn guided_switch_prefers_candidates_near_and_facing_the_surface() {
+        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let hand = HandModel::load(
+            root.join("fixtures/hands/three_finger.urdf"),
+            &HandLoadOptions::default(),
+        )
+        .unwrap();
+        let object = ObjectModel::load(&root.join("fixtures/objects/sphere.obj")).unwrap();
+        let model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
+        let params = SamplerParams::default();
+        let allowed: Vec<usize> = (0..hand.contact_candidates.len()).collect();
+        let approach = init::approach(&hand, &model.space, &allowed).unwrap();
+        let hull = init::hull_points(&object, 4, 3).unwrap();
+        let (mut poses, mut weights) = (Vec::new(), Vec::new());
+        let height = |poses: &[nalgebra::Isometry3<f64>], c: usize| {
+            let cand = &hand.contact_candidates[c];
+            object
+                .signed_distance(&(poses[cand.link] * cand.point))
+                .abs()
+        };
+        let (mut guided, mut uniform) = (Vec::new(), Vec::new());
+        for (i, hull_point) in hull.iter().enumerate() {
+            let mut rng = chain_rng(5, i);
+            let mut config = init::initial_config(
+                &hand,
+                &object,
+                &model.space,
+                &approach,
+                hull_point,
+                &InitParams::default(),
+                &mut rng,
+            );
+            // Grasp centre on the surface, so that some candidates touch it.
+            let centre = config.rotation * approach.centre.coords + config.translation;
+            config.translation += hull_point.0.coords - centre;
+            let contacts = vec![allowed[0], allowed[1]];
+            for _ in 0..50 {
+                let Some(c) = guided_candidate(
+                    &model,
+                    &params,
+                    &allowed,
+                    &config,
+                    &contacts,
+                    &mut poses,
+                    &mut weights,
+                    &mut rng,
+                ) else {
+                    continue;
+                };
+                assert!(!contacts.contains(&c) && allowed.contains(&c));
+                let cand = &hand.contact_candidates[c];
+                let x = poses[cand.link] * cand.point;
+                let (_, n) = model.nearest_sample_plane(&x).expect("near the surface");
+                assert!((poses[cand.link].rotation * cand.normal).dot(&n) < 0.0);
+                guided.push(height(&poses, c));
+                uniform.push(height(&poses, allowed[rng.random_range(0..allowed.len())]));
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        assert!(guided.len() >= 100, "guided draws: {}", guided.len());
+        assert!(
+            mean(&guided) < 0.5 * mean(&uniform),
+            "guided {} m vs uniform {} m",
+            mean(&guided),
+            mean(&uniform)
+        );
+    }
 }
