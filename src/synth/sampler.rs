@@ -4,12 +4,16 @@
 //! `x* = x − s·P∇E + s·σ·√(T/T₀)·ξ` with P the RMSProp preconditioner (per-coordinate
 //! 1/√(mean ∇E²), so translation (m), rotation (rad) and joints (rad) each move by about s per
 //! step whatever their units), ξ standard normal, the noise annealed with the temperature;
-//! otherwise one contact slot is resampled uniformly among the allowed candidates not in use.
+//! otherwise one contact slot is resampled among the allowed candidates not in use: with
+//! probability `guided_switch_probability` weighted towards candidates touching and facing
+//! the surface (estimated from the nearest object sample, no mesh query), else uniformly.
 //! Either proposal is accepted with probability min(1, exp((E − E*)/T)) (plain Metropolis on
 //! the energy, as the seed and DexGraspNet do: no proposal-density correction). The step size
 //! and temperature decay geometrically (DexGraspNet: ×0.95 every 50 and 30 of 6 000 steps;
-//! here the periods scale with `steps`). Refinement: `refine_steps` RMSProp gradient steps
-//! with contacts fixed, kept only when they lower the energy (the step halves otherwise).
+//! here the periods scale with `steps`). Refinement: `refine_steps` noise-free RMSProp steps
+//! with contacts fixed and a step decaying linearly to a tenth, returning the lowest-energy
+//! configuration met (a monotone line search stalls within a few steps on this non-smooth
+//! energy: 1000 refinement steps changed nothing over 200).
 
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
