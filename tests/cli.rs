@@ -449,3 +449,62 @@ fn synthesize_writes_grasp_records_that_validate_reads() {
     ]);
     assert_eq!(validation["summary"]["count"], 2);
 }
+
+#[test]
+fn bench_reports_synthesis_and_validation_of_each_case() {
+    let hand = repo().join("fixtures/hands/parallel_jaw.urdf");
+    let report = json_ok(&[
+        "bench",
+        "--count",
+        "3",
+        "--steps",
+        "150",
+        "--hands",
+        hand.to_str().unwrap(),
+        "--objects",
+        "box,sphere",
+    ]);
+    let cases = report["cases"].as_array().expect("cases");
+    assert_eq!(cases.len(), 2, "{report}");
+    for (case, object) in cases.iter().zip(["box", "sphere"]) {
+        assert_eq!(case["hand"], "parallel_jaw");
+        assert_eq!(case["object"], object);
+        let synthesis = &case["synthesis"];
+        assert_eq!(synthesis["requested"], 3, "{case}");
+        assert_eq!(synthesis["finished"], 3, "{case}");
+        let passed = synthesis["passed_filter"].as_u64().unwrap();
+        let rate = synthesis["pass_rate"].as_f64().unwrap();
+        assert!((rate - passed as f64 / 3.0).abs() < 1e-12, "{case}");
+        // Every failing grasp exceeds at least one threshold.
+        let failures: u64 = synthesis["failures"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert!(failures >= 3 - passed, "{case}");
+        // Only the filter-passing grasps are validated.
+        let validation = &case["validation"];
+        assert_eq!(validation["validated"].as_u64(), Some(passed), "{case}");
+        let succeeded = validation["succeeded"].as_u64().unwrap();
+        assert!(succeeded <= passed, "{case}");
+        if passed > 0 {
+            let success = validation["success_rate"].as_f64().unwrap();
+            assert!(
+                (success - succeeded as f64 / passed as f64).abs() < 1e-12,
+                "{case}"
+            );
+        }
+    }
+    assert_eq!(report["settings"]["steps"], 150);
+}
+
+#[test]
+fn bench_refuses_an_unknown_object_name() {
+    let error = json_err(&["bench", "--objects", "teapot", "--count", "1"]);
+    assert_eq!(error["kind"], "missing_file", "{error}");
+    assert!(
+        error["message"].as_str().unwrap().contains("\"teapot\""),
+        "{error}"
+    );
+}

@@ -3,6 +3,7 @@
 //! Every command prints one JSON document on stdout. Bad input exits with code 2 and prints
 //! `{"error": {"kind", "message", "file"}}` on stderr (see [`crate::HoldfastError::to_json`]).
 
+mod bench;
 mod inspect;
 mod quality;
 mod synthesize;
@@ -81,6 +82,9 @@ pub enum Command {
     Synthesize(synthesize::SynthesizeArgs),
     /// Verify grasps in physics (Rapier): the six-axis gravity protocol or the drop test.
     Validate(validate::ValidateArgs),
+    /// Synthesis and validation throughput and quality for the fixture and reference hands on
+    /// the fixture objects (one JSON report).
+    Bench(bench::BenchArgs),
     /// Regenerate the object fixtures from the generators in `src/mesh/primitives.rs`.
     GenerateFixtures {
         /// Output directory.
@@ -130,6 +134,7 @@ pub fn run(cli: Cli) -> i32 {
             synthesize::synthesize(&args).map(|doc| (doc, args.out.clone()))
         }
         Command::Validate(args) => validate::validate(&args).map(|doc| (doc, args.out.clone())),
+        Command::Bench(args) => bench::bench(&args).map(|doc| (doc, args.out.clone())),
         Command::GenerateFixtures { out } => {
             inspect::generate_fixtures(&out).map(|doc| (doc, None))
         }

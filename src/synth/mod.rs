@@ -16,6 +16,7 @@ pub mod filter;
 mod geometry;
 pub mod init;
 pub mod sampler;
+pub mod summary;
 
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -32,6 +33,7 @@ pub use energy::{EnergyModel, EnergyParams, EnergyScratch, EnergyTerms, EnergyWe
 pub use filter::{FilterParams, GraspMetrics};
 pub use init::{Approach, InitParams};
 pub use sampler::{ChainResult, ChainStart, SamplerParams};
+pub use summary::{Diversity, FilterFailures, RunSummary, summarize_run};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;

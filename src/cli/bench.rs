@@ -1,0 +1,216 @@
+//! `bench`: synthesis and validation throughput and quality for every fixture hand and the
+//! shared reference hands on the fixture objects, as one JSON report. Micro-benchmarks of single
+//! functions are criterion's (`cargo bench`); this measures whole jobs as a user runs them.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+use serde_json::{Value, json};
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp::GraspRecord;
+use crate::mesh::ObjectModel;
+use crate::sim::{ProtocolKind, ProtocolParams, validate_grasps};
+use crate::synth::{SynthParams, summarize_run, synthesize};
+
+/// Reference hands looked for under `--shared-hands`: (name, file inside it).
+const SHARED_HANDS: [(&str, &str); 2] = [
+    ("allegro_right", "allegro_right/right_hand.xml"),
+    (
+        "shadow_dexgraspnet",
+        "shadow_dexgraspnet/shadow_hand_wrist_free.xml",
+    ),
+];
+
+/// Arguments of `holdfast bench`.
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    /// Grasps (chains) synthesized per hand and object.
+    #[arg(long, default_value_t = 16)]
+    pub count: usize,
+    /// Sampler steps per chain (default: the sampler's).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Job seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Hand files (comma-separated). Default: every hand in `<fixtures>/hands` plus the reference
+    /// hands found under `--shared-hands`.
+    #[arg(long, value_delimiter = ',')]
+    pub hands: Option<Vec<PathBuf>>,
+    /// Directory holding the shared reference hands (`allegro_right/`, `shadow_dexgraspnet/`);
+    /// skipped when absent.
+    #[arg(long, default_value = "../shared/hands")]
+    pub shared_hands: PathBuf,
+    /// Object fixtures by name (file stem in `<fixtures>/objects`), comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "sphere,box,cylinder,mug")]
+    pub objects: Vec<String>,
+    /// The fixtures directory (`hands/`, `objects/`).
+    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures"))]
+    pub fixtures: PathBuf,
+    /// Skip physics validation of the filter-passing grasps.
+    #[arg(long)]
+    pub no_validate: bool,
+    /// Validation protocol: `six_axis_gravity/v1` or `drop/v1`.
+    #[arg(long, default_value = "six_axis_gravity/v1")]
+    pub protocol: String,
+    /// Write the report here instead of stdout.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// Runs every (hand, object) case and returns the report. A case that cannot run (e.g. a hand
+/// without contact candidates) is reported with its error and the others go on; bad arguments
+/// (unknown object names, no hands) are errors.
+pub fn bench(args: &BenchArgs) -> Result<Value> {
+    if args.count == 0 {
+        return Err(HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            "bench: --count must be at least 1",
+        ));
+    }
+    let protocol = ProtocolParams::for_protocol(ProtocolKind::parse(&args.protocol)?);
+    let hands = hand_files(args)?;
+    let objects: Vec<(String, PathBuf)> = args
+        .objects
+        .iter()
+        .map(|name| {
+            Ok((
+                name.clone(),
+                object_file(&args.fixtures.join("objects"), name)?,
+            ))
+        })
+        .collect::<Result<_>>()?;
+    let mut params = SynthParams {
+        count: args.count,
+        seed: args.seed,
+        ..SynthParams::default()
+    };
+    if let Some(steps) = args.steps {
+        params.sampler.steps = steps;
+    }
+    let started = Instant::now();
+    let mut cases = Vec::new();
+    for (hand_name, hand_file) in &hands {
+        for (object_name, object_file) in &objects {
+            let case = run_case(
+                hand_file,
+                object_file,
+                &params,
+                (!args.no_validate).then_some(&protocol),
+            )
+            .unwrap_or_else(|error| json!({"error": error.to_json()["error"]}));
+            let mut case_doc =
+                json!({"hand": hand_name, "hand_file": hand_file, "object": object_name});
+            if let (Value::Object(doc), Value::Object(results)) = (&mut case_doc, case) {
+                doc.extend(results);
+            }
+            cases.push(case_doc);
+        }
+    }
+    Ok(json!({
+        "machine": {
+            "rayon_threads": rayon::current_num_threads(),
+            "available_parallelism": std::thread::available_parallelism().map_or(1, |n| n.get()),
+        },
+        "settings": {
+            "count": params.count,
+            "seed": params.seed,
+            "steps": params.sampler.steps,
+            "refine_steps": params.sampler.refine_steps,
+            "contacts": params.contacts,
+            "protocol": (!args.no_validate).then(|| protocol.protocol.name()),
+        },
+        "seconds": started.elapsed().as_secs_f64(),
+        "cases": cases,
+    }))
+}
+
+/// One (hand, object) case: the synthesis summary and, with a protocol, the validation of the
+/// filter-passing grasps.
+fn run_case(
+    hand_file: &Path,
+    object_file: &Path,
+    params: &SynthParams,
+    protocol: Option<&ProtocolParams>,
+) -> Result<Value> {
+    let hand = super::load_hand(hand_file, None)?;
+    let object = ObjectModel::load(object_file)?;
+    let cancel = AtomicBool::new(false);
+    let output = synthesize(&hand, &object, params, &|_, _| {}, &cancel)?;
+    let summary = summarize_run(&hand, &params.filter, &output);
+    let mut case = json!({"synthesis": summary, "warnings": output.warnings});
+    if let Some(protocol) = protocol {
+        let passing: Vec<GraspRecord> = output
+            .grasps
+            .into_iter()
+            .filter(|g| g.passed_filter == Some(true))
+            .collect();
+        let started = Instant::now();
+        let validation = validate_grasps(&hand, &object, &passing, protocol, &|_, _| {}, &cancel)?;
+        let seconds = started.elapsed().as_secs_f64();
+        case["validation"] = json!({
+            "validated": passing.len(),
+            "success_rate": validation.summary.success_rate,
+            "succeeded": validation.results.iter().filter(|r| r.success).count(),
+            "failure_reasons": validation.summary.failure_reasons,
+            "per_direction_hold_rate": validation.summary.per_direction_hold_rate,
+            "seconds": seconds,
+            "grasps_per_second": passing.len() as f64 / seconds.max(1e-9),
+        });
+    }
+    Ok(case)
+}
+
+/// The hands to run: `--hands` as given, else the fixture hands and the shared hands present.
+fn hand_files(args: &BenchArgs) -> Result<Vec<(String, PathBuf)>> {
+    let named = |path: &Path| {
+        let name = path
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+        (name, path.to_path_buf())
+    };
+    if let Some(hands) = &args.hands {
+        if hands.is_empty() {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                "bench: --hands is empty",
+            ));
+        }
+        return Ok(hands.iter().map(|p| named(p)).collect());
+    }
+    let dir = args.fixtures.join("hands");
+    let entries = std::fs::read_dir(&dir).map_err(|e| HoldfastError::io(&dir, &e))?;
+    let mut hands: Vec<(String, PathBuf)> = entries
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.extension()
+                .is_some_and(|ext| ext == "urdf" || ext == "xml")
+        })
+        .map(|p| named(&p))
+        .collect();
+    hands.sort();
+    for (name, file) in SHARED_HANDS {
+        let path = args.shared_hands.join(file);
+        if path.is_file() {
+            hands.push((name.to_owned(), path));
+        }
+    }
+    Ok(hands)
+}
+
+/// The fixture object called `name` (its file stem) in `dir`.
+fn object_file(dir: &Path, name: &str) -> Result<PathBuf> {
+    ["obj", "stl", "ply"]
+        .iter()
+        .map(|ext| dir.join(format!("{name}.{ext}")))
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            HoldfastError::new(
+                ErrorKind::MissingFile,
+                format!("bench: no object fixture named {name:?} (.obj, .stl or .ply)"),
+            )
+            .in_file(dir)
+        })
+}
