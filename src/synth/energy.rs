@@ -8,10 +8,12 @@
 //! - Σ|d(xᵢ)|: contact distance (m) to the object surface.
 //! - E_pen (m): Σ over object surface samples of their depth inside the hand (union of link
 //!   shapes), plus Σ over hand penetration keypoints of their depth inside the object. Pruned:
-//!   each link only looks at the object samples inside its world bounding capsule (a uniform
-//!   grid over the samples, cells about one sample apart), and its keypoints are queried only
-//!   when object samples come within a sample spacing of that capsule or the centre of its
-//!   bounding sphere lies inside the object.
+//!   each link only looks at the object samples in the grid cells its world bounding capsule
+//!   covers (a uniform grid over the samples, cells about one sample apart, scanned row by
+//!   row over the capsule's extent), and a keypoint is queried against the mesh only when the
+//!   tangent plane of its nearest sample (a per-cell candidate list) does not put it clearly
+//!   outside, or, far from every sample, when the centre of its link's bounding sphere lies
+//!   inside the object.
 //! - E_spen (m): Σ over self-collision pairs with overlapping bounding spheres of each link's
 //!   keypoint depths inside the other link.
 //! - E_joints (rad or m): joint-limit violations plus tendon-slab distances ([`JointSpace::violation`]).
@@ -23,7 +25,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{HandConfig, JointSpace};
 use super::geometry::{
-    HandGeometry, PointGrid, object_distance_with_normal_jacobian, segment_distance_squared,
+    HandGeometry, NearestGrid, PointGrid, Segment, object_distance_with_normal_jacobian,
 };
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{HandModel, KinematicState};
@@ -139,6 +141,8 @@ pub struct EnergyModel<'a> {
     /// do, e.g. a thumb base sunk into the palm, are the hand's design, not a collision).
     pub(crate) self_pairs: Vec<(usize, usize)>,
     grid: PointGrid,
+    /// Nearest sample within two sample spacings, by cell.
+    nearest: NearestGrid,
     /// Typical distance between neighbouring samples (m).
     sample_spacing: f64,
     /// Penetration keypoints per link (link frame, m).
@@ -165,7 +169,6 @@ pub struct EnergyScratch {
     stamp: Vec<u32>,
     touched: Vec<usize>,
     generation: u32,
-    near_link: Vec<bool>,
     sphere_world: Vec<Point3<f64>>,
 }
 
@@ -201,6 +204,7 @@ impl<'a> EnergyModel<'a> {
         // Cells about one sample apart: a query visits little beyond the region it asks for
         // (rows of cells are contiguous, so small cells cost little).
         let grid = PointGrid::new(&samples, 0.5 * sample_spacing);
+        let nearest = NearestGrid::new(&samples, &grid, 0.5 * sample_spacing, 2.0 * sample_spacing);
         let mut keypoints = vec![Vec::new(); hand.links.len()];
         for k in &hand.penetration_keypoints {
             keypoints[k.link].push(k.point);
@@ -243,6 +247,7 @@ impl<'a> EnergyModel<'a> {
             sample_normals,
             self_pairs,
             grid,
+            nearest,
             sample_spacing,
             keypoints,
             scaling: WrenchScaling {
@@ -390,8 +395,6 @@ impl<'a> EnergyModel<'a> {
         }
         let generation = scratch.generation;
         scratch.touched.clear();
-        scratch.near_link.clear();
-        scratch.near_link.resize(links, false);
         scratch.sphere_world.clear();
         for link in 0..links {
             let pose = &scratch.state.link_poses[link];
@@ -402,26 +405,18 @@ impl<'a> EnergyModel<'a> {
             }
             let ([a, b], radius) = self.geometry.capsule[link];
             let (a, b) = (pose * a, pose * b);
-            let reach = radius + self.sample_spacing;
-            let (reach2, radius2) = (reach * reach, radius * radius);
-            let margin = Vector3::repeat(reach);
-            let (lo, hi) = (a.inf(&b) - margin, a.sup(&b) + margin);
+            let radius2 = radius * radius;
+            let segment = Segment::new(a, b);
             let inverse = pose.inverse();
             let EnergyScratch {
                 deepest,
                 stamp,
                 touched,
-                near_link,
                 ..
             } = scratch;
-            self.grid.for_each_in_box(&lo, &hi, |i| {
+            self.grid.for_each_near_segment(&a, &b, radius, |i| {
                 let s = &self.samples[i];
-                let d2 = segment_distance_squared(s, &a, &b);
-                if d2 > reach2 {
-                    return;
-                }
-                near_link[link] = true;
-                if d2 > radius2 {
+                if segment.distance_squared(s) > radius2 {
                     return;
                 }
                 let local = inverse * s;
@@ -477,9 +472,6 @@ impl<'a> EnergyModel<'a> {
                         && self.object.signed_distance(&c) < 0.0
                 })
             };
-            if !scratch.near_link[link] && !centre_inside() {
-                continue;
-            }
             let pose = scratch.state.link_poses[link];
             for k in &self.keypoints[link] {
                 let x = pose * k;
@@ -560,18 +552,7 @@ impl<'a> EnergyModel<'a> {
     /// and that sample's outward normal, if a sample lies within two sample spacings (a cheap
     /// signed-distance estimate near the surface: grid lookups only, no mesh query).
     pub(crate) fn nearest_sample_plane(&self, x: &Point3<f64>) -> Option<(f64, Vector3<f64>)> {
-        let mut best = (f64::INFINITY, 0usize);
-        let radius = 2.0 * self.sample_spacing;
-        self.grid.for_each_near(x, radius, |i| {
-            let d2 = (self.samples[i] - x).norm_squared();
-            if d2 < best.0 {
-                best = (d2, i);
-            }
-        });
-        if best.0 > radius * radius {
-            return None;
-        }
-        let i = best.1;
+        let (i, _) = self.nearest.nearest(&self.samples, x)?;
         let n = self.sample_normals[i];
         Some(((x - self.samples[i]).dot(&n), n))
     }
@@ -598,14 +579,24 @@ pub(crate) fn pair_depth(
         if !geometry.has_shapes(into) {
             continue;
         }
-        let to_into = poses[into].inverse();
+        let from_to_into = poses[into].inverse() * poses[from];
         for k in &keypoints[from] {
-            let x = poses[from] * k;
-            if let Some((sd, g)) = geometry.signed_distance_gradient(into, &(to_into * x))
+            let local = from_to_into * k;
+            // Outside the link's bounding box means outside every shape: no depth.
+            if !geometry.in_box(into, &local) {
+                continue;
+            }
+            if let Some((sd, g)) = geometry.signed_distance_gradient(into, &local)
                 && sd < 0.0
             {
                 total -= sd;
-                on_hit(from, into, &x, poses[into].rotation * g, -sd);
+                on_hit(
+                    from,
+                    into,
+                    &(poses[from] * k),
+                    poses[into].rotation * g,
+                    -sd,
+                );
             }
         }
     }

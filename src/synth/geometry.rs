@@ -137,16 +137,33 @@ fn bounding_capsule(mins: &Vector3<f64>, maxs: &Vector3<f64>) -> ([Point3<f64>; 
     ([centre - along, centre + along], radius)
 }
 
-/// Squared distance (m²) from `p` to the segment `a`–`b`.
-pub(crate) fn segment_distance_squared(p: &Point3<f64>, a: &Point3<f64>, b: &Point3<f64>) -> f64 {
-    let ab = b - a;
-    let len2 = ab.norm_squared();
-    let t = if len2 > 0.0 {
-        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (p - a - ab * t).norm_squared()
+/// A segment with its direction and inverse squared length precomputed, for many distance
+/// queries (m).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Segment {
+    a: Point3<f64>,
+    ab: Vector3<f64>,
+    inv_len2: f64,
+}
+
+impl Segment {
+    pub(crate) fn new(a: Point3<f64>, b: Point3<f64>) -> Self {
+        let ab = b - a;
+        let len2 = ab.norm_squared();
+        Self {
+            a,
+            ab,
+            inv_len2: if len2 > 0.0 { 1.0 / len2 } else { 0.0 },
+        }
+    }
+
+    /// Squared distance (m²) from `p` to the segment.
+    #[inline]
+    pub(crate) fn distance_squared(&self, p: &Point3<f64>) -> f64 {
+        let ap = p - self.a;
+        let t = (ap.dot(&self.ab) * self.inv_len2).clamp(0.0, 1.0);
+        (ap - self.ab * t).norm_squared()
+    }
 }
 
 /// Signed distance (m), outward normal (its gradient) and the normal's Jacobian ∂n/∂p (1/m)
@@ -192,6 +209,113 @@ pub(crate) fn object_distance_with_normal_jacobian(
     };
     let jacobian = (Matrix3::identity() - n * n.transpose()) * free * (sign / d);
     (sign * d, n, jacobian)
+}
+
+/// ⌊v⌋ as an index, without the libm call `f64::floor` compiles to on baseline x86-64
+/// (a third of the grid scans' time); saturates far outside the index range.
+#[inline]
+fn floor_index(v: f64) -> isize {
+    let t = v as isize;
+    if (t as f64) > v { t - 1 } else { t }
+}
+
+/// For every cell of a uniform grid over a point set's bounding box inflated by `radius`,
+/// the points that can be nearest to some position in the cell, so that the nearest point
+/// within `radius` of a position costs a handful of distance computations, not a search.
+#[derive(Clone)]
+pub(crate) struct NearestGrid {
+    origin: Point3<f64>,
+    cell: f64,
+    dims: [usize; 3],
+    radius: f64,
+    /// Cell `c`'s candidates are `candidates[starts[c]..starts[c + 1]]`.
+    starts: Vec<u32>,
+    candidates: Vec<u32>,
+}
+
+impl NearestGrid {
+    /// Cells of edge about `cell` (m), at most `MAX_CELLS` of them (cells grow beyond).
+    pub(crate) fn new(points: &[Point3<f64>], search: &PointGrid, cell: f64, radius: f64) -> Self {
+        const MAX_CELLS: f64 = 1.0e6;
+        let mut mins = Vector3::repeat(f64::INFINITY);
+        let mut maxs = Vector3::repeat(f64::NEG_INFINITY);
+        for p in points {
+            mins = mins.inf(&p.coords);
+            maxs = maxs.sup(&p.coords);
+        }
+        if points.is_empty() {
+            (mins, maxs) = (Vector3::zeros(), Vector3::zeros());
+        }
+        let (mins, maxs) = (
+            mins - Vector3::repeat(radius),
+            maxs + Vector3::repeat(radius),
+        );
+        let extent = maxs - mins;
+        let cell = cell.max((extent.x * extent.y * extent.z / MAX_CELLS).cbrt());
+        let dims = [0, 1, 2].map(|a| (extent[a] / cell).ceil().max(1.0) as usize);
+        let half_diagonal = 0.5 * 3f64.sqrt() * cell;
+        let mut starts = Vec::with_capacity(dims[0] * dims[1] * dims[2] + 1);
+        let mut candidates = Vec::new();
+        starts.push(0);
+        let mut near = Vec::new();
+        for z in 0..dims[2] {
+            for y in 0..dims[1] {
+                for x in 0..dims[0] {
+                    let centre = Point3::from(
+                        mins + Vector3::new(x as f64 + 0.5, y as f64 + 0.5, z as f64 + 0.5) * cell,
+                    );
+                    // Every position of the cell is within `half_diagonal` of the centre, so
+                    // its nearest point is within d* + 2·half_diagonal of the centre, d* the
+                    // centre's nearest distance; none matters beyond radius + half_diagonal.
+                    let reach = radius + half_diagonal;
+                    near.clear();
+                    search.for_each_near(&centre, reach + half_diagonal, |i| {
+                        let d = (points[i] - centre).norm();
+                        if d <= reach + half_diagonal {
+                            near.push((d, i as u32));
+                        }
+                    });
+                    let nearest = near.iter().map(|n| n.0).fold(f64::INFINITY, f64::min);
+                    if nearest <= reach {
+                        let bound = nearest + 2.0 * half_diagonal;
+                        candidates.extend(near.iter().filter(|n| n.0 <= bound).map(|n| n.1));
+                    }
+                    starts.push(candidates.len() as u32);
+                }
+            }
+        }
+        Self {
+            origin: Point3::from(mins),
+            cell,
+            dims,
+            radius,
+            starts,
+            candidates,
+        }
+    }
+
+    /// The index of the point nearest to `x` and its squared distance (m²) if it lies within
+    /// the grid's radius.
+    #[inline]
+    pub(crate) fn nearest(&self, points: &[Point3<f64>], x: &Point3<f64>) -> Option<(usize, f64)> {
+        let mut index = 0;
+        for a in (0..3).rev() {
+            let c = floor_index((x[a] - self.origin[a]) / self.cell);
+            if c < 0 || c >= self.dims[a] as isize {
+                return None;
+            }
+            index = index * self.dims[a] + c as usize;
+        }
+        let cell = self.starts[index] as usize..self.starts[index + 1] as usize;
+        let mut best = (f64::INFINITY, 0usize);
+        for &i in &self.candidates[cell] {
+            let d2 = (points[i as usize] - x).norm_squared();
+            if d2 < best.0 {
+                best = (d2, i as usize);
+            }
+        }
+        (best.0 <= self.radius * self.radius).then_some((best.1, best.0))
+    }
 }
 
 /// A uniform grid over points (object surface samples), cells stored contiguously.
@@ -251,7 +375,7 @@ impl PointGrid {
     }
 
     fn coord(&self, x: f64, axis: usize) -> isize {
-        ((x - self.origin[axis]) / self.cell).floor() as isize
+        floor_index((x - self.origin[axis]) / self.cell)
     }
 
     fn cell_index(&self, p: &Point3<f64>) -> usize {
@@ -269,6 +393,75 @@ impl PointGrid {
     ) {
         let r = Vector3::repeat(radius);
         self.for_each_in_box(&(center - r), &(center + r), visit);
+    }
+
+    /// Calls `visit(i)` for a superset of the point indices within `reach` (m) of the segment
+    /// `a`–`b`: per row of cells only the x-interval the reach-inflated segment covers in that
+    /// row (a finger's capsule lies diagonally in its bounding box, which holds several times
+    /// its volume).
+    pub(crate) fn for_each_near_segment(
+        &self,
+        a: &Point3<f64>,
+        b: &Point3<f64>,
+        reach: f64,
+        mut visit: impl FnMut(usize),
+    ) {
+        let r = Vector3::repeat(reach);
+        let (min, max) = (a.inf(b) - r, a.sup(b) + r);
+        let mut lo = [0usize; 3];
+        let mut hi = [0usize; 3];
+        for k in 0..3 {
+            let l = self.coord(min[k], k);
+            let h = self.coord(max[k], k);
+            if h < 0 || l >= self.dims[k] as isize {
+                return;
+            }
+            lo[k] = l.max(0) as usize;
+            hi[k] = (h as usize).min(self.dims[k] - 1);
+        }
+        let d = b - a;
+        // Parameters t ∈ [0, 1] where the segment's coordinate `k` lies in the cell slab
+        // `index` widened by the reach (and a rounding allowance).
+        let slack = reach + 1e-9 * self.cell;
+        let slab = |k: usize, index: usize, t: (f64, f64)| -> Option<(f64, f64)> {
+            let from = self.origin[k] + index as f64 * self.cell - slack;
+            let to = from + self.cell + 2.0 * slack;
+            let (t0, t1) = if d[k] == 0.0 {
+                if a[k] < from || a[k] > to {
+                    return None;
+                }
+                t
+            } else {
+                let (u, v) = ((from - a[k]) / d[k], (to - a[k]) / d[k]);
+                (t.0.max(u.min(v)), t.1.min(u.max(v)))
+            };
+            (t0 <= t1).then_some((t0, t1))
+        };
+        for z in lo[2]..=hi[2] {
+            let Some(tz) = slab(2, z, (0.0, 1.0)) else {
+                continue;
+            };
+            for y in lo[1]..=hi[1] {
+                let Some((t0, t1)) = slab(1, y, tz) else {
+                    continue;
+                };
+                let (x0, x1) = (a.x + d.x * t0, a.x + d.x * t1);
+                let (xl, xh) = (
+                    self.coord(x0.min(x1) - slack, 0),
+                    self.coord(x0.max(x1) + slack, 0),
+                );
+                if xh < 0 || xl >= self.dims[0] as isize {
+                    continue;
+                }
+                let (xl, xh) = (xl.max(0) as usize, (xh as usize).min(self.dims[0] - 1));
+                let row = (z * self.dims[1] + y) * self.dims[0];
+                let start = self.starts[row + xl] as usize;
+                let end = self.starts[row + xh + 1] as usize;
+                for &i in &self.indices[start..end] {
+                    visit(i as usize);
+                }
+            }
+        }
     }
 
     /// Calls `visit(i)` for every point index in cells overlapping the box `lo..hi`
@@ -329,12 +522,93 @@ mod tests {
                         mins[k]
                     }
                 }));
-                assert!(segment_distance_squared(&p, &a, &b).sqrt() <= radius * (1.0 + 1e-12));
+                assert!(Segment::new(a, b).distance_squared(&p).sqrt() <= radius * (1.0 + 1e-12));
             }
             // Tight: the middle of the box's longest edge lies on the capsule surface.
             let half = (maxs - mins) * 0.5;
             assert!(radius < half.norm());
         }
+    }
+
+    #[test]
+    fn segment_scan_finds_every_point_near_the_segment_and_fewer_than_its_box() {
+        let points: Vec<Point3<f64>> = (0..4000)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                Point3::new(
+                    t.sin() * 0.05,
+                    (1.3 * t).cos() * 0.04,
+                    (0.7 * t).sin() * 0.03,
+                )
+            })
+            .collect();
+        let grid = PointGrid::new(&points, 0.004);
+        let (mut visited_segment, mut visited_box) = (0, 0);
+        for (a, b) in [
+            (
+                Point3::new(-0.04, -0.03, -0.02),
+                Point3::new(0.04, 0.03, 0.02),
+            ),
+            (Point3::new(0.01, -0.05, 0.0), Point3::new(0.01, 0.05, 0.0)),
+            (Point3::new(0.0, 0.0, 0.0), Point3::new(0.0, 0.0, 0.0)),
+            (Point3::new(0.3, 0.0, 0.0), Point3::new(0.4, 0.1, 0.0)),
+        ] {
+            let reach = 0.012;
+            let mut found = Vec::new();
+            grid.for_each_near_segment(&a, &b, reach, |i| {
+                visited_segment += 1;
+                if Segment::new(a, b).distance_squared(&points[i]) <= reach * reach {
+                    found.push(i);
+                }
+            });
+            let r = Vector3::repeat(reach);
+            grid.for_each_in_box(&(a.inf(&b) - r), &(a.sup(&b) + r), |_| visited_box += 1);
+            found.sort();
+            let scan: Vec<usize> = (0..points.len())
+                .filter(|&i| Segment::new(a, b).distance_squared(&points[i]) <= reach * reach)
+                .collect();
+            assert_eq!(found, scan);
+        }
+        assert!(
+            2 * visited_segment < visited_box,
+            "segment scan visits {visited_segment}, box scan {visited_box}"
+        );
+    }
+
+    #[test]
+    fn nearest_grid_finds_the_nearest_point_within_its_radius() {
+        let points: Vec<Point3<f64>> = (0..800)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                Point3::new(
+                    t.sin() * 0.05,
+                    (1.3 * t).cos() * 0.04,
+                    (0.7 * t).sin() * 0.03,
+                )
+            })
+            .collect();
+        let radius = 0.01;
+        let nearest = NearestGrid::new(&points, &PointGrid::new(&points, 0.004), 0.004, radius);
+        let (mut found, mut none) = (0, 0);
+        for k in 0..3000 {
+            let t = k as f64 * 0.731;
+            let x = Point3::new(
+                0.07 * (1.1 * t).sin(),
+                0.06 * (0.9 * t).cos(),
+                0.05 * (1.7 * t).sin(),
+            );
+            let brute = (0..points.len())
+                .map(|i| (i, (points[i] - x).norm_squared()))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .filter(|(_, d2)| *d2 <= radius * radius);
+            assert_eq!(nearest.nearest(&points, &x), brute, "at {x:?}");
+            if brute.is_some() {
+                found += 1;
+            } else {
+                none += 1;
+            }
+        }
+        assert!(found > 300 && none > 300, "found {found}, none {none}");
     }
 
     #[test]
