@@ -44,7 +44,9 @@ fn run(hand: &HandModel, object: &ObjectModel, params: &SynthParams) -> SynthOut
 fn same_seed_gives_identical_grasps_with_one_and_two_threads() {
     let hand = three_finger(&HandLoadOptions::default());
     let object = sphere();
-    let params = small(4, 40);
+    // Two annealing attempts per grasp: the kept one must not depend on the thread count.
+    let mut params = small(4, 40);
+    params.sampler.attempts = 2;
     let with_threads = |n: usize| {
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(n)
@@ -215,6 +217,11 @@ fn bad_requests_get_clear_errors() {
     .unwrap();
     let e = fail(&small(2, 10), &hand, &huge);
     assert!(e.message.contains("wrong unit"), "{}", e.message);
+
+    let mut no_attempts = small(2, 10);
+    no_attempts.sampler.attempts = 0;
+    let e = fail(&no_attempts, &hand, &object);
+    assert!(e.message.contains("sampler.attempts"), "{}", e.message);
 
     let bad_json = serde_json::from_str::<SynthParams>(r#"{"count": 3, "stepz": 5}"#);
     assert!(bad_json.is_err(), "unknown fields are refused");

@@ -557,6 +557,16 @@ impl<'a> EnergyModel<'a> {
         Some(((x - self.samples[i]).dot(&n), n))
     }
 
+    /// The wrench (dimensionless, torque over the object's characteristic length) of a unit
+    /// force along `normal` at world point `x` (m): a contact's column of G n.
+    pub(crate) fn unit_wrench(
+        &self,
+        x: &Point3<f64>,
+        normal: &Vector3<f64>,
+    ) -> nalgebra::Vector6<f64> {
+        self.scaling.wrench(x, normal)
+    }
+
     /// Object surface samples used by the penetration term (object frame, m).
     pub fn object_samples(&self) -> &[Point3<f64>] {
         &self.samples

@@ -147,21 +147,24 @@ pub fn synthesize(
                 return None;
             }
             let mut rng = chain_rng(params.seed, i);
-            let config = init::initial_config(
-                hand,
-                object,
-                &model.space,
-                &approach,
-                &hull[i % hull.len()],
-                &params.init,
-                &mut rng,
-            );
-            let contacts: Vec<usize> = allowed.sample(&mut rng, params.contacts).copied().collect();
+            let mut start = |rng: &mut ChaCha8Rng| {
+                let config = init::initial_config(
+                    hand,
+                    object,
+                    &model.space,
+                    &approach,
+                    &hull[i % hull.len()],
+                    &params.init,
+                    rng,
+                );
+                let contacts: Vec<usize> = allowed.sample(rng, params.contacts).copied().collect();
+                sampler::ChainStart { config, contacts }
+            };
             let chain = sampler::run_chain(
                 &model,
                 &params.sampler,
                 &allowed,
-                sampler::ChainStart { config, contacts },
+                &mut start,
                 &mut rng,
                 scratch,
                 &cancelled,
@@ -277,6 +280,9 @@ fn check_params(params: &SynthParams) -> Result<()> {
         if !(v.is_finite() && v > 0.0) {
             return invalid(format!("{name} must be finite and positive, got {v}"));
         }
+    }
+    if s.attempts == 0 {
+        return invalid("sampler.attempts must be at least 1".into());
     }
     let unit = [
         ("sampler.langevin_probability", s.langevin_probability),

@@ -31,6 +31,10 @@ pub struct SamplerParams {
     pub steps: usize,
     /// Gradient-descent refinement steps with contacts fixed.
     pub refine_steps: usize,
+    /// Annealing runs per grasp (≥ 1), each from its own start; only the lowest-energy one
+    /// is refined and returned (costs `attempts × steps` evaluations; with 2 × 1500 instead
+    /// of 1 × 3000 steps the pass rate stayed within noise on the box and mug fixtures).
+    pub attempts: usize,
     /// Probability ρ of a Langevin move (else a contact switch).
     pub langevin_probability: f64,
     /// Initial step size s (m for translation, rad for rotation and joints, after RMSProp
@@ -58,6 +62,10 @@ pub struct SamplerParams {
     /// Height scale (m) of the guided switch: a candidate h above (or below) the surface is
     /// drawn with relative weight exp(−|h|/scale).
     pub guided_switch_scale: f64,
+    /// How strongly a guided switch prefers candidates that cancel the other contacts'
+    /// normals: the normal-cancellation residual ‖G n‖² enters the draw as
+    /// exp(−cancellation·w_fc·‖G n‖²/T) (dimensionless; 0 ignores it).
+    pub guided_switch_cancellation: f64,
 }
 
 impl Default for SamplerParams {
@@ -65,6 +73,7 @@ impl Default for SamplerParams {
         Self {
             steps: 3000,
             refine_steps: 1000,
+            attempts: 1,
             langevin_probability: 0.85,
             step_size: 0.005,
             step_decay: 0.95,
@@ -76,6 +85,7 @@ impl Default for SamplerParams {
             rmsprop_decay: 0.98,
             guided_switch_probability: 0.9,
             guided_switch_scale: 0.005,
+            guided_switch_cancellation: 1.0,
         }
     }
 }
@@ -102,9 +112,93 @@ pub struct ChainStart {
     pub contacts: Vec<usize>,
 }
 
-/// Runs one chain from `start`, switching contacts among `allowed` candidate indices; `None`
-/// if `cancelled` turns true.
+/// Runs one chain: `params.attempts` annealing runs from starts drawn by `start`, switching
+/// contacts among `allowed` candidate indices, then the refinement of the lowest-energy one;
+/// `None` if `cancelled` turns true.
 pub fn run_chain(
+    model: &EnergyModel<'_>,
+    params: &SamplerParams,
+    allowed: &[usize],
+    start: &mut dyn FnMut(&mut ChaCha8Rng) -> ChainStart,
+    rng: &mut ChaCha8Rng,
+    scratch: &mut EnergyScratch,
+    cancelled: &dyn Fn() -> bool,
+) -> Option<ChainResult> {
+    let mut best: Option<Annealed> = None;
+    for _ in 0..params.attempts {
+        let first = start(rng);
+        let annealed = anneal(model, params, allowed, first, rng, scratch, cancelled)?;
+        if best
+            .as_ref()
+            .is_none_or(|b| annealed.energy.total < b.energy.total)
+        {
+            best = Some(annealed);
+        }
+    }
+    let Annealed {
+        mut config,
+        contacts,
+        mut energy,
+        mut grad,
+        mut ema,
+        accepted,
+    } = best.expect("at least one attempt");
+    let n = model.coordinates();
+    let free: Vec<bool> = (0..n).map(|k| k < 6 || model.space.free[k - 6]).collect();
+    let mut delta = vec![0.0; n];
+    let step_period = ((params.step_period * params.steps as f64).round() as usize).max(1);
+
+    // Refinement: noise-free RMSProp descent with contacts fixed and a decaying step,
+    // keeping the lowest-energy configuration met (the energy is non-smooth — |d| kinks,
+    // discrete samples — so a monotone line search stalls within a few steps).
+    let start_step = params.step_size * params.step_decay.powi((params.steps / step_period) as i32);
+    let mut best = (config.clone(), energy);
+    for t in 0..params.refine_steps {
+        if t % 64 == 0 && cancelled() {
+            return None;
+        }
+        let step = start_step * (1.0 - 0.9 * t as f64 / params.refine_steps as f64);
+        for k in 0..n {
+            ema[k] =
+                params.rmsprop_decay * ema[k] + (1.0 - params.rmsprop_decay) * grad[k] * grad[k];
+            delta[k] = if free[k] {
+                -step * grad[k] / (ema[k].sqrt() + 1e-12)
+            } else {
+                0.0
+            };
+        }
+        config.step(&delta);
+        model.space.project(&mut config.q);
+        energy = model.evaluate(&config, &contacts, scratch, Some(&mut grad));
+        if energy.total < best.1.total {
+            best = (config.clone(), energy);
+        }
+    }
+    let (config, energy) = best;
+    Some(ChainResult {
+        config,
+        contacts,
+        energy,
+        acceptance: if params.steps > 0 {
+            accepted as f64 / params.steps as f64
+        } else {
+            0.0
+        },
+    })
+}
+
+/// An annealing run's end state, with the RMSProp statistics refinement continues from.
+struct Annealed {
+    config: HandConfig,
+    contacts: Vec<usize>,
+    energy: EnergyTerms,
+    grad: Vec<f64>,
+    ema: Vec<f64>,
+    accepted: usize,
+}
+
+/// The annealed sampler from `start`.
+fn anneal(
     model: &EnergyModel<'_>,
     params: &SamplerParams,
     allowed: &[usize],
@@ -112,7 +206,7 @@ pub fn run_chain(
     rng: &mut ChaCha8Rng,
     scratch: &mut EnergyScratch,
     cancelled: &dyn Fn() -> bool,
-) -> Option<ChainResult> {
+) -> Option<Annealed> {
     let ChainStart {
         mut config,
         mut contacts,
@@ -163,7 +257,8 @@ pub fn run_chain(
                     params,
                     allowed,
                     &config,
-                    &contacts,
+                    (&contacts, slot),
+                    temperature,
                     &mut poses,
                     &mut weights,
                     rng,
@@ -199,57 +294,32 @@ pub fn run_chain(
         }
     }
 
-    // Refinement: noise-free RMSProp descent with contacts fixed and a decaying step,
-    // keeping the lowest-energy configuration met (the energy is non-smooth — |d| kinks,
-    // discrete samples — so a monotone line search stalls within a few steps).
-    let start_step = params.step_size * params.step_decay.powi((params.steps / step_period) as i32);
-    let mut best = (config.clone(), energy);
-    for t in 0..params.refine_steps {
-        if t % 64 == 0 && cancelled() {
-            return None;
-        }
-        let step = start_step * (1.0 - 0.9 * t as f64 / params.refine_steps as f64);
-        for k in 0..n {
-            ema[k] =
-                params.rmsprop_decay * ema[k] + (1.0 - params.rmsprop_decay) * grad[k] * grad[k];
-            delta[k] = if free[k] {
-                -step * grad[k] / (ema[k].sqrt() + 1e-12)
-            } else {
-                0.0
-            };
-        }
-        config.step(&delta);
-        model.space.project(&mut config.q);
-        energy = model.evaluate(&config, &contacts, scratch, Some(&mut grad));
-        if energy.total < best.1.total {
-            best = (config.clone(), energy);
-        }
-    }
-    let (config, energy) = best;
-    Some(ChainResult {
+    Some(Annealed {
         config,
         contacts,
         energy,
-        acceptance: if params.steps > 0 {
-            accepted as f64 / params.steps as f64
-        } else {
-            0.0
-        },
+        grad,
+        ema,
+        accepted,
     })
 }
 
-/// A contact candidate drawn with probability ∝ exp(−|h|/scale)·max(0, −n_c·n_o) among the
-/// allowed ones not in use, where h is the candidate's height above the object surface and
-/// n_c, n_o the candidate's and the object's outward normals (both estimated from the nearest
-/// object sample): candidates that touch the surface and face it. `None` when no candidate is
-/// near the surface and facing it (the caller then draws uniformly).
+/// A contact candidate for slot `slot` of `contacts`, drawn with probability
+/// ∝ exp(−|h|/scale)·max(0, −n_c·n_o)·exp(−w_fc‖G n‖²/T) among the allowed ones not in use,
+/// where h is the candidate's height above the object surface, n_c and n_o the candidate's
+/// and the object's outward normals (both estimated from the nearest object sample), and
+/// ‖G n‖² the normal-cancellation residual of the contacts with the candidate in the slot (the
+/// others' normals from the object at their positions): candidates that touch the surface,
+/// face it and oppose the other contacts' pushes, sharper as the temperature T falls. `None`
+/// when no candidate is near the surface and facing it (the caller then draws uniformly).
 #[allow(clippy::too_many_arguments)]
 fn guided_candidate(
     model: &EnergyModel<'_>,
     params: &SamplerParams,
     allowed: &[usize],
     config: &HandConfig,
-    contacts: &[usize],
+    (contacts, slot): (&[usize], usize),
+    temperature: f64,
     poses: &mut Vec<nalgebra::Isometry3<f64>>,
     weights: &mut Vec<f64>,
     rng: &mut ChaCha8Rng,
@@ -257,23 +327,48 @@ fn guided_candidate(
     let hand = model.hand;
     hand.forward_kinematics(&config.root_pose(), &config.q, poses)
         .expect("configuration has the hand's dof");
+    let position = |c: usize| {
+        let cand = &hand.contact_candidates[c];
+        poses[cand.link] * cand.point
+    };
+    // G n of the other contacts, normals into the object (as the estimate takes them).
+    let others: nalgebra::Vector6<f64> = contacts
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| i != slot)
+        .map(|(_, &c)| {
+            let x = position(c);
+            model.unit_wrench(&x, &-model.object.query(&x).normal.into_inner())
+        })
+        .sum();
+    let sharpness = params.guided_switch_cancellation * model.weights.force_closure / temperature;
+    // Log-weights first (−∞ for excluded candidates), shifted by their maximum so that the
+    // sharp late-annealing weights do not all underflow.
     weights.clear();
-    let mut total = 0.0;
     for &c in allowed {
         let cand = &hand.contact_candidates[c];
-        let w = if contacts.contains(&c) {
-            0.0
-        } else {
-            let pose = &poses[cand.link];
-            model
-                .nearest_sample_plane(&(pose * cand.point))
-                .map_or(0.0, |(height, n)| {
-                    let facing = -(pose.rotation * cand.normal).dot(&n);
-                    (-height.abs() / params.guided_switch_scale).exp() * facing.max(0.0)
-                })
+        let pose = &poses[cand.link];
+        let x = pose * cand.point;
+        let log_weight = match model.nearest_sample_plane(&x) {
+            Some((height, n)) if !contacts.contains(&c) => {
+                let facing = -(pose.rotation * cand.normal).dot(&n);
+                let residual = (others + model.unit_wrench(&x, &-n)).norm_squared();
+                facing.max(0.0).ln()
+                    - height.abs() / params.guided_switch_scale
+                    - sharpness * residual
+            }
+            _ => f64::NEG_INFINITY,
         };
-        total += w;
-        weights.push(w);
+        weights.push(log_weight);
+    }
+    let top = weights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    if top == f64::NEG_INFINITY {
+        return None;
+    }
+    let mut total = 0.0;
+    for w in weights.iter_mut() {
+        *w = (*w - top).exp();
+        total += *w;
     }
     if total <= 0.0 {
         return None;
@@ -347,7 +442,8 @@ mod tests {
                     &params,
                     &allowed,
                     &config,
-                    &contacts,
+                    (&contacts, 0),
+                    params.temperature,
                     &mut poses,
                     &mut weights,
                     &mut rng,
