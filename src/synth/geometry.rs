@@ -219,6 +219,20 @@ fn floor_index(v: f64) -> isize {
     if (t as f64) > v { t - 1 } else { t }
 }
 
+/// The bounding box (m) of `points`; the origin for none.
+fn bounds(points: &[Point3<f64>]) -> (Vector3<f64>, Vector3<f64>) {
+    if points.is_empty() {
+        return (Vector3::zeros(), Vector3::zeros());
+    }
+    points.iter().fold(
+        (
+            Vector3::repeat(f64::INFINITY),
+            Vector3::repeat(f64::NEG_INFINITY),
+        ),
+        |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+    )
+}
+
 /// For every cell of a uniform grid over a point set's bounding box inflated by `radius`,
 /// the points that can be nearest to some position in the cell, so that the nearest point
 /// within `radius` of a position costs a handful of distance computations, not a search.
@@ -237,15 +251,7 @@ impl NearestGrid {
     /// Cells of edge about `cell` (m), at most `MAX_CELLS` of them (cells grow beyond).
     pub(crate) fn new(points: &[Point3<f64>], search: &PointGrid, cell: f64, radius: f64) -> Self {
         const MAX_CELLS: f64 = 1.0e6;
-        let mut mins = Vector3::repeat(f64::INFINITY);
-        let mut maxs = Vector3::repeat(f64::NEG_INFINITY);
-        for p in points {
-            mins = mins.inf(&p.coords);
-            maxs = maxs.sup(&p.coords);
-        }
-        if points.is_empty() {
-            (mins, maxs) = (Vector3::zeros(), Vector3::zeros());
-        }
+        let (mins, maxs) = bounds(points);
         let (mins, maxs) = (
             mins - Vector3::repeat(radius),
             maxs + Vector3::repeat(radius),
@@ -332,16 +338,7 @@ pub(crate) struct PointGrid {
 impl PointGrid {
     /// A grid over `points` with cells of edge `cell` (m, > 0).
     pub(crate) fn new(points: &[Point3<f64>], cell: f64) -> Self {
-        let mut mins = Vector3::repeat(f64::INFINITY);
-        let mut maxs = Vector3::repeat(f64::NEG_INFINITY);
-        for p in points {
-            mins = mins.inf(&p.coords);
-            maxs = maxs.sup(&p.coords);
-        }
-        if points.is_empty() {
-            mins = Vector3::zeros();
-            maxs = Vector3::zeros();
-        }
+        let (mins, maxs) = bounds(points);
         let dims = [0, 1, 2].map(|a| (((maxs[a] - mins[a]) / cell).floor() as usize + 1).min(256));
         let cell = (0..3)
             .map(|a| (maxs[a] - mins[a]) / dims[a] as f64)
@@ -395,6 +392,23 @@ impl PointGrid {
         self.for_each_in_box(&(center - r), &(center + r), visit);
     }
 
+    /// The inclusive cell index range overlapping the box `min..max`; `None` when the box
+    /// misses the grid.
+    fn cell_range(&self, min: &Point3<f64>, max: &Point3<f64>) -> Option<([usize; 3], [usize; 3])> {
+        let mut lo = [0usize; 3];
+        let mut hi = [0usize; 3];
+        for a in 0..3 {
+            let l = self.coord(min[a], a);
+            let h = self.coord(max[a], a);
+            if h < 0 || l >= self.dims[a] as isize {
+                return None;
+            }
+            lo[a] = l.max(0) as usize;
+            hi[a] = (h as usize).min(self.dims[a] - 1);
+        }
+        Some((lo, hi))
+    }
+
     /// Calls `visit(i)` for a superset of the point indices within `reach` (m) of the segment
     /// `a`–`b`: per row of cells only the x-interval the reach-inflated segment covers in that
     /// row (a finger's capsule lies diagonally in its bounding box, which holds several times
@@ -407,18 +421,9 @@ impl PointGrid {
         mut visit: impl FnMut(usize),
     ) {
         let r = Vector3::repeat(reach);
-        let (min, max) = (a.inf(b) - r, a.sup(b) + r);
-        let mut lo = [0usize; 3];
-        let mut hi = [0usize; 3];
-        for k in 0..3 {
-            let l = self.coord(min[k], k);
-            let h = self.coord(max[k], k);
-            if h < 0 || l >= self.dims[k] as isize {
-                return;
-            }
-            lo[k] = l.max(0) as usize;
-            hi[k] = (h as usize).min(self.dims[k] - 1);
-        }
+        let Some((lo, hi)) = self.cell_range(&(a.inf(b) - r), &(a.sup(b) + r)) else {
+            return;
+        };
         let d = b - a;
         // Parameters t ∈ [0, 1] where the segment's coordinate `k` lies in the cell slab
         // `index` widened by the reach (and a rounding allowance).
@@ -472,17 +477,9 @@ impl PointGrid {
         max: &Point3<f64>,
         mut visit: impl FnMut(usize),
     ) {
-        let mut lo = [0usize; 3];
-        let mut hi = [0usize; 3];
-        for a in 0..3 {
-            let l = self.coord(min[a], a);
-            let h = self.coord(max[a], a);
-            if h < 0 || l >= self.dims[a] as isize {
-                return;
-            }
-            lo[a] = l.max(0) as usize;
-            hi[a] = (h as usize).min(self.dims[a] - 1);
-        }
+        let Some((lo, hi)) = self.cell_range(min, max) else {
+            return;
+        };
         for z in lo[2]..=hi[2] {
             for y in lo[1]..=hi[1] {
                 let row = (z * self.dims[1] + y) * self.dims[0];
@@ -499,6 +496,20 @@ impl PointGrid {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `n` points on a Lissajous-like curve through a 10 × 8 × 6 cm box (m).
+    fn curve_points(n: usize) -> Vec<Point3<f64>> {
+        (0..n)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                Point3::new(
+                    t.sin() * 0.05,
+                    (1.3 * t).cos() * 0.04,
+                    (0.7 * t).sin() * 0.03,
+                )
+            })
+            .collect()
+    }
 
     #[test]
     fn bounding_capsule_contains_its_box() {
@@ -532,16 +543,7 @@ mod tests {
 
     #[test]
     fn segment_scan_finds_every_point_near_the_segment_and_fewer_than_its_box() {
-        let points: Vec<Point3<f64>> = (0..4000)
-            .map(|i| {
-                let t = i as f64 * 0.37;
-                Point3::new(
-                    t.sin() * 0.05,
-                    (1.3 * t).cos() * 0.04,
-                    (0.7 * t).sin() * 0.03,
-                )
-            })
-            .collect();
+        let points = curve_points(4000);
         let grid = PointGrid::new(&points, 0.004);
         let (mut visited_segment, mut visited_box) = (0, 0);
         for (a, b) in [
@@ -577,16 +579,7 @@ mod tests {
 
     #[test]
     fn nearest_grid_finds_the_nearest_point_within_its_radius() {
-        let points: Vec<Point3<f64>> = (0..800)
-            .map(|i| {
-                let t = i as f64 * 0.37;
-                Point3::new(
-                    t.sin() * 0.05,
-                    (1.3 * t).cos() * 0.04,
-                    (0.7 * t).sin() * 0.03,
-                )
-            })
-            .collect();
+        let points = curve_points(800);
         let radius = 0.01;
         let nearest = NearestGrid::new(&points, &PointGrid::new(&points, 0.004), 0.004, radius);
         let (mut found, mut none) = (0, 0);
@@ -613,16 +606,7 @@ mod tests {
 
     #[test]
     fn grid_finds_exactly_the_points_a_scan_finds() {
-        let points: Vec<Point3<f64>> = (0..500)
-            .map(|i| {
-                let t = i as f64 * 0.37;
-                Point3::new(
-                    t.sin() * 0.05,
-                    (1.3 * t).cos() * 0.04,
-                    (0.7 * t).sin() * 0.03,
-                )
-            })
-            .collect();
+        let points = curve_points(500);
         let grid = PointGrid::new(&points, 0.01);
         for center in [
             Point3::new(0.0, 0.0, 0.0),

@@ -6,7 +6,9 @@
 //! step whatever their units), ξ standard normal, the noise annealed with the temperature;
 //! otherwise one contact slot is resampled among the allowed candidates not in use: with
 //! probability `guided_switch_probability` weighted towards candidates touching and facing
-//! the surface (estimated from the nearest object sample, no mesh query), else uniformly.
+//! the surface (estimated from the nearest object sample, no mesh query) and cancelling the
+//! other contacts' normals (‖G n‖², sharper as T falls), else uniformly. With `attempts` > 1
+//! a grasp anneals from several starts and refines only the lowest-energy end.
 //! Either proposal is accepted with probability min(1, exp((E − E*)/T)) (plain Metropolis on
 //! the energy, as the seed and DexGraspNet do: no proposal-density correction). The step size
 //! and temperature decay geometrically (DexGraspNet: ×0.95 every 50 and 30 of 6 000 steps;
