@@ -26,11 +26,86 @@ pub(crate) struct Sets {
     pub multibody_joints: MultibodyJointSet,
     pub soft_bodies: SoftBodySet,
     pub ccd: CCDSolver,
+    /// Which hand links may touch each other (shared by snapshots).
+    pub self_contacts: std::sync::Arc<SelfContactFilter>,
+}
+
+/// Rapier's contact-pair filter for a hand: links touch each other only when the hand model
+/// lists them as a self-collision pair (not welded together, not joined directly by a movable
+/// joint, not excluded by the file) and their shapes are apart at the grasp pose. Fingers then
+/// cannot pass through each other or the palm, while adjacent links, whose shapes overlap at the
+/// joint by design, and pairs that already overlap at the start (a fixture's or a synthesizer's
+/// tolerated self-penetration, which Rapier would resolve by an explosive push) never push.
+pub(crate) struct SelfContactFilter {
+    links: usize,
+    /// `allowed[a * links + b]`, symmetric.
+    allowed: Vec<bool>,
+}
+
+impl SelfContactFilter {
+    /// The filter of `hand` with its links at `link_poses` (world frame, as from forward
+    /// kinematics).
+    pub(crate) fn new(hand: &HandModel, link_poses: &[Isometry3<f64>]) -> Self {
+        let links = hand.links.len();
+        let mut allowed = vec![false; links * links];
+        for &(a, b) in &hand.self_collision_pairs {
+            let overlapping = hand.links[a].shapes.iter().any(|sa| {
+                hand.links[b].shapes.iter().any(|sb| {
+                    let (shape_a, local_a) = sa.parry_shape();
+                    let (shape_b, local_b) = sb.parry_shape();
+                    let pose_a = to_parry_pose(&(link_poses[a] * local_a));
+                    let pose_b = to_parry_pose(&(link_poses[b] * local_b));
+                    // An unsupported shape pair counts as overlapping: no contact is safer
+                    // than an unchecked one.
+                    parry3d_f64::query::intersection_test(&pose_a, &**shape_a, &pose_b, &**shape_b)
+                        .map_or(true, |hit| hit.intersecting)
+                })
+            });
+            if !overlapping {
+                allowed[a * links + b] = true;
+                allowed[b * links + a] = true;
+            }
+        }
+        Self { links, allowed }
+    }
+}
+
+impl PhysicsHooks for SelfContactFilter {
+    fn filter_contact_pair(&self, context: &PairFilterContext) -> Option<SolverFlags> {
+        // A filter replaces Rapier's default one, which skips pairs of non-dynamic bodies.
+        let dynamic = |body: Option<RigidBodyHandle>| {
+            body.and_then(|h| context.bodies.get(h))
+                .is_some_and(|b| b.is_dynamic())
+        };
+        if !dynamic(context.rigid_body1) && !dynamic(context.rigid_body2) {
+            return None;
+        }
+        match (
+            collider_link(context.colliders, context.collider1),
+            collider_link(context.colliders, context.collider2),
+        ) {
+            (Some(a), Some(b)) => {
+                self.allowed[a * self.links + b].then_some(SolverFlags::COMPUTE_RIGID_IMPULSES)
+            }
+            _ => Some(SolverFlags::COMPUTE_RIGID_IMPULSES),
+        }
+    }
+
+    /// Hand–hand contacts are frictionless: they keep links from passing through each other,
+    /// while fingers closing side by side do not drag each other along.
+    fn modify_solver_contacts(&self, context: &mut ContactModificationContext) {
+        let hand_pair = collider_link(context.colliders, context.collider1).is_some()
+            && collider_link(context.colliders, context.collider2).is_some();
+        if let (true, ModifiableContacts::Rigid(manifold)) = (hand_pair, &mut context.contacts) {
+            *manifold.friction = 0.0;
+        }
+    }
 }
 
 impl Sets {
-    fn new(params: IntegrationParameters) -> Self {
+    fn new(params: IntegrationParameters, self_contacts: SelfContactFilter) -> Self {
         Self {
+            self_contacts: std::sync::Arc::new(self_contacts),
             params,
             islands: IslandManager::new(),
             broad_phase: BroadPhaseBvh::new(),
@@ -59,7 +134,7 @@ impl Sets {
             &mut self.multibody_joints,
             &mut self.soft_bodies,
             &mut self.ccd,
-            &(),
+            &*self.self_contacts,
             &(),
         );
         pipeline.quarantine().is_empty()
@@ -186,9 +261,12 @@ pub(crate) struct Scene {
     pub motors: Vec<DofMotor>,
 }
 
-/// Hand colliders touch only the object (the hand has no self-contacts).
-const HAND_GROUPS: InteractionGroups =
-    InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, InteractionTestMode::And);
+/// Hand colliders touch the object and other hand links (which links: [`SelfContactFilter`]).
+const HAND_GROUPS: InteractionGroups = InteractionGroups::new(
+    Group::GROUP_1,
+    Group::GROUP_1.union(Group::GROUP_2),
+    InteractionTestMode::And,
+);
 /// The object touches only the hand.
 const OBJECT_GROUPS: InteractionGroups =
     InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
@@ -250,7 +328,10 @@ impl Scene {
         targets: &[f64],
         params: &ProtocolParams,
     ) -> Result<Scene> {
-        let mut sets = Sets::new(integration_parameters(params));
+        let mut link_poses = Vec::new();
+        hand.forward_kinematics(root, q, &mut link_poses)?;
+        let self_contacts = SelfContactFilter::new(hand, &link_poses);
+        let mut sets = Sets::new(integration_parameters(params), self_contacts);
         let object_builder = ColliderBuilder::new(object.shape.clone())
             .friction(params.friction)
             .collision_groups(OBJECT_GROUPS);
@@ -268,8 +349,6 @@ impl Scene {
         // the fingers reach their contact forces without shoving the object around.
         sets.bodies[object_body].set_body_type(RigidBodyType::Fixed, false);
 
-        let mut link_poses = Vec::new();
-        hand.forward_kinematics(root, q, &mut link_poses)?;
         // Links welded to the fixed root (through fixed joints only) are fixed bodies; every
         // joint from such a link to a moving one starts its own multibody, rooted at a fixed
         // anchor body at the parent's pose. With the root fixed the fingers are dynamically
@@ -294,6 +373,9 @@ impl Scene {
                     .density(collider_density)
                     .friction(params.friction)
                     .collision_groups(HAND_GROUPS)
+                    .active_hooks(
+                        ActiveHooks::FILTER_CONTACT_PAIRS | ActiveHooks::MODIFY_SOLVER_CONTACTS,
+                    )
                     .user_data(link_tag(index));
                 sets.colliders
                     .insert_with_parent(collider, body, &mut sets.bodies);
@@ -680,5 +762,46 @@ mod tests {
             assert!((a - b).abs() < 1e-9, "{values:?} vs {q:?}");
         }
         assert!((scene.object_mass() - 0.1).abs() < 1e-12);
+    }
+    /// Two sliders on one palm whose motors drive them through each other: with the hand's
+    /// self-contacts (the sliders are a self-collision pair) they stop face to face; the palm,
+    /// adjacent to both and overlapping them at the joints by design, never pushes them.
+    #[test]
+    fn non_adjacent_links_collide_and_adjacent_ones_do_not() {
+        let urdf = r#"<robot name="sliders">
+  <link name="palm"><collision><geometry><box size="0.2 0.2 0.02"/></geometry></collision></link>
+  <link name="a"><inertial><mass value="0.05"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><box size="0.02 0.02 0.02"/></geometry></collision></link>
+  <link name="b"><inertial><mass value="0.05"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><box size="0.02 0.02 0.02"/></geometry></collision></link>
+  <joint name="ja" type="prismatic"><parent link="palm"/><child link="a"/><origin xyz="0 -0.05 0.011"/>
+    <axis xyz="0 1 0"/><limit lower="-0.1" upper="0.1" effort="5" velocity="1"/></joint>
+  <joint name="jb" type="prismatic"><parent link="palm"/><child link="b"/><origin xyz="0 0.05 0.011"/>
+    <axis xyz="0 1 0"/><limit lower="-0.1" upper="0.1" effort="5" velocity="1"/></joint>
+</robot>"#;
+        let hand = HandModel::from_urdf_str(urdf, ".", &HandLoadOptions::default()).unwrap();
+        let (a, b) = (hand.link_index("a").unwrap(), hand.link_index("b").unwrap());
+        assert!(hand.self_collision_pairs.contains(&(a.min(b), a.max(b))));
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let object = ObjectModel::load(&dir.join("objects/sphere.obj")).unwrap();
+        let params = ProtocolParams::default();
+        let body = ObjectBody::new(&object, &params).unwrap();
+        // The hand 1 m above the object: only self-contacts can stop the sliders.
+        let root = Isometry3::translation(0.0, 0.0, 1.0);
+        let q = [0.0, 0.0];
+        // Each slider aims 10 cm past the other's start.
+        let targets = [0.1, -0.1];
+        let mut scene = Scene::build(&hand, &body, &root, &q, &targets, &params).unwrap();
+        let mut pipeline = PhysicsPipeline::new();
+        for _ in 0..240 {
+            assert!(scene.sets.step(&mut pipeline, Vector3::zeros()));
+        }
+        let values = scene.joint_values();
+        // Centre separation along y: 0.1 m at the start, the box width 0.02 m at contact.
+        let separation = 0.1 + values[1] - values[0];
+        assert!(
+            (0.019..0.03).contains(&separation),
+            "sliders at {values:?}: centres {separation} m apart"
+        );
     }
 }
