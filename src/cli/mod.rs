@@ -5,6 +5,7 @@
 
 mod inspect;
 mod quality;
+mod serve;
 mod synthesize;
 mod validate;
 
@@ -81,6 +82,23 @@ pub enum Command {
     Synthesize(synthesize::SynthesizeArgs),
     /// Verify grasps in physics (Rapier): the six-axis gravity protocol or the drop test.
     Validate(validate::ValidateArgs),
+    /// Run the HTTP service (jobs, uploads, quality, metrics) until SIGTERM or Ctrl-C.
+    Serve(serve::ServeArgs),
+    /// Write the service's OpenAPI 3.1 document (as checked in at `api/openapi.json`).
+    Openapi {
+        /// Write here instead of stdout.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Exit 0 if the service at ADDR answers `GET /healthz` with 200 (Docker HEALTHCHECK).
+    Healthcheck {
+        /// host:port of the service.
+        #[arg(long, default_value = "127.0.0.1:8080")]
+        addr: String,
+        /// Seconds to wait for the answer.
+        #[arg(long, default_value_t = 3.0)]
+        timeout: f64,
+    },
     /// Regenerate the object fixtures from the generators in `src/mesh/primitives.rs`.
     GenerateFixtures {
         /// Output directory.
@@ -106,6 +124,14 @@ pub const EXIT_BAD_INPUT: i32 = 2;
 /// Runs the CLI; returns the process exit code (0 success, 2 bad input).
 pub fn run(cli: Cli) -> i32 {
     let outcome = match cli.command {
+        Command::Serve(args) => return exit_code(serve::serve(&args)),
+        Command::Openapi { out } => return exit_code(serve::openapi(out.as_deref())),
+        Command::Healthcheck { addr, timeout } => {
+            return exit_code(serve::healthcheck(
+                &addr,
+                std::time::Duration::from_secs_f64(timeout.clamp(0.001, 3600.0)),
+            ));
+        }
         Command::InspectObject { file } => inspect::inspect_object(&file).map(|doc| (doc, None)),
         Command::InspectHand {
             file,
@@ -134,7 +160,12 @@ pub fn run(cli: Cli) -> i32 {
             inspect::generate_fixtures(&out).map(|doc| (doc, None))
         }
     };
-    match outcome.and_then(|(doc, out)| write_json(&doc, out.as_deref())) {
+    exit_code(outcome.and_then(|(doc, out)| write_json(&doc, out.as_deref())))
+}
+
+/// 0 on success; otherwise prints the error as JSON on stderr and gives [`EXIT_BAD_INPUT`].
+fn exit_code(outcome: Result<()>) -> i32 {
+    match outcome {
         Ok(()) => 0,
         Err(error) => {
             eprintln!("{}", error.to_json());

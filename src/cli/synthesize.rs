@@ -4,11 +4,12 @@ use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
-use serde_json::{Value, json};
+use serde_json::Value;
 
 use crate::error::Result;
 use crate::mesh::ObjectModel;
-use crate::synth::{SynthParams, synthesize as run_synthesis};
+use crate::service::commands::{SynthOptions, run_synthesis};
+use crate::synth::SynthParams;
 
 /// Arguments of `holdfast synthesize`.
 #[derive(Debug, clap::Args)]
@@ -47,16 +48,14 @@ pub struct SynthesizeArgs {
 pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
     let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
     let object = ObjectModel::load(&args.object)?;
-    let mut params = SynthParams {
-        count: args.count,
-        seed: args.seed,
-        contacts: args.contacts,
+    let params = SynthOptions {
+        count: Some(args.count),
+        seed: Some(args.seed),
+        contacts: Some(args.contacts),
+        steps: args.steps,
         contact_links: args.contact_links.clone(),
-        ..SynthParams::default()
-    };
-    if let Some(steps) = args.steps {
-        params.sampler.steps = steps;
     }
+    .apply(SynthParams::default());
     let show_progress = std::io::stderr().is_terminal();
     let progress = |done: usize, total: usize| {
         if show_progress {
@@ -68,14 +67,14 @@ pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
         }
     };
     let cancel = AtomicBool::new(false);
-    let output = run_synthesis(&hand, &object, &params, &progress, &cancel)?;
-    Ok(json!({
-        "hand": args.hand,
-        "object": args.object,
-        "seed": args.seed,
-        "grasps": output.grasps,
-        "metrics": output.metrics,
-        "warnings": output.warnings,
-        "stats": output.stats,
-    }))
+    let (doc, _) = run_synthesis(
+        &args.hand.to_string_lossy(),
+        &args.object.to_string_lossy(),
+        &hand,
+        &object,
+        &params,
+        &progress,
+        &cancel,
+    )?;
+    Ok(doc)
 }

@@ -8,7 +8,8 @@ use serde_json::Value;
 use crate::error::{HoldfastError, Result};
 use crate::grasp::parse_grasps;
 use crate::mesh::ObjectModel;
-use crate::sim::{ProtocolKind, ProtocolParams, validate_grasps};
+use crate::service::commands::{ValidateOptions, validation_document};
+use crate::sim::validate_grasps;
 
 /// Arguments of `holdfast validate`.
 #[derive(Debug, clap::Args)]
@@ -41,10 +42,12 @@ pub struct ValidateArgs {
 
 /// Runs the protocol on every grasp of the file; the output lists results in input order.
 pub fn validate(args: &ValidateArgs) -> Result<Value> {
-    let mut protocol = ProtocolParams::for_protocol(ProtocolKind::parse(&args.protocol)?);
-    protocol.friction = args.mu;
-    protocol.object_mass_kg = args.mass;
-    protocol.validate()?;
+    let protocol = ValidateOptions {
+        protocol: Some(args.protocol.clone()),
+        mu: Some(args.mu),
+        mass: Some(args.mass),
+    }
+    .apply(None)?;
     let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
     let object = ObjectModel::load(&args.object)?;
     let text =
@@ -53,5 +56,5 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
     let cancel = AtomicBool::new(false);
     let output = validate_grasps(&hand, &object, &grasps, &protocol, &|_, _| {}, &cancel)
         .map_err(|e| e.in_file(&args.grasps))?;
-    Ok(serde_json::to_value(output).expect("results serialise"))
+    Ok(validation_document(&output))
 }

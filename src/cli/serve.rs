@@ -1,0 +1,162 @@
+//! `serve`, `openapi` and `healthcheck`: run the HTTP service, write its OpenAPI document,
+//! probe a running service (the Docker HEALTHCHECK, since the slim image has no curl).
+
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpStream, ToSocketAddrs};
+use std::path::PathBuf;
+use std::time::Duration;
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::service::{Limits, ServiceConfig};
+
+/// Log line format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line.
+    Json,
+}
+
+/// Arguments of `holdfast serve`.
+#[derive(Debug, clap::Args)]
+pub struct ServeArgs {
+    /// Address to listen on (port 0: a free port; the bound address is printed on stdout).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub addr: SocketAddr,
+    /// Directory of the SQLite store and the uploaded files (created if missing).
+    #[arg(long, default_value = "holdfast-data")]
+    pub data_dir: PathBuf,
+    /// Directory with the built-in `hands/` and `objects/` (default: the crate's fixtures when
+    /// present, else `fixtures` next to the binary, else `../share/holdfast/fixtures`).
+    #[arg(long)]
+    pub fixtures_dir: Option<PathBuf>,
+    /// Log line format.
+    #[arg(long, value_enum, default_value_t = LogFormat::Text)]
+    pub log_format: LogFormat,
+    /// Jobs run at once (each spreads over every core).
+    #[arg(long, default_value_t = 1)]
+    pub job_workers: usize,
+    /// Quality requests computed at once (default: the number of cores).
+    #[arg(long)]
+    pub quality_concurrency: Option<usize>,
+    /// Largest request body (bytes).
+    #[arg(long, default_value_t = Limits::default().max_body_bytes)]
+    pub max_body_bytes: usize,
+    /// Most triangles in an uploaded mesh.
+    #[arg(long, default_value_t = Limits::default().max_triangles)]
+    pub max_triangles: usize,
+    /// Most grasps one job synthesizes or validates.
+    #[arg(long, default_value_t = Limits::default().max_grasps_per_job)]
+    pub max_grasps_per_job: usize,
+    /// Most sampler steps per chain.
+    #[arg(long, default_value_t = Limits::default().max_sampler_steps)]
+    pub max_sampler_steps: usize,
+    /// Most jobs waiting to run.
+    #[arg(long, default_value_t = Limits::default().max_queued_jobs)]
+    pub max_queued_jobs: usize,
+    /// Most contacts in a quality request.
+    #[arg(long, default_value_t = Limits::default().max_quality_contacts)]
+    pub max_quality_contacts: usize,
+}
+
+/// The built-in fixtures: the crate's own when built from a checkout, else `fixtures` beside
+/// the binary, else `../share/holdfast/fixtures` relative to it.
+fn default_fixtures_dir() -> PathBuf {
+    let crate_dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures"));
+    if crate_dir.is_dir() {
+        return crate_dir;
+    }
+    let exe_dir = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(PathBuf::from))
+        .unwrap_or_default();
+    [
+        exe_dir.join("fixtures"),
+        exe_dir.join("../share/holdfast/fixtures"),
+    ]
+    .into_iter()
+    .find(|d| d.is_dir())
+    .unwrap_or(crate_dir)
+}
+
+fn init_logging(format: LogFormat) {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    // A second initialisation (tests calling in-process) keeps the first subscriber.
+    let _ = match format {
+        LogFormat::Text => builder.try_init(),
+        LogFormat::Json => builder.json().flatten_event(true).try_init(),
+    };
+}
+
+/// Runs the service until SIGTERM or Ctrl-C.
+pub fn serve(args: &ServeArgs) -> Result<()> {
+    init_logging(args.log_format);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let config = ServiceConfig {
+        addr: args.addr,
+        data_dir: args.data_dir.clone(),
+        fixtures_dir: args
+            .fixtures_dir
+            .clone()
+            .unwrap_or_else(default_fixtures_dir),
+        job_workers: args.job_workers,
+        quality_concurrency: args.quality_concurrency.unwrap_or(cores),
+        limits: Limits {
+            max_body_bytes: args.max_body_bytes,
+            max_triangles: args.max_triangles,
+            max_grasps_per_job: args.max_grasps_per_job,
+            max_sampler_steps: args.max_sampler_steps,
+            max_queued_jobs: args.max_queued_jobs,
+            max_quality_contacts: args.max_quality_contacts,
+        },
+    };
+    crate::service::serve(&config)
+}
+
+/// Writes the OpenAPI document to `out`, or prints it.
+pub fn openapi(out: Option<&std::path::Path>) -> Result<()> {
+    let text = crate::service::openapi_json();
+    match out {
+        Some(path) => std::fs::write(path, text).map_err(|e| HoldfastError::io(path, &e)),
+        None => {
+            print!("{text}");
+            Ok(())
+        }
+    }
+}
+
+/// `GET /healthz` on `addr` with a plain HTTP/1.1 request; Ok when it answers 200 in `timeout`.
+pub fn healthcheck(addr: &str, timeout: Duration) -> Result<()> {
+    let fail = |m: String| HoldfastError::new(ErrorKind::Io, format!("healthcheck {addr}: {m}"));
+    let target = addr
+        .to_socket_addrs()
+        .map_err(|e| fail(e.to_string()))?
+        .next()
+        .ok_or_else(|| fail("no address".into()))?;
+    let mut stream =
+        TcpStream::connect_timeout(&target, timeout).map_err(|e| fail(e.to_string()))?;
+    stream
+        .set_read_timeout(Some(timeout))
+        .and_then(|()| stream.set_write_timeout(Some(timeout)))
+        .map_err(|e| fail(e.to_string()))?;
+    write!(
+        stream,
+        "GET /healthz HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+    )
+    .map_err(|e| fail(e.to_string()))?;
+    let mut response = String::new();
+    stream
+        .read_to_string(&mut response)
+        .map_err(|e| fail(e.to_string()))?;
+    let status_line = response.lines().next().unwrap_or("");
+    if status_line.split_whitespace().nth(1) == Some("200") {
+        Ok(())
+    } else {
+        Err(fail(format!("answered '{status_line}'")))
+    }
+}

@@ -1,0 +1,484 @@
+//! Objects and hands by id: uploads (stored files plus their rows in the [`Store`]) and the
+//! built-ins (the fixture hands and objects, addressed by file stem, e.g. `three_finger`,
+//! `sphere`). Loads models on demand and keeps recently used ones, since jobs and quality
+//! requests reuse the same few objects and hands.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Component, Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+use serde::Serialize;
+use serde_json::Value;
+use utoipa::ToSchema;
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::hand::{HandLoadOptions, HandModel};
+use crate::mesh::{MeshFormat, ObjectModel, RawMesh, check_and_repair, read_mesh_bytes};
+
+use super::store::{AssetKind, AssetRow, Store, now};
+
+/// Models kept in memory per kind; the cache is emptied when it grows past this.
+const CACHE_CAPACITY: usize = 32;
+
+/// An object or hand as the API shows it.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Asset {
+    /// Id (a built-in's id is its name).
+    pub id: String,
+    /// File name of the upload or built-in.
+    pub name: String,
+    /// `obj`, `stl`, `ply`, `urdf` or `mjcf`.
+    pub format: String,
+    /// Whether this is a built-in fixture.
+    pub builtin: bool,
+    /// Upload time (Unix time, s); absent for built-ins.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub created_at: Option<f64>,
+    /// The `inspect-object` / `inspect-hand` report (absent in listings).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub report: Option<Value>,
+}
+
+/// Where an asset's file is and how to load it.
+#[derive(Debug, Clone)]
+struct Source {
+    asset: Asset,
+    path: PathBuf,
+    root_link: Option<String>,
+}
+
+/// A mesh part of a hand upload: its name (the path the description uses, relative) and bytes.
+#[derive(Debug, Clone)]
+pub struct UploadedFile {
+    /// Relative path, e.g. `meshes/finger.stl`.
+    pub name: String,
+    /// Contents.
+    pub bytes: Vec<u8>,
+}
+
+/// Objects and hands.
+pub struct Catalog {
+    store: Arc<Store>,
+    builtin_objects: BTreeMap<String, PathBuf>,
+    builtin_hands: BTreeMap<String, PathBuf>,
+    objects: Mutex<HashMap<String, Arc<ObjectModel>>>,
+    hands: Mutex<HashMap<String, Arc<HandModel>>>,
+    builtin_reports: Mutex<HashMap<String, Value>>,
+}
+
+impl std::fmt::Debug for Catalog {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Catalog")
+            .field("builtin_objects", &self.builtin_objects)
+            .field("builtin_hands", &self.builtin_hands)
+            .finish_non_exhaustive()
+    }
+}
+
+fn files_by_stem(dir: &Path, extensions: &[&str]) -> BTreeMap<String, PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return BTreeMap::new();
+    };
+    entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
+        })
+        .filter_map(|p| Some((p.file_stem()?.to_str()?.to_string(), p)))
+        .collect()
+}
+
+fn hand_format(path: &Path) -> &'static str {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("urdf") => "urdf",
+        _ => "mjcf",
+    }
+}
+
+fn invalid(message: impl Into<String>) -> HoldfastError {
+    HoldfastError::new(ErrorKind::InvalidArgument, message)
+}
+
+/// `name` as a safe relative path (no `..`, not absolute, not empty).
+fn safe_relative(name: &str) -> Result<PathBuf> {
+    let path = Path::new(name);
+    let ok = !name.is_empty()
+        && path
+            .components()
+            .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
+    if ok {
+        Ok(path.to_path_buf())
+    } else {
+        Err(invalid(format!(
+            "file name '{name}' must be a relative path without '..'"
+        )))
+    }
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    if let Some(parent) = path.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| HoldfastError::io(parent, &e))?;
+    }
+    std::fs::write(path, bytes).map_err(|e| HoldfastError::io(path, &e))
+}
+
+/// The model name of a hand description, else `fallback`.
+fn hand_display_name(model: &HandModel, fallback: &str) -> String {
+    if model.name.is_empty() {
+        fallback.to_string()
+    } else {
+        model.name.clone()
+    }
+}
+
+impl Catalog {
+    /// The catalog over `store`, with built-ins from `fixtures_dir/objects` and
+    /// `fixtures_dir/hands` (either may be absent).
+    pub fn new(store: Arc<Store>, fixtures_dir: &Path) -> Catalog {
+        Catalog {
+            store,
+            builtin_objects: files_by_stem(&fixtures_dir.join("objects"), &["obj", "stl", "ply"]),
+            builtin_hands: files_by_stem(&fixtures_dir.join("hands"), &["urdf", "xml"]),
+            objects: Mutex::default(),
+            hands: Mutex::default(),
+            builtin_reports: Mutex::default(),
+        }
+    }
+
+    /// The store.
+    pub fn store(&self) -> &Store {
+        &self.store
+    }
+
+    fn builtins(&self, kind: AssetKind) -> &BTreeMap<String, PathBuf> {
+        match kind {
+            AssetKind::Object => &self.builtin_objects,
+            AssetKind::Hand => &self.builtin_hands,
+        }
+    }
+
+    fn source(&self, kind: AssetKind, id: &str) -> Result<Option<Source>> {
+        if let Some(row) = self.store.asset(kind, id)? {
+            return Ok(Some(Source {
+                path: self.store.data_dir().join(&row.file),
+                root_link: row.root_link.clone(),
+                asset: asset_of_row(&row, None),
+            }));
+        }
+        Ok(self.builtins(kind).get(id).map(|path| Source {
+            asset: Asset {
+                id: id.to_string(),
+                name: path
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                format: match kind {
+                    AssetKind::Object => path
+                        .extension()
+                        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+                        .unwrap_or_default(),
+                    AssetKind::Hand => hand_format(path).to_string(),
+                },
+                builtin: true,
+                created_at: None,
+                report: None,
+            },
+            path: path.clone(),
+            root_link: None,
+        }))
+    }
+
+    /// Whether an object or hand `id` exists.
+    pub fn exists(&self, kind: AssetKind, id: &str) -> Result<bool> {
+        Ok(self.source(kind, id)?.is_some())
+    }
+
+    /// Every built-in then every upload, without reports.
+    pub fn list(&self, kind: AssetKind) -> Result<Vec<Asset>> {
+        let mut out = Vec::new();
+        for name in self.builtins(kind).keys() {
+            if let Some(source) = self.source(kind, name)? {
+                out.push(source.asset);
+            }
+        }
+        out.extend(
+            self.store
+                .assets(kind)?
+                .iter()
+                .map(|row| asset_of_row(row, None)),
+        );
+        Ok(out)
+    }
+
+    /// The object or hand `id` with its report, or `None`.
+    pub fn get(&self, kind: AssetKind, id: &str) -> Result<Option<Asset>> {
+        if let Some(row) = self.store.asset(kind, id)? {
+            let report = serde_json::from_str(&row.report).ok();
+            return Ok(Some(asset_of_row(&row, report)));
+        }
+        let Some(mut source) = self.source(kind, id)? else {
+            return Ok(None);
+        };
+        let cached = self
+            .builtin_reports
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&format!("{kind:?}/{id}"))
+            .cloned();
+        let report = match cached {
+            Some(r) => r,
+            None => {
+                let report = match kind {
+                    AssetKind::Object => serde_json::to_value(self.object(id)?.report()),
+                    AssetKind::Hand => serde_json::to_value(self.hand(id)?.report()),
+                }
+                .expect("reports serialise");
+                self.builtin_reports
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .insert(format!("{kind:?}/{id}"), report.clone());
+                report
+            }
+        };
+        source.asset.report = Some(report);
+        Ok(Some(source.asset))
+    }
+
+    fn not_found(kind: AssetKind, id: &str) -> HoldfastError {
+        let what = match kind {
+            AssetKind::Object => "object",
+            AssetKind::Hand => "hand",
+        };
+        invalid(format!("unknown {what} '{id}'"))
+    }
+
+    /// The object model `id` (loaded once, then shared).
+    pub fn object(&self, id: &str) -> Result<Arc<ObjectModel>> {
+        if let Some(model) = self.cached(&self.objects, id) {
+            return Ok(model);
+        }
+        let source = self
+            .source(AssetKind::Object, id)?
+            .ok_or_else(|| Self::not_found(AssetKind::Object, id))?;
+        let model = Arc::new(ObjectModel::load(&source.path)?);
+        self.remember(&self.objects, id, &model);
+        Ok(model)
+    }
+
+    /// The hand model `id` (loaded once, then shared).
+    pub fn hand(&self, id: &str) -> Result<Arc<HandModel>> {
+        if let Some(model) = self.cached(&self.hands, id) {
+            return Ok(model);
+        }
+        let source = self
+            .source(AssetKind::Hand, id)?
+            .ok_or_else(|| Self::not_found(AssetKind::Hand, id))?;
+        let model = Arc::new(HandModel::load(
+            &source.path,
+            &HandLoadOptions {
+                root_link: source.root_link,
+                mesh_dir: source.path.parent().map(Path::to_path_buf),
+                ..HandLoadOptions::default()
+            },
+        )?);
+        self.remember(&self.hands, id, &model);
+        Ok(model)
+    }
+
+    fn cached<T>(&self, cache: &Mutex<HashMap<String, Arc<T>>>, id: &str) -> Option<Arc<T>> {
+        cache
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(id)
+            .cloned()
+    }
+
+    fn remember<T>(&self, cache: &Mutex<HashMap<String, Arc<T>>>, id: &str, model: &Arc<T>) {
+        let mut cache = cache.lock().unwrap_or_else(|p| p.into_inner());
+        if cache.len() >= CACHE_CAPACITY {
+            cache.clear();
+        }
+        cache.insert(id.to_string(), Arc::clone(model));
+    }
+
+    /// Parses an uploaded mesh, refusing more than `max_triangles` triangles (the error is
+    /// returned as `Err(Ok(triangles))` so the caller can name the limit).
+    pub fn parse_mesh(
+        bytes: &[u8],
+        format: MeshFormat,
+        name: &str,
+        max_triangles: usize,
+    ) -> std::result::Result<RawMesh, std::result::Result<usize, HoldfastError>> {
+        let raw = read_mesh_bytes(bytes, format).map_err(|e| Err(e.in_file(name)))?;
+        if raw.triangles.len() > max_triangles {
+            return Err(Ok(raw.triangles.len()));
+        }
+        Ok(raw)
+    }
+
+    /// Stores an uploaded mesh already parsed as `raw`: checks that it makes an object
+    /// (refusing meshes that enclose no volume), writes the file, records the row.
+    pub fn add_object(
+        &self,
+        name: &str,
+        format: MeshFormat,
+        bytes: &[u8],
+        raw: &RawMesh,
+    ) -> Result<Asset> {
+        let model = ObjectModel::from_raw(raw).map_err(|e| e.in_file(name))?;
+        let report = check_and_repair(raw).map_err(|e| e.in_file(name))?.report;
+        let id = new_id();
+        let file = format!("objects/{id}.{}", format.name());
+        write_file(&self.store.data_dir().join(&file), bytes)?;
+        let row = AssetRow {
+            id: id.clone(),
+            name: name.to_string(),
+            format: format.name().to_string(),
+            file,
+            root_link: None,
+            report: serde_json::to_string(&report).expect("reports serialise"),
+            created_at: now(),
+        };
+        self.store.insert_asset(AssetKind::Object, &row)?;
+        self.remember(&self.objects, &id, &Arc::new(model));
+        Ok(asset_of_row(
+            &row,
+            Some(serde_json::to_value(&report).expect("reports serialise")),
+        ))
+    }
+
+    /// Stores an uploaded hand: the description under `name` and its meshes in a directory
+    /// of their own, then loads it (meshes resolve there). On a load error nothing is kept;
+    /// the error names files by their upload names.
+    pub fn add_hand(
+        &self,
+        name: &str,
+        description: &[u8],
+        meshes: &[UploadedFile],
+        root_link: Option<String>,
+    ) -> Result<Asset> {
+        let text = std::str::from_utf8(description).map_err(|e| {
+            HoldfastError::new(
+                ErrorKind::Parse,
+                format!("the hand description is not UTF-8 text: {e}"),
+            )
+            .in_file(name)
+        })?;
+        if text.trim().is_empty() {
+            return Err(
+                HoldfastError::new(ErrorKind::EmptyInput, "the hand description is empty")
+                    .in_file(name),
+            );
+        }
+        let id = new_id();
+        let dir_rel = format!("hands/{id}");
+        let dir = self.store.data_dir().join(&dir_rel);
+        let file_name = safe_relative(name)?;
+        let keep = || -> Result<(HandModel, PathBuf)> {
+            for mesh in meshes {
+                write_file(&dir.join(safe_relative(&mesh.name)?), &mesh.bytes)?;
+            }
+            let path = dir.join(&file_name);
+            write_file(&path, description)?;
+            let model = HandModel::load(
+                &path,
+                &HandLoadOptions {
+                    root_link: root_link.clone(),
+                    mesh_dir: Some(dir.clone()),
+                    ..HandLoadOptions::default()
+                },
+            )?;
+            Ok((model, path))
+        };
+        let (model, path) = match keep() {
+            Ok(v) => v,
+            Err(e) => {
+                let _ = std::fs::remove_dir_all(&dir);
+                return Err(relabel(e, &dir, self.store.data_dir(), name));
+            }
+        };
+        let report = model.report();
+        let row = AssetRow {
+            id: id.clone(),
+            name: hand_display_name(&model, name),
+            format: hand_format(&path).to_string(),
+            file: format!("{dir_rel}/{}", file_name.display()),
+            root_link,
+            report: serde_json::to_string(&report).expect("reports serialise"),
+            created_at: now(),
+        };
+        self.store.insert_asset(AssetKind::Hand, &row)?;
+        self.remember(&self.hands, &id, &Arc::new(model));
+        Ok(asset_of_row(
+            &row,
+            Some(serde_json::to_value(&report).expect("reports serialise")),
+        ))
+    }
+}
+
+/// An error about files in the upload directory `dir`, with paths shown relative to it (as
+/// the client named them; other paths in the data dir relative to that) and `name` as the
+/// file when none is set.
+fn relabel(mut error: HoldfastError, dir: &Path, data_dir: &Path, name: &str) -> HoldfastError {
+    for prefix in [dir, data_dir] {
+        error.message = error.message.replace(&format!("{}/", prefix.display()), "");
+    }
+    error.file = Some(
+        error
+            .file
+            .as_deref()
+            .and_then(|f| f.strip_prefix(dir).ok())
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from(name)),
+    );
+    error
+}
+
+fn asset_of_row(row: &AssetRow, report: Option<Value>) -> Asset {
+    Asset {
+        id: row.id.clone(),
+        name: row.name.clone(),
+        format: row.format.clone(),
+        builtin: false,
+        created_at: Some(row.created_at),
+        report,
+    }
+}
+
+/// A fresh opaque id (a random UUID without dashes).
+pub fn new_id() -> String {
+    uuid::Uuid::new_v4().simple().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unsafe_upload_names_are_refused() {
+        assert!(safe_relative("meshes/finger.stl").is_ok());
+        for bad in ["../x.stl", "/etc/passwd", "", "a/../../b"] {
+            assert!(safe_relative(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn relabel_shows_upload_names() {
+        let dir = Path::new("/data/hands/abc");
+        let e = HoldfastError::new(
+            ErrorKind::MissingFile,
+            "link 'tip': mesh not found, tried /data/hands/abc/meshes/tip.stl, /data/hands/tip.stl",
+        )
+        .in_file("/data/hands/abc/hand.urdf");
+        let e = relabel(e, dir, Path::new("/data"), "hand.urdf");
+        assert_eq!(
+            e.message,
+            "link 'tip': mesh not found, tried meshes/tip.stl, hands/tip.stl"
+        );
+        assert_eq!(e.file.as_deref(), Some(Path::new("hand.urdf")));
+    }
+}

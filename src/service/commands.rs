@@ -1,0 +1,243 @@
+//! What `synthesize`, `validate` and `synthesize_and_validate` mean, in one place for the CLI
+//! and the service: the library parameters built from the CLI's options, and the JSON
+//! document each writes (the service's job result is byte for byte the CLI's output document).
+
+use std::sync::atomic::AtomicBool;
+
+use serde::Serialize;
+use serde_json::{Value, json};
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp::GraspRecord;
+use crate::hand::HandModel;
+use crate::mesh::ObjectModel;
+use crate::quality::{ContactsInput, QualityParams, WrenchScaling, evaluate_contacts};
+use crate::sim::{ProtocolKind, ProtocolParams, ValidationOutput, validate_grasps};
+use crate::synth::{SynthOutput, SynthParams, synthesize};
+
+/// The synthesis options the CLI takes (`--count`, `--seed`, `--contacts`, `--steps`,
+/// `--contact-links`); `None` keeps the base parameters' value.
+#[derive(Debug, Clone, Default)]
+pub struct SynthOptions {
+    /// Number of grasps (one chain each).
+    pub count: Option<usize>,
+    /// Random seed.
+    pub seed: Option<u64>,
+    /// Contacts per grasp.
+    pub contacts: Option<usize>,
+    /// Sampler steps per chain.
+    pub steps: Option<usize>,
+    /// Links that may carry contacts.
+    pub contact_links: Option<Vec<String>>,
+}
+
+impl SynthOptions {
+    /// `base` (every other setting) with these options applied.
+    pub fn apply(&self, mut base: SynthParams) -> SynthParams {
+        if let Some(count) = self.count {
+            base.count = count;
+        }
+        if let Some(seed) = self.seed {
+            base.seed = seed;
+        }
+        if let Some(contacts) = self.contacts {
+            base.contacts = contacts;
+        }
+        if let Some(steps) = self.steps {
+            base.sampler.steps = steps;
+        }
+        if self.contact_links.is_some() {
+            base.contact_links = self.contact_links.clone();
+        }
+        base
+    }
+}
+
+/// The validation options the CLI takes: protocol name (`six_axis_gravity/v1`, `drop/v1`),
+/// friction `mu` (dimensionless) and object `mass` (kg); `None` keeps the base value.
+#[derive(Debug, Clone, Default)]
+pub struct ValidateOptions {
+    /// Protocol name; a given name resets the base to that protocol's defaults.
+    pub protocol: Option<String>,
+    /// Coulomb friction of hand and object.
+    pub mu: Option<f64>,
+    /// Object mass (kg).
+    pub mass: Option<f64>,
+}
+
+impl ValidateOptions {
+    /// `base` with these options applied, checked ([`ProtocolParams::validate`]).
+    pub fn apply(&self, base: Option<ProtocolParams>) -> Result<ProtocolParams> {
+        let mut params = match (&self.protocol, base) {
+            (Some(name), Some(base)) => ProtocolParams {
+                protocol: ProtocolKind::parse(name)?,
+                ..base
+            },
+            (Some(name), None) => ProtocolParams::for_protocol(ProtocolKind::parse(name)?),
+            (None, base) => base.unwrap_or_default(),
+        };
+        if let Some(mu) = self.mu {
+            params.friction = mu;
+        }
+        if let Some(mass) = self.mass {
+            params.object_mass_kg = mass;
+        }
+        params.validate()?;
+        Ok(params)
+    }
+}
+
+/// The `holdfast synthesize` document: `{"hand", "object", "seed", "grasps", "metrics",
+/// "warnings", "stats"}`; `hand` and `object` name the inputs (file paths in the CLI, ids or
+/// built-in names in the service).
+pub fn synthesis_document(
+    hand: &str,
+    object: &str,
+    params: &SynthParams,
+    output: &SynthOutput,
+) -> Value {
+    json!({
+        "hand": hand,
+        "object": object,
+        "seed": params.seed,
+        "grasps": output.grasps,
+        "metrics": output.metrics,
+        "warnings": output.warnings,
+        "stats": output.stats,
+    })
+}
+
+/// The `holdfast validate` document: `{"protocol", "summary", "results"}`.
+pub fn validation_document(output: &ValidationOutput) -> Value {
+    serde_json::to_value(output).expect("validation outputs serialise")
+}
+
+/// A cancelled-run error (what [`synthesize`] signals with `stats.cancelled`).
+fn cancelled() -> HoldfastError {
+    HoldfastError::new(ErrorKind::Cancelled, "the job was cancelled")
+}
+
+/// Runs synthesis and returns its document. A cancelled run is an error of kind `Cancelled`
+/// (the partial output is dropped).
+pub fn run_synthesis(
+    hand_label: &str,
+    object_label: &str,
+    hand: &HandModel,
+    object: &ObjectModel,
+    params: &SynthParams,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<(Value, SynthOutput)> {
+    let output = synthesize(hand, object, params, progress, cancel)?;
+    if output.stats.cancelled {
+        return Err(cancelled());
+    }
+    Ok((
+        synthesis_document(hand_label, object_label, params, &output),
+        output,
+    ))
+}
+
+/// Which synthesized grasps `synthesize_and_validate` validates: those that passed the
+/// synthesis filter (the others are known not to be grasps).
+pub const VALIDATED_GRASPS: &str = "passed_filter";
+
+/// One validated grasp's contact set in a `synthesize_and_validate` result.
+#[derive(Debug, Clone, Serialize)]
+pub struct ContactSet {
+    /// Index of the grasp in `synthesis.grasps`.
+    pub grasp: usize,
+    /// Whether it held through the protocol.
+    pub success: bool,
+    /// The contacts of the settled, squeezed grasp (points in the object frame, m; forces in N).
+    pub contacts: Vec<crate::sim::SimContact>,
+}
+
+/// Synthesizes, then validates the grasps that passed the filter. The document is
+/// `{"synthesis": <synthesize document>, "validation": <validate document>, "validated":
+/// "passed_filter", "validated_grasps": [index into synthesis.grasps], "success_rate",
+/// "contact_sets": [{"grasp", "success", "contacts"}]}`; `success_rate` is over the validated
+/// grasps (0 when none passed the filter).
+#[allow(clippy::too_many_arguments)]
+pub fn synthesize_and_validate(
+    hand_label: &str,
+    object_label: &str,
+    hand: &HandModel,
+    object: &ObjectModel,
+    synth: &SynthParams,
+    protocol: &ProtocolParams,
+    progress: &(dyn Fn(&'static str, usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<Value> {
+    let (synthesis, output) = run_synthesis(
+        hand_label,
+        object_label,
+        hand,
+        object,
+        synth,
+        &|done, total| progress("synthesize", done, total),
+        cancel,
+    )?;
+    let (indices, grasps): (Vec<usize>, Vec<GraspRecord>) = output
+        .grasps
+        .iter()
+        .enumerate()
+        .filter(|(_, g)| g.passed_filter == Some(true))
+        .map(|(i, g)| (i, g.clone()))
+        .unzip();
+    progress("validate", 0, grasps.len());
+    let validation = validate_grasps(
+        hand,
+        object,
+        &grasps,
+        protocol,
+        &|done, total| progress("validate", done, total),
+        cancel,
+    )?;
+    let contact_sets: Vec<ContactSet> = indices
+        .iter()
+        .zip(&validation.results)
+        .map(|(&grasp, r)| ContactSet {
+            grasp,
+            success: r.success,
+            contacts: r.contacts.clone(),
+        })
+        .collect();
+    Ok(json!({
+        "synthesis": synthesis,
+        "validated": VALIDATED_GRASPS,
+        "validated_grasps": indices,
+        "success_rate": validation.summary.success_rate,
+        "contact_sets": contact_sets,
+        "validation": validation_document(&validation),
+    }))
+}
+
+/// Exact metrics of a contact set as `holdfast quality` computes them: L from the input, else
+/// the object's characteristic length, else 1 m; torques about the object's centre of mass,
+/// else the origin; friction `mu` (dimensionless) and `edges` friction-cone edges.
+pub fn quality_document(
+    input: &ContactsInput,
+    object: Option<&ObjectModel>,
+    mu: f64,
+    edges: usize,
+) -> Result<Value> {
+    let characteristic_length = input
+        .characteristic_length
+        .or(object.map(ObjectModel::characteristic_length))
+        .unwrap_or(1.0);
+    let torque_origin = object
+        .map(ObjectModel::center_of_mass)
+        .unwrap_or_else(nalgebra::Point3::origin);
+    let params = QualityParams {
+        mu,
+        edges,
+        scaling: WrenchScaling {
+            torque_origin,
+            characteristic_length,
+        },
+        ..QualityParams::default()
+    };
+    let report = evaluate_contacts(&input.to_contacts(), &params)?;
+    Ok(serde_json::to_value(report).expect("reports serialise"))
+}

@@ -1,0 +1,372 @@
+//! The HTTP service (`holdfast serve`): objects and hands uploaded or built in, background
+//! synthesis and validation jobs with progress, synchronous quality metrics, health, metrics
+//! and the OpenAPI document. Routes live one file per resource in [`routes`]; the job queue
+//! ([`queue`]) and the store ([`store`]) know nothing of HTTP; [`commands`] holds what the CLI
+//! and the service share (parameters and result documents).
+//!
+//! CPU work never runs on the async runtime: jobs run on the queue's worker threads, quality
+//! requests and store calls on the blocking pool behind a semaphore, so `/healthz` answers
+//! while the machine is busy.
+
+pub mod catalog;
+pub mod commands;
+pub mod metrics;
+pub mod problem;
+pub mod queue;
+pub mod routes;
+pub mod store;
+pub mod work;
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, MatchedPath, Request, State};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use tokio::sync::Semaphore;
+use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::request_id::{MakeRequestUuid, PropagateRequestIdLayer, SetRequestIdLayer};
+use tower_http::trace::TraceLayer;
+use utoipa::OpenApi;
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+
+use self::catalog::Catalog;
+use self::metrics::Metrics;
+use self::problem::{ApiResult, Problem};
+use self::queue::JobQueue;
+use self::store::Store;
+use self::work::Runner;
+
+/// Request header carrying the request id (set when the client sends none, echoed back).
+pub const REQUEST_ID_HEADER: &str = "x-request-id";
+
+/// Limits on what one request may ask; exceeding one is a problem naming it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Limits {
+    /// Largest request body (bytes): 413 `max_body_bytes`.
+    pub max_body_bytes: usize,
+    /// Most triangles in an uploaded mesh: 413 `max_triangles`.
+    pub max_triangles: usize,
+    /// Most grasps a job synthesizes or validates: 422 `max_grasps_per_job`.
+    pub max_grasps_per_job: usize,
+    /// Most sampler steps per chain: 422 `max_sampler_steps`.
+    pub max_sampler_steps: usize,
+    /// Most jobs waiting to run: 429 `max_queued_jobs`.
+    pub max_queued_jobs: usize,
+    /// Most contacts in a quality request: 422 `max_quality_contacts`.
+    pub max_quality_contacts: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_body_bytes: 64 << 20,
+            max_triangles: 1_000_000,
+            max_grasps_per_job: 4096,
+            max_sampler_steps: 100_000,
+            max_queued_jobs: 256,
+            max_quality_contacts: 64,
+        }
+    }
+}
+
+/// Everything `holdfast serve` is configured with.
+#[derive(Debug, Clone)]
+pub struct ServiceConfig {
+    /// Address to listen on (port 0: any free port; the bound address is printed).
+    pub addr: SocketAddr,
+    /// Directory of the database and the uploaded files.
+    pub data_dir: PathBuf,
+    /// Directory holding `hands/` and `objects/` built-ins.
+    pub fixtures_dir: PathBuf,
+    /// Jobs run at once (each uses every core through rayon).
+    pub job_workers: usize,
+    /// Quality requests computed at once.
+    pub quality_concurrency: usize,
+    /// Request limits.
+    pub limits: Limits,
+}
+
+/// Shared state of the handlers.
+pub struct AppState {
+    /// Objects and hands.
+    pub catalog: Arc<Catalog>,
+    /// The job queue.
+    pub queue: JobQueue,
+    /// Metrics.
+    pub metrics: Arc<Metrics>,
+    /// Limits.
+    pub limits: Limits,
+    /// Permits for synchronous CPU work (quality).
+    pub cpu_permits: Semaphore,
+    /// Set once shutdown begins: `/readyz` fails, event streams end.
+    pub stopping: AtomicBool,
+    /// Wakes event streams when shutdown begins.
+    pub stop_signal: tokio::sync::watch::Sender<bool>,
+}
+
+impl std::fmt::Debug for AppState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("AppState")
+            .field("limits", &self.limits)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Handler state.
+pub type SharedState = Arc<AppState>;
+
+impl AppState {
+    /// Opens the store in `config.data_dir`, recovers its jobs and starts the workers.
+    pub fn start(config: &ServiceConfig) -> Result<SharedState> {
+        let store = Arc::new(Store::open(&config.data_dir)?);
+        let catalog = Arc::new(Catalog::new(Arc::clone(&store), &config.fixtures_dir));
+        let metrics = Arc::new(Metrics::default());
+        let runner = Runner {
+            catalog: Arc::clone(&catalog),
+            metrics: Arc::clone(&metrics),
+            limits: config.limits.clone(),
+        };
+        let queue = JobQueue::start(
+            store,
+            Arc::new(runner),
+            config.job_workers,
+            config.limits.max_queued_jobs,
+        )?;
+        Ok(Arc::new(AppState {
+            catalog,
+            queue,
+            metrics,
+            limits: config.limits.clone(),
+            cpu_permits: Semaphore::new(config.quality_concurrency.max(1)),
+            stopping: AtomicBool::new(false),
+            stop_signal: tokio::sync::watch::channel(false).0,
+        }))
+    }
+
+    /// Runs `f` (store access, model loading) on the blocking pool.
+    pub async fn blocking<T, F>(self: &Arc<Self>, f: F) -> ApiResult<T>
+    where
+        T: Send + 'static,
+        F: FnOnce(&AppState) -> ApiResult<T> + Send + 'static,
+    {
+        let state = Arc::clone(self);
+        tokio::task::spawn_blocking(move || f(&state))
+            .await
+            .map_err(|e| Problem::internal(format!("a blocking task failed: {e}")))?
+    }
+
+    /// Runs CPU-bound `f` on the blocking pool once one of the CPU permits is free.
+    pub async fn compute<T, F>(self: &Arc<Self>, f: F) -> ApiResult<T>
+    where
+        T: Send + 'static,
+        F: FnOnce(&AppState) -> ApiResult<T> + Send + 'static,
+    {
+        let _permit = self
+            .cpu_permits
+            .acquire()
+            .await
+            .map_err(|_| Problem::unavailable("the service is shutting down"))?;
+        self.blocking(f).await
+    }
+}
+
+/// The OpenAPI 3.1 document of the service.
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "holdfast",
+        description = "Grasp synthesis for any hand on any object, verified in physics. \
+            Errors are RFC 9457 problem documents (application/problem+json)."
+    ),
+    paths(
+        routes::objects::create,
+        routes::objects::list,
+        routes::objects::get,
+        routes::hands::create,
+        routes::hands::list,
+        routes::hands::get,
+        routes::jobs::create,
+        routes::jobs::list,
+        routes::jobs::get,
+        routes::jobs::cancel,
+        routes::jobs::result,
+        routes::jobs::events,
+        routes::quality::quality,
+        routes::health::healthz,
+        routes::health::readyz,
+        routes::health::metrics,
+        routes::health::openapi,
+    ),
+    components(schemas(
+        problem::Problem,
+        catalog::Asset,
+        work::JobRequest,
+        work::JobKind,
+        routes::jobs::JobStatus,
+        routes::jobs::JobProgress,
+        routes::quality::QualityRequest,
+        routes::health::Health,
+    )),
+    tags(
+        (name = "objects", description = "Object meshes (OBJ, STL, PLY)"),
+        (name = "hands", description = "Hand descriptions (URDF, MJCF)"),
+        (name = "jobs", description = "Background synthesis and validation"),
+        (name = "quality", description = "Exact force-closure metrics"),
+        (name = "operations", description = "Health, readiness, metrics, this document"),
+    )
+)]
+pub struct ApiDoc;
+
+/// The OpenAPI document as written to `api/openapi.json` (pretty JSON, trailing newline).
+pub fn openapi_json() -> String {
+    ApiDoc::openapi()
+        .to_pretty_json()
+        .expect("the OpenAPI document serialises")
+        + "\n"
+}
+
+/// Records the request in the metrics under its route template (not the raw path, so ids do
+/// not multiply the series).
+async fn record_metrics(
+    State(state): State<SharedState>,
+    request: Request,
+    next: Next,
+) -> Response {
+    let start = Instant::now();
+    let method = request.method().as_str().to_owned();
+    let route = request
+        .extensions()
+        .get::<MatchedPath>()
+        .map_or_else(|| "unmatched".to_owned(), |p| p.as_str().to_owned());
+    let response = next.run(request).await;
+    state.metrics.request(
+        &method,
+        &route,
+        response.status().as_u16(),
+        start.elapsed().as_secs_f64(),
+    );
+    response
+}
+
+fn panic_response(_: Box<dyn std::any::Any + Send + 'static>) -> Response {
+    Problem::internal("the request handler panicked").into_response()
+}
+
+async fn not_found(request: Request) -> Problem {
+    Problem::new(
+        axum::http::StatusCode::NOT_FOUND,
+        "not_found",
+        "no such route",
+        format!("no route {} {}", request.method(), request.uri().path()),
+    )
+}
+
+/// The router with every route and layer (request ids, tracing, metrics, body limit, panics
+/// as 500 problems).
+pub fn router(state: SharedState) -> Router {
+    let request_id = axum::http::HeaderName::from_static(REQUEST_ID_HEADER);
+    let trace = TraceLayer::new_for_http().make_span_with(|request: &Request| {
+        let id = request
+            .headers()
+            .get(REQUEST_ID_HEADER)
+            .and_then(|v| v.to_str().ok())
+            .unwrap_or("-");
+        tracing::info_span!("request", method = %request.method(), path = %request.uri().path(), request_id = %id)
+    });
+    routes::routes()
+        .fallback(not_found)
+        .route_layer(middleware::from_fn_with_state(
+            Arc::clone(&state),
+            record_metrics,
+        ))
+        .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
+        .layer(CatchPanicLayer::custom(panic_response))
+        .layer(trace)
+        .layer(PropagateRequestIdLayer::new(request_id.clone()))
+        .layer(SetRequestIdLayer::new(request_id, MakeRequestUuid))
+        .with_state(state)
+}
+
+/// Waits for SIGTERM or Ctrl-C.
+async fn termination() {
+    #[cfg(unix)]
+    {
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot listen for SIGTERM");
+                    let _ = tokio::signal::ctrl_c().await;
+                    return;
+                }
+            };
+        tokio::select! {
+            _ = term.recv() => {},
+            _ = tokio::signal::ctrl_c() => {},
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+/// How long in-flight requests may take to finish after shutdown began.
+const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Runs the service until SIGTERM or Ctrl-C: binds, prints `holdfast listening on http://ADDR`
+/// on stdout, serves; on the signal stops accepting jobs, interrupts the running ones (stored
+/// `interrupted`, re-run at the next start), drains requests and returns.
+pub fn serve(config: &ServiceConfig) -> Result<()> {
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .thread_name("holdfast-http")
+        .build()
+        .map_err(|e| HoldfastError::new(ErrorKind::Io, format!("cannot start the runtime: {e}")))?;
+    runtime.block_on(serve_async(config))
+}
+
+async fn serve_async(config: &ServiceConfig) -> Result<()> {
+    let state = AppState::start(config)?;
+    let listener = tokio::net::TcpListener::bind(config.addr)
+        .await
+        .map_err(|e| {
+            HoldfastError::new(
+                ErrorKind::Io,
+                format!("cannot listen on {}: {e}", config.addr),
+            )
+        })?;
+    let local = listener
+        .local_addr()
+        .map_err(|e| HoldfastError::new(ErrorKind::Io, format!("no local address: {e}")))?;
+    println!("holdfast listening on http://{local}");
+    tracing::info!(addr = %local, data_dir = %config.data_dir.display(), "listening");
+
+    let shutdown_state = Arc::clone(&state);
+    let (drained_tx, drained_rx) = tokio::sync::oneshot::channel::<()>();
+    let shutdown = async move {
+        termination().await;
+        tracing::info!("shutdown: refusing new jobs, interrupting running ones");
+        shutdown_state.stopping.store(true, Ordering::SeqCst);
+        shutdown_state.stop_signal.send_replace(true);
+        let queue_state = Arc::clone(&shutdown_state);
+        let _ = tokio::task::spawn_blocking(move || queue_state.queue.shutdown()).await;
+        let _ = drained_tx.send(());
+    };
+    let server = axum::serve(listener, router(Arc::clone(&state))).with_graceful_shutdown(shutdown);
+    tokio::select! {
+        result = server => result.map_err(|e| HoldfastError::new(ErrorKind::Io, format!("server: {e}")))?,
+        () = async {
+            let _ = drained_rx.await;
+            tokio::time::sleep(DRAIN_TIMEOUT).await;
+        } => tracing::warn!("shutdown: requests still open after {DRAIN_TIMEOUT:?}, closing"),
+    }
+    tracing::info!("stopped");
+    Ok(())
+}

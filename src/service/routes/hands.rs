@@ -1,0 +1,153 @@
+//! `/v1/hands`: upload a URDF or MJCF hand (raw body, or multipart with a `description` part
+//! and `meshes` parts named by the paths the description uses), list hands, read one with its
+//! inspect-hand report.
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
+use axum::http::StatusCode;
+use serde::Deserialize;
+use utoipa::IntoParams;
+
+use crate::service::SharedState;
+use crate::service::catalog::{Asset, UploadedFile};
+use crate::service::problem::{ApiResult, Problem};
+use crate::service::store::AssetKind;
+
+use super::{body_or_problem, is_multipart, multipart_problem};
+
+/// Query of a hand upload.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct HandQuery {
+    /// File name of the description, e.g. `gripper.urdf` (default `hand.urdf` or `hand.xml`
+    /// by the root element).
+    pub name: Option<String>,
+    /// Cut the hand out of a larger description: the subtree rooted at this link.
+    pub root_link: Option<String>,
+}
+
+/// `hand.urdf` for a `<robot>` document, else `hand.xml`.
+fn default_name(description: &[u8]) -> String {
+    let head = String::from_utf8_lossy(&description[..description.len().min(4096)]);
+    if head.contains("<robot") {
+        "hand.urdf".into()
+    } else {
+        "hand.xml".into()
+    }
+}
+
+/// Upload a hand description.
+#[utoipa::path(
+    post,
+    path = "/v1/hands",
+    tag = "hands",
+    params(HandQuery),
+    request_body(
+        description = "The URDF or MJCF document as the body, or multipart/form-data with a \
+            `description` part and any number of `meshes` parts whose file names are the paths \
+            the description refers to (relative, or the part after `package://NAME/`)",
+        content(("application/xml"), ("multipart/form-data"))
+    ),
+    responses(
+        (status = 201, description = "Stored; the inspect-hand report", body = Asset),
+        (status = 400, description = "Empty or malformed body", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Over max_body_bytes", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Not a usable hand (names the joint, link or geom)", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn create(
+    State(state): State<SharedState>,
+    Query(query): Query<HandQuery>,
+    request: Request,
+) -> ApiResult<(StatusCode, Json<Asset>)> {
+    let limit = state.limits.max_body_bytes;
+    let mut description: Option<(String, Bytes)> = None;
+    let mut meshes = Vec::new();
+    if is_multipart(request.headers()) {
+        let mut multipart = Multipart::from_request(request, &state)
+            .await
+            .map_err(|e| Problem::malformed(format!("malformed multipart body: {e}")))?;
+        while let Some(field) = multipart
+            .next_field()
+            .await
+            .map_err(|e| multipart_problem(&e, limit))?
+        {
+            let part = field.name().unwrap_or("").to_owned();
+            let file_name = field.file_name().map(str::to_owned);
+            let bytes = field
+                .bytes()
+                .await
+                .map_err(|e| multipart_problem(&e, limit))?;
+            match part.as_str() {
+                "description" => {
+                    let name = file_name
+                        .or(query.name.clone())
+                        .unwrap_or_else(|| default_name(&bytes));
+                    description = Some((name, bytes));
+                }
+                "meshes" => meshes.push(UploadedFile {
+                    name: file_name
+                        .ok_or_else(|| Problem::invalid("every 'meshes' part needs a file name"))?,
+                    bytes: bytes.to_vec(),
+                }),
+                other => {
+                    return Err(Problem::invalid(format!(
+                        "unknown part '{other}' (expected 'description' and 'meshes')"
+                    )));
+                }
+            }
+        }
+    } else {
+        let bytes = body_or_problem(Bytes::from_request(request, &state).await, limit)?;
+        let name = query.name.clone().unwrap_or_else(|| default_name(&bytes));
+        description = Some((name, bytes));
+    }
+    let (name, bytes) = description
+        .ok_or_else(|| Problem::invalid("the multipart body has no 'description' part"))?;
+    let root_link = query.root_link;
+    let asset = state
+        .compute(move |s| Ok(s.catalog.add_hand(&name, &bytes, &meshes, root_link)?))
+        .await?;
+    tracing::info!(hand = %asset.id, name = %asset.name, "hand stored");
+    Ok((StatusCode::CREATED, Json(asset)))
+}
+
+/// List hands: built-ins (id = name) then uploads, without reports.
+#[utoipa::path(
+    get,
+    path = "/v1/hands",
+    tag = "hands",
+    responses((status = 200, description = "Every hand", body = [Asset]))
+)]
+pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>>> {
+    let list = state
+        .blocking(|s| Ok(s.catalog.list(AssetKind::Hand)?))
+        .await?;
+    Ok(Json(list))
+}
+
+/// One hand with its inspect-hand report.
+#[utoipa::path(
+    get,
+    path = "/v1/hands/{id}",
+    tag = "hands",
+    params(("id" = String, Path, description = "Hand id or built-in name")),
+    responses(
+        (status = 200, description = "The hand", body = Asset),
+        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get(
+    State(state): State<SharedState>,
+    Path(id): Path<String>,
+) -> ApiResult<Json<Asset>> {
+    let asset = state
+        .compute(move |s| {
+            s.catalog
+                .get(AssetKind::Hand, &id)?
+                .ok_or_else(|| Problem::not_found("hand", &id))
+        })
+        .await?;
+    Ok(Json(asset))
+}

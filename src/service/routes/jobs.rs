@@ -1,0 +1,413 @@
+//! `/v1/jobs`: submit a job (202 once it is stored), follow it (status, server-sent progress
+//! events), read its result (the document the CLI writes), cancel it.
+
+use std::convert::Infallible;
+use std::time::Duration;
+
+use axum::Json;
+use axum::body::Bytes;
+use axum::extract::{FromRequest, Path, Request, State};
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::sse::{Event, KeepAlive, Sse};
+use axum::response::{IntoResponse, Response};
+use futures_util::Stream;
+use serde::Serialize;
+use serde_json::Value;
+use utoipa::ToSchema;
+
+use crate::service::catalog::new_id;
+use crate::service::problem::{ApiResult, Problem};
+use crate::service::queue::{CancelOutcome, SubmitError};
+use crate::service::store::{JobRow, now};
+use crate::service::work::{JobRequest, Rejection, check_references};
+use crate::service::{AppState, SharedState};
+
+use super::{body_or_problem, parse_json};
+
+/// How far a job is, in units of its current phase's scale: chains for `synthesize`, grasps
+/// for `validate`; `synthesize_and_validate` counts its chains, then adds the validated grasps.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct JobProgress {
+    /// Units done.
+    pub done: u64,
+    /// Units in total (so far known).
+    pub total: u64,
+    /// `synthesize` or `validate` while running.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phase: Option<String>,
+}
+
+/// When a job was accepted, started and ended, and how long it waited and ran.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct JobTimings {
+    /// Acceptance (Unix time, s).
+    pub created_at: f64,
+    /// Start of the latest attempt (Unix time, s).
+    pub started_at: Option<f64>,
+    /// End (Unix time, s).
+    pub finished_at: Option<f64>,
+    /// Time from acceptance to the latest start, or to now while waiting (s).
+    pub queued_s: f64,
+    /// Running time of the latest attempt, so far while running (s).
+    pub running_s: Option<f64>,
+}
+
+/// A job's state.
+#[derive(Debug, Clone, PartialEq, Serialize, ToSchema)]
+pub struct JobStatus {
+    /// Job id.
+    pub id: String,
+    /// `synthesize`, `validate` or `synthesize_and_validate`.
+    pub kind: String,
+    /// `queued`, `running`, `succeeded`, `failed`, `cancelled` or `interrupted` (stopped by a
+    /// restart; it runs again).
+    pub status: String,
+    /// Progress.
+    pub progress: JobProgress,
+    /// Hand id or built-in name.
+    pub hand: String,
+    /// Object id or built-in name.
+    pub object: String,
+    /// Times a worker started it.
+    pub attempts: u32,
+    /// Times a run was interrupted by a shutdown or crash and re-queued.
+    pub interruptions: u32,
+    /// Whether a cancellation was requested while it runs.
+    pub cancel_requested: bool,
+    /// Timings.
+    pub timings: JobTimings,
+    /// Why it failed (a problem document).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub error: Option<Value>,
+    /// Where the result is, once succeeded.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub result: Option<String>,
+}
+
+/// Whether `status` is final.
+fn is_final(status: &str) -> bool {
+    matches!(status, "succeeded" | "failed" | "cancelled")
+}
+
+fn status_of(state: &AppState, row: JobRow) -> JobStatus {
+    let live = state.queue.live(&row.id);
+    let running = row.status == "running";
+    let (progress, cancel_requested) = match live {
+        Some(((done, total, phase), cancel)) if running => (
+            JobProgress {
+                done,
+                total,
+                phase: (!phase.is_empty()).then(|| phase.to_owned()),
+            },
+            cancel,
+        ),
+        _ => (
+            JobProgress {
+                done: row.progress_done,
+                total: row.progress_total,
+                phase: None,
+            },
+            false,
+        ),
+    };
+    let t = now();
+    let timings = JobTimings {
+        created_at: row.created_at,
+        started_at: row.started_at,
+        finished_at: row.finished_at,
+        queued_s: row.started_at.unwrap_or(t) - row.created_at,
+        running_s: row
+            .started_at
+            .map(|s| row.finished_at.unwrap_or(if running { t } else { s }) - s),
+    };
+    JobStatus {
+        result: (row.status == "succeeded").then(|| format!("/v1/jobs/{}/result", row.id)),
+        error: row
+            .error
+            .as_deref()
+            .and_then(|e| serde_json::from_str(e).ok()),
+        id: row.id,
+        kind: row.kind,
+        status: row.status,
+        progress,
+        hand: row.hand,
+        object: row.object,
+        attempts: row.attempts,
+        interruptions: row.interruptions,
+        cancel_requested,
+        timings,
+    }
+}
+
+/// The status of job `id` (blocking: reads the store).
+fn load_status(state: &AppState, id: &str) -> ApiResult<JobStatus> {
+    let row = state
+        .catalog
+        .store()
+        .job(id)?
+        .ok_or_else(|| Problem::not_found("job", id))?;
+    Ok(status_of(state, row))
+}
+
+fn rejection_problem(r: Rejection) -> Problem {
+    match r {
+        Rejection::Invalid(e) => e.into(),
+        Rejection::Limit {
+            name,
+            value,
+            detail,
+        } => Problem::limit_exceeded(StatusCode::UNPROCESSABLE_ENTITY, name, value, detail),
+    }
+}
+
+/// Submit a job.
+#[utoipa::path(
+    post,
+    path = "/v1/jobs",
+    tag = "jobs",
+    request_body = JobRequest,
+    responses(
+        (status = 202, description = "Stored and queued", body = JobStatus),
+        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
+        (status = 413, description = "Over max_body_bytes", body = Problem, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid parameters, unknown hand or object, or over max_grasps_per_job / max_sampler_steps", body = Problem, content_type = "application/problem+json"),
+        (status = 429, description = "max_queued_jobs jobs are waiting", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Shutting down", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn create(State(state): State<SharedState>, request: Request) -> ApiResult<Response> {
+    let body = body_or_problem(
+        Bytes::from_request(request, &state).await,
+        state.limits.max_body_bytes,
+    )?;
+    let job: JobRequest = parse_json(&body)?;
+    let plan = job.plan(&state.limits).map_err(rejection_problem)?;
+    let status = state
+        .blocking(move |s| {
+            check_references(&job, &s.catalog)?;
+            let row = JobRow {
+                id: new_id(),
+                kind: job.kind.name().to_owned(),
+                status: "queued".into(),
+                hand: job.hand.clone(),
+                object: job.object.clone(),
+                request: serde_json::to_string(&job).expect("requests serialise"),
+                progress_done: 0,
+                progress_total: plan.total,
+                attempts: 0,
+                interruptions: 0,
+                created_at: now(),
+                started_at: None,
+                finished_at: None,
+                error: None,
+            };
+            let row = s.queue.submit(row).map_err(|e| match e {
+                SubmitError::QueueFull { max_queued } => Problem::limit_exceeded(
+                    StatusCode::TOO_MANY_REQUESTS,
+                    "max_queued_jobs",
+                    max_queued as u64,
+                    format!("{max_queued} jobs are already waiting; retry later"),
+                ),
+                SubmitError::ShuttingDown => Problem::unavailable("the service is shutting down"),
+                SubmitError::Store(e) => e.into(),
+            })?;
+            load_status(s, &row.id)
+        })
+        .await?;
+    tracing::info!(job = %status.id, kind = %status.kind, "job accepted");
+    let location =
+        HeaderValue::from_str(&format!("/v1/jobs/{}", status.id)).expect("ids are header-safe");
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(status),
+    )
+        .into_response())
+}
+
+/// The latest jobs, newest first (at most this many).
+const LIST_LIMIT: usize = 100;
+
+/// List the latest 100 jobs, newest first.
+#[utoipa::path(
+    get,
+    path = "/v1/jobs",
+    tag = "jobs",
+    responses((status = 200, description = "Jobs", body = [JobStatus]))
+)]
+pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<JobStatus>>> {
+    let jobs = state
+        .blocking(|s| {
+            Ok(s.catalog
+                .store()
+                .jobs(LIST_LIMIT)?
+                .into_iter()
+                .map(|row| status_of(s, row))
+                .collect())
+        })
+        .await?;
+    Ok(Json(jobs))
+}
+
+/// A job's status, progress and timings.
+#[utoipa::path(
+    get,
+    path = "/v1/jobs/{id}",
+    tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "The job", body = JobStatus),
+        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn get(
+    State(state): State<SharedState>,
+    Path(id): Path<String>,
+) -> ApiResult<Json<JobStatus>> {
+    Ok(Json(state.blocking(move |s| load_status(s, &id)).await?))
+}
+
+/// Cancel a job: a waiting job ends `cancelled` at once, a running one soon after (the
+/// sampler and simulator check the flag).
+#[utoipa::path(
+    delete,
+    path = "/v1/jobs/{id}",
+    tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "Cancelled, or cancellation requested (`cancel_requested`)", body = JobStatus),
+        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Already finished", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn cancel(
+    State(state): State<SharedState>,
+    Path(id): Path<String>,
+) -> ApiResult<Json<JobStatus>> {
+    let status = state
+        .blocking(move |s| {
+            let before = load_status(s, &id)?;
+            match s.queue.cancel(&id)? {
+                CancelOutcome::NotActive if is_final(&before.status) => Err(Problem::conflict(
+                    format!("job {id} already ended ({})", before.status),
+                )),
+                _ => load_status(s, &id),
+            }
+        })
+        .await?;
+    Ok(Json(status))
+}
+
+/// The result document of a succeeded job: exactly what the CLI writes for the same command
+/// (`synthesize`, `validate`; `synthesize_and_validate` nests both).
+#[utoipa::path(
+    get,
+    path = "/v1/jobs/{id}/result",
+    tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "The result document", body = Object),
+        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Not succeeded (yet)", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn result(
+    State(state): State<SharedState>,
+    Path(id): Path<String>,
+) -> ApiResult<Response> {
+    let text = state
+        .blocking(move |s| {
+            let status = load_status(s, &id)?;
+            if status.status != "succeeded" {
+                let why = status
+                    .error
+                    .as_ref()
+                    .and_then(|e| e["detail"].as_str())
+                    .map(|d| format!(": {d}"))
+                    .unwrap_or_default();
+                return Err(Problem::conflict(format!(
+                    "job {id} is {}{why}; no result",
+                    status.status
+                )));
+            }
+            s.catalog
+                .store()
+                .job_result(&id)?
+                .ok_or_else(|| Problem::internal(format!("job {id} succeeded but has no result")))
+        })
+        .await?;
+    Ok((
+        [(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/json"),
+        )],
+        text,
+    )
+        .into_response())
+}
+
+/// What a new event must differ in (timings change at every read).
+type EventKey = (String, JobProgress, u32, bool);
+
+fn event_key(s: &JobStatus) -> EventKey {
+    (
+        s.status.clone(),
+        s.progress.clone(),
+        s.attempts,
+        s.cancel_requested,
+    )
+}
+
+/// Least time between two progress events of one stream.
+const EVENT_INTERVAL: Duration = Duration::from_millis(100);
+
+/// Server-sent events following a job: `status` events carrying the job status whenever it
+/// changes, then one `end` event with the final status, after which the stream closes.
+#[utoipa::path(
+    get,
+    path = "/v1/jobs/{id}/events",
+    tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses(
+        (status = 200, description = "text/event-stream of `status` events (data: JobStatus JSON) and a final `end` event", content_type = "text/event-stream", body = String),
+        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+    )
+)]
+pub async fn events(
+    State(state): State<SharedState>,
+    Path(id): Path<String>,
+) -> ApiResult<Sse<impl Stream<Item = Result<Event, Infallible>>>> {
+    let key = id.clone();
+    state.blocking(move |s| load_status(s, &key)).await?;
+    let changes = state.queue.changes().subscribe();
+    let stop = state.stop_signal.subscribe();
+    let stream = futures_util::stream::unfold(
+        (state, id, changes, stop, None::<EventKey>, false),
+        |(state, id, mut changes, mut stop, last, ended)| async move {
+            if ended {
+                return None;
+            }
+            loop {
+                let key = id.clone();
+                let status = state.blocking(move |s| load_status(s, &key)).await.ok()?;
+                let key = event_key(&status);
+                if last.as_ref() != Some(&key) {
+                    let done = is_final(&status.status);
+                    let event = Event::default()
+                        .event(if done { "end" } else { "status" })
+                        .json_data(&status)
+                        .ok()?;
+                    tokio::time::sleep(if done { Duration::ZERO } else { EVENT_INTERVAL }).await;
+                    return Some((Ok(event), (state, id, changes, stop, Some(key), done)));
+                }
+                tokio::select! {
+                    changed = changes.changed() => if changed.is_err() { return None; },
+                    _ = stop.changed() => return None,
+                    () = tokio::time::sleep(Duration::from_secs(5)) => {},
+                }
+            }
+        },
+    );
+    Ok(Sse::new(stream).keep_alive(KeepAlive::default()))
+}

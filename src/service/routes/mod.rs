@@ -1,0 +1,104 @@
+//! HTTP routes, one file per resource. Handlers parse and check the request, call the
+//! catalog, queue or library off the async runtime, and answer JSON or a problem document.
+
+pub mod hands;
+pub mod health;
+pub mod jobs;
+pub mod objects;
+pub mod quality;
+
+use axum::Router;
+use axum::body::Bytes;
+use axum::extract::rejection::BytesRejection;
+use axum::http::StatusCode;
+use axum::routing::{get, post};
+use serde::de::DeserializeOwned;
+
+use super::SharedState;
+use super::problem::{ApiResult, Problem};
+
+/// Every route of the service.
+pub fn routes() -> Router<SharedState> {
+    Router::new()
+        .route("/v1/objects", post(objects::create).get(objects::list))
+        .route("/v1/objects/{id}", get(objects::get))
+        .route("/v1/hands", post(hands::create).get(hands::list))
+        .route("/v1/hands/{id}", get(hands::get))
+        .route("/v1/jobs", post(jobs::create).get(jobs::list))
+        .route("/v1/jobs/{id}", get(jobs::get).delete(jobs::cancel))
+        .route("/v1/jobs/{id}/result", get(jobs::result))
+        .route("/v1/jobs/{id}/events", get(jobs::events))
+        .route("/v1/quality", post(quality::quality))
+        .route("/healthz", get(health::healthz))
+        .route("/readyz", get(health::readyz))
+        .route("/metrics", get(health::metrics))
+        .route("/openapi.json", get(health::openapi))
+}
+
+/// The 413 problem of a body over `max_body_bytes`.
+pub fn body_too_large(limit: usize) -> Problem {
+    Problem::limit_exceeded(
+        StatusCode::PAYLOAD_TOO_LARGE,
+        "max_body_bytes",
+        limit as u64,
+        format!("the request body exceeds the limit of {limit} bytes"),
+    )
+}
+
+/// A buffered body, or the problem of the rejection (413 naming `max_body_bytes` when the
+/// body is over the limit that [`axum::extract::DefaultBodyLimit`] sets).
+pub fn body_or_problem(
+    body: std::result::Result<Bytes, BytesRejection>,
+    limit: usize,
+) -> ApiResult<Bytes> {
+    body.map_err(|e| {
+        if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+            body_too_large(limit)
+        } else {
+            Problem::malformed(format!("cannot read the request body: {}", e.body_text()))
+        }
+    })
+}
+
+/// Whether the request is `multipart/form-data`.
+pub fn is_multipart(headers: &axum::http::HeaderMap) -> bool {
+    content_type(headers).starts_with("multipart/form-data")
+}
+
+/// The request's media type, lower case, without parameters (`""` when absent).
+pub fn content_type(headers: &axum::http::HeaderMap) -> String {
+    headers
+        .get(axum::http::header::CONTENT_TYPE)
+        .and_then(|v| v.to_str().ok())
+        .map(|v| {
+            v.split(';')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_ascii_lowercase()
+        })
+        .unwrap_or_default()
+}
+
+/// The problem of a failed multipart read (413 when over the body limit).
+pub fn multipart_problem(e: &axum::extract::multipart::MultipartError, limit: usize) -> Problem {
+    if e.status() == StatusCode::PAYLOAD_TOO_LARGE {
+        body_too_large(limit)
+    } else {
+        Problem::malformed(format!("malformed multipart body: {}", e.body_text()))
+    }
+}
+
+/// Parses a JSON body: syntax errors are 400 `malformed_request`, well-formed JSON of the
+/// wrong shape (unknown or missing fields, wrong types) is 422, both naming line and column.
+pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> ApiResult<T> {
+    serde_json::from_slice(bytes).map_err(|e| {
+        use serde_json::error::Category;
+        match e.classify() {
+            Category::Syntax | Category::Eof | Category::Io => {
+                Problem::malformed(format!("malformed JSON: {e}"))
+            }
+            Category::Data => Problem::invalid(format!("invalid request: {e}")),
+        }
+    })
+}

@@ -1,0 +1,488 @@
+//! The service's persistent state: one SQLite database (`holdfast.sqlite3`) in the data dir
+//! holding uploaded objects and hands (their files live under `objects/` and `hands/` beside
+//! it), and every accepted job with its request, status, progress, timings and result.
+//!
+//! Every write is a committed transaction (`synchronous = FULL`): a job row exists on disk
+//! before its `202 Accepted` is sent. Calls block (file I/O): the HTTP layer runs them off the
+//! async runtime.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use rusqlite::{Connection, OptionalExtension, Row, params};
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+
+/// Name of the database file inside the data dir.
+pub const DATABASE_FILE: &str = "holdfast.sqlite3";
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS objects (
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    format TEXT NOT NULL,
+    file TEXT NOT NULL,
+    report TEXT NOT NULL,
+    created_at REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS hands (
+    id TEXT PRIMARY KEY,
+    name TEXT NOT NULL,
+    format TEXT NOT NULL,
+    file TEXT NOT NULL,
+    root_link TEXT,
+    report TEXT NOT NULL,
+    created_at REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS jobs (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    id TEXT NOT NULL UNIQUE,
+    kind TEXT NOT NULL,
+    status TEXT NOT NULL,
+    hand TEXT NOT NULL,
+    object TEXT NOT NULL,
+    request TEXT NOT NULL,
+    progress_done INTEGER NOT NULL DEFAULT 0,
+    progress_total INTEGER NOT NULL DEFAULT 0,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    interruptions INTEGER NOT NULL DEFAULT 0,
+    created_at REAL NOT NULL,
+    started_at REAL,
+    finished_at REAL,
+    error TEXT,
+    result TEXT
+);
+CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs (status);
+";
+
+/// An uploaded object or hand as stored.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssetRow {
+    /// Opaque id.
+    pub id: String,
+    /// The upload's file name (or the description's model name for hands).
+    pub name: String,
+    /// `obj`, `stl`, `ply`, `urdf` or `mjcf`.
+    pub format: String,
+    /// The stored file, relative to the data dir.
+    pub file: String,
+    /// Cut applied when loading a hand (`HandLoadOptions::root_link`); `None` for objects.
+    pub root_link: Option<String>,
+    /// The inspect report (JSON text).
+    pub report: String,
+    /// Upload time (Unix time, s).
+    pub created_at: f64,
+}
+
+/// One job as stored (without its result document, which [`Store::job_result`] reads).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JobRow {
+    /// Opaque id.
+    pub id: String,
+    /// `synthesize`, `validate` or `synthesize_and_validate`.
+    pub kind: String,
+    /// `queued`, `running`, `succeeded`, `failed`, `cancelled` or `interrupted`.
+    pub status: String,
+    /// Hand id or built-in name.
+    pub hand: String,
+    /// Object id or built-in name.
+    pub object: String,
+    /// The accepted request (JSON text).
+    pub request: String,
+    /// Progress units done when last stored.
+    pub progress_done: u64,
+    /// Progress units in total when last stored.
+    pub progress_total: u64,
+    /// How many times a worker started the job.
+    pub attempts: u32,
+    /// How many times a run was interrupted (shutdown or crash) and re-queued.
+    pub interruptions: u32,
+    /// Acceptance time (Unix time, s).
+    pub created_at: f64,
+    /// Start of the latest attempt (Unix time, s).
+    pub started_at: Option<f64>,
+    /// End of the job (Unix time, s).
+    pub finished_at: Option<f64>,
+    /// The problem document of a failed job (JSON text).
+    pub error: Option<String>,
+}
+
+/// How a run ended, as stored.
+#[derive(Debug, Clone, PartialEq)]
+pub enum JobEnd {
+    /// Finished with this result document (JSON text).
+    Succeeded(String),
+    /// Failed with this problem document (JSON text).
+    Failed(String),
+    /// Cancelled by the client.
+    Cancelled,
+    /// Stopped by a shutdown: to be re-run at the next start.
+    Interrupted,
+}
+
+/// The SQLite store and the data dir it lives in.
+#[derive(Debug)]
+pub struct Store {
+    conn: Mutex<Connection>,
+    data_dir: PathBuf,
+}
+
+/// The current Unix time (s).
+pub fn now() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+fn db_error(e: rusqlite::Error) -> HoldfastError {
+    HoldfastError::new(ErrorKind::Io, format!("database: {e}"))
+}
+
+const JOB_COLUMNS: &str = "id, kind, status, hand, object, request, progress_done, \
+    progress_total, attempts, interruptions, created_at, started_at, finished_at, error";
+
+fn job_row(row: &Row<'_>) -> rusqlite::Result<JobRow> {
+    Ok(JobRow {
+        id: row.get(0)?,
+        kind: row.get(1)?,
+        status: row.get(2)?,
+        hand: row.get(3)?,
+        object: row.get(4)?,
+        request: row.get(5)?,
+        progress_done: row.get(6)?,
+        progress_total: row.get(7)?,
+        attempts: row.get(8)?,
+        interruptions: row.get(9)?,
+        created_at: row.get(10)?,
+        started_at: row.get(11)?,
+        finished_at: row.get(12)?,
+        error: row.get(13)?,
+    })
+}
+
+fn asset_row(row: &Row<'_>) -> rusqlite::Result<AssetRow> {
+    Ok(AssetRow {
+        id: row.get(0)?,
+        name: row.get(1)?,
+        format: row.get(2)?,
+        file: row.get(3)?,
+        root_link: row.get(4)?,
+        report: row.get(5)?,
+        created_at: row.get(6)?,
+    })
+}
+
+/// Which asset table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AssetKind {
+    /// Object meshes.
+    Object,
+    /// Hand descriptions.
+    Hand,
+}
+
+impl AssetKind {
+    fn table(self) -> &'static str {
+        match self {
+            AssetKind::Object => "objects",
+            AssetKind::Hand => "hands",
+        }
+    }
+
+    fn root_link_column(self) -> &'static str {
+        match self {
+            AssetKind::Object => "NULL",
+            AssetKind::Hand => "root_link",
+        }
+    }
+}
+
+impl Store {
+    /// Opens (creating if needed) the store in `data_dir`.
+    pub fn open(data_dir: &Path) -> Result<Store> {
+        std::fs::create_dir_all(data_dir).map_err(|e| HoldfastError::io(data_dir, &e))?;
+        let path = data_dir.join(DATABASE_FILE);
+        let conn = Connection::open(&path).map_err(|e| db_error(e).in_file(&path))?;
+        conn.execute_batch(
+            "PRAGMA journal_mode = WAL; PRAGMA synchronous = FULL; PRAGMA busy_timeout = 5000;",
+        )
+        .map_err(db_error)?;
+        conn.execute_batch(SCHEMA).map_err(db_error)?;
+        Ok(Store {
+            conn: Mutex::new(conn),
+            data_dir: data_dir.to_path_buf(),
+        })
+    }
+
+    /// The data dir.
+    pub fn data_dir(&self) -> &Path {
+        &self.data_dir
+    }
+
+    fn with<T>(&self, f: impl FnOnce(&Connection) -> rusqlite::Result<T>) -> Result<T> {
+        let conn = self.conn.lock().unwrap_or_else(|p| p.into_inner());
+        f(&conn).map_err(db_error)
+    }
+
+    /// Records an uploaded object or hand.
+    pub fn insert_asset(&self, kind: AssetKind, row: &AssetRow) -> Result<()> {
+        self.with(|c| match kind {
+            AssetKind::Object => c.execute(
+                "INSERT INTO objects (id, name, format, file, report, created_at) \
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                params![
+                    row.id,
+                    row.name,
+                    row.format,
+                    row.file,
+                    row.report,
+                    row.created_at
+                ],
+            ),
+            AssetKind::Hand => c.execute(
+                "INSERT INTO hands (id, name, format, file, root_link, report, created_at) \
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                params![
+                    row.id,
+                    row.name,
+                    row.format,
+                    row.file,
+                    row.root_link,
+                    row.report,
+                    row.created_at
+                ],
+            ),
+        })
+        .map(|_| ())
+    }
+
+    /// The uploaded asset `id`, if any.
+    pub fn asset(&self, kind: AssetKind, id: &str) -> Result<Option<AssetRow>> {
+        let sql = format!(
+            "SELECT id, name, format, file, {}, report, created_at FROM {} WHERE id = ?1",
+            kind.root_link_column(),
+            kind.table()
+        );
+        self.with(|c| c.query_row(&sql, [id], asset_row).optional())
+    }
+
+    /// Every uploaded asset of `kind`, oldest first.
+    pub fn assets(&self, kind: AssetKind) -> Result<Vec<AssetRow>> {
+        let sql = format!(
+            "SELECT id, name, format, file, {}, report, created_at FROM {} ORDER BY created_at, id",
+            kind.root_link_column(),
+            kind.table()
+        );
+        self.with(|c| c.prepare(&sql)?.query_map([], asset_row)?.collect())
+    }
+
+    /// Records an accepted job (status `queued`) and commits.
+    pub fn insert_job(&self, row: &JobRow) -> Result<()> {
+        self.with(|c| {
+            c.execute(
+                "INSERT INTO jobs (id, kind, status, hand, object, request, progress_total, \
+                 created_at) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                params![
+                    row.id,
+                    row.kind,
+                    row.status,
+                    row.hand,
+                    row.object,
+                    row.request,
+                    row.progress_total,
+                    row.created_at
+                ],
+            )
+        })
+        .map(|_| ())
+    }
+
+    /// The job `id`, if any.
+    pub fn job(&self, id: &str) -> Result<Option<JobRow>> {
+        let sql = format!("SELECT {JOB_COLUMNS} FROM jobs WHERE id = ?1");
+        self.with(|c| c.query_row(&sql, [id], job_row).optional())
+    }
+
+    /// The latest `limit` jobs, newest first.
+    pub fn jobs(&self, limit: usize) -> Result<Vec<JobRow>> {
+        let sql = format!("SELECT {JOB_COLUMNS} FROM jobs ORDER BY seq DESC LIMIT ?1");
+        self.with(|c| {
+            c.prepare(&sql)?
+                .query_map([limit as i64], job_row)?
+                .collect()
+        })
+    }
+
+    /// The result document (JSON text) of a succeeded job.
+    pub fn job_result(&self, id: &str) -> Result<Option<String>> {
+        self.with(|c| {
+            c.query_row("SELECT result FROM jobs WHERE id = ?1", [id], |r| r.get(0))
+                .optional()
+                .map(Option::flatten)
+        })
+    }
+
+    /// A worker starts the job: status `running`, one more attempt, start time now.
+    pub fn mark_running(&self, id: &str) -> Result<()> {
+        self.with(|c| {
+            c.execute(
+                "UPDATE jobs SET status = 'running', attempts = attempts + 1, started_at = ?2, \
+                 progress_done = 0 WHERE id = ?1",
+                params![id, now()],
+            )
+        })
+        .map(|_| ())
+    }
+
+    /// Stores how a run ended, with its last progress.
+    pub fn finish_job(&self, id: &str, end: &JobEnd, done: u64, total: u64) -> Result<()> {
+        let (status, result, error, finished) = match end {
+            JobEnd::Succeeded(doc) => ("succeeded", Some(doc.as_str()), None, Some(now())),
+            JobEnd::Failed(problem) => ("failed", None, Some(problem.as_str()), Some(now())),
+            JobEnd::Cancelled => ("cancelled", None, None, Some(now())),
+            JobEnd::Interrupted => ("interrupted", None, None, None),
+        };
+        let interrupted = matches!(end, JobEnd::Interrupted) as u32;
+        self.with(|c| {
+            c.execute(
+                "UPDATE jobs SET status = ?2, result = ?3, error = ?4, finished_at = ?5, \
+                 progress_done = ?6, progress_total = ?7, interruptions = interruptions + ?8 \
+                 WHERE id = ?1",
+                params![
+                    id,
+                    status,
+                    result,
+                    error,
+                    finished,
+                    done,
+                    total,
+                    interrupted
+                ],
+            )
+        })
+        .map(|_| ())
+    }
+
+    /// A queued job is cancelled before it ran. Returns false if it was no longer queued.
+    pub fn cancel_queued(&self, id: &str) -> Result<bool> {
+        self.with(|c| {
+            c.execute(
+                "UPDATE jobs SET status = 'cancelled', finished_at = ?2 \
+                 WHERE id = ?1 AND status IN ('queued', 'interrupted')",
+                params![id, now()],
+            )
+        })
+        .map(|n| n == 1)
+    }
+
+    /// At startup: jobs left `running` by a process that died become `interrupted` (one more
+    /// interruption); returns the ids of every job waiting to run (`queued` or `interrupted`),
+    /// in acceptance order.
+    pub fn recover(&self) -> Result<Vec<String>> {
+        self.with(|c| {
+            c.execute(
+                "UPDATE jobs SET status = 'interrupted', interruptions = interruptions + 1 \
+                 WHERE status = 'running'",
+                [],
+            )?;
+            c.prepare("SELECT id FROM jobs WHERE status IN ('queued', 'interrupted') ORDER BY seq")?
+                .query_map([], |r| r.get(0))?
+                .collect()
+        })
+    }
+
+    /// Number of jobs in each status.
+    pub fn job_counts(&self) -> Result<Vec<(String, u64)>> {
+        self.with(|c| {
+            c.prepare("SELECT status, COUNT(*) FROM jobs GROUP BY status")?
+                .query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?
+                .collect()
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn job(id: &str) -> JobRow {
+        JobRow {
+            id: id.into(),
+            kind: "synthesize".into(),
+            status: "queued".into(),
+            hand: "three_finger".into(),
+            object: "sphere".into(),
+            request: "{}".into(),
+            progress_done: 0,
+            progress_total: 4,
+            attempts: 0,
+            interruptions: 0,
+            created_at: now(),
+            started_at: None,
+            finished_at: None,
+            error: None,
+        }
+    }
+
+    #[test]
+    fn running_jobs_become_interrupted_and_are_requeued_in_order_after_reopening() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let store = Store::open(dir.path()).unwrap();
+            for id in ["a", "b", "c", "d"] {
+                store.insert_job(&job(id)).unwrap();
+            }
+            store.mark_running("a").unwrap();
+            store.mark_running("b").unwrap();
+            store
+                .finish_job("b", &JobEnd::Succeeded("{\"x\":1}".into()), 4, 4)
+                .unwrap();
+            assert!(store.cancel_queued("d").unwrap());
+            assert!(!store.cancel_queued("b").unwrap());
+        }
+        let store = Store::open(dir.path()).unwrap();
+        assert_eq!(store.recover().unwrap(), vec!["a", "c"]);
+        let a = store.job("a").unwrap().unwrap();
+        assert_eq!(
+            (a.status.as_str(), a.attempts, a.interruptions),
+            ("interrupted", 1, 1)
+        );
+        assert_eq!(store.job_result("b").unwrap().as_deref(), Some("{\"x\":1}"));
+        assert_eq!(store.job("d").unwrap().unwrap().status, "cancelled");
+        let mut counts = store.job_counts().unwrap();
+        counts.sort();
+        assert_eq!(
+            counts,
+            vec![
+                ("cancelled".into(), 1),
+                ("interrupted".into(), 1),
+                ("queued".into(), 1),
+                ("succeeded".into(), 1)
+            ]
+        );
+    }
+
+    #[test]
+    fn assets_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        let row = AssetRow {
+            id: "h1".into(),
+            name: "gripper".into(),
+            format: "urdf".into(),
+            file: "hands/h1/gripper.urdf".into(),
+            root_link: Some("palm".into()),
+            report: "{}".into(),
+            created_at: 1.5,
+        };
+        store.insert_asset(AssetKind::Hand, &row).unwrap();
+        assert_eq!(
+            store.asset(AssetKind::Hand, "h1").unwrap(),
+            Some(row.clone())
+        );
+        assert_eq!(store.assets(AssetKind::Hand).unwrap(), vec![row]);
+        assert_eq!(store.asset(AssetKind::Object, "h1").unwrap(), None);
+    }
+}

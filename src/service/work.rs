@@ -1,0 +1,380 @@
+//! What a job is and how it runs: the job request (kind, hand, object and the CLI's
+//! parameters), its checks at submission (limits, absurd values, unknown ids), and the
+//! [`JobRunner`] that loads the models and calls the library through [`super::commands`].
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use utoipa::ToSchema;
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp::{GraspRecord, parse_grasps};
+use crate::sim::ProtocolParams;
+use crate::synth::SynthParams;
+
+use super::Limits;
+use super::catalog::Catalog;
+use super::commands::{
+    SynthOptions, ValidateOptions, run_synthesis, synthesize_and_validate, validation_document,
+};
+use super::metrics::Metrics;
+use super::problem::Problem;
+use super::queue::{JobRunner, Progress};
+use super::store::{AssetKind, JobRow};
+
+/// What a job does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum JobKind {
+    /// Synthesize grasps (the `holdfast synthesize` document).
+    Synthesize,
+    /// Validate the given grasps (the `holdfast validate` document).
+    Validate,
+    /// Synthesize, then validate the grasps that passed the filter.
+    SynthesizeAndValidate,
+}
+
+impl JobKind {
+    /// The kind's name as stored and shown.
+    pub fn name(self) -> &'static str {
+        match self {
+            JobKind::Synthesize => "synthesize",
+            JobKind::Validate => "validate",
+            JobKind::SynthesizeAndValidate => "synthesize_and_validate",
+        }
+    }
+}
+
+/// `POST /v1/jobs` body: the kind, the hand and object (ids or built-in names) and the CLI's
+/// parameters. `synth_params` / `protocol_params` set any other library parameter (every field
+/// optional; the flat fields override them).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct JobRequest {
+    /// What to run.
+    pub kind: JobKind,
+    /// Hand id (from `POST /v1/hands`) or built-in name (e.g. `three_finger`).
+    pub hand: String,
+    /// Object id (from `POST /v1/objects`) or built-in name (e.g. `sphere`).
+    pub object: String,
+    /// Grasps to synthesize (default 64).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count: Option<usize>,
+    /// Random seed (default 0): same seed, same grasps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Contacts per grasp (default 4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contacts: Option<usize>,
+    /// Sampler steps per chain (default: the sampler's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps: Option<usize>,
+    /// Only these links may carry contacts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact_links: Option<Vec<String>>,
+    /// Validation protocol: `six_axis_gravity/v1` (default) or `drop/v1`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<String>,
+    /// Coulomb friction of hand and object (default 0.6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mu: Option<f64>,
+    /// Object mass (kg, default 0.1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass: Option<f64>,
+    /// Grasp records to validate (kind `validate` only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Vec<Object>>)]
+    pub grasps: Option<Vec<Value>>,
+    /// Any synthesis parameter (`SynthParams` as JSON).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub synth_params: Option<SynthParams>,
+    /// Any validation protocol parameter (`ProtocolParams` as JSON).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub protocol_params: Option<ProtocolParams>,
+}
+
+/// Why a job request was refused.
+#[derive(Debug)]
+pub enum Rejection {
+    /// The request is inconsistent or names something unknown.
+    Invalid(HoldfastError),
+    /// It asks for more work than the limit `name` (value `value`) allows.
+    Limit {
+        /// Limit name.
+        name: &'static str,
+        /// Its configured value.
+        value: u64,
+        /// What was asked.
+        detail: String,
+    },
+}
+
+impl From<HoldfastError> for Rejection {
+    fn from(e: HoldfastError) -> Self {
+        Rejection::Invalid(e)
+    }
+}
+
+/// A request turned into library parameters.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Synthesis parameters (synthesis kinds).
+    pub synth: Option<SynthParams>,
+    /// Validation parameters (validation kinds).
+    pub protocol: Option<ProtocolParams>,
+    /// Grasps to validate (kind `validate`).
+    pub grasps: Vec<GraspRecord>,
+    /// Progress units known up front (chains, or grasps to validate).
+    pub total: u64,
+}
+
+fn invalid(message: impl Into<String>) -> Rejection {
+    Rejection::Invalid(HoldfastError::new(ErrorKind::InvalidArgument, message))
+}
+
+impl JobRequest {
+    /// The library parameters of this request, checked against `limits`: grasp count and
+    /// grasps list (`max_grasps_per_job`), sampler steps (`max_sampler_steps`), contacts,
+    /// protocol values; fields that do not belong to the kind are refused.
+    pub fn plan(&self, limits: &Limits) -> std::result::Result<Plan, Rejection> {
+        let synthesizes = self.kind != JobKind::Validate;
+        let validates = self.kind != JobKind::Synthesize;
+        let synth_fields = [
+            ("count", self.count.is_some()),
+            ("seed", self.seed.is_some()),
+            ("contacts", self.contacts.is_some()),
+            ("steps", self.steps.is_some()),
+            ("contact_links", self.contact_links.is_some()),
+            ("synth_params", self.synth_params.is_some()),
+        ];
+        let validate_fields = [
+            ("protocol", self.protocol.is_some()),
+            ("mu", self.mu.is_some()),
+            ("mass", self.mass.is_some()),
+            ("protocol_params", self.protocol_params.is_some()),
+        ];
+        fn stray(fields: &[(&'static str, bool)]) -> Option<&'static str> {
+            fields.iter().find(|(_, set)| *set).map(|f| f.0)
+        }
+        if !synthesizes && let Some(field) = stray(&synth_fields) {
+            return Err(invalid(format!(
+                "'{field}' is a synthesis parameter; a validate job takes grasps"
+            )));
+        }
+        if !validates && let Some(field) = stray(&validate_fields) {
+            return Err(invalid(format!(
+                "'{field}' is a validation parameter; use kind synthesize_and_validate"
+            )));
+        }
+        if (self.kind == JobKind::Validate) != self.grasps.is_some() {
+            return Err(invalid(if self.grasps.is_some() {
+                "'grasps' is only for validate jobs"
+            } else {
+                "a validate job needs 'grasps': a list of grasp records"
+            }));
+        }
+        let max_grasps = limits.max_grasps_per_job;
+        let synth = synthesizes
+            .then(|| {
+                SynthOptions {
+                    count: self.count,
+                    seed: self.seed,
+                    contacts: self.contacts,
+                    steps: self.steps,
+                    contact_links: self.contact_links.clone(),
+                }
+                .apply(self.synth_params.clone().unwrap_or_default())
+            })
+            .map(|p| check_synth(&p, limits).map(|()| p))
+            .transpose()?;
+        let protocol = validates
+            .then(|| {
+                ValidateOptions {
+                    protocol: self.protocol.clone(),
+                    mu: self.mu,
+                    mass: self.mass,
+                }
+                .apply(self.protocol_params.clone())
+            })
+            .transpose()?;
+        let grasps = match &self.grasps {
+            Some(list) if list.len() > max_grasps => {
+                return Err(Rejection::Limit {
+                    name: "max_grasps_per_job",
+                    value: max_grasps as u64,
+                    detail: format!(
+                        "{} grasps to validate exceed the limit of {max_grasps} per job",
+                        list.len()
+                    ),
+                });
+            }
+            Some(list) if list.is_empty() => return Err(invalid("'grasps' is empty")),
+            Some(list) => parse_grasps(&serde_json::json!({ "grasps": list }).to_string())?,
+            None => Vec::new(),
+        };
+        let total = synth.as_ref().map_or(grasps.len(), |p| p.count) as u64;
+        Ok(Plan {
+            synth,
+            protocol,
+            grasps,
+            total,
+        })
+    }
+}
+
+fn check_synth(p: &SynthParams, limits: &Limits) -> std::result::Result<(), Rejection> {
+    if p.count == 0 {
+        return Err(invalid("count must be at least 1"));
+    }
+    if p.count > limits.max_grasps_per_job {
+        return Err(Rejection::Limit {
+            name: "max_grasps_per_job",
+            value: limits.max_grasps_per_job as u64,
+            detail: format!(
+                "count {} exceeds the limit of {} grasps per job",
+                p.count, limits.max_grasps_per_job
+            ),
+        });
+    }
+    if p.sampler.steps > limits.max_sampler_steps {
+        return Err(Rejection::Limit {
+            name: "max_sampler_steps",
+            value: limits.max_sampler_steps as u64,
+            detail: format!(
+                "steps {} exceed the limit of {} sampler steps per chain",
+                p.sampler.steps, limits.max_sampler_steps
+            ),
+        });
+    }
+    if p.contacts == 0 {
+        return Err(invalid("contacts must be at least 1"));
+    }
+    Ok(())
+}
+
+/// Checks that the request's hand and object exist and that its contact links are links of
+/// the hand (so these mistakes are 4xx answers, not failed jobs).
+pub fn check_references(
+    request: &JobRequest,
+    catalog: &Catalog,
+) -> std::result::Result<(), Problem> {
+    if !catalog.exists(AssetKind::Hand, &request.hand)? {
+        return Err(Problem::invalid(format!("unknown hand '{}'", request.hand)));
+    }
+    if !catalog.exists(AssetKind::Object, &request.object)? {
+        return Err(Problem::invalid(format!(
+            "unknown object '{}'",
+            request.object
+        )));
+    }
+    if let Some(links) = &request.contact_links {
+        let hand = catalog.hand(&request.hand)?;
+        if let Some(bad) = links.iter().find(|l| hand.link_index(l).is_none()) {
+            return Err(Problem::invalid(format!(
+                "contact link '{bad}' is not a link of hand '{}'",
+                request.hand
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Runs jobs against the catalog's models, counting grasps in the metrics.
+pub struct Runner {
+    /// Where hands and objects come from.
+    pub catalog: Arc<Catalog>,
+    /// Service metrics (grasps synthesized and validated).
+    pub metrics: Arc<Metrics>,
+    /// Limits the plan is checked against again (they may have changed since submission).
+    pub limits: Limits,
+}
+
+impl JobRunner for Runner {
+    fn run(&self, job: &JobRow, progress: &Progress, cancel: &AtomicBool) -> Result<String> {
+        let request: JobRequest = serde_json::from_str(&job.request).map_err(|e| {
+            HoldfastError::new(ErrorKind::Io, format!("stored request does not parse: {e}"))
+        })?;
+        let plan = request.plan(&self.limits).map_err(|r| match r {
+            Rejection::Invalid(e) => e,
+            Rejection::Limit { detail, .. } => {
+                HoldfastError::new(ErrorKind::InvalidArgument, detail)
+            }
+        })?;
+        let hand = self.catalog.hand(&request.hand)?;
+        let object = self.catalog.object(&request.object)?;
+        let doc = match request.kind {
+            JobKind::Synthesize => {
+                progress.phase("synthesize");
+                let params = plan.synth.as_ref().expect("synthesis plan");
+                let (doc, output) = run_synthesis(
+                    &request.hand,
+                    &request.object,
+                    &hand,
+                    &object,
+                    params,
+                    &|done, total| progress.set(done as u64, total as u64),
+                    cancel,
+                )?;
+                self.metrics.grasps_synthesized(output.grasps.len());
+                doc
+            }
+            JobKind::Validate => {
+                progress.phase("validate");
+                let output = crate::sim::validate_grasps(
+                    &hand,
+                    &object,
+                    &plan.grasps,
+                    plan.protocol.as_ref().expect("validation plan"),
+                    &|done, total| progress.set(done as u64, total as u64),
+                    cancel,
+                )?;
+                self.metrics.grasps_validated(
+                    output.results.len(),
+                    output.results.iter().filter(|r| r.success).count(),
+                );
+                validation_document(&output)
+            }
+            JobKind::SynthesizeAndValidate => {
+                let synth = plan.synth.as_ref().expect("synthesis plan");
+                let chains = synth.count as u64;
+                let doc = synthesize_and_validate(
+                    &request.hand,
+                    &request.object,
+                    &hand,
+                    &object,
+                    synth,
+                    plan.protocol.as_ref().expect("validation plan"),
+                    &|phase, done, total| {
+                        progress.phase(phase);
+                        // One scale for both phases: chains, then the validated grasps.
+                        match phase {
+                            "synthesize" => progress.set(done as u64, chains),
+                            _ => progress.set(chains + done as u64, chains + total as u64),
+                        }
+                    },
+                    cancel,
+                )?;
+                let count = |v: &Value| v.as_array().map_or(0, Vec::len);
+                self.metrics
+                    .grasps_synthesized(count(&doc["synthesis"]["grasps"]));
+                let sets = doc["contact_sets"]
+                    .as_array()
+                    .map_or(&[][..], Vec::as_slice);
+                self.metrics.grasps_validated(
+                    sets.len(),
+                    sets.iter().filter(|s| s["success"] == true).count(),
+                );
+                doc
+            }
+        };
+        Ok(serde_json::to_string(&doc).expect("documents serialise"))
+    }
+
+    fn problem_json(&self, error: &HoldfastError) -> String {
+        serde_json::to_string(&Problem::from_error(error)).expect("problems serialise")
+    }
+}

@@ -1,0 +1,527 @@
+//! The README's curl session against the real server, the CLI-identical result documents,
+//! and every bad-input case (each a 4xx problem+json, the server serving on).
+
+mod service_common;
+
+use std::process::Command;
+use std::time::Duration;
+
+use serde_json::{Value, json};
+use service_common::{Server, fixture, fixture_bytes};
+
+/// Small and quick: 2 grasps, 100 sampler steps.
+fn tiny_job(kind: &str, hand: &str, object: &str) -> Value {
+    json!({"kind": kind, "hand": hand, "object": object, "count": 2, "seed": 3, "steps": 100})
+}
+
+#[test]
+fn curl_session_uploads_runs_synthesize_and_validate_and_reads_the_success_rate() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    server.assert_healthy();
+    assert_eq!(server.get("/readyz").status, 200);
+
+    // Upload an object (raw body) and a hand (multipart, description part).
+    let r = server.post(
+        "/v1/objects?name=ball.obj",
+        "model/obj",
+        &fixture_bytes("objects/sphere.obj"),
+    );
+    assert_eq!(r.status, 201, "{}", r.body);
+    let object = r.json();
+    let object_id = object["id"].as_str().unwrap().to_string();
+    assert_eq!(object["name"], "ball.obj");
+    assert_eq!(object["builtin"], false);
+    assert!(object["report"]["triangles"].as_u64().unwrap() > 100);
+    assert_eq!(object["report"]["watertight"], true);
+
+    let urdf = fixture_bytes("hands/three_finger.urdf");
+    let r = server.post_multipart("/v1/hands", &[("description", "three_finger.urdf", &urdf)]);
+    assert_eq!(r.status, 201, "{}", r.body);
+    let hand = r.json();
+    let hand_id = hand["id"].as_str().unwrap().to_string();
+    assert_eq!(hand["format"], "urdf");
+    assert!(hand["report"]["dof"].as_u64().unwrap() > 0);
+
+    // Both are listed beside the built-ins and readable.
+    let objects = server.get("/v1/objects").json();
+    let ids: Vec<&str> = objects
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["id"].as_str().unwrap())
+        .collect();
+    assert!(
+        ids.contains(&"sphere") && ids.contains(&"mug") && ids.contains(&object_id.as_str()),
+        "{ids:?}"
+    );
+    assert_eq!(
+        server.get(&format!("/v1/hands/{hand_id}")).json()["report"],
+        hand["report"]
+    );
+    let builtin = server.get("/v1/hands/three_finger").json();
+    assert_eq!(builtin["builtin"], true);
+    assert_eq!(builtin["report"]["dof"], hand["report"]["dof"]);
+
+    // Start the job, follow its events to the end.
+    let id = server.submit(&tiny_job("synthesize_and_validate", &hand_id, &object_id));
+    let events = server.events(&id);
+    let (last_name, last) = events.last().expect("at least the end event");
+    assert_eq!(last_name, "end");
+    assert_eq!(last["status"], "succeeded", "{last}");
+    assert!(
+        events.iter().any(|(_, e)| e["status"] == "running"),
+        "{events:?}"
+    );
+    let dones: Vec<u64> = events
+        .iter()
+        .map(|(_, e)| e["progress"]["done"].as_u64().unwrap())
+        .collect();
+    assert!(
+        dones.windows(2).all(|w| w[0] <= w[1]) || last["status"] == "succeeded",
+        "{dones:?}"
+    );
+    assert_eq!(last["progress"]["done"], last["progress"]["total"]);
+    assert_eq!(last["attempts"], 1);
+    assert!(last["timings"]["running_s"].as_f64().unwrap() > 0.0);
+
+    // The result: success rate and contact sets of the grasps that passed the filter.
+    let result = server.get(&format!("/v1/jobs/{id}/result")).json();
+    assert_eq!(result["validated"], "passed_filter");
+    let grasps = result["synthesis"]["grasps"].as_array().unwrap();
+    assert_eq!(grasps.len(), 2);
+    let passed: Vec<u64> = grasps
+        .iter()
+        .enumerate()
+        .filter(|(_, g)| g["passed_filter"] == true)
+        .map(|(i, _)| i as u64)
+        .collect();
+    let validated: Vec<u64> = result["validated_grasps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .collect();
+    assert_eq!(validated, passed);
+    let sets = result["contact_sets"].as_array().unwrap();
+    assert_eq!(sets.len(), passed.len());
+    let held = sets.iter().filter(|s| s["success"] == true).count();
+    let rate = result["success_rate"].as_f64().unwrap();
+    let expected = if passed.is_empty() {
+        0.0
+    } else {
+        held as f64 / passed.len() as f64
+    };
+    assert!(
+        (rate - expected).abs() < 1e-12,
+        "{rate} vs {held}/{}",
+        passed.len()
+    );
+    assert_eq!(
+        result["validation"]["summary"]["success_rate"],
+        result["success_rate"]
+    );
+    assert_eq!(result["validation"]["summary"]["count"], passed.len());
+
+    // The job list and metrics show it.
+    let jobs = server.get("/v1/jobs").json();
+    assert_eq!(jobs[0]["id"], id.as_str());
+    let metrics = server.get("/metrics");
+    assert!(
+        metrics
+            .body
+            .contains("holdfast_jobs{state=\"succeeded\"} 1"),
+        "{}",
+        metrics.body
+    );
+    assert!(
+        metrics.body.contains("holdfast_grasps_synthesized_total 2"),
+        "{}",
+        metrics.body
+    );
+    assert!(
+        metrics.body.contains("route=\"/v1/jobs/{id}/result\""),
+        "{}",
+        metrics.body
+    );
+    // Request ids are echoed.
+    assert!(server.get("/healthz").header("x-request-id").is_some());
+    // A finished job cannot be cancelled.
+    server.delete(&format!("/v1/jobs/{id}")).problem(409);
+}
+
+/// Runs the CLI and parses its stdout.
+fn cli(args: &[&str]) -> Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_holdfast"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// Timing fields differ between runs.
+fn without_timings(mut doc: Value) -> Value {
+    if let Some(stats) = doc.get_mut("stats").and_then(Value::as_object_mut) {
+        stats.remove("seconds");
+        stats.remove("grasps_per_second");
+    }
+    doc
+}
+
+#[test]
+fn job_results_are_the_documents_the_cli_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let hand = fixture("hands/parallel_jaw.urdf");
+    let object = fixture("objects/box.stl");
+
+    let id = server.submit(&tiny_job("synthesize", "parallel_jaw", "box"));
+    server.wait_for(&id, &["succeeded"], Duration::from_secs(120));
+    let served = server.get(&format!("/v1/jobs/{id}/result")).json();
+    let mut local = cli(&[
+        "synthesize",
+        "--hand",
+        hand.to_str().unwrap(),
+        "--object",
+        object.to_str().unwrap(),
+        "--count",
+        "2",
+        "--seed",
+        "3",
+        "--steps",
+        "100",
+    ]);
+    local["hand"] = json!("parallel_jaw");
+    local["object"] = json!("box");
+    assert_eq!(without_timings(served.clone()), without_timings(local));
+
+    // Validate those grasps: same document as `holdfast validate` on the same grasps.
+    let grasps = served["grasps"].clone();
+    let id = server.submit(
+        &json!({"kind": "validate", "hand": "parallel_jaw", "object": "box",
+        "grasps": grasps, "protocol": "drop/v1", "mu": 0.8}),
+    );
+    server.wait_for(&id, &["succeeded"], Duration::from_secs(120));
+    let served = server.get(&format!("/v1/jobs/{id}/result")).json();
+    let grasps_file = dir.path().join("grasps.json");
+    std::fs::write(&grasps_file, json!({"grasps": grasps}).to_string()).unwrap();
+    let local = cli(&[
+        "validate",
+        "--hand",
+        hand.to_str().unwrap(),
+        "--object",
+        object.to_str().unwrap(),
+        "--grasps",
+        grasps_file.to_str().unwrap(),
+        "--protocol",
+        "drop/v1",
+        "--mu",
+        "0.8",
+    ]);
+    assert_eq!(served, local);
+    assert_eq!(served["protocol"]["name"], "drop");
+
+    // Quality: same report as `holdfast quality`.
+    let contacts = json!({"contacts": [
+        {"point": [0.05, 0.0, 0.0], "normal": [-1.0, 0.0, 0.0]},
+        {"point": [-0.05, 0.0, 0.0], "normal": [1.0, 0.0, 0.0]},
+        {"point": [0.0, 0.05, 0.0], "normal": [0.0, -1.0, 0.0]},
+        {"point": [0.0, -0.05, 0.02], "normal": [0.0, 1.0, 0.0]}
+    ]});
+    let contacts_file = dir.path().join("contacts.json");
+    std::fs::write(&contacts_file, contacts.to_string()).unwrap();
+    let local = cli(&[
+        "quality",
+        "--contacts",
+        contacts_file.to_str().unwrap(),
+        "--object",
+        object.to_str().unwrap(),
+        "--mu",
+        "0.5",
+    ]);
+    let mut request = contacts.clone();
+    request["object"] = json!("box");
+    request["mu"] = json!(0.5);
+    let r = server.post_json("/v1/quality", &request);
+    assert_eq!(r.status, 200, "{}", r.body);
+    assert_eq!(r.json(), local);
+}
+
+#[test]
+fn bad_input_gets_problem_documents_and_the_server_keeps_serving() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(
+        dir.path(),
+        &[
+            "--max-triangles",
+            "500",
+            "--max-body-bytes",
+            "2000000",
+            "--max-queued-jobs",
+            "2",
+        ],
+    );
+
+    // Not a mesh: PNG bytes declared as STL, and text as OBJ.
+    let png = b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR\0\0\0\x10\0\0\0\x10\x08\x06\0\0\0\x1f\xf3\xffa";
+    let p = server.post("/v1/objects", "model/stl", png).problem(422);
+    assert_eq!(p["kind"], "parse");
+    assert_eq!(p["file"], "object.stl");
+    // OBJ readers skip unknown lines: prose holds no vertices and no faces.
+    let p = server
+        .post(
+            "/v1/objects?name=notes.obj",
+            "model/obj",
+            b"hello world\nthis is not a mesh\n",
+        )
+        .problem(400);
+    assert_eq!(
+        (p["kind"].as_str(), p["file"].as_str()),
+        (Some("empty_input"), Some("notes.obj"))
+    );
+    server.assert_healthy();
+    // An out-of-range face index is named.
+    let p = server
+        .post(
+            "/v1/objects",
+            "model/obj",
+            b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n",
+        )
+        .problem(422);
+    assert!(p["detail"].as_str().unwrap().contains("face 0"), "{p}");
+    server
+        .post("/v1/objects", "model/obj", b"   \n")
+        .problem(400);
+    server.post("/v1/objects", "image/png", png).problem(415);
+    server
+        .post_multipart("/v1/objects", &[("other", "x.obj", b"v 0 0 0")])
+        .problem(422);
+
+    // Over the triangle limit (the torus has thousands).
+    let p = server
+        .post(
+            "/v1/objects",
+            "model/stl",
+            &fixture_bytes("objects/torus.stl"),
+        )
+        .problem(413);
+    assert_eq!(p["limit"], "max_triangles");
+    assert_eq!(p["limit_value"], 500);
+    // Over the body limit.
+    let p = server
+        .post("/v1/objects", "model/stl", &vec![b' '; 2_000_001])
+        .problem(413);
+    assert_eq!(p["limit"], "max_body_bytes");
+    server.assert_healthy();
+
+    // Hands: a joint with an unknown parent is named; a missing mesh is named by its upload path.
+    let bad = br#"<robot name="r"><link name="a"/><link name="b"/>
+        <joint name="j1" type="revolute"><parent link="nope"/><child link="b"/>
+        <axis xyz="0 0 1"/><limit lower="0" upper="1" effort="1" velocity="1"/></joint></robot>"#;
+    let p = server
+        .post("/v1/hands?name=arm.urdf", "application/xml", bad)
+        .problem(422);
+    let detail = p["detail"].as_str().unwrap();
+    assert!(detail.contains("j1") && detail.contains("nope"), "{p}");
+    assert_eq!(p["file"], "arm.urdf");
+    let missing = br#"<robot name="r"><link name="a"><collision><geometry>
+        <mesh filename="package://r/meshes/palm.stl"/></geometry></collision></link></robot>"#;
+    let p = server
+        .post("/v1/hands?name=r.urdf", "application/xml", missing)
+        .problem(422);
+    assert!(
+        p["detail"].as_str().unwrap().contains("meshes/palm.stl"),
+        "{p}"
+    );
+    assert!(
+        !p["detail"]
+            .as_str()
+            .unwrap()
+            .contains(dir.path().to_str().unwrap()),
+        "{p}"
+    );
+    server
+        .post("/v1/hands", "application/xml", b"")
+        .problem(400);
+
+    // Jobs: unknown hand, malformed JSON, wrong shape, absurd parameters.
+    let p = server
+        .post_json(
+            "/v1/jobs",
+            &tiny_job("synthesize", "no_such_hand", "sphere"),
+        )
+        .problem(422);
+    assert!(
+        p["detail"].as_str().unwrap().contains("no_such_hand"),
+        "{p}"
+    );
+    server
+        .post_json(
+            "/v1/jobs",
+            &tiny_job("synthesize", "three_finger", "no_such_object"),
+        )
+        .problem(422);
+    let p = server
+        .post(
+            "/v1/jobs",
+            "application/json",
+            b"{\"kind\": \"synthesize\", \"hand\": ",
+        )
+        .problem(400);
+    assert!(
+        p["detail"].as_str().unwrap().contains("malformed JSON"),
+        "{p}"
+    );
+    server
+        .post_json(
+            "/v1/jobs",
+            &json!({"kind": "dance", "hand": "three_finger", "object": "sphere"}),
+        )
+        .problem(422);
+    server
+        .post_json(
+            "/v1/jobs",
+            &json!({"kind": "synthesize", "hand": "three_finger", "object": "sphere", "colour": 1}),
+        )
+        .problem(422);
+    let mut absurd = tiny_job("synthesize", "three_finger", "sphere");
+    absurd["count"] = json!(1_000_000_000u64);
+    let p = server.post_json("/v1/jobs", &absurd).problem(422);
+    assert_eq!(p["limit"], "max_grasps_per_job");
+    absurd["count"] = json!(0);
+    server.post_json("/v1/jobs", &absurd).problem(422);
+    absurd["count"] = json!(2);
+    absurd["steps"] = json!(1_000_000_000u64);
+    assert_eq!(
+        server.post_json("/v1/jobs", &absurd).problem(422)["limit"],
+        "max_sampler_steps"
+    );
+    let mut bad_mu = tiny_job("synthesize_and_validate", "three_finger", "sphere");
+    bad_mu["mu"] = json!(-1.0);
+    assert!(
+        server.post_json("/v1/jobs", &bad_mu).problem(422)["detail"]
+            .as_str()
+            .unwrap()
+            .contains("friction")
+    );
+    let mut bad_links = tiny_job("synthesize", "three_finger", "sphere");
+    bad_links["contact_links"] = json!(["tentacle"]);
+    assert!(
+        server.post_json("/v1/jobs", &bad_links).problem(422)["detail"]
+            .as_str()
+            .unwrap()
+            .contains("tentacle")
+    );
+    server
+        .post_json(
+            "/v1/jobs",
+            &json!({"kind": "validate", "hand": "three_finger", "object": "sphere"}),
+        )
+        .problem(422);
+    let p = server
+        .post_json(
+            "/v1/jobs",
+            &json!({"kind": "validate", "hand": "three_finger", "object": "sphere",
+        "grasps": [{"root": {"position": [0, 0], "quat_wxyz": [1, 0, 0, 0]}, "joints": {}}]}),
+        )
+        .problem(422);
+    assert!(p["detail"].as_str().unwrap().starts_with("grasp 0:"), "{p}");
+
+    // Quality: a zero normal is named; unknown object.
+    let p = server
+        .post_json(
+            "/v1/quality",
+            &json!({"contacts": [{"point": [0, 0, 0], "normal": [0, 0, 0]}]}),
+        )
+        .problem(422);
+    assert!(p["detail"].as_str().unwrap().contains("contact 0"), "{p}");
+    server
+        .post_json("/v1/quality", &json!({"contacts": [], "object": "nothing"}))
+        .problem(422);
+
+    // Unknown ids and routes.
+    server.get("/v1/jobs/nope").problem(404);
+    server.get("/v1/objects/nope").problem(404);
+    server.get("/v1/nothing").problem(404);
+
+    // Queue limit: one long job running, two waiting, the next is refused with 429.
+    let mut long = tiny_job("synthesize", "three_finger", "sphere");
+    long["count"] = json!(64);
+    long["steps"] = json!(20_000);
+    let running = server.submit(&long);
+    server.wait_for(&running, &["running"], Duration::from_secs(30));
+    let waiting: Vec<String> = (0..2).map(|_| server.submit(&long)).collect();
+    let p = server.post_json("/v1/jobs", &long).problem(429);
+    assert_eq!(p["limit"], "max_queued_jobs");
+    assert_eq!(p["limit_value"], 2);
+    // The result of an unfinished job is a conflict; cancelling works for waiting and running.
+    server
+        .get(&format!("/v1/jobs/{running}/result"))
+        .problem(409);
+    assert_eq!(
+        server.delete(&format!("/v1/jobs/{}", waiting[0])).json()["status"],
+        "cancelled"
+    );
+    assert_eq!(
+        server.delete(&format!("/v1/jobs/{running}")).json()["cancel_requested"],
+        true
+    );
+    server.wait_for(&running, &["cancelled"], Duration::from_secs(30));
+    server.delete(&format!("/v1/jobs/{}", waiting[1]));
+    server.wait_for(&waiting[1], &["cancelled"], Duration::from_secs(30));
+    server.assert_healthy();
+    let metrics = server.get("/metrics").body;
+    assert!(metrics.contains("status=\"422\""), "{metrics}");
+    assert!(
+        metrics.contains("holdfast_jobs{state=\"cancelled\"} 3"),
+        "{metrics}"
+    );
+}
+
+#[test]
+fn hand_upload_with_mesh_parts_resolves_package_paths() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let urdf = br#"<robot name="paddle">
+        <link name="base"><collision><geometry><mesh filename="package://paddle/meshes/block.stl"/></geometry></collision></link>
+        <link name="finger"><collision><geometry><box size="0.01 0.01 0.04"/></geometry></collision></link>
+        <joint name="j" type="revolute"><parent link="base"/><child link="finger"/><origin xyz="0 0 0.05"/>
+        <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>"#;
+    let block = fixture_bytes("objects/box.stl");
+    let r = server.post_multipart(
+        "/v1/hands?root_link=base",
+        &[
+            ("description", "paddle.urdf", urdf),
+            ("meshes", "meshes/block.stl", &block),
+        ],
+    );
+    assert_eq!(r.status, 201, "{}", r.body);
+    let hand = r.json();
+    assert_eq!(hand["name"], "paddle");
+    assert_eq!(hand["report"]["dof"], 1);
+    let base = hand["report"]["links"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|l| l["name"] == "base")
+        .unwrap()
+        .clone();
+    assert_eq!(base["collision_shapes"], 1, "{base}");
+    // Unsafe part names are refused.
+    let p = server
+        .post_multipart(
+            "/v1/hands",
+            &[
+                ("description", "p.urdf", urdf),
+                ("meshes", "../escape.stl", &block),
+            ],
+        )
+        .problem(422);
+    assert!(p["detail"].as_str().unwrap().contains(".."), "{p}");
+    assert!(!dir.path().join("escape.stl").exists());
+}

@@ -1,0 +1,319 @@
+//! Shared helpers of the service tests: start the real `holdfast serve` binary on a free
+//! loopback port with a temporary data dir, and a small blocking HTTP client.
+#![allow(dead_code)]
+
+use std::io::{BufRead, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+/// The crate's fixtures.
+pub fn fixture(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures")
+        .join(rel)
+}
+
+/// A running server.
+pub struct Server {
+    child: Child,
+    /// `http://127.0.0.1:PORT`.
+    pub base: String,
+    agent: ureq::Agent,
+    stderr: mpsc::Receiver<String>,
+}
+
+/// A response: status, content type and body text.
+#[derive(Debug)]
+pub struct Reply {
+    pub status: u16,
+    pub content_type: String,
+    pub body: String,
+    pub headers: Vec<(String, String)>,
+}
+
+impl Reply {
+    /// The body as JSON.
+    pub fn json(&self) -> Value {
+        serde_json::from_str(&self.body).unwrap_or_else(|e| panic!("not JSON ({e}): {}", self.body))
+    }
+
+    /// Asserts an RFC 9457 problem with `status`; returns its body.
+    pub fn problem(&self, status: u16) -> Value {
+        assert_eq!(self.status, status, "{}", self.body);
+        assert_eq!(
+            self.content_type, "application/problem+json",
+            "{}",
+            self.body
+        );
+        let p = self.json();
+        assert_eq!(p["status"], status);
+        assert!(
+            p["type"]
+                .as_str()
+                .unwrap()
+                .starts_with("urn:holdfast:problem:")
+        );
+        assert!(p["title"].is_string() && p["detail"].is_string(), "{p}");
+        p
+    }
+
+    /// A header's value.
+    pub fn header(&self, name: &str) -> Option<&str> {
+        self.headers
+            .iter()
+            .find(|(k, _)| k.eq_ignore_ascii_case(name))
+            .map(|(_, v)| v.as_str())
+    }
+}
+
+/// A fresh agent that returns 4xx/5xx as responses.
+pub fn agent() -> ureq::Agent {
+    ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .timeout_global(Some(Duration::from_secs(60)))
+        .build()
+        .into()
+}
+
+fn reply(result: Result<ureq::http::Response<ureq::Body>, ureq::Error>) -> Reply {
+    let mut response = result.expect("request failed at the transport level");
+    let headers = response
+        .headers()
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.to_str().unwrap_or("").to_string()))
+        .collect::<Vec<_>>();
+    let content_type = response
+        .headers()
+        .get("content-type")
+        .and_then(|v| v.to_str().ok())
+        .unwrap_or("")
+        .to_string();
+    let body = response
+        .body_mut()
+        .with_config()
+        .limit(256 << 20)
+        .read_to_string()
+        .unwrap_or_default();
+    Reply {
+        status: response.status().as_u16(),
+        content_type,
+        body,
+        headers,
+    }
+}
+
+impl Server {
+    /// Starts `holdfast serve` on a free port with `data_dir` and extra arguments; waits for
+    /// the printed address.
+    pub fn start(data_dir: &Path, extra: &[&str]) -> Server {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_holdfast"))
+            .args(["serve", "--addr", "127.0.0.1:0", "--data-dir"])
+            .arg(data_dir)
+            .args(extra)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("holdfast serve starts");
+        let stdout = child.stdout.take().unwrap();
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let stderr = child.stderr.take().unwrap();
+        let (etx, erx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = etx.send(line);
+            }
+        });
+        let line = rx
+            .recv_timeout(Duration::from_secs(30))
+            .unwrap_or_else(|_| {
+                panic!(
+                    "the server printed no address: {:?}",
+                    erx.try_iter().collect::<Vec<_>>()
+                )
+            });
+        let base = line
+            .strip_prefix("holdfast listening on ")
+            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+            .to_string();
+        Server {
+            child,
+            base,
+            agent: agent(),
+            stderr: erx,
+        }
+    }
+
+    /// The URL of `path`.
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// GET.
+    pub fn get(&self, path: &str) -> Reply {
+        reply(self.agent.get(&self.url(path)).call())
+    }
+
+    /// DELETE.
+    pub fn delete(&self, path: &str) -> Reply {
+        reply(self.agent.delete(&self.url(path)).call())
+    }
+
+    /// POST of `body` with `content_type`.
+    pub fn post(&self, path: &str, content_type: &str, body: &[u8]) -> Reply {
+        reply(
+            self.agent
+                .post(&self.url(path))
+                .header("content-type", content_type)
+                .send(body),
+        )
+    }
+
+    /// POST of JSON.
+    pub fn post_json(&self, path: &str, body: &Value) -> Reply {
+        self.post(path, "application/json", body.to_string().as_bytes())
+    }
+
+    /// POST of a multipart body with `(part name, file name, bytes)` parts.
+    pub fn post_multipart(&self, path: &str, parts: &[(&str, &str, &[u8])]) -> Reply {
+        let boundary = "holdfast-test-boundary-7d1f";
+        let mut body = Vec::new();
+        for (name, file, bytes) in parts {
+            body.extend_from_slice(
+                format!(
+                    "--{boundary}\r\nContent-Disposition: form-data; name=\"{name}\"; filename=\"{file}\"\r\n\
+                     Content-Type: application/octet-stream\r\n\r\n"
+                )
+                .as_bytes(),
+            );
+            body.extend_from_slice(bytes);
+            body.extend_from_slice(b"\r\n");
+        }
+        body.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
+        self.post(
+            path,
+            &format!("multipart/form-data; boundary={boundary}"),
+            &body,
+        )
+    }
+
+    /// Asserts `/healthz` answers 200.
+    pub fn assert_healthy(&self) {
+        let r = self.get("/healthz");
+        assert_eq!(r.status, 200, "{}", r.body);
+        assert_eq!(r.json()["status"], "ok");
+    }
+
+    /// Submits a job; returns its id.
+    pub fn submit(&self, job: &Value) -> String {
+        let r = self.post_json("/v1/jobs", job);
+        assert_eq!(r.status, 202, "{}", r.body);
+        let status = r.json();
+        assert_eq!(
+            r.header("location"),
+            Some(format!("/v1/jobs/{}", status["id"].as_str().unwrap()).as_str())
+        );
+        status["id"].as_str().unwrap().to_string()
+    }
+
+    /// Polls the job until its status is one of `statuses` (panics after `timeout`).
+    pub fn wait_for(&self, id: &str, statuses: &[&str], timeout: Duration) -> Value {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let job = self.get(&format!("/v1/jobs/{id}")).json();
+            if statuses.contains(&job["status"].as_str().unwrap()) {
+                return job;
+            }
+            assert!(
+                !matches!(job["status"].as_str(), Some("failed")),
+                "job failed: {job}"
+            );
+            assert!(Instant::now() < deadline, "job stuck: {job}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    /// Reads the job's server-sent events until the stream closes; returns (event, data) pairs.
+    pub fn events(&self, id: &str) -> Vec<(String, Value)> {
+        let response = self
+            .agent
+            .get(&self.url(&format!("/v1/jobs/{id}/events")))
+            .call()
+            .expect("events stream opens");
+        assert_eq!(response.status().as_u16(), 200);
+        assert!(
+            response
+                .headers()
+                .get("content-type")
+                .and_then(|v| v.to_str().ok())
+                .unwrap_or("")
+                .starts_with("text/event-stream")
+        );
+        let reader = BufReader::new(response.into_body().into_reader());
+        let mut events = Vec::new();
+        let mut name = String::new();
+        for line in reader.lines() {
+            let line = line.expect("event stream reads");
+            if let Some(n) = line.strip_prefix("event: ") {
+                name = n.to_string();
+            } else if let Some(data) = line.strip_prefix("data: ") {
+                events.push((name.clone(), serde_json::from_str(data).unwrap()));
+            }
+        }
+        events
+    }
+
+    /// Sends SIGTERM and waits for the exit (panics after 30 s).
+    pub fn terminate(mut self) -> std::process::ExitStatus {
+        let pid = self.child.id().to_string();
+        Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .expect("kill runs");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return status;
+            }
+            assert!(Instant::now() < deadline, "the server ignored SIGTERM");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Kills the process outright (SIGKILL: a crash).
+    pub fn kill(mut self) {
+        self.child.kill().unwrap();
+        self.child.wait().unwrap();
+    }
+
+    /// Log lines written so far.
+    pub fn logs(&self) -> Vec<String> {
+        self.stderr.try_iter().collect()
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Reads a fixture's bytes.
+pub fn fixture_bytes(rel: &str) -> Vec<u8> {
+    let mut bytes = Vec::new();
+    std::fs::File::open(fixture(rel))
+        .unwrap()
+        .read_to_end(&mut bytes)
+        .unwrap();
+    bytes
+}
