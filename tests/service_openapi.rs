@@ -26,5 +26,5 @@ fn checked_in_openapi_document_matches_the_code() {
     ] {
         assert!(doc["paths"].get(path).is_some(), "{path} missing");
     }
-    assert!(doc["components"]["schemas"]["Problem"].is_object());
+    assert!(doc["components"]["schemas"]["ProblemDocument"].is_object());
 }

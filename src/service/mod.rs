@@ -204,7 +204,7 @@ impl AppState {
         routes::health::openapi,
     ),
     components(schemas(
-        problem::Problem,
+        problem::ProblemDocument,
         catalog::Asset,
         work::JobRequest,
         work::JobKind,

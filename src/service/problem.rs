@@ -13,9 +13,27 @@ use crate::error::{ErrorKind, HoldfastError};
 /// Media type of problem bodies.
 pub const PROBLEM_JSON: &str = "application/problem+json";
 
+/// A problem details answer: boxed, so results carrying one stay small.
+#[derive(Debug, Clone)]
+pub struct Problem(pub Box<ProblemDocument>);
+
+impl std::ops::Deref for Problem {
+    type Target = ProblemDocument;
+
+    fn deref(&self) -> &ProblemDocument {
+        &self.0
+    }
+}
+
+impl Serialize for Problem {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        self.0.serialize(serializer)
+    }
+}
+
 /// A problem details body (RFC 9457) with holdfast's extension members.
 #[derive(Debug, Clone, Serialize, ToSchema)]
-pub struct Problem {
+pub struct ProblemDocument {
     /// URI naming the problem type: `urn:holdfast:problem:<slug>`.
     #[serde(rename = "type")]
     pub type_uri: String,
@@ -48,7 +66,7 @@ impl Problem {
         title: impl Into<String>,
         detail: impl Into<String>,
     ) -> Self {
-        Self {
+        Self(Box::new(ProblemDocument {
             type_uri: format!("urn:holdfast:problem:{slug}"),
             title: title.into(),
             status: status.as_u16(),
@@ -57,7 +75,7 @@ impl Problem {
             file: None,
             limit: None,
             limit_value: None,
-        }
+        }))
     }
 
     /// 404: no resource `what` (object, hand, job) with this id or name.
@@ -124,11 +142,10 @@ impl Problem {
         value: u64,
         detail: impl Into<String>,
     ) -> Self {
-        Self {
-            limit: Some(name.to_string()),
-            limit_value: Some(value),
-            ..Self::new(status, "limit_exceeded", "limit exceeded", detail)
-        }
+        let mut problem = Self::new(status, "limit_exceeded", "limit exceeded", detail);
+        problem.0.limit = Some(name.to_string());
+        problem.0.limit_value = Some(value);
+        problem
     }
 
     /// The problem of a library error: 4xx by kind (500 for `io`: a fault of the service's own
@@ -149,11 +166,10 @@ impl Problem {
             .ok()
             .and_then(|v| v.as_str().map(str::to_owned))
             .unwrap_or_else(|| "error".to_string());
-        Self {
-            kind: Some(error.kind),
-            file: error.file.as_ref().map(|f| f.display().to_string()),
-            ..Self::new(status, &slug, title, error.message.clone())
-        }
+        let mut problem = Self::new(status, &slug, title, error.message.clone());
+        problem.0.kind = Some(error.kind);
+        problem.0.file = error.file.as_ref().map(|f| f.display().to_string());
+        problem
     }
 
     /// The HTTP status of this problem.
@@ -170,7 +186,7 @@ impl From<HoldfastError> for Problem {
 
 impl IntoResponse for Problem {
     fn into_response(self) -> Response {
-        let body = serde_json::to_vec(&self).expect("problems serialise");
+        let body = serde_json::to_vec(&*self.0).expect("problems serialise");
         let mut response = (self.status_code(), body).into_response();
         response
             .headers_mut()

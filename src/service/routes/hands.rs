@@ -11,7 +11,7 @@ use utoipa::IntoParams;
 
 use crate::service::SharedState;
 use crate::service::catalog::{Asset, UploadedFile};
-use crate::service::problem::{ApiResult, Problem};
+use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::store::AssetKind;
 
 use super::{body_or_problem, is_multipart, multipart_problem};
@@ -51,9 +51,9 @@ fn default_name(description: &[u8]) -> String {
     ),
     responses(
         (status = 201, description = "Stored; the inspect-hand report", body = Asset),
-        (status = 400, description = "Empty or malformed body", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Over max_body_bytes", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Not a usable hand (names the joint, link or geom)", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Empty or malformed body", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 413, description = "Over max_body_bytes", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 422, description = "Not a usable hand (names the joint, link or geom)", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn create(
@@ -135,7 +135,7 @@ pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>
     params(("id" = String, Path, description = "Hand id or built-in name")),
     responses(
         (status = 200, description = "The hand", body = Asset),
-        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown id", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn get(

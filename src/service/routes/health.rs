@@ -9,7 +9,7 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use crate::service::SharedState;
-use crate::service::problem::{ApiResult, Problem};
+use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 
 /// Health and readiness body.
 #[derive(Debug, Clone, Serialize, ToSchema)]
@@ -49,7 +49,7 @@ pub async fn healthz(State(state): State<SharedState>) -> Json<Health> {
     tag = "operations",
     responses(
         (status = 200, description = "Ready", body = Health),
-        (status = 503, description = "Stopping or the store fails", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "Stopping or the store fails", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn readyz(State(state): State<SharedState>) -> ApiResult<Json<Health>> {

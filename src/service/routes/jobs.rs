@@ -16,7 +16,7 @@ use serde_json::Value;
 use utoipa::ToSchema;
 
 use crate::service::catalog::new_id;
-use crate::service::problem::{ApiResult, Problem};
+use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::queue::{CancelOutcome, SubmitError};
 use crate::service::store::{JobRow, now};
 use crate::service::work::{JobRequest, Rejection, check_references};
@@ -169,11 +169,11 @@ fn rejection_problem(r: Rejection) -> Problem {
     request_body = JobRequest,
     responses(
         (status = 202, description = "Stored and queued", body = JobStatus),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Over max_body_bytes", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid parameters, unknown hand or object, or over max_grasps_per_job / max_sampler_steps", body = Problem, content_type = "application/problem+json"),
-        (status = 429, description = "max_queued_jobs jobs are waiting", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "Shutting down", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Malformed JSON", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 413, description = "Over max_body_bytes", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid parameters, unknown hand or object, or over max_grasps_per_job / max_sampler_steps", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 429, description = "max_queued_jobs jobs are waiting", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 503, description = "Shutting down", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn create(State(state): State<SharedState>, request: Request) -> ApiResult<Response> {
@@ -258,7 +258,7 @@ pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<JobSta
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 200, description = "The job", body = JobStatus),
-        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown id", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn get(
@@ -277,8 +277,8 @@ pub async fn get(
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 200, description = "Cancelled, or cancellation requested (`cancel_requested`)", body = JobStatus),
-        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
-        (status = 409, description = "Already finished", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown id", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 409, description = "Already finished", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn cancel(
@@ -308,8 +308,8 @@ pub async fn cancel(
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 200, description = "The result document", body = Object),
-        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
-        (status = 409, description = "Not succeeded (yet)", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown id", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 409, description = "Not succeeded (yet)", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn result(
@@ -371,7 +371,7 @@ const EVENT_INTERVAL: Duration = Duration::from_millis(100);
     params(("id" = String, Path, description = "Job id")),
     responses(
         (status = 200, description = "text/event-stream of `status` events (data: JobStatus JSON) and a final `end` event", content_type = "text/event-stream", body = String),
-        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown id", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn events(

@@ -11,7 +11,7 @@ use utoipa::IntoParams;
 use crate::mesh::MeshFormat;
 use crate::service::SharedState;
 use crate::service::catalog::{Asset, Catalog};
-use crate::service::problem::{ApiResult, Problem};
+use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::store::AssetKind;
 
 use super::{body_or_problem, content_type, is_multipart, multipart_problem};
@@ -135,10 +135,10 @@ async fn read_upload(
     ),
     responses(
         (status = 201, description = "Stored; the inspect-object report", body = Asset),
-        (status = 400, description = "Empty or malformed body", body = Problem, content_type = "application/problem+json"),
-        (status = 413, description = "Over max_body_bytes or max_triangles", body = Problem, content_type = "application/problem+json"),
-        (status = 415, description = "Unknown mesh format", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Not a usable mesh (names the face or vertex)", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Empty or malformed body", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 413, description = "Over max_body_bytes or max_triangles", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 415, description = "Unknown mesh format", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 422, description = "Not a usable mesh (names the face or vertex)", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn create(
@@ -188,7 +188,7 @@ pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>
     params(("id" = String, Path, description = "Object id or built-in name")),
     responses(
         (status = 200, description = "The object", body = Asset),
-        (status = 404, description = "Unknown id", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Unknown id", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn get(

@@ -13,7 +13,7 @@ use utoipa::ToSchema;
 use crate::quality::{ContactRecord, ContactsInput, DEFAULT_CONE_EDGES, DEFAULT_FRICTION};
 use crate::service::SharedState;
 use crate::service::commands::quality_document;
-use crate::service::problem::{ApiResult, Problem};
+use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 
 use super::{body_or_problem, parse_json};
 
@@ -46,8 +46,8 @@ pub struct QualityRequest {
     request_body = QualityRequest,
     responses(
         (status = 200, description = "force_closure, margin, min_friction, epsilon_q1, hull_volume, fc_estimate, rank (as `holdfast quality`)", body = Object),
-        (status = 400, description = "Malformed JSON", body = Problem, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid contacts (names the contact) or unknown object", body = Problem, content_type = "application/problem+json"),
+        (status = 400, description = "Malformed JSON", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid contacts (names the contact) or unknown object", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn quality(State(state): State<SharedState>, request: Request) -> ApiResult<Json<Value>> {
