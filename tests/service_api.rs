@@ -64,7 +64,11 @@ fn curl_session_uploads_runs_synthesize_and_validate_and_reads_the_success_rate(
     assert_eq!(builtin["report"]["dof"], hand["report"]["dof"]);
 
     // Start the job, follow its events to the end.
-    let id = server.submit(&tiny_job("synthesize_and_validate", &hand_id, &object_id));
+    // A permissive filter (through `synth_params`) so both grasps are validated.
+    let mut job = tiny_job("synthesize_and_validate", &hand_id, &object_id);
+    job["synth_params"] = json!({"filter": {"max_force_closure": 1e9, "max_contact_distance": 1.0,
+        "max_penetration": 1.0, "max_self_penetration": 1.0, "max_joint_violation": 1e9}});
+    let id = server.submit(&job);
     let events = server.events(&id);
     let (last_name, last) = events.last().expect("at least the end event");
     assert_eq!(last_name, "end");
@@ -78,8 +82,8 @@ fn curl_session_uploads_runs_synthesize_and_validate_and_reads_the_success_rate(
         .map(|(_, e)| e["progress"]["done"].as_u64().unwrap())
         .collect();
     assert!(
-        dones.windows(2).all(|w| w[0] <= w[1]) || last["status"] == "succeeded",
-        "{dones:?}"
+        dones.windows(2).all(|w| w[0] <= w[1]),
+        "progress went back: {dones:?}"
     );
     assert_eq!(last["progress"]["done"], last["progress"]["total"]);
     assert_eq!(last["attempts"], 1);
@@ -103,8 +107,17 @@ fn curl_session_uploads_runs_synthesize_and_validate_and_reads_the_success_rate(
         .map(|v| v.as_u64().unwrap())
         .collect();
     assert_eq!(validated, passed);
+    assert_eq!(passed, vec![0, 1], "the permissive filter passes both");
     let sets = result["contact_sets"].as_array().unwrap();
     assert_eq!(sets.len(), passed.len());
+    for set in sets {
+        for c in set["contacts"].as_array().unwrap() {
+            assert!(
+                c["link"].is_string() && c["point"].as_array().unwrap().len() == 3,
+                "{c}"
+            );
+        }
+    }
     let held = sets.iter().filter(|s| s["success"] == true).count();
     let rate = result["success_rate"].as_f64().unwrap();
     let expected = if passed.is_empty() {

@@ -249,11 +249,7 @@ impl Catalog {
     }
 
     fn not_found(kind: AssetKind, id: &str) -> HoldfastError {
-        let what = match kind {
-            AssetKind::Object => "object",
-            AssetKind::Hand => "hand",
-        };
-        invalid(format!("unknown {what} '{id}'"))
+        invalid(format!("unknown {} '{id}'", kind.noun()))
     }
 
     /// The object model `id` (loaded once, then shared).

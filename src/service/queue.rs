@@ -396,22 +396,7 @@ mod tests {
     }
 
     fn row(id: &str, request: &str, total: u64) -> JobRow {
-        JobRow {
-            id: id.into(),
-            kind: "synthesize".into(),
-            status: "queued".into(),
-            hand: "h".into(),
-            object: "o".into(),
-            request: request.into(),
-            progress_done: 0,
-            progress_total: total,
-            attempts: 0,
-            interruptions: 0,
-            created_at: now(),
-            started_at: None,
-            finished_at: None,
-            error: None,
-        }
+        JobRow::queued(id.into(), "synthesize", "h", "o", request.into(), total)
     }
 
     fn wait_status(store: &Store, id: &str, status: &str) -> JobRow {

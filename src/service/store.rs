@@ -108,6 +108,35 @@ pub struct JobRow {
     pub error: Option<String>,
 }
 
+impl JobRow {
+    /// A job accepted now: `queued`, no progress, no attempt yet; `total` progress units.
+    pub fn queued(
+        id: String,
+        kind: &str,
+        hand: &str,
+        object: &str,
+        request: String,
+        total: u64,
+    ) -> JobRow {
+        JobRow {
+            id,
+            kind: kind.to_owned(),
+            status: "queued".into(),
+            hand: hand.to_owned(),
+            object: object.to_owned(),
+            request,
+            progress_done: 0,
+            progress_total: total,
+            attempts: 0,
+            interruptions: 0,
+            created_at: now(),
+            started_at: None,
+            finished_at: None,
+            error: None,
+        }
+    }
+}
+
 /// How a run ended, as stored.
 #[derive(Debug, Clone, PartialEq)]
 pub enum JobEnd {
@@ -184,6 +213,14 @@ pub enum AssetKind {
 }
 
 impl AssetKind {
+    /// `object` or `hand`, as messages name it.
+    pub fn noun(self) -> &'static str {
+        match self {
+            AssetKind::Object => "object",
+            AssetKind::Hand => "hand",
+        }
+    }
+
     fn table(self) -> &'static str {
         match self {
             AssetKind::Object => "objects",
@@ -408,22 +445,14 @@ mod tests {
     use super::*;
 
     fn job(id: &str) -> JobRow {
-        JobRow {
-            id: id.into(),
-            kind: "synthesize".into(),
-            status: "queued".into(),
-            hand: "three_finger".into(),
-            object: "sphere".into(),
-            request: "{}".into(),
-            progress_done: 0,
-            progress_total: 4,
-            attempts: 0,
-            interruptions: 0,
-            created_at: now(),
-            started_at: None,
-            finished_at: None,
-            error: None,
-        }
+        JobRow::queued(
+            id.into(),
+            "synthesize",
+            "three_finger",
+            "sphere",
+            "{}".into(),
+            4,
+        )
     }
 
     #[test]

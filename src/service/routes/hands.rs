@@ -121,10 +121,7 @@ pub async fn create(
     responses((status = 200, description = "Every hand", body = [Asset]))
 )]
 pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>>> {
-    let list = state
-        .blocking(|s| Ok(s.catalog.list(AssetKind::Hand)?))
-        .await?;
-    Ok(Json(list))
+    super::list_assets(&state, AssetKind::Hand).await
 }
 
 /// One hand with its inspect-hand report.
@@ -142,12 +139,5 @@ pub async fn get(
     State(state): State<SharedState>,
     Path(id): Path<String>,
 ) -> ApiResult<Json<Asset>> {
-    let asset = state
-        .compute(move |s| {
-            s.catalog
-                .get(AssetKind::Hand, &id)?
-                .ok_or_else(|| Problem::not_found("hand", &id))
-        })
-        .await?;
-    Ok(Json(asset))
+    super::get_asset(&state, AssetKind::Hand, id).await
 }

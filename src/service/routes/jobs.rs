@@ -5,8 +5,7 @@ use std::convert::Infallible;
 use std::time::Duration;
 
 use axum::Json;
-use axum::body::Bytes;
-use axum::extract::{FromRequest, Path, Request, State};
+use axum::extract::{Path, Request, State};
 use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
@@ -22,7 +21,7 @@ use crate::service::store::{JobRow, now};
 use crate::service::work::{JobRequest, Rejection, check_references};
 use crate::service::{AppState, SharedState};
 
-use super::{body_or_problem, parse_json};
+use super::json_body;
 
 /// How far a job is, in units of its current phase's scale: chains for `synthesize`, grasps
 /// for `validate`; `synthesize_and_validate` counts its chains, then adds the validated grasps.
@@ -177,31 +176,19 @@ fn rejection_problem(r: Rejection) -> Problem {
     )
 )]
 pub async fn create(State(state): State<SharedState>, request: Request) -> ApiResult<Response> {
-    let body = body_or_problem(
-        Bytes::from_request(request, &state).await,
-        state.limits.max_body_bytes,
-    )?;
-    let job: JobRequest = parse_json(&body)?;
+    let job: JobRequest = json_body(&state, request).await?;
     let plan = job.plan(&state.limits).map_err(rejection_problem)?;
     let status = state
         .blocking(move |s| {
             check_references(&job, &s.catalog)?;
-            let row = JobRow {
-                id: new_id(),
-                kind: job.kind.name().to_owned(),
-                status: "queued".into(),
-                hand: job.hand.clone(),
-                object: job.object.clone(),
-                request: serde_json::to_string(&job).expect("requests serialise"),
-                progress_done: 0,
-                progress_total: plan.total,
-                attempts: 0,
-                interruptions: 0,
-                created_at: now(),
-                started_at: None,
-                finished_at: None,
-                error: None,
-            };
+            let row = JobRow::queued(
+                new_id(),
+                job.kind.name(),
+                &job.hand,
+                &job.object,
+                serde_json::to_string(&job).expect("requests serialise"),
+                plan.total,
+            );
             let row = s.queue.submit(row).map_err(|e| match e {
                 SubmitError::QueueFull { max_queued } => Problem::limit_exceeded(
                     StatusCode::TOO_MANY_REQUESTS,

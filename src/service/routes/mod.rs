@@ -15,7 +15,10 @@ use axum::routing::{get, post};
 use serde::de::DeserializeOwned;
 
 use super::SharedState;
+use super::catalog::Asset;
 use super::problem::{ApiResult, Problem};
+use super::store::AssetKind;
+use axum::Json;
 
 /// Every route of the service.
 pub fn routes() -> Router<SharedState> {
@@ -33,6 +36,24 @@ pub fn routes() -> Router<SharedState> {
         .route("/readyz", get(health::readyz))
         .route("/metrics", get(health::metrics))
         .route("/openapi.json", get(health::openapi))
+}
+
+/// Every object or hand (built-ins first), without reports.
+pub async fn list_assets(state: &SharedState, kind: AssetKind) -> ApiResult<Json<Vec<Asset>>> {
+    let list = state.blocking(move |s| Ok(s.catalog.list(kind)?)).await?;
+    Ok(Json(list))
+}
+
+/// One object or hand with its report (loading a built-in's model the first time).
+pub async fn get_asset(state: &SharedState, kind: AssetKind, id: String) -> ApiResult<Json<Asset>> {
+    let asset = state
+        .compute(move |s| {
+            s.catalog
+                .get(kind, &id)?
+                .ok_or_else(|| Problem::not_found(kind.noun(), &id))
+        })
+        .await?;
+    Ok(Json(asset))
 }
 
 /// The 413 problem of a body over `max_body_bytes`.
@@ -87,6 +108,19 @@ pub fn multipart_problem(e: &axum::extract::multipart::MultipartError, limit: us
     } else {
         Problem::malformed(format!("malformed multipart body: {}", e.body_text()))
     }
+}
+
+/// Reads and parses a JSON request body (see [`parse_json`]).
+pub async fn json_body<T: DeserializeOwned>(
+    state: &SharedState,
+    request: axum::extract::Request,
+) -> ApiResult<T> {
+    use axum::extract::FromRequest;
+    let body = body_or_problem(
+        Bytes::from_request(request, state).await,
+        state.limits.max_body_bytes,
+    )?;
+    parse_json(&body)
 }
 
 /// Parses a JSON body: syntax errors are 400 `malformed_request`, well-formed JSON of the

@@ -174,10 +174,7 @@ pub async fn create(
     responses((status = 200, description = "Every object", body = [Asset]))
 )]
 pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>>> {
-    let list = state
-        .blocking(|s| Ok(s.catalog.list(AssetKind::Object)?))
-        .await?;
-    Ok(Json(list))
+    super::list_assets(&state, AssetKind::Object).await
 }
 
 /// One object with its inspect-object report.
@@ -195,12 +192,5 @@ pub async fn get(
     State(state): State<SharedState>,
     Path(id): Path<String>,
 ) -> ApiResult<Json<Asset>> {
-    let asset = state
-        .compute(move |s| {
-            s.catalog
-                .get(AssetKind::Object, &id)?
-                .ok_or_else(|| Problem::not_found("object", &id))
-        })
-        .await?;
-    Ok(Json(asset))
+    super::get_asset(&state, AssetKind::Object, id).await
 }

@@ -3,8 +3,7 @@
 //! requests queues there instead of starving the runtime.
 
 use axum::Json;
-use axum::body::Bytes;
-use axum::extract::{FromRequest, Request, State};
+use axum::extract::{Request, State};
 use axum::http::StatusCode;
 use serde::Deserialize;
 use serde_json::Value;
@@ -15,7 +14,7 @@ use crate::service::SharedState;
 use crate::service::commands::quality_document;
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 
-use super::{body_or_problem, parse_json};
+use super::json_body;
 
 /// `POST /v1/quality` body: the `holdfast quality` contacts file plus its options.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
@@ -51,11 +50,7 @@ pub struct QualityRequest {
     )
 )]
 pub async fn quality(State(state): State<SharedState>, request: Request) -> ApiResult<Json<Value>> {
-    let body = body_or_problem(
-        Bytes::from_request(request, &state).await,
-        state.limits.max_body_bytes,
-    )?;
-    let req: QualityRequest = parse_json(&body)?;
+    let req: QualityRequest = json_body(&state, request).await?;
     let max = state.limits.max_quality_contacts;
     if req.contacts.len() > max {
         return Err(Problem::limit_exceeded(
