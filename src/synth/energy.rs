@@ -8,9 +8,10 @@
 //! - Σ|d(xᵢ)|: contact distance (m) to the object surface.
 //! - E_pen (m): Σ over object surface samples of their depth inside the hand (union of link
 //!   shapes), plus Σ over hand penetration keypoints of their depth inside the object. Pruned:
-//!   each link only looks at the object samples inside its world bounding sphere (a uniform
-//!   grid over the samples), and its keypoints are queried only when object samples come
-//!   within a sample spacing of that sphere or its centre lies inside the object.
+//!   each link only looks at the object samples inside its world bounding capsule (a uniform
+//!   grid over the samples, cells about one sample apart), and its keypoints are queried only
+//!   when object samples come within a sample spacing of that capsule or the centre of its
+//!   bounding sphere lies inside the object.
 //! - E_spen (m): Σ over self-collision pairs with overlapping bounding spheres of each link's
 //!   keypoint depths inside the other link.
 //! - E_joints (rad or m): joint-limit violations plus tendon-slab distances ([`JointSpace::violation`]).
@@ -21,14 +22,17 @@ use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::config::{HandConfig, JointSpace};
-use super::geometry::{HandGeometry, PointGrid, object_distance_with_normal_jacobian};
+use super::geometry::{
+    HandGeometry, PointGrid, object_distance_with_normal_jacobian, segment_distance_squared,
+};
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{HandModel, KinematicState};
 use crate::mesh::ObjectModel;
 use crate::quality::{FcEstimateParams, FcVariant, WrenchScaling, fc_estimate};
 
 /// Weights of the energy terms (dimensionless multipliers; each term's unit is in
-/// [`EnergyTerms`]). Defaults: DexGraspNet's 1 / 100 / 100 / 10 / 1 and a weak prior.
+/// [`EnergyTerms`]). Defaults: DexGraspNet's 1 / 100 / 100 / 10 / 1 with penetration
+/// raised to 300 (with 100, fingers sank > 2 mm into the mug fixture) and a weak prior.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EnergyWeights {
@@ -51,7 +55,7 @@ impl Default for EnergyWeights {
         Self {
             force_closure: 1.0,
             distance: 100.0,
-            penetration: 100.0,
+            penetration: 300.0,
             self_penetration: 10.0,
             joints: 1.0,
             prior: 0.01,
@@ -194,16 +198,9 @@ impl<'a> EnergyModel<'a> {
         // doubled for safety.
         let sample_spacing = 4.0
             * (object.report().surface_area / (std::f64::consts::PI * samples.len() as f64)).sqrt();
-        let typical_radius = {
-            let radii: Vec<f64> = geometry
-                .sphere_radius
-                .iter()
-                .copied()
-                .filter(|r| *r > 0.0)
-                .collect();
-            radii.iter().sum::<f64>() / radii.len() as f64
-        };
-        let grid = PointGrid::new(&samples, typical_radius.max(sample_spacing));
+        // Cells about one sample apart: a query visits little beyond the region it asks for
+        // (rows of cells are contiguous, so small cells cost little).
+        let grid = PointGrid::new(&samples, 0.5 * sample_spacing);
         let mut keypoints = vec![Vec::new(); hand.links.len()];
         for k in &hand.penetration_keypoints {
             keypoints[k.link].push(k.point);
@@ -403,9 +400,12 @@ impl<'a> EnergyModel<'a> {
             if !self.geometry.has_shapes(link) {
                 continue;
             }
-            let radius = self.geometry.sphere_radius[link];
+            let ([a, b], radius) = self.geometry.capsule[link];
+            let (a, b) = (pose * a, pose * b);
             let reach = radius + self.sample_spacing;
             let (reach2, radius2) = (reach * reach, radius * radius);
+            let margin = Vector3::repeat(reach);
+            let (lo, hi) = (a.inf(&b) - margin, a.sup(&b) + margin);
             let inverse = pose.inverse();
             let EnergyScratch {
                 deepest,
@@ -414,9 +414,9 @@ impl<'a> EnergyModel<'a> {
                 near_link,
                 ..
             } = scratch;
-            self.grid.for_each_near(&center, reach, |i| {
+            self.grid.for_each_in_box(&lo, &hi, |i| {
                 let s = &self.samples[i];
-                let d2 = (s - center).norm_squared();
+                let d2 = segment_distance_squared(s, &a, &b);
                 if d2 > reach2 {
                     return;
                 }
@@ -552,6 +552,14 @@ impl<'a> EnergyModel<'a> {
     /// about two sample spacings). Points with no sample within two spacings count as
     /// possibly inside only if their link was found deep (the caller decides).
     pub(crate) fn maybe_inside(&self, x: &Point3<f64>) -> Option<bool> {
+        self.nearest_sample_plane(x)
+            .map(|(height, _)| height < 0.25 * self.sample_spacing)
+    }
+
+    /// The height (m) of world point `x` above the tangent plane of its nearest object sample
+    /// and that sample's outward normal, if a sample lies within two sample spacings (a cheap
+    /// signed-distance estimate near the surface: grid lookups only, no mesh query).
+    pub(crate) fn nearest_sample_plane(&self, x: &Point3<f64>) -> Option<(f64, Vector3<f64>)> {
         let mut best = (f64::INFINITY, 0usize);
         let radius = 2.0 * self.sample_spacing;
         self.grid.for_each_near(x, radius, |i| {
@@ -564,7 +572,8 @@ impl<'a> EnergyModel<'a> {
             return None;
         }
         let i = best.1;
-        Some((x - self.samples[i]).dot(&self.sample_normals[i]) < 0.25 * self.sample_spacing)
+        let n = self.sample_normals[i];
+        Some(((x - self.samples[i]).dot(&n), n))
     }
 
     /// Object surface samples used by the penetration term (object frame, m).

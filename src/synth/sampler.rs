@@ -4,12 +4,16 @@
 //! `x* = x − s·P∇E + s·σ·√(T/T₀)·ξ` with P the RMSProp preconditioner (per-coordinate
 //! 1/√(mean ∇E²), so translation (m), rotation (rad) and joints (rad) each move by about s per
 //! step whatever their units), ξ standard normal, the noise annealed with the temperature;
-//! otherwise one contact slot is resampled uniformly among the allowed candidates not in use.
+//! otherwise one contact slot is resampled among the allowed candidates not in use: with
+//! probability `guided_switch_probability` weighted towards candidates touching and facing
+//! the surface (estimated from the nearest object sample, no mesh query), else uniformly.
 //! Either proposal is accepted with probability min(1, exp((E − E*)/T)) (plain Metropolis on
 //! the energy, as the seed and DexGraspNet do: no proposal-density correction). The step size
 //! and temperature decay geometrically (DexGraspNet: ×0.95 every 50 and 30 of 6 000 steps;
-//! here the periods scale with `steps`). Refinement: `refine_steps` RMSProp gradient steps
-//! with contacts fixed, kept only when they lower the energy (the step halves otherwise).
+//! here the periods scale with `steps`). Refinement: `refine_steps` noise-free RMSProp steps
+//! with contacts fixed and a step decaying linearly to a tenth, returning the lowest-energy
+//! configuration met (a monotone line search stalls within a few steps on this non-smooth
+//! energy: 1000 refinement steps changed nothing over 200).
 
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -48,13 +52,19 @@ pub struct SamplerParams {
     pub noise: f64,
     /// RMSProp decay of the running mean of squared gradients.
     pub rmsprop_decay: f64,
+    /// Probability that a contact switch draws among candidates near the surface and facing
+    /// it (see `guided_switch_scale`) rather than uniformly.
+    pub guided_switch_probability: f64,
+    /// Height scale (m) of the guided switch: a candidate h above (or below) the surface is
+    /// drawn with relative weight exp(−|h|/scale).
+    pub guided_switch_scale: f64,
 }
 
 impl Default for SamplerParams {
     fn default() -> Self {
         Self {
-            steps: 2000,
-            refine_steps: 200,
+            steps: 3000,
+            refine_steps: 1000,
             langevin_probability: 0.85,
             step_size: 0.005,
             step_decay: 0.95,
@@ -64,6 +74,8 @@ impl Default for SamplerParams {
             step_period: 0.025,
             noise: 1.0,
             rmsprop_decay: 0.98,
+            guided_switch_probability: 0.9,
+            guided_switch_scale: 0.005,
         }
     }
 }
@@ -116,6 +128,8 @@ pub fn run_chain(
         ((params.temperature_period * params.steps as f64).round() as usize).max(1);
     let step_period = ((params.step_period * params.steps as f64).round() as usize).max(1);
     let mut accepted = 0usize;
+    let mut poses = Vec::new();
+    let mut weights = Vec::new();
 
     for t in 0..params.steps {
         if t % 64 == 0 && cancelled() {
@@ -143,13 +157,28 @@ pub fn run_chain(
             model.space.project(&mut proposal.q);
         } else {
             let slot = rng.random_range(0..contacts.len());
-            loop {
-                let c = allowed[rng.random_range(0..allowed.len())];
-                if !contacts.contains(&c) {
-                    proposal_contacts[slot] = c;
-                    break;
-                }
+            proposal_contacts[slot] = if rng.random::<f64>() < params.guided_switch_probability {
+                guided_candidate(
+                    model,
+                    params,
+                    allowed,
+                    &config,
+                    &contacts,
+                    &mut poses,
+                    &mut weights,
+                    rng,
+                )
+            } else {
+                None
             }
+            .unwrap_or_else(|| {
+                loop {
+                    let c = allowed[rng.random_range(0..allowed.len())];
+                    if !contacts.contains(&c) {
+                        break c;
+                    }
+                }
+            });
         }
         let proposal_energy = model.evaluate(
             &proposal,
@@ -170,13 +199,16 @@ pub fn run_chain(
         }
     }
 
-    // Refinement: monotone RMSProp descent with contacts fixed.
-    let mut step = params.step_size * params.step_decay.powi((params.steps / step_period) as i32);
-    step = step.max(params.step_size * 0.05);
+    // Refinement: noise-free RMSProp descent with contacts fixed and a decaying step,
+    // keeping the lowest-energy configuration met (the energy is non-smooth — |d| kinks,
+    // discrete samples — so a monotone line search stalls within a few steps).
+    let start_step = params.step_size * params.step_decay.powi((params.steps / step_period) as i32);
+    let mut best = (config.clone(), energy);
     for t in 0..params.refine_steps {
         if t % 64 == 0 && cancelled() {
             return None;
         }
+        let step = start_step * (1.0 - 0.9 * t as f64 / params.refine_steps as f64);
         for k in 0..n {
             ema[k] =
                 params.rmsprop_decay * ema[k] + (1.0 - params.rmsprop_decay) * grad[k] * grad[k];
@@ -186,23 +218,14 @@ pub fn run_chain(
                 0.0
             };
         }
-        let mut proposal = config.clone();
-        proposal.step(&delta);
-        model.space.project(&mut proposal.q);
-        let proposal_energy =
-            model.evaluate(&proposal, &contacts, scratch, Some(&mut proposal_grad));
-        if proposal_energy.total < energy.total {
-            config = proposal;
-            energy = proposal_energy;
-            std::mem::swap(&mut grad, &mut proposal_grad);
-            step = (step * 1.2).min(params.step_size);
-        } else {
-            step *= 0.5;
-            if step < 1e-3 * params.step_size {
-                break;
-            }
+        config.step(&delta);
+        model.space.project(&mut config.q);
+        energy = model.evaluate(&config, &contacts, scratch, Some(&mut grad));
+        if energy.total < best.1.total {
+            best = (config.clone(), energy);
         }
     }
+    let (config, energy) = best;
     Some(ChainResult {
         config,
         contacts,
@@ -213,4 +236,140 @@ pub fn run_chain(
             0.0
         },
     })
+}
+
+/// A contact candidate drawn with probability ∝ exp(−|h|/scale)·max(0, −n_c·n_o) among the
+/// allowed ones not in use, where h is the candidate's height above the object surface and
+/// n_c, n_o the candidate's and the object's outward normals (both estimated from the nearest
+/// object sample): candidates that touch the surface and face it. `None` when no candidate is
+/// near the surface and facing it (the caller then draws uniformly).
+#[allow(clippy::too_many_arguments)]
+fn guided_candidate(
+    model: &EnergyModel<'_>,
+    params: &SamplerParams,
+    allowed: &[usize],
+    config: &HandConfig,
+    contacts: &[usize],
+    poses: &mut Vec<nalgebra::Isometry3<f64>>,
+    weights: &mut Vec<f64>,
+    rng: &mut ChaCha8Rng,
+) -> Option<usize> {
+    let hand = model.hand;
+    hand.forward_kinematics(&config.root_pose(), &config.q, poses)
+        .expect("configuration has the hand's dof");
+    weights.clear();
+    let mut total = 0.0;
+    for &c in allowed {
+        let cand = &hand.contact_candidates[c];
+        let w = if contacts.contains(&c) {
+            0.0
+        } else {
+            let pose = &poses[cand.link];
+            model
+                .nearest_sample_plane(&(pose * cand.point))
+                .map_or(0.0, |(height, n)| {
+                    let facing = -(pose.rotation * cand.normal).dot(&n);
+                    (-height.abs() / params.guided_switch_scale).exp() * facing.max(0.0)
+                })
+        };
+        total += w;
+        weights.push(w);
+    }
+    if total <= 0.0 {
+        return None;
+    }
+    let mut pick = rng.random::<f64>() * total;
+    for (&c, &w) in allowed.iter().zip(weights.iter()) {
+        if w > 0.0 {
+            if pick < w {
+                return Some(c);
+            }
+            pick -= w;
+        }
+    }
+    allowed
+        .iter()
+        .zip(weights.iter())
+        .rev()
+        .find(|(_, w)| **w > 0.0)
+        .map(|(c, _)| *c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::hand::{HandLoadOptions, HandModel};
+    use crate::mesh::ObjectModel;
+    use crate::synth::{EnergyParams, InitParams, chain_rng, init};
+
+    /// Guided switches return unused allowed candidates that face the surface, and are much
+    /// nearer to it than uniformly drawn ones.
+    #[test]
+    fn guided_switch_prefers_candidates_near_and_facing_the_surface() {
+        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let hand = HandModel::load(
+            root.join("fixtures/hands/three_finger.urdf"),
+            &HandLoadOptions::default(),
+        )
+        .unwrap();
+        let object = ObjectModel::load(&root.join("fixtures/objects/sphere.obj")).unwrap();
+        let model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
+        let params = SamplerParams::default();
+        let allowed: Vec<usize> = (0..hand.contact_candidates.len()).collect();
+        let approach = init::approach(&hand, &model.space, &allowed).unwrap();
+        let hull = init::hull_points(&object, 4, 3).unwrap();
+        let (mut poses, mut weights) = (Vec::new(), Vec::new());
+        let height = |poses: &[nalgebra::Isometry3<f64>], c: usize| {
+            let cand = &hand.contact_candidates[c];
+            object
+                .signed_distance(&(poses[cand.link] * cand.point))
+                .abs()
+        };
+        let (mut guided, mut uniform) = (Vec::new(), Vec::new());
+        for (i, hull_point) in hull.iter().enumerate() {
+            let mut rng = chain_rng(5, i);
+            let mut config = init::initial_config(
+                &hand,
+                &object,
+                &model.space,
+                &approach,
+                hull_point,
+                &InitParams::default(),
+                &mut rng,
+            );
+            // Grasp centre on the surface, so that some candidates touch it.
+            let centre = config.rotation * approach.centre.coords + config.translation;
+            config.translation += hull_point.0.coords - centre;
+            let contacts = vec![allowed[0], allowed[1]];
+            for _ in 0..50 {
+                let Some(c) = guided_candidate(
+                    &model,
+                    &params,
+                    &allowed,
+                    &config,
+                    &contacts,
+                    &mut poses,
+                    &mut weights,
+                    &mut rng,
+                ) else {
+                    continue;
+                };
+                assert!(!contacts.contains(&c) && allowed.contains(&c));
+                let cand = &hand.contact_candidates[c];
+                let x = poses[cand.link] * cand.point;
+                let (_, n) = model.nearest_sample_plane(&x).expect("near the surface");
+                assert!((poses[cand.link].rotation * cand.normal).dot(&n) < 0.0);
+                guided.push(height(&poses, c));
+                uniform.push(height(&poses, allowed[rng.random_range(0..allowed.len())]));
+            }
+        }
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        assert!(guided.len() >= 100, "guided draws: {}", guided.len());
+        assert!(
+            mean(&guided) < 0.5 * mean(&uniform),
+            "guided {} m vs uniform {} m",
+            mean(&guided),
+            mean(&uniform)
+        );
+    }
 }
