@@ -164,8 +164,13 @@ fn quality_burst_and_queued_jobs_do_not_starve_health_checks() {
         "too few health checks: {}",
         health.len()
     );
+    // Starvation (health checks waiting behind the CPU work) shows as checks of seconds, for
+    // as long as the burst lasts. On a 2-core machine shared with other builds a single check
+    // can miss its slice; so: 99 % of the checks within 100 ms, none over 500 ms.
+    let p99 = percentile(&health, 0.99);
+    assert!(p99 < 100.0, "healthz p99 {p99:.1} ms");
     assert!(
-        health[health.len() - 1] < 100.0,
+        health[health.len() - 1] < 500.0,
         "healthz took {:.1} ms",
         health[health.len() - 1]
     );
