@@ -6,10 +6,8 @@ use serde_json::Value;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::mesh::ObjectModel;
-use crate::quality::{
-    ContactPointsParams, ContactsInput, QualityParams, WrenchScaling, evaluate_contacts,
-    force_closure_contact_points,
-};
+use crate::quality::{ContactPointsParams, ContactsInput, force_closure_contact_points};
+use crate::service::commands::quality_document;
 
 /// Metrics of the contact set in `contacts_file`. L comes from the file, else the object's
 /// characteristic length, else 1 m; torques are about the object's centre of mass, else the origin.
@@ -25,26 +23,7 @@ pub fn quality(
         HoldfastError::new(ErrorKind::Parse, format!("contacts file: {e}")).in_file(contacts_file)
     })?;
     let object = object.map(ObjectModel::load).transpose()?;
-    let characteristic_length = input
-        .characteristic_length
-        .or(object.as_ref().map(ObjectModel::characteristic_length))
-        .unwrap_or(1.0);
-    let torque_origin = object
-        .as_ref()
-        .map(ObjectModel::center_of_mass)
-        .unwrap_or_else(nalgebra::Point3::origin);
-    let params = QualityParams {
-        mu,
-        edges,
-        scaling: WrenchScaling {
-            torque_origin,
-            characteristic_length,
-        },
-        ..QualityParams::default()
-    };
-    let report =
-        evaluate_contacts(&input.to_contacts(), &params).map_err(|e| e.in_file(contacts_file))?;
-    Ok(serde_json::to_value(report).expect("reports serialise"))
+    quality_document(&input, object.as_ref(), mu, edges).map_err(|e| e.in_file(contacts_file))
 }
 
 /// `count` force-closure contact points on the object in `object_file`.
