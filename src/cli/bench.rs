@@ -11,6 +11,7 @@ use serde_json::{Value, json};
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;
 use crate::mesh::ObjectModel;
+use crate::service::catalog::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
 use crate::sim::{ProtocolKind, ProtocolParams, validate_grasps};
 use crate::synth::{SynthParams, summarize_run, synthesize};
 
@@ -46,9 +47,9 @@ pub struct BenchArgs {
     /// Object fixtures by name (file stem in `<fixtures>/objects`), comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "sphere,box,cylinder,mug")]
     pub objects: Vec<String>,
-    /// The fixtures directory (`hands/`, `objects/`).
-    #[arg(long, default_value = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures"))]
-    pub fixtures: PathBuf,
+    /// The fixtures directory (`hands/`, `objects/`); default as for `serve`.
+    #[arg(long)]
+    pub fixtures: Option<PathBuf>,
     /// Skip physics validation of the filter-passing grasps.
     #[arg(long)]
     pub no_validate: bool,
@@ -71,15 +72,23 @@ pub fn bench(args: &BenchArgs) -> Result<Value> {
         ));
     }
     let protocol = ProtocolParams::for_protocol(ProtocolKind::parse(&args.protocol)?);
-    let hands = hand_files(args)?;
+    let fixtures = args
+        .fixtures
+        .clone()
+        .unwrap_or_else(super::default_fixtures_dir);
+    let hands = hand_files(args, &fixtures)?;
+    let objects_dir = fixtures.join("objects");
+    let builtin_objects = files_by_stem(&objects_dir, &OBJECT_EXTENSIONS);
     let objects: Vec<(String, PathBuf)> = args
         .objects
         .iter()
-        .map(|name| {
-            Ok((
-                name.clone(),
-                object_file(&args.fixtures.join("objects"), name)?,
-            ))
+        .map(|name| match builtin_objects.get(name) {
+            Some(file) => Ok((name.clone(), file.clone())),
+            None => Err(HoldfastError::new(
+                ErrorKind::MissingFile,
+                format!("bench: no object fixture named {name:?} (.obj, .stl or .ply)"),
+            )
+            .in_file(&objects_dir)),
         })
         .collect::<Result<_>>()?;
     let mut params = SynthParams {
@@ -164,7 +173,7 @@ fn run_case(
 }
 
 /// The hands to run: `--hands` as given, else the fixture hands and the shared hands present.
-fn hand_files(args: &BenchArgs) -> Result<Vec<(String, PathBuf)>> {
+fn hand_files(args: &BenchArgs, fixtures: &Path) -> Result<Vec<(String, PathBuf)>> {
     let named = |path: &Path| {
         let name = path
             .file_stem()
@@ -180,37 +189,22 @@ fn hand_files(args: &BenchArgs) -> Result<Vec<(String, PathBuf)>> {
         }
         return Ok(hands.iter().map(|p| named(p)).collect());
     }
-    let dir = args.fixtures.join("hands");
-    let entries = std::fs::read_dir(&dir).map_err(|e| HoldfastError::io(&dir, &e))?;
-    let mut hands: Vec<(String, PathBuf)> = entries
-        .filter_map(|entry| entry.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension()
-                .is_some_and(|ext| ext == "urdf" || ext == "xml")
-        })
-        .map(|p| named(&p))
-        .collect();
-    hands.sort();
+    let mut hands: Vec<(String, PathBuf)> =
+        files_by_stem(&fixtures.join("hands"), &HAND_EXTENSIONS)
+            .into_iter()
+            .collect();
     for (name, file) in SHARED_HANDS {
         let path = args.shared_hands.join(file);
         if path.is_file() {
             hands.push((name.to_owned(), path));
         }
     }
+    if hands.is_empty() {
+        return Err(HoldfastError::new(
+            ErrorKind::MissingFile,
+            "bench: no hand fixtures (.urdf, .xml) and no shared hands found",
+        )
+        .in_file(fixtures.join("hands")));
+    }
     Ok(hands)
-}
-
-/// The fixture object called `name` (its file stem) in `dir`.
-fn object_file(dir: &Path, name: &str) -> Result<PathBuf> {
-    ["obj", "stl", "ply"]
-        .iter()
-        .map(|ext| dir.join(format!("{name}.{ext}")))
-        .find(|p| p.is_file())
-        .ok_or_else(|| {
-            HoldfastError::new(
-                ErrorKind::MissingFile,
-                format!("bench: no object fixture named {name:?} (.obj, .stl or .ply)"),
-            )
-            .in_file(dir)
-        })
 }

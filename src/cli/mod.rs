@@ -122,6 +122,26 @@ pub fn load_hand(path: &std::path::Path, root_link: Option<&str>) -> Result<Hand
     )
 }
 
+/// The built-in fixtures: the crate's own when built from a checkout, else `fixtures` beside
+/// the binary, else `../share/holdfast/fixtures` relative to it.
+pub(crate) fn default_fixtures_dir() -> PathBuf {
+    let crate_dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures"));
+    if crate_dir.is_dir() {
+        return crate_dir;
+    }
+    let exe_dir = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(PathBuf::from))
+        .unwrap_or_default();
+    [
+        exe_dir.join("fixtures"),
+        exe_dir.join("../share/holdfast/fixtures"),
+    ]
+    .into_iter()
+    .find(|d| d.is_dir())
+    .unwrap_or(crate_dir)
+}
+
 /// Exit code for bad input (the error is printed on stderr as JSON).
 pub const EXIT_BAD_INPUT: i32 = 2;
 

@@ -60,26 +60,6 @@ pub struct ServeArgs {
     pub max_quality_contacts: usize,
 }
 
-/// The built-in fixtures: the crate's own when built from a checkout, else `fixtures` beside
-/// the binary, else `../share/holdfast/fixtures` relative to it.
-fn default_fixtures_dir() -> PathBuf {
-    let crate_dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures"));
-    if crate_dir.is_dir() {
-        return crate_dir;
-    }
-    let exe_dir = std::env::current_exe()
-        .ok()
-        .and_then(|p| p.parent().map(PathBuf::from))
-        .unwrap_or_default();
-    [
-        exe_dir.join("fixtures"),
-        exe_dir.join("../share/holdfast/fixtures"),
-    ]
-    .into_iter()
-    .find(|d| d.is_dir())
-    .unwrap_or(crate_dir)
-}
-
 fn init_logging(format: LogFormat) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -103,7 +83,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
         fixtures_dir: args
             .fixtures_dir
             .clone()
-            .unwrap_or_else(default_fixtures_dir),
+            .unwrap_or_else(super::default_fixtures_dir),
         job_workers: args.job_workers,
         quality_concurrency: args.quality_concurrency.unwrap_or(cores),
         limits: Limits {

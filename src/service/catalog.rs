@@ -76,7 +76,13 @@ impl std::fmt::Debug for Catalog {
     }
 }
 
-fn files_by_stem(dir: &Path, extensions: &[&str]) -> BTreeMap<String, PathBuf> {
+/// File extensions of the built-in objects (`<fixtures>/objects`).
+pub(crate) const OBJECT_EXTENSIONS: [&str; 3] = ["obj", "stl", "ply"];
+/// File extensions of the built-in hands (`<fixtures>/hands`).
+pub(crate) const HAND_EXTENSIONS: [&str; 2] = ["urdf", "xml"];
+
+/// The files of `dir` with one of `extensions`, by file stem (the built-ins' names).
+pub(crate) fn files_by_stem(dir: &Path, extensions: &[&str]) -> BTreeMap<String, PathBuf> {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return BTreeMap::new();
     };
@@ -141,8 +147,8 @@ impl Catalog {
     pub fn new(store: Arc<Store>, fixtures_dir: &Path) -> Catalog {
         Catalog {
             store,
-            builtin_objects: files_by_stem(&fixtures_dir.join("objects"), &["obj", "stl", "ply"]),
-            builtin_hands: files_by_stem(&fixtures_dir.join("hands"), &["urdf", "xml"]),
+            builtin_objects: files_by_stem(&fixtures_dir.join("objects"), &OBJECT_EXTENSIONS),
+            builtin_hands: files_by_stem(&fixtures_dir.join("hands"), &HAND_EXTENSIONS),
             objects: Mutex::default(),
             hands: Mutex::default(),
             builtin_reports: Mutex::default(),
