@@ -63,12 +63,13 @@ fn estimate(c: &mut Criterion) {
     let mut group = c.benchmark_group("fc_estimate_with_gradient");
     for count in [4, 5] {
         // ε = 0.01 with spread contacts: the Cholesky test proves the hinge zero. Clustered
-        // contacts put some eigenvalues under ε = 0.01 (the realistic active case); ε = 10
-        // puts all six under the hinge.
+        // contacts put some eigenvalues under ε = 0.01 (the realistic active case, solved by
+        // the 3×3 secular problem); ε = 10 ≥ n puts all six under the hinge, which takes the
+        // full 6×6 eigendecomposition.
         let cases = [
             ("hinge_inactive", spread_contacts(count), 0.01),
             ("hinge_active_clustered", clustered_contacts(count), 0.01),
-            ("hinge_active", spread_contacts(count), 10.0),
+            ("hinge_all_six_full_eigen", spread_contacts(count), 10.0),
         ];
         for (name, contacts, eigen_threshold) in cases {
             let points: Vec<_> = contacts.iter().map(|c| c.point).collect();

@@ -285,3 +285,150 @@ fn mismatched_lengths_are_errors() {
         fc_estimate(&points, &normals, None, &scaling, &params, Some(&mut short)).unwrap_err();
     assert!(err.message.contains("1 gradient slots"));
 }
+
+/// `Σⱼ relu(ε − λⱼ)²` from nalgebra's 6×6 eigendecomposition of G Gᵀ: the definition, computed
+/// independently of the estimate's 3×3 secular path.
+fn hinge_by_definition(points: &[Point3<f64>], scaling: &WrenchScaling, threshold: f64) -> f64 {
+    SymmetricEigen::new(grasp_gram_matrix(points, scaling))
+        .eigenvalues
+        .iter()
+        .map(|l| (threshold - l).max(0.0).powi(2))
+        .sum()
+}
+
+/// Degenerate and symmetric contact sets (m) that exercise repeated and zero eigenvalues.
+fn degenerate_sets() -> Vec<(&'static str, Vec<Point3<f64>>)> {
+    let triad = |radius: f64, height: f64| -> Vec<Point3<f64>> {
+        (0..3)
+            .map(|k| {
+                let phi = std::f64::consts::TAU * k as f64 / 3.0;
+                Point3::new(radius * phi.cos(), radius * phi.sin(), height)
+            })
+            .collect()
+    };
+    vec![
+        ("one contact", vec![Point3::new(0.02, -0.01, 0.03)]),
+        ("all on one point", vec![Point3::new(0.02, 0.01, -0.03); 4]),
+        (
+            "two contacts",
+            vec![Point3::new(0.03, 0.0, 0.0), Point3::new(-0.01, 0.02, 0.01)],
+        ),
+        (
+            "three collinear",
+            (0..3)
+                .map(|k| Point3::new(0.01 * k as f64, 0.02, 0.005 * k as f64))
+                .collect(),
+        ),
+        // Arm sum s = 0: the secular problem's frame degenerates to the identity.
+        (
+            "pair symmetric about the origin",
+            vec![
+                Point3::new(0.004, 0.001, -0.002),
+                Point3::new(-0.004, -0.001, 0.002),
+            ],
+        ),
+        // Equal eigenvalues of the centroidal second moment (rotational symmetry).
+        ("triad in a plane", triad(0.01, 0.0)),
+        ("triad above the origin", triad(0.005, 0.03)),
+        (
+            "square",
+            vec![
+                Point3::new(0.01, 0.01, 0.02),
+                Point3::new(-0.01, 0.01, 0.02),
+                Point3::new(-0.01, -0.01, 0.02),
+                Point3::new(0.01, -0.01, 0.02),
+            ],
+        ),
+    ]
+}
+
+#[test]
+fn secular_hinge_matches_the_full_eigendecomposition() {
+    // With ε below the contact count the estimate solves a 3×3 secular problem instead of the
+    // 6×6 eigendecomposition; with ε ≥ n it falls back to the 6×6 one. Both must equal the
+    // definition, on random sets and on degenerate ones with repeated or zero eigenvalues.
+    let scaling = WrenchScaling {
+        torque_origin: Point3::new(0.002, -0.001, 0.0),
+        characteristic_length: 0.05,
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut sets = degenerate_sets();
+    for trial in 0..30 {
+        let count = 1 + trial % 6;
+        let spread = [0.002, 0.01, 0.03][trial % 3];
+        sets.push(("random", random_contacts(&mut rng, count, spread).0));
+    }
+    let mut active = 0;
+    for (name, points) in &sets {
+        let n = points.len() as f64;
+        for threshold in [0.01, 0.3, 0.9 * n, n + 0.5] {
+            let normals = vec![Vector3::z(); points.len()];
+            let params = FcEstimateParams {
+                variant: FcVariant::HingeAndCancellation,
+                eigen_threshold: threshold,
+            };
+            let expected = hinge_by_definition(points, &scaling, threshold);
+            let mut gradient = vec![Vector3::zeros(); points.len()];
+            let terms = fc_estimate(
+                points,
+                &normals,
+                None,
+                &scaling,
+                &params,
+                Some(&mut gradient),
+            )
+            .unwrap();
+            let value_only = estimate(points, &normals, &scaling, &params).eigen_hinge;
+            assert!(
+                (terms.eigen_hinge - expected).abs() <= 1e-12 * expected.max(1e-4),
+                "{name}, n {n}, ε {threshold}: hinge {} vs definition {expected}",
+                terms.eigen_hinge
+            );
+            assert_eq!(
+                value_only, terms.eigen_hinge,
+                "{name}: value-only path differs"
+            );
+            if expected > 0.0 {
+                active += 1;
+            }
+            let hinge_only =
+                |p: &[Point3<f64>]| estimate(p, &normals, &scaling, &params).eigen_hinge;
+            let step = 1e-7;
+            let numeric = finite_difference_gradient(points, step, hinge_only);
+            // The cancellation term with normals along z contributes (n × T)·2/L: remove it by
+            // differencing the hinge alone against the full gradient minus the cancellation's.
+            let mut cancellation = vec![Vector3::zeros(); points.len()];
+            fc_estimate(
+                points,
+                &normals,
+                None,
+                &scaling,
+                &FcEstimateParams {
+                    variant: FcVariant::CancellationOnly,
+                    ..params
+                },
+                Some(&mut cancellation),
+            )
+            .unwrap();
+            let hinge_gradient: Vec<_> = gradient
+                .iter()
+                .zip(&cancellation)
+                .map(|(g, c)| g - c)
+                .collect();
+            let scale: f64 = numeric.iter().map(|g| g.norm_squared()).sum::<f64>().sqrt();
+            let difference: f64 = hinge_gradient
+                .iter()
+                .zip(&numeric)
+                .map(|(a, b)| (a - b).norm_squared())
+                .sum::<f64>()
+                .sqrt();
+            // Central differences carry rounding noise of about eps·value/step.
+            let noise = 100.0 * f64::EPSILON * (expected + 1.0) / step;
+            assert!(
+                difference <= 1e-5 * scale + noise,
+                "{name}, n {n}, ε {threshold}: gradient off by {difference} (scale {scale})"
+            );
+        }
+    }
+    assert!(active >= 100, "only {active} cases had an active hinge");
+}
