@@ -1,11 +1,14 @@
-//! Determinism (rerun, 1 vs 2 threads), `drop/v1`, output shape, parameters and cancellation.
+//! Determinism (rerun, 1 vs 2 threads), `drop/v2`, protocol versions, output shape, parameters
+//! and cancellation.
 
 mod sim_common;
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use holdfast::ErrorKind;
-use holdfast::sim::{FailureReason, ProtocolKind, ProtocolParams, validate_grasps};
+use holdfast::sim::{
+    CURRENT_VERSION, FailureReason, ProtocolKind, ProtocolParams, validate_grasps,
+};
 use sim_common::*;
 
 fn jaw_batch() -> Vec<holdfast::grasp::GraspRecord> {
@@ -59,7 +62,7 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     assert_eq!(s.penetration.rejected, 1);
     let json: serde_json::Value = serde_json::to_value(&out).unwrap();
     assert_eq!(json["protocol"]["name"], "six_axis_gravity");
-    assert_eq!(json["protocol"]["version"], 1);
+    assert_eq!(json["protocol"]["version"], 2);
     assert_eq!(json["protocol"]["parameters"]["friction"], 0.6);
     let trial = &json["results"][0]["trials"][0];
     for key in ["direction", "displacement_m", "rotation_deg", "held"] {
@@ -77,6 +80,57 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     // Round trip.
     let back: holdfast::sim::ValidationOutput = serde_json::from_value(json).unwrap();
     assert_eq!(back.results.len(), 4);
+}
+
+/// v1 and v2 differ only in the step (1/240 s vs 1/120 s) and the contact prediction: the same
+/// 1/960 s substep, the same verdicts on the jaw batch (a grasp, a penetration, a grasp 5 mm
+/// off centre, a lost contact), v2 in half the steps; each output names its version.
+#[test]
+fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
+    let v1 = ProtocolParams::named("six_axis_gravity/v1").unwrap();
+    let v2 = ProtocolParams::named("six_axis_gravity/v2").unwrap();
+    assert_eq!(CURRENT_VERSION, 2);
+    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v2);
+    assert_eq!(v2, ProtocolParams::default());
+    assert_eq!((v1.dt_s, v1.solver_iterations), (1.0 / 240.0, 4));
+    assert_eq!((v1.prediction_distance_m, v1.ccd_prediction_m), (0.02, 0.0));
+    let substep = |p: &ProtocolParams| p.dt_s / p.solver_iterations as f64;
+    assert!((substep(&v1) - substep(&v2)).abs() < 1e-15);
+    assert_eq!((v1.header().version, v2.header().version), (1, 2));
+    let drop_v1 = ProtocolParams::named("drop/v1").unwrap();
+    assert_eq!(drop_v1.protocol, ProtocolKind::Drop);
+    assert_eq!(drop_v1.header().version, 1);
+    for bad in [
+        "six_axis_gravity/v3",
+        "six_axis_gravity/",
+        "drop/2",
+        "shake/v1",
+    ] {
+        let err = ProtocolParams::named(bad).unwrap_err();
+        assert!(err.message.contains(bad), "{bad}: {}", err.message);
+    }
+    assert!(ProtocolParams::for_version(ProtocolKind::Drop, 7).is_err());
+
+    let h = hand("parallel_jaw.urdf");
+    let o = object("box.stl");
+    let grasps = jaw_batch();
+    let (out1, out2) = (run(&h, &o, &grasps, &v1), run(&h, &o, &grasps, &v2));
+    let verdicts = |out: &holdfast::sim::ValidationOutput| {
+        out.results
+            .iter()
+            .map(|r| (r.success, r.failure_reason))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(verdicts(&out1), verdicts(&out2));
+    assert_eq!(out1.summary.total_steps, 2 * out2.summary.total_steps);
+    let moved = |out: &holdfast::sim::ValidationOutput| {
+        out.results[0]
+            .trials
+            .iter()
+            .map(|t| t.displacement_m)
+            .fold(0.0, f64::max)
+    };
+    assert!(moved(&out1) < 2e-3 && moved(&out2) < 2e-3);
 }
 
 #[test]
@@ -111,6 +165,10 @@ fn bad_parameters_and_protocol_names_are_refused_by_name() {
         validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
     assert!(err.message.contains("dt_s"), "{}", err.message);
     assert!(ProtocolKind::parse("drop/v1").is_ok());
+    assert_eq!(
+        ProtocolKind::parse("six_axis_gravity/v2").unwrap(),
+        ProtocolKind::SixAxisGravity
+    );
     let err = ProtocolKind::parse("shake").unwrap_err();
     assert!(err.message.contains("shake"));
     let unknown: Result<ProtocolParams, _> = serde_json::from_str(r#"{"frictoin": 1.0}"#);

@@ -10,9 +10,12 @@
 //! 2. World: the object frame is the world frame; the hand's root link (and links welded to it
 //!    by fixed joints) is fixed at the grasp pose, every subtree hanging from it (a finger) is
 //!    a Rapier multibody on a fixed anchor there, one force-based PD motor per movable joint
-//!    (coupling followers aim at the targets their leaders' targets imply), no contacts
-//!    between hand links (collision groups); the object is one dynamic body (compound of its
-//!    convex hulls), sleeping disabled everywhere, Coulomb friction per contact point.
+//!    (coupling followers aim at the targets their leaders' targets imply), frictionless
+//!    contacts between non-adjacent hand links apart at the grasp pose; the object is one
+//!    dynamic body (compound of its convex hulls), sleeping disabled everywhere, Coulomb
+//!    friction per contact point. Integration: [`ProtocolParams::dt_s`] steps of
+//!    [`ProtocolParams::solver_iterations`] substeps, speculative contacts within
+//!    [`ProtocolParams::prediction_distance_m`].
 //! 3. Squeeze: motor targets move past the grasp pose (rule in [`ProtocolParams`]) and the
 //!    world settles for `settle_s` without gravity, the object held in place so the fingers
 //!    reach their forces without shoving it. No contact carrying force ⇒ `lost_contact`.
@@ -43,7 +46,7 @@ use crate::hand::HandModel;
 use crate::mesh::ObjectModel;
 use crate::quality::QualityReport;
 
-pub use protocol::{ProtocolHeader, ProtocolKind, ProtocolParams};
+pub use protocol::{CURRENT_VERSION, ProtocolHeader, ProtocolKind, ProtocolParams};
 pub use run::SIX_DIRECTIONS;
 
 /// Why a grasp failed.

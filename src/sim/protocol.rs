@@ -1,5 +1,24 @@
 //! The validation protocols and their parameters: every number has a default, can be set per
 //! request, and is written into the output beside the protocol name and version.
+//!
+//! `six_axis_gravity/v2` (DESIGN.md, "Validation protocol"; defaults in brackets):
+//! 1. Pre-check: the hand's collision shapes may penetrate the object's simulation shape by at
+//!    most `max_penetration_m` [5 mm] at the grasp pose, else `penetration`, not simulated.
+//! 2. World: hand root fixed at the grasp pose, force-based PD motors, object dynamic with
+//!    mass `object_mass_kg` [0.1 kg], friction `friction` [0.6]; Rapier steps of `dt_s`
+//!    [1/120 s] with `solver_iterations` [8] substeps (1/960 s), contacts at
+//!    `contact_frequency_hz` [240 Hz], speculative contacts within `prediction_distance_m` [5 mm]
+//!    or, for fast bodies, their motion in a step up to `ccd_prediction_m` [2 cm].
+//! 3. Squeeze: motor targets past the grasp pose (rule on [`ProtocolParams`]), `settle_s`
+//!    [0.25 s] with the object held, then `release_s` [0.1 s] with it free, no gravity.
+//! 4. Six trials from the squeezed state, gravity `gravity_m_s2` [9.81 m/s²] along ±x, ±y, ±z
+//!    of the object frame for `trial_s` [1 s] each; a trial holds while the object moves less
+//!    than `max_displacement_m` [2 cm] and turns less than `max_rotation_deg` [15°].
+//!
+//! `drop/v2` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
+//! vertical drop stays under `max_drop_m` [2 cm]. v1 of both differed only in integration:
+//! `dt_s` 1/240 s, 4 substeps (the same 1/960 s substep), prediction distance 0.02 m, no soft
+//! CCD ([`ProtocolParams::for_version`] reproduces it).
 
 use serde::{Deserialize, Serialize};
 
@@ -9,9 +28,9 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ProtocolKind {
-    /// `six_axis_gravity/v1`: pre-check, squeeze, six one-second gravity trials (±x, ±y, ±z).
+    /// `six_axis_gravity/v2`: pre-check, squeeze, six one-second gravity trials (±x, ±y, ±z).
     SixAxisGravity,
-    /// `drop/v1`: pre-check, squeeze, one trial with gravity along −z for `drop_steps` steps.
+    /// `drop/v2`: pre-check, squeeze, one trial with gravity along −z for `drop_steps` steps.
     Drop,
 }
 
@@ -24,26 +43,66 @@ impl ProtocolKind {
         }
     }
 
-    /// The protocol's version (bumped whenever a change could alter a verdict).
+    /// The current version of the protocol (bumped whenever a change of defaults could alter
+    /// a verdict). v2 differs from v1 only in the integration parameters, see
+    /// [`ProtocolParams::for_version`].
     pub fn version(self) -> u32 {
-        1
+        CURRENT_VERSION
     }
 
-    /// Parses `six_axis_gravity`, `six_axis_gravity/v1`, `drop` or `drop/v1`.
+    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` or `/v2`.
+    /// The kind only: the version is dropped ([`ProtocolParams::named`] honours it).
     pub fn parse(text: &str) -> Result<ProtocolKind> {
-        match text {
-            "six_axis_gravity" | "six_axis_gravity/v1" => Ok(ProtocolKind::SixAxisGravity),
-            "drop" | "drop/v1" => Ok(ProtocolKind::Drop),
-            other => Err(HoldfastError::new(
-                ErrorKind::InvalidArgument,
-                format!("unknown protocol '{other}' (known: six_axis_gravity/v1, drop/v1)"),
-            )),
-        }
+        parse_name(text).map(|(kind, _)| kind)
     }
 }
 
-/// Every parameter of a validation run. `Default` is the protocol as written in DESIGN.md;
-/// fields missing from a JSON request take their defaults.
+/// The version [`ProtocolParams::default`] follows.
+pub const CURRENT_VERSION: u32 = 2;
+
+/// v1's integration parameters: (dt (s), solver substeps, prediction distance (m), soft-CCD
+/// look-ahead (m)).
+const V1_INTEGRATION: (f64, usize, f64, f64) = (1.0 / 240.0, 4, 0.02, 0.0);
+
+/// `name[/vN]` → (kind, version; the current one when not given).
+fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
+    let (name, version) = match text.split_once('/') {
+        Some((name, suffix)) => {
+            let version = match suffix {
+                "v1" => 1,
+                "v2" => 2,
+                _ => return Err(unknown_protocol(text)),
+            };
+            (name, version)
+        }
+        None => (text, CURRENT_VERSION),
+    };
+    let kind = match name {
+        "six_axis_gravity" => ProtocolKind::SixAxisGravity,
+        "drop" => ProtocolKind::Drop,
+        _ => return Err(unknown_protocol(text)),
+    };
+    Ok((kind, version))
+}
+
+fn unknown_protocol(text: &str) -> HoldfastError {
+    invalid(format!(
+        "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1 or /v2; \
+         without a suffix: v{CURRENT_VERSION})"
+    ))
+}
+
+/// Every parameter of a validation run. `Default` is the current version (v2) of the protocol
+/// as written in DESIGN.md; fields missing from a JSON request take their defaults.
+///
+/// Versions: v1 integrated at `dt_s` = 1/240 s with 4 solver substeps and Rapier's 0.02 m
+/// prediction distance. v2 (current) integrates at 1/120 s with 8 substeps, so the substep,
+/// which sets the contact and motor dynamics (1/960 s), is unchanged while collision detection
+/// runs half as often, and predicts contacts 5 mm ahead (further for fast bodies: soft CCD up
+/// to 2 cm per step); the synthesized grasps' success rates
+/// are unchanged (individual marginal grasps flip both ways). v2 is 2–3× faster per grasp.
+/// The output names the version whose integration parameters the run used (see
+/// [`ProtocolParams::version`]) beside every parameter.
 ///
 /// Squeeze rule: at the grasp pose, every hand link within `squeeze_contact_distance_m` of the
 /// object contributes its closest point p and the object's outward normal n there. Each
@@ -89,18 +148,33 @@ pub struct ProtocolParams {
     pub max_displacement_m: f64,
     /// A trial holds while the object turns less than this (degrees).
     pub max_rotation_deg: f64,
-    /// `drop/v1`: number of steps of the single −z trial.
+    /// `drop`: number of steps of the single −z trial (1000: 8.3 s at v2's `dt_s`, 4.2 s at v1's).
     pub drop_steps: usize,
-    /// `drop/v1`: success when the object's centre of mass drops less than this (m).
+    /// `drop`: success when the object's centre of mass drops less than this (m).
     pub max_drop_m: f64,
-    /// Time step (s).
+    /// Time step (s): collision detection, the hold checks and the contact read-out run once
+    /// per step.
     pub dt_s: f64,
-    /// Rapier solver substeps per step (`num_solver_iterations`).
+    /// Rapier solver substeps per step (`num_solver_iterations`); the substep `dt_s /
+    /// solver_iterations` sets how stiff contacts and motors can act (1/960 s in v1 and v2:
+    /// at 1/480 s marginal grasps lose their grip, 3 of 85 synthesized ones in our runs).
     pub solver_iterations: usize,
     /// Contact natural frequency (Hz): stiff enough that fingers sink < 0.1 mm at 10 N.
     pub contact_frequency_hz: f64,
     /// Contact damping ratio (dimensionless, Rapier's convention).
     pub contact_damping_ratio: f64,
+    /// Speculative contact distance (m): Rapier builds contact constraints (zero-force until
+    /// the gap would close within a step) for shape pairs closer than this. It must exceed the
+    /// approach per step of bodies about to touch (a finger closing at 0.5 m/s moves 4.2 mm per
+    /// 1/120 s step; a faster approach is caught a step late as a shallow penetration, which the
+    /// soft contact pushes out). Rapier's 0.02 m default is sized for metre-scale scenes: for
+    /// Allegro it put about 110 constraints into the solver of which about 10 carried force.
+    pub prediction_distance_m: f64,
+    /// Soft-CCD look-ahead of the object and the moving hand links (m; 0: off): a pair of
+    /// bodies closing faster than `prediction_distance_m` per step gets speculative contacts as
+    /// far ahead as it moves in a step (speed × `dt_s`, each body's part capped at this), so
+    /// fast links do not pass through each other or the object between two steps.
+    pub ccd_prediction_m: f64,
     /// PD stiffness of revolute joint motors (N·m/rad).
     pub revolute_stiffness_nm_per_rad: f64,
     /// PD damping of revolute joint motors (N·m·s/rad).
@@ -144,10 +218,12 @@ impl Default for ProtocolParams {
             max_rotation_deg: 15.0,
             drop_steps: 1000,
             max_drop_m: 0.02,
-            dt_s: 1.0 / 240.0,
-            solver_iterations: 4,
+            dt_s: 1.0 / 120.0,
+            solver_iterations: 8,
             contact_frequency_hz: 240.0,
             contact_damping_ratio: 10.0,
+            prediction_distance_m: 0.005,
+            ccd_prediction_m: 0.02,
             revolute_stiffness_nm_per_rad: 2.0,
             revolute_damping_nms_per_rad: 0.02,
             revolute_max_torque_nm: 1.0,
@@ -163,11 +239,58 @@ impl Default for ProtocolParams {
 }
 
 impl ProtocolParams {
-    /// The defaults of `kind`.
+    /// The defaults of `kind`, current version.
     pub fn for_protocol(kind: ProtocolKind) -> Self {
         Self {
             protocol: kind,
             ..Self::default()
+        }
+    }
+
+    /// The defaults of `kind` in `version` (1 or 2).
+    pub fn for_version(kind: ProtocolKind, version: u32) -> Result<Self> {
+        let mut params = Self::for_protocol(kind);
+        match version {
+            1 => {
+                (
+                    params.dt_s,
+                    params.solver_iterations,
+                    params.prediction_distance_m,
+                    params.ccd_prediction_m,
+                ) = V1_INTEGRATION;
+            }
+            CURRENT_VERSION => {}
+            other => {
+                return Err(invalid(format!(
+                    "unknown version {other} of protocol {} (known: 1, 2)",
+                    kind.name()
+                )));
+            }
+        }
+        Ok(params)
+    }
+
+    /// The defaults of a protocol named `six_axis_gravity`, `drop`, or either with `/v1` or
+    /// `/v2` (no suffix: the current version).
+    pub fn named(text: &str) -> Result<Self> {
+        let (kind, version) = parse_name(text)?;
+        Self::for_version(kind, version)
+    }
+
+    /// The version whose integration parameters (`dt_s`, `solver_iterations`,
+    /// `prediction_distance_m`, `ccd_prediction_m`) these are: 1 when they are v1's, else the
+    /// current one (with any other parameters as set; the output lists them all).
+    pub fn version(&self) -> u32 {
+        let integration = (
+            self.dt_s,
+            self.solver_iterations,
+            self.prediction_distance_m,
+            self.ccd_prediction_m,
+        );
+        if integration == V1_INTEGRATION {
+            1
+        } else {
+            CURRENT_VERSION
         }
     }
 
@@ -194,6 +317,8 @@ impl ProtocolParams {
             ("dt_s", self.dt_s, false),
             ("contact_frequency_hz", self.contact_frequency_hz, false),
             ("contact_damping_ratio", self.contact_damping_ratio, true),
+            ("prediction_distance_m", self.prediction_distance_m, false),
+            ("ccd_prediction_m", self.ccd_prediction_m, true),
             (
                 "revolute_stiffness_nm_per_rad",
                 self.revolute_stiffness_nm_per_rad,
@@ -267,7 +392,7 @@ impl ProtocolParams {
     pub fn header(&self) -> ProtocolHeader {
         ProtocolHeader {
             name: self.protocol.name().to_string(),
-            version: self.protocol.version(),
+            version: self.version(),
             parameters: self.clone(),
         }
     }

@@ -308,6 +308,8 @@ pub(crate) fn integration_parameters(params: &ProtocolParams) -> IntegrationPara
         // Per-point Coulomb friction for contacts with fixed hand links too (multibody links
         // always use it): the reported friction forces are read per contact point.
         friction_model: FrictionModel::Coulomb,
+        // length_unit stays 1 (m), so the normalized distance is the distance in metres.
+        normalized_prediction_distance: params.prediction_distance_m,
         ..IntegrationParameters::default()
     };
     let softness =
@@ -339,9 +341,11 @@ impl Scene {
             MassOrDensity::Mass(m) => object_builder.mass(m),
             MassOrDensity::Density(rho) => object_builder.density(rho),
         };
-        let object_body = sets
-            .bodies
-            .insert(RigidBodyBuilder::dynamic().can_sleep(false));
+        let object_body = sets.bodies.insert(
+            RigidBodyBuilder::dynamic()
+                .can_sleep(false)
+                .soft_ccd_prediction(params.ccd_prediction_m),
+        );
         let object_collider =
             sets.colliders
                 .insert_with_parent(object_builder, object_body, &mut sets.bodies);
@@ -361,7 +365,9 @@ impl Scene {
             let builder = if welded[index] {
                 RigidBodyBuilder::fixed()
             } else {
-                RigidBodyBuilder::dynamic().can_sleep(false)
+                RigidBodyBuilder::dynamic()
+                    .can_sleep(false)
+                    .soft_ccd_prediction(params.ccd_prediction_m)
             }
             .pose(to_parry_pose(&link_poses[index]));
             let (builder, collider_density) = link_mass(link, params, builder);
