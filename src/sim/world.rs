@@ -170,11 +170,14 @@ impl ObjectBody {
     }
 }
 
-/// The object's simulation shape (object frame): its convex hull when the object is convex
-/// (hull volume within 1 % of the mesh volume: a decomposition could only approximate it, at
-/// many times the contact cost), else the compound of its convex decomposition. Every hull
-/// keeps at most `max_hull_vertices` vertices (0: all), see [`limit_hull_vertices`]. Errors
-/// when no part forms a hull.
+/// The object's simulation shape (object frame), always a compound: of its convex hull alone
+/// when the object is convex (hull volume within 1 % of the mesh volume: a decomposition could
+/// only approximate it, at many times the contact cost), else of its convex decomposition.
+/// Every hull keeps at most `max_hull_vertices` vertices (0: all), see [`limit_hull_vertices`].
+/// A compound's world AABB is its cached local box moved (8 corners) where a bare polyhedron's
+/// is recomputed from every vertex, and Rapier's soft CCD asks for it once per hand-link pair
+/// and step (13 % of an Allegro grasp on the 512-vertex sphere). Errors when no part forms a
+/// hull.
 pub(crate) fn object_compound(
     object: &ObjectModel,
     max_hull_vertices: usize,
@@ -183,7 +186,10 @@ pub(crate) fn object_compound(
     if let Some(hull) = hull {
         let hull_volume = hull.mass_properties(1.0).mass();
         if hull_volume <= 1.01 * object.report().volume {
-            return Ok(limit_hull_vertices(hull, max_hull_vertices));
+            return Ok(SharedShape::compound(vec![(
+                Pose::IDENTITY,
+                limit_hull_vertices(hull, max_hull_vertices),
+            )]));
         }
     }
     let parts: Vec<(Pose, SharedShape)> = object
@@ -704,8 +710,13 @@ mod tests {
         let full = object_compound(&object, 0).unwrap();
         let n = ProtocolParams::default().max_hull_vertices;
         let limited = object_compound(&object, n).unwrap();
-        let full_points = full.as_convex_polyhedron().unwrap().points().to_vec();
-        let points = limited.as_convex_polyhedron().unwrap().points().to_vec();
+        let hull_points = |s: &SharedShape| {
+            let parts = s.as_compound().unwrap().shapes();
+            assert_eq!(parts.len(), 1, "a convex object is one hull");
+            parts[0].1.as_convex_polyhedron().unwrap().points().to_vec()
+        };
+        let full_points = hull_points(&full);
+        let points = hull_points(&limited);
         assert!(
             full_points.len() > 600 && points.len() <= n,
             "{}",
@@ -734,7 +745,7 @@ mod tests {
         );
         assert!(shrink > 0.0 && shrink < 0.01 * radius, "{shrink}");
         let again = object_compound(&object, n).unwrap();
-        assert_eq!(again.as_convex_polyhedron().unwrap().points(), &points[..]);
+        assert_eq!(hull_points(&again), points);
     }
 
     /// The multibody starts where the hand model's forward kinematics puts every link, and
