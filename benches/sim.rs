@@ -1,5 +1,6 @@
-//! Validation throughput: one grasp through `six_axis_gravity/v1` (pre-check, squeeze,
-//! release, six 1 s trials) for the three fixture grasps, single-threaded.
+//! Validation throughput: one grasp through `six_axis_gravity` (pre-check, squeeze, release,
+//! six 1 s trials) for the three fixture grasps, single-threaded, in v1 and v2 (same grasps,
+//! same binary: the speed-up of the v2 integration parameters).
 
 #[path = "../tests/sim_common/mod.rs"]
 mod sim_common;
@@ -15,7 +16,6 @@ fn bench_validation(c: &mut Criterion) {
         .num_threads(1)
         .build()
         .unwrap();
-    let params = ProtocolParams::default();
     let cases = [
         (
             "parallel_jaw/box",
@@ -35,23 +35,27 @@ fn bench_validation(c: &mut Criterion) {
     ];
     let mut group = c.benchmark_group("validate_grasp");
     group.sample_size(10);
-    for (name, h, o) in &cases {
-        let g = match *name {
-            "parallel_jaw/box" => grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]),
-            "three_finger/cylinder" => three_finger_cylinder_grasp(h, o),
-            _ => five_finger_sphere_grasp(h, o),
-        };
-        let cancel = AtomicBool::new(false);
-        let once = || {
-            pool.install(|| {
-                validate_grasps(h, o, std::slice::from_ref(&g), &params, &|_, _| {}, &cancel)
-                    .unwrap()
-            })
-        };
-        let out = once();
-        assert!(out.results[0].success, "{name} holds");
-        eprintln!("{name}: {} steps per grasp", out.summary.total_steps);
-        group.bench_function(*name, |b| b.iter(once));
+    for version in ["six_axis_gravity/v1", "six_axis_gravity/v2"] {
+        let params = ProtocolParams::named(version).unwrap();
+        for (name, h, o) in &cases {
+            let g = match *name {
+                "parallel_jaw/box" => grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]),
+                "three_finger/cylinder" => three_finger_cylinder_grasp(h, o),
+                _ => five_finger_sphere_grasp(h, o),
+            };
+            let cancel = AtomicBool::new(false);
+            let once = || {
+                pool.install(|| {
+                    validate_grasps(h, o, std::slice::from_ref(&g), &params, &|_, _| {}, &cancel)
+                        .unwrap()
+                })
+            };
+            let out = once();
+            let id = format!("{}/{name}", &version[version.len() - 2..]);
+            assert!(out.results[0].success, "{id} holds");
+            eprintln!("{id}: {} steps per grasp", out.summary.total_steps);
+            group.bench_function(id, |b| b.iter(once));
+        }
     }
     group.finish();
 }
