@@ -99,8 +99,9 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 /// prediction distance. v2 (current) integrates at 1/120 s with 8 substeps, so the substep,
 /// which sets the contact and motor dynamics (1/960 s), is unchanged while collision detection
 /// runs half as often, and predicts contacts 5 mm ahead (further for fast bodies: soft CCD up
-/// to 2 cm per step); the synthesized grasps' success rates
-/// are unchanged (individual marginal grasps flip both ways). v2 is 2–3× faster per grasp.
+/// to 2 cm per step). On the synthesized grasps of `holdfast bench --count 16` (188 validated,
+/// 5 hands × 4 objects) 16 of the 20 success counts are the same, 3 gain one grasp and 1
+/// loses one (the flipped grasps are marginal: 13–16° turns in v1). v2 runs a held Allegro or Shadow grasp in 1.6–2.1× fewer instructions.
 /// The output names the version whose integration parameters the run used (see
 /// [`ProtocolParams::version`]) beside every parameter.
 ///
@@ -157,7 +158,7 @@ pub struct ProtocolParams {
     pub dt_s: f64,
     /// Rapier solver substeps per step (`num_solver_iterations`); the substep `dt_s /
     /// solver_iterations` sets how stiff contacts and motors can act (1/960 s in v1 and v2:
-    /// at 1/480 s marginal grasps lose their grip, 3 of 85 synthesized ones in our runs).
+    /// at 1/480 s marginal grasps lose their grip: 3 of 48 synthesized Allegro grasps).
     pub solver_iterations: usize,
     /// Contact natural frequency (Hz): stiff enough that fingers sink < 0.1 mm at 10 N.
     pub contact_frequency_hz: f64,
