@@ -238,6 +238,8 @@ fn job_results_are_the_documents_the_cli_writes() {
     ]);
     assert_eq!(served, local);
     assert_eq!(served["protocol"]["name"], "drop");
+    // `/v1` selects v1's integration settings, not just the protocol kind.
+    assert_eq!(served["protocol"]["version"], 1, "{}", served["protocol"]);
 
     // Quality: same report as `holdfast quality`.
     let contacts = json!({"contacts": [

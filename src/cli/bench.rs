@@ -12,7 +12,7 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;
 use crate::mesh::ObjectModel;
 use crate::service::catalog::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
-use crate::sim::{ProtocolKind, ProtocolParams, validate_grasps};
+use crate::sim::{ProtocolParams, validate_grasps};
 use crate::synth::{SynthParams, summarize_run, synthesize};
 
 /// Reference hands looked for under `--shared-hands`: (name, file inside it).
@@ -53,8 +53,9 @@ pub struct BenchArgs {
     /// Skip physics validation of the filter-passing grasps.
     #[arg(long)]
     pub no_validate: bool,
-    /// Validation protocol: `six_axis_gravity/v1` or `drop/v1`.
-    #[arg(long, default_value = "six_axis_gravity/v1")]
+    /// Validation protocol: `six_axis_gravity/v2` or `drop/v2` (`/v1` for the previous
+    /// integration settings).
+    #[arg(long, default_value = "six_axis_gravity/v2")]
     pub protocol: String,
     /// Write the report here instead of stdout.
     #[arg(long)]
@@ -71,7 +72,7 @@ pub fn bench(args: &BenchArgs) -> Result<Value> {
             "bench: --count must be at least 1",
         ));
     }
-    let protocol = ProtocolParams::for_protocol(ProtocolKind::parse(&args.protocol)?);
+    let protocol = ProtocolParams::named(&args.protocol)?;
     let fixtures = args
         .fixtures
         .clone()

@@ -12,7 +12,7 @@ use crate::grasp::GraspRecord;
 use crate::hand::HandModel;
 use crate::mesh::ObjectModel;
 use crate::quality::{ContactsInput, QualityParams, WrenchScaling, evaluate_contacts};
-use crate::sim::{ProtocolKind, ProtocolParams, ValidationOutput, validate_grasps};
+use crate::sim::{ProtocolParams, ValidationOutput, validate_grasps};
 use crate::synth::{SynthOutput, SynthParams, synthesize};
 
 /// The synthesis options the CLI takes (`--count`, `--seed`, `--contacts`, `--steps`,
@@ -53,7 +53,8 @@ impl SynthOptions {
     }
 }
 
-/// The validation options the CLI takes: protocol name (`six_axis_gravity/v1`, `drop/v1`),
+/// The validation options the CLI takes: protocol name (`six_axis_gravity`, `drop`, optionally
+/// with `/v1` or `/v2`; the current version by default),
 /// friction `mu` (dimensionless) and object `mass` (kg); `None` keeps the base value.
 #[derive(Debug, Clone, Default)]
 pub struct ValidateOptions {
@@ -70,10 +71,10 @@ impl ValidateOptions {
     pub fn apply(&self, base: Option<ProtocolParams>) -> Result<ProtocolParams> {
         let mut params = match (&self.protocol, base) {
             (Some(name), Some(base)) => ProtocolParams {
-                protocol: ProtocolKind::parse(name)?,
+                protocol: ProtocolParams::named(name)?.protocol,
                 ..base
             },
-            (Some(name), None) => ProtocolParams::for_protocol(ProtocolKind::parse(name)?),
+            (Some(name), None) => ProtocolParams::named(name)?,
             (None, base) => base.unwrap_or_default(),
         };
         if let Some(mu) = self.mu {
