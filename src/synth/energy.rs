@@ -24,9 +24,7 @@ use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::config::{HandConfig, JointSpace};
-use super::geometry::{
-    HandGeometry, NearestGrid, PointGrid, Segment, object_distance_with_normal_jacobian,
-};
+use super::geometry::{HandGeometry, NearestGrid, PointGrid, object_distance_with_normal_jacobian};
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{HandModel, KinematicState};
 use crate::mesh::ObjectModel;
@@ -201,9 +199,11 @@ impl<'a> EnergyModel<'a> {
         // doubled for safety.
         let sample_spacing = 4.0
             * (object.report().surface_area / (std::f64::consts::PI * samples.len() as f64)).sqrt();
-        // Cells about one sample apart: a query visits little beyond the region it asks for
-        // (rows of cells are contiguous, so small cells cost little).
-        let grid = PointGrid::new(&samples, 0.5 * sample_spacing);
+        // Cells one `sample_spacing` wide (about two neighbouring-sample distances): samples
+        // fill a 2-D sheet of the 3-D grid, so a scan pays per row of cells about as much as
+        // per sample; half this edge cost Allegro 334k instructions per evaluation, this edge
+        // 258k, 1.5× it 262k (fixed benchmark configuration).
+        let grid = PointGrid::new(&samples, sample_spacing);
         let nearest = NearestGrid::new(&samples, &grid, 0.5 * sample_spacing, 2.0 * sample_spacing);
         let mut keypoints = vec![Vec::new(); hand.links.len()];
         for k in &hand.penetration_keypoints {
@@ -405,8 +405,6 @@ impl<'a> EnergyModel<'a> {
             }
             let ([a, b], radius) = self.geometry.capsule[link];
             let (a, b) = (pose * a, pose * b);
-            let radius2 = radius * radius;
-            let segment = Segment::new(a, b);
             let inverse = pose.inverse();
             let EnergyScratch {
                 deepest,
@@ -414,11 +412,7 @@ impl<'a> EnergyModel<'a> {
                 touched,
                 ..
             } = scratch;
-            self.grid.for_each_near_segment(&a, &b, radius, |i| {
-                let s = &self.samples[i];
-                if segment.distance_squared(s) > radius2 {
-                    return;
-                }
+            self.grid.for_each_within_segment(&a, &b, radius, |i, s| {
                 let local = inverse * s;
                 if !self.geometry.in_box(link, &local) {
                     return;

@@ -18,7 +18,8 @@ use std::collections::BTreeMap;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
-use super::energy::{EnergyModel, pair_depth};
+use super::config::HandConfig;
+use super::energy::{EnergyModel, EnergyTerms, pair_depth};
 use super::sampler::ChainResult;
 use crate::grasp::{GraspContact, GraspRecord};
 
@@ -97,17 +98,39 @@ pub(crate) fn dense_hand_samples(model: &EnergyModel<'_>) -> Vec<Vec<Point3<f64>
         .collect()
 }
 
-/// Measures the chain's final grasp and builds its record.
-pub(crate) fn finish(
+/// Whether the grasp `config` with contacts at candidate indices `contacts` and energy terms
+/// `energy` passes `filter`: cheap necessary conditions on the energy terms first (force
+/// closure, joints, Σ|d| ≤ contacts × the largest allowed |d|), then the measurements
+/// [`finish`] records.
+pub(crate) fn passes(
     model: &EnergyModel<'_>,
     dense: &[Vec<Point3<f64>>],
     filter: &FilterParams,
-    chain: &ChainResult,
-) -> (GraspRecord, GraspMetrics) {
+    config: &HandConfig,
+    contacts: &[usize],
+    energy: &EnergyTerms,
+) -> bool {
+    energy.force_closure <= filter.max_force_closure
+        && energy.joints <= filter.max_joint_violation
+        && energy.distance <= contacts.len() as f64 * filter.max_contact_distance
+        && filter.passes(&measure(model, dense, config, contacts, energy, 0.0).0)
+}
+
+/// The filter's measurements of a grasp (and its contacts as recorded): dense penetration,
+/// self-penetration at the keypoints, contact distances; force closure and joints from
+/// `energy`; `acceptance` as given.
+fn measure(
+    model: &EnergyModel<'_>,
+    dense: &[Vec<Point3<f64>>],
+    config: &HandConfig,
+    contact_indices: &[usize],
+    energy: &EnergyTerms,
+    acceptance: f64,
+) -> (GraspMetrics, Vec<GraspContact>) {
     let hand = model.hand;
     let object = model.object;
     let mut poses = Vec::new();
-    hand.forward_kinematics(&chain.config.root_pose(), &chain.config.q, &mut poses)
+    hand.forward_kinematics(&config.root_pose(), &config.q, &mut poses)
         .expect("configuration has the hand's dof");
     let mut max_penetration: f64 = 0.0;
     let mut max_self: f64 = 0.0;
@@ -149,8 +172,7 @@ pub(crate) fn finish(
             },
         );
     }
-    let contacts: Vec<GraspContact> = chain
-        .contacts
+    let contacts: Vec<GraspContact> = contact_indices
         .iter()
         .map(|&c| {
             let cand = &hand.contact_candidates[c];
@@ -170,10 +192,29 @@ pub(crate) fn finish(
         max_self_penetration: max_self,
         mean_contact_distance: distances.iter().sum::<f64>() / distances.len().max(1) as f64,
         max_contact_distance: distances.iter().copied().fold(0.0, f64::max),
-        force_closure: chain.energy.force_closure,
-        joint_violation: chain.energy.joints,
-        acceptance: chain.acceptance,
+        force_closure: energy.force_closure,
+        joint_violation: energy.joints,
+        acceptance,
     };
+    (metrics, contacts)
+}
+
+/// Measures the chain's final grasp and builds its record.
+pub(crate) fn finish(
+    model: &EnergyModel<'_>,
+    dense: &[Vec<Point3<f64>>],
+    filter: &FilterParams,
+    chain: &ChainResult,
+) -> (GraspRecord, GraspMetrics) {
+    let hand = model.hand;
+    let (metrics, contacts) = measure(
+        model,
+        dense,
+        &chain.config,
+        &chain.contacts,
+        &chain.energy,
+        chain.acceptance,
+    );
     let energy: BTreeMap<String, f64> = chain
         .energy
         .named()

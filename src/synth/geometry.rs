@@ -333,6 +333,14 @@ pub(crate) struct PointGrid {
     /// Cell `c`'s point indices are `indices[starts[c]..starts[c + 1]]`.
     starts: Vec<u32>,
     indices: Vec<u32>,
+    /// The points in `indices` order (cell by cell), so that scans read them sequentially.
+    sorted: Vec<Point3<f64>>,
+    /// Occupied x-cell range `[first, last]` of each row `(z, y)` (`first > last`: empty).
+    /// Surface samples fill a 2-D sheet of the 3-D grid, so most rows a query box covers are
+    /// empty; skipping them before any interval arithmetic is most of a scan's saving.
+    row_extent: Vec<[u16; 2]>,
+    /// Occupied y-row range `[first, last]` of each z-slice (`first > last`: empty).
+    slice_extent: Vec<[u16; 2]>,
 }
 
 impl PointGrid {
@@ -350,6 +358,9 @@ impl PointGrid {
             dims,
             starts: Vec::new(),
             indices: Vec::new(),
+            sorted: Vec::new(),
+            row_extent: vec![[u16::MAX, 0]; dims[1] * dims[2]],
+            slice_extent: vec![[u16::MAX, 0]; dims[2]],
         };
         let count = dims[0] * dims[1] * dims[2];
         let cell_of: Vec<usize> = points.iter().map(|p| grid.cell_index(p)).collect();
@@ -366,6 +377,16 @@ impl PointGrid {
             indices[fill[c] as usize] = i as u32;
             fill[c] += 1;
         }
+        for &c in &cell_of {
+            // Cell dims are at most 256, so the coordinates fit u16.
+            let (x, row) = ((c % dims[0]) as u16, c / dims[0]);
+            let (y, z) = ((row % dims[1]) as u16, row / dims[1]);
+            let r = &mut grid.row_extent[row];
+            *r = [r[0].min(x), r[1].max(x)];
+            let sl = &mut grid.slice_extent[z];
+            *sl = [sl[0].min(y), sl[1].max(y)];
+        }
+        grid.sorted = indices.iter().map(|&i| points[i as usize]).collect();
         grid.starts = starts;
         grid.indices = indices;
         grid
@@ -413,12 +434,56 @@ impl PointGrid {
     /// `a`–`b`: per row of cells only the x-interval the reach-inflated segment covers in that
     /// row (a finger's capsule lies diagonally in its bounding box, which holds several times
     /// its volume).
+    #[cfg(test)]
     pub(crate) fn for_each_near_segment(
         &self,
         a: &Point3<f64>,
         b: &Point3<f64>,
         reach: f64,
         mut visit: impl FnMut(usize),
+    ) {
+        self.segment_rows(a, b, reach, |start, end| {
+            for &i in &self.indices[start..end] {
+                visit(i as usize);
+            }
+        });
+    }
+
+    /// Calls `visit(i, point)` for exactly the points within `reach` (m) of the segment
+    /// `a`–`b` (the rows [`PointGrid::for_each_near_segment`] scans, each point tested).
+    #[inline]
+    pub(crate) fn for_each_within_segment(
+        &self,
+        a: &Point3<f64>,
+        b: &Point3<f64>,
+        reach: f64,
+        mut visit: impl FnMut(usize, &Point3<f64>),
+    ) {
+        let segment = Segment::new(*a, *b);
+        let reach2 = reach * reach;
+        self.segment_rows(a, b, reach, |start, end| {
+            // Copies kept in registers across the row (the visitor writes memory).
+            let (segment, reach2) = (segment, reach2);
+            for (p, &i) in self.sorted[start..end]
+                .iter()
+                .zip(&self.indices[start..end])
+            {
+                if segment.distance_squared(p) <= reach2 {
+                    visit(i as usize, p);
+                }
+            }
+        });
+    }
+
+    /// Calls `row(start, end)` with the slot range (into `indices`) of every row's x-interval
+    /// the reach-inflated segment `a`–`b` covers.
+    #[inline]
+    fn segment_rows(
+        &self,
+        a: &Point3<f64>,
+        b: &Point3<f64>,
+        reach: f64,
+        mut row_slots: impl FnMut(usize, usize),
     ) {
         let r = Vector3::repeat(reach);
         let Some((lo, hi)) = self.cell_range(&(a.inf(b) - r), &(a.sup(b) + r)) else {
@@ -443,10 +508,20 @@ impl PointGrid {
             (t0 <= t1).then_some((t0, t1))
         };
         for z in lo[2]..=hi[2] {
+            let [y_first, y_last] = self.slice_extent[z];
+            let (y_lo, y_hi) = (lo[1].max(y_first as usize), hi[1].min(y_last as usize));
+            if y_lo > y_hi {
+                continue;
+            }
             let Some(tz) = slab(2, z, (0.0, 1.0)) else {
                 continue;
             };
-            for y in lo[1]..=hi[1] {
+            for y in y_lo..=y_hi {
+                let [x_first, x_last] = self.row_extent[z * self.dims[1] + y];
+                let (x_lo, x_hi) = (lo[0].max(x_first as usize), hi[0].min(x_last as usize));
+                if x_lo > x_hi {
+                    continue;
+                }
                 let Some((t0, t1)) = slab(1, y, tz) else {
                     continue;
                 };
@@ -455,16 +530,15 @@ impl PointGrid {
                     self.coord(x0.min(x1) - slack, 0),
                     self.coord(x0.max(x1) + slack, 0),
                 );
-                if xh < 0 || xl >= self.dims[0] as isize {
+                if xh < x_lo as isize || xl > x_hi as isize {
                     continue;
                 }
-                let (xl, xh) = (xl.max(0) as usize, (xh as usize).min(self.dims[0] - 1));
+                let (xl, xh) = (xl.max(x_lo as isize) as usize, (xh as usize).min(x_hi));
                 let row = (z * self.dims[1] + y) * self.dims[0];
-                let start = self.starts[row + xl] as usize;
-                let end = self.starts[row + xh + 1] as usize;
-                for &i in &self.indices[start..end] {
-                    visit(i as usize);
-                }
+                row_slots(
+                    self.starts[row + xl] as usize,
+                    self.starts[row + xh + 1] as usize,
+                );
             }
         }
     }
@@ -570,6 +644,13 @@ mod tests {
                 .filter(|&i| Segment::new(a, b).distance_squared(&points[i]) <= reach * reach)
                 .collect();
             assert_eq!(found, scan);
+            let mut within = Vec::new();
+            grid.for_each_within_segment(&a, &b, reach, |i, p| {
+                assert_eq!(*p, points[i]);
+                within.push(i);
+            });
+            within.sort();
+            assert_eq!(within, scan);
         }
         assert!(
             2 * visited_segment < visited_box,

@@ -162,6 +162,9 @@ pub fn synthesize(
                 let contacts: Vec<usize> = allowed.sample(rng, params.contacts).copied().collect();
                 sampler::ChainStart { config, contacts }
             };
+            let passes = |config: &HandConfig, contacts: &[usize], energy: &EnergyTerms| {
+                filter::passes(&model, &dense, &params.filter, config, contacts, energy)
+            };
             let chain = sampler::run_chain(
                 &model,
                 &params.sampler,
@@ -169,6 +172,7 @@ pub fn synthesize(
                 &mut start,
                 &mut rng,
                 scratch,
+                &passes,
                 &cancelled,
             )?;
             let out = filter::finish(&model, &dense, &params.filter, &chain);
@@ -282,6 +286,12 @@ fn check_params(params: &SynthParams) -> Result<()> {
         if !(v.is_finite() && v > 0.0) {
             return invalid(format!("{name} must be finite and positive, got {v}"));
         }
+    }
+    if !(s.refine_tolerance.is_finite() && s.refine_tolerance >= 0.0) {
+        return invalid(format!(
+            "sampler.refine_tolerance must be finite and ≥ 0, got {}",
+            s.refine_tolerance
+        ));
     }
     if s.attempts == 0 {
         return invalid("sampler.attempts must be at least 1".into());

@@ -31,8 +31,15 @@ use super::init::standard_normal;
 pub struct SamplerParams {
     /// Annealing steps per chain.
     pub steps: usize,
-    /// Gradient-descent refinement steps with contacts fixed.
+    /// Gradient-descent refinement steps with contacts fixed (at most; see `refine_patience`).
     pub refine_steps: usize,
+    /// Refinement stops early once the lowest-energy configuration so far passes the
+    /// acceptance filter and the lowest energy fell by less than `refine_tolerance` (relative)
+    /// over the last `refine_patience` steps; 0 always runs `refine_steps`.
+    pub refine_patience: usize,
+    /// Relative energy decrease over `refine_patience` steps below which a passing grasp's
+    /// refinement counts as stalled (dimensionless).
+    pub refine_tolerance: f64,
     /// Annealing runs per grasp (≥ 1), each from its own start; only the lowest-energy one
     /// is refined and returned (costs `attempts × steps` evaluations; with 2 × 1500 instead
     /// of 1 × 3000 steps the pass rate stayed within noise on the box and mug fixtures).
@@ -75,6 +82,8 @@ impl Default for SamplerParams {
         Self {
             steps: 3000,
             refine_steps: 1000,
+            refine_patience: 50,
+            refine_tolerance: 0.01,
             attempts: 1,
             langevin_probability: 0.85,
             step_size: 0.005,
@@ -115,8 +124,10 @@ pub struct ChainStart {
 }
 
 /// Runs one chain: `params.attempts` annealing runs from starts drawn by `start`, switching
-/// contacts among `allowed` candidate indices, then the refinement of the lowest-energy one;
-/// `None` if `cancelled` turns true.
+/// contacts among `allowed` candidate indices, then the refinement of the lowest-energy one,
+/// which stops early when it stalls on a configuration `passes` (the acceptance filter:
+/// configuration, contacts, energy terms); `None` if `cancelled` turns true.
+#[allow(clippy::too_many_arguments)]
 pub fn run_chain(
     model: &EnergyModel<'_>,
     params: &SamplerParams,
@@ -124,6 +135,7 @@ pub fn run_chain(
     start: &mut dyn FnMut(&mut ChaCha8Rng) -> ChainStart,
     rng: &mut ChaCha8Rng,
     scratch: &mut EnergyScratch,
+    passes: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> bool,
     cancelled: &dyn Fn() -> bool,
 ) -> Option<ChainResult> {
     let mut best: Option<Annealed> = None;
@@ -155,9 +167,20 @@ pub fn run_chain(
     // discrete samples — so a monotone line search stalls within a few steps).
     let start_step = params.step_size * params.step_decay.powi((params.steps / step_period) as i32);
     let mut best = (config.clone(), energy);
+    // Lowest energy at the last stall check; a stalled refinement of a passing grasp stops
+    // (the filter runs only then, and only once per configuration found passing or not).
+    let mut checked_total = energy.total;
     for t in 0..params.refine_steps {
         if t % 64 == 0 && cancelled() {
             return None;
+        }
+        if params.refine_patience > 0 && t > 0 && t % params.refine_patience == 0 {
+            let stalled =
+                best.1.total > checked_total - params.refine_tolerance * checked_total.abs();
+            checked_total = best.1.total;
+            if stalled && passes(&best.0, &contacts, &best.1) {
+                break;
+            }
         }
         let step = start_step * (1.0 - 0.9 * t as f64 / params.refine_steps as f64);
         for k in 0..n {
