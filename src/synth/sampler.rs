@@ -75,6 +75,9 @@ pub struct SamplerParams {
     /// normals: the normal-cancellation residual ‖G n‖² enters the draw as
     /// exp(−cancellation·w_fc·‖G n‖²/T) (dimensionless; 0 ignores it).
     pub guided_switch_cancellation: f64,
+    /// Whether a guided switch skips candidates on links another contact already uses (the
+    /// uniform draw does not, so requests restricted to few links still work).
+    pub distinct_contact_links: bool,
 }
 
 impl Default for SamplerParams {
@@ -97,6 +100,7 @@ impl Default for SamplerParams {
             guided_switch_probability: 0.9,
             guided_switch_scale: 0.005,
             guided_switch_cancellation: 1.0,
+            distinct_contact_links: true,
         }
     }
 }
@@ -330,7 +334,8 @@ fn anneal(
 }
 
 /// A contact candidate for slot `slot` of `contacts`, drawn with probability
-/// ∝ exp(−|h|/scale)·max(0, −n_c·n_o)·exp(−w_fc‖G n‖²/T) among the allowed ones not in use,
+/// ∝ exp(−|h|/scale)·max(0, −n_c·n_o)·exp(−w_fc‖G n‖²/T) among the allowed ones not in use
+/// (nor, with `distinct_contact_links`, on a link another contact uses),
 /// where h is the candidate's height above the object surface, n_c and n_o the candidate's
 /// and the object's outward normals (both estimated from the nearest object sample), and
 /// ‖G n‖² the normal-cancellation residual of the contacts with the candidate in the slot (the
@@ -374,8 +379,15 @@ fn guided_candidate(
         let cand = &hand.contact_candidates[c];
         let pose = &poses[cand.link];
         let x = pose * cand.point;
+        // Two contacts on one link add little spread (the hinge) and often push the same
+        // way; with this off, 37–54 of 64 grasps per case had two contacts on one link.
+        let shares_link = params.distinct_contact_links
+            && contacts
+                .iter()
+                .enumerate()
+                .any(|(i, &o)| i != slot && hand.contact_candidates[o].link == cand.link);
         let log_weight = match model.nearest_sample_plane(&x) {
-            Some((height, n)) if !contacts.contains(&c) => {
+            Some((height, n)) if !contacts.contains(&c) && !shares_link => {
                 let facing = -(pose.rotation * cand.normal).dot(&n);
                 let residual = (others + model.unit_wrench(&x, &-n)).norm_squared();
                 facing.max(0.0).ln()
