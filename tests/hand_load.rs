@@ -348,3 +348,40 @@ fn mesh_collision_geometry_is_the_scaled_convex_hull() {
         <mesh filename="package://elsewhere/box.stl"/></geometry></collision></link></robot>"#;
     assert!(HandModel::from_urdf_str(urdf, "/nonexistent", &opts).is_ok());
 }
+
+/// A geometry-free link is a kinematic frame: the three-finger fixture's scissor base between
+/// the palm and a proximal link makes palm and proximal adjacent (their boxes meet at the
+/// joint, so flexing would count as self-penetration), while the palm and a medial link,
+/// joined through the proximal link's geometry, may still collide.
+#[test]
+fn links_joined_through_geometry_free_frames_are_adjacent() {
+    let hand =
+        load(&PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/hands/three_finger.urdf"));
+    let index = |name: &str| hand.link_index(name).unwrap();
+    let pair = |a: &str, b: &str| {
+        let (a, b) = (index(a), index(b));
+        (a.min(b), a.max(b))
+    };
+    assert!(hand.links[index("finger_b_base")].shapes.is_empty());
+    for proximal in [
+        "finger_a_proximal",
+        "finger_b_proximal",
+        "finger_c_proximal",
+    ] {
+        assert!(
+            !hand.self_collision_pairs.contains(&pair("palm", proximal)),
+            "palm ~ {proximal}"
+        );
+    }
+    for medial in ["finger_a_medial", "finger_b_medial", "finger_c_medial"] {
+        assert!(
+            hand.self_collision_pairs.contains(&pair("palm", medial)),
+            "palm ~ {medial}"
+        );
+    }
+    // Siblings under geometry-free frames stay non-adjacent.
+    assert!(
+        hand.self_collision_pairs
+            .contains(&pair("finger_b_proximal", "finger_c_proximal"))
+    );
+}

@@ -554,21 +554,35 @@ pub(crate) fn rigid_groups(links: &[Link], joints: &[Joint]) -> Vec<usize> {
 }
 
 /// Pairs of links with collision geometry that may collide: not in the same rigid body, not
-/// in rigid bodies joined directly by a movable joint, not excluded by the file.
+/// in rigid bodies joined by a movable joint, not excluded by the file. Rigid bodies without
+/// collision geometry are kinematic frames (the dummy link between the two revolute joints of
+/// a 2-DOF knuckle, say): a body counts as adjacent to its nearest ancestor with geometry and
+/// to every geometry-free body on the way, as if the frames were one joint.
 fn self_collision_pairs(
     links: &[Link],
     joints: &[Joint],
     groups: &[usize],
     excluded: &HashSet<(usize, usize)>,
 ) -> Vec<(usize, usize)> {
-    let adjacent: HashSet<(usize, usize)> = joints
-        .iter()
-        .filter(|j| j.kind.is_movable())
-        .map(|j| {
-            let (a, b) = (groups[j.parent], groups[j.child]);
-            (a.min(b), a.max(b))
-        })
-        .collect();
+    let mut group_has_shapes = vec![false; links.len()];
+    for (l, link) in links.iter().enumerate() {
+        group_has_shapes[groups[l]] |= !link.shapes.is_empty();
+    }
+    let mut parent_group: Vec<Option<usize>> = vec![None; links.len()];
+    for j in joints.iter().filter(|j| j.kind.is_movable()) {
+        parent_group[groups[j.child]] = Some(groups[j.parent]);
+    }
+    let mut adjacent: HashSet<(usize, usize)> = HashSet::new();
+    for group in (0..links.len()).filter(|&g| groups[g] == g) {
+        let mut ancestor = parent_group[group];
+        while let Some(a) = ancestor {
+            adjacent.insert((group.min(a), group.max(a)));
+            if group_has_shapes[a] {
+                break;
+            }
+            ancestor = parent_group[a];
+        }
+    }
     let with_shapes: Vec<usize> = (0..links.len())
         .filter(|&l| !links[l].shapes.is_empty())
         .collect();
