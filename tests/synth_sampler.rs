@@ -228,3 +228,38 @@ fn bad_requests_get_clear_errors() {
     let ok: SynthParams = serde_json::from_str(r#"{"count": 3, "sampler": {"steps": 7}}"#).unwrap();
     assert_eq!((ok.count, ok.sampler.steps, ok.contacts), (3, 7, 4));
 }
+
+#[test]
+fn restarts_rerun_only_grasps_that_failed_the_filter() {
+    // A restart continues the chain's own random stream, so a grasp that passed on its first
+    // run is byte-identical with and without restarts, and only grasps that failed are rerun.
+    let hand = three_finger(&HandLoadOptions::default());
+    let object = sphere();
+    let mut once = small(6, 300);
+    once.sampler.restarts = 0;
+    let mut twice = once.clone();
+    twice.sampler.restarts = 1;
+    let (first, second) = (run(&hand, &object, &once), run(&hand, &object, &twice));
+    let mut rerun = 0;
+    for (i, (a, b)) in first.grasps.iter().zip(&second.grasps).enumerate() {
+        assert_eq!(first.metrics[i].runs, 1);
+        if a.passed_filter == Some(true) {
+            assert_eq!(second.metrics[i].runs, 1, "grasp {i} passed but was rerun");
+            assert_eq!(
+                serde_json::to_string(a).unwrap(),
+                serde_json::to_string(b).unwrap()
+            );
+        } else {
+            assert_eq!(
+                second.metrics[i].runs, 2,
+                "grasp {i} failed but was not rerun"
+            );
+            rerun += 1;
+        }
+    }
+    assert!(
+        rerun > 0,
+        "no grasp failed its first run: the test shows nothing"
+    );
+    assert!(second.stats.passed_filter >= first.stats.passed_filter);
+}

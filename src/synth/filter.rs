@@ -68,6 +68,8 @@ pub struct GraspMetrics {
     pub joint_violation: f64,
     /// Fraction of accepted annealing proposals.
     pub acceptance: f64,
+    /// Annealing-plus-refinement runs the grasp took (1 + restarts after failing the filter).
+    pub runs: usize,
 }
 
 impl FilterParams {
@@ -195,6 +197,7 @@ fn measure(
         force_closure: energy.force_closure,
         joint_violation: energy.joints,
         acceptance,
+        runs: 1,
     };
     (metrics, contacts)
 }
@@ -207,7 +210,7 @@ pub(crate) fn finish(
     chain: &ChainResult,
 ) -> (GraspRecord, GraspMetrics) {
     let hand = model.hand;
-    let (metrics, contacts) = measure(
+    let (mut metrics, contacts) = measure(
         model,
         dense,
         &chain.config,
@@ -215,6 +218,7 @@ pub(crate) fn finish(
         &chain.energy,
         chain.acceptance,
     );
+    metrics.runs = chain.runs;
     let energy: BTreeMap<String, f64> = chain
         .energy
         .named()

@@ -201,6 +201,9 @@ pub fn synthesize(
     })
 }
 
+/// Upper bound on `sampler.restarts`: beyond it a hopeless request would only burn time.
+pub const MAX_RESTARTS: usize = 16;
+
 /// The random generator of chain `index` of job `seed`.
 pub fn chain_rng(seed: u64, index: usize) -> ChaCha8Rng {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -295,6 +298,12 @@ fn check_params(params: &SynthParams) -> Result<()> {
     }
     if s.attempts == 0 {
         return invalid("sampler.attempts must be at least 1".into());
+    }
+    if s.restarts > MAX_RESTARTS {
+        return invalid(format!(
+            "sampler.restarts must be at most {MAX_RESTARTS}, got {}",
+            s.restarts
+        ));
     }
     let unit = [
         ("sampler.langevin_probability", s.langevin_probability),

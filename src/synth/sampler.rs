@@ -44,6 +44,12 @@ pub struct SamplerParams {
     /// is refined and returned (costs `attempts × steps` evaluations; with 2 × 1500 instead
     /// of 1 × 3000 steps the pass rate stayed within noise on the box and mug fixtures).
     pub attempts: usize,
+    /// A grasp whose refined result fails the acceptance filter is synthesized again from a
+    /// new start (the chain's own random stream), up to this many times; the first passing
+    /// result is returned, else the lowest-energy one. A failing grasp costs up to
+    /// `1 + restarts` runs, so the pass rate rises to about 1 − (1 − p)^(1 + restarts) while
+    /// passing grasps per second stay about the same; 0 disables.
+    pub restarts: usize,
     /// Probability ρ of a Langevin move (else a contact switch).
     pub langevin_probability: f64,
     /// Initial step size s (m for translation, rad for rotation and joints, after RMSProp
@@ -88,6 +94,7 @@ impl Default for SamplerParams {
             refine_patience: 50,
             refine_tolerance: 0.01,
             attempts: 1,
+            restarts: 1,
             langevin_probability: 0.85,
             step_size: 0.005,
             step_decay: 0.95,
@@ -116,6 +123,8 @@ pub struct ChainResult {
     pub energy: EnergyTerms,
     /// Accepted annealing proposals / annealing steps.
     pub acceptance: f64,
+    /// Annealing-plus-refinement runs it took (1 + the restarts used).
+    pub runs: usize,
 }
 
 /// Where a chain starts.
@@ -130,9 +139,44 @@ pub struct ChainStart {
 /// Runs one chain: `params.attempts` annealing runs from starts drawn by `start`, switching
 /// contacts among `allowed` candidate indices, then the refinement of the lowest-energy one,
 /// which stops early when it stalls on a configuration `passes` (the acceptance filter:
-/// configuration, contacts, energy terms); `None` if `cancelled` turns true.
+/// configuration, contacts, energy terms); all again from a new start, up to
+/// `params.restarts` times, while the result fails `passes`. `None` if `cancelled` turns true.
 #[allow(clippy::too_many_arguments)]
 pub fn run_chain(
+    model: &EnergyModel<'_>,
+    params: &SamplerParams,
+    allowed: &[usize],
+    start: &mut dyn FnMut(&mut ChaCha8Rng) -> ChainStart,
+    rng: &mut ChaCha8Rng,
+    scratch: &mut EnergyScratch,
+    passes: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> bool,
+    cancelled: &dyn Fn() -> bool,
+) -> Option<ChainResult> {
+    let mut lowest: Option<ChainResult> = None;
+    for run in 1..=1 + params.restarts {
+        let mut result = run_once(
+            model, params, allowed, start, rng, scratch, passes, cancelled,
+        )?;
+        result.runs = run;
+        if passes(&result.config, &result.contacts, &result.energy) {
+            return Some(result);
+        }
+        if lowest
+            .as_ref()
+            .is_none_or(|l| result.energy.total < l.energy.total)
+        {
+            lowest = Some(result);
+        }
+    }
+    lowest.map(|l| ChainResult {
+        runs: 1 + params.restarts,
+        ..l
+    })
+}
+
+/// One annealing-plus-refinement run of [`run_chain`].
+#[allow(clippy::too_many_arguments)]
+fn run_once(
     model: &EnergyModel<'_>,
     params: &SamplerParams,
     allowed: &[usize],
@@ -213,6 +257,7 @@ pub fn run_chain(
         } else {
             0.0
         },
+        runs: 1,
     })
 }
 

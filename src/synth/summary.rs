@@ -47,8 +47,11 @@ pub struct RunSummary {
     pub pass_rate: f64,
     /// Wall-clock time (s).
     pub seconds: f64,
-    /// Finished chains per second of wall-clock time (1/s).
+    /// Finished grasps (chains) per second of wall-clock time (1/s).
     pub chains_per_second: f64,
+    /// Annealing-plus-refinement runs over all grasps (more than `finished` when failing
+    /// grasps were restarted).
+    pub runs: usize,
     /// Filter-passing grasps per second of wall-clock time (1/s).
     pub passing_grasps_per_second: f64,
     /// Median over all grasps of the deepest hand–object penetration (m).
@@ -88,6 +91,7 @@ pub fn summarize_run(hand: &HandModel, filter: &FilterParams, output: &SynthOutp
         pass_rate: output.stats.passed_filter as f64 / output.stats.requested.max(1) as f64,
         seconds: output.stats.seconds,
         chains_per_second: output.grasps.len() as f64 / seconds,
+        runs: metrics.iter().map(|m| m.runs).sum(),
         passing_grasps_per_second: output.stats.passed_filter as f64 / seconds,
         median_max_penetration_m: median_of(|m| m.max_penetration),
         median_mean_contact_distance_m: median_of(|m| m.mean_contact_distance),
