@@ -205,7 +205,7 @@ fn small_eigen_hinge(
     gradient: Option<&mut [Vector3<f64>]>,
 ) -> f64 {
     let secular = SecularProblem::new(points, scaling);
-    if secular.schur_complement(threshold).cholesky().is_some() {
+    if is_positive_definite(&secular.schur_complement(threshold)) {
         return 0.0;
     }
     let at_threshold = secular.solve(threshold, None);
@@ -323,13 +323,14 @@ impl SecularProblem {
         let c = Matrix3::from_fn(|i, k| self.central_moment[(i, k)] * scale[i] * scale[k]);
         let (values, basis, tolerance) = match start {
             None => {
-                let (values, basis) = symmetric_eigen3(&c, COARSE_OFF_DIAGONAL);
+                let (values, basis) =
+                    symmetric_eigen3(&c, &Matrix3::identity(), COARSE_OFF_DIAGONAL);
                 (values, basis, COARSE_OFF_DIAGONAL)
             }
             Some(start) => {
                 let near_diagonal = start.transpose() * c * start;
-                let (values, rotation) = symmetric_eigen3(&near_diagonal, FINE_OFF_DIAGONAL);
-                (values, start * rotation, FINE_OFF_DIAGONAL)
+                let (values, basis) = symmetric_eigen3(&near_diagonal, start, FINE_OFF_DIAGONAL);
+                (values, basis, FINE_OFF_DIAGONAL)
             }
         };
         let mut order = [0, 1, 2];
@@ -343,7 +344,12 @@ impl SecularProblem {
         let mut sorted = SecularSolution {
             at: lambda,
             values: [0.0; 3],
-            error_bound: tolerance * c.norm(),
+            // Only the coarse solve's bound is used (to classify); skip the norm otherwise.
+            error_bound: if start.is_none() {
+                tolerance * c.norm()
+            } else {
+                0.0
+            },
             basis: Matrix3::zeros(),
             slopes: [0.0; 3],
         };
@@ -425,12 +431,33 @@ impl SecularProblem {
     }
 }
 
-/// Eigenvalues (unsorted) and unit eigenvectors (columns, in the same order) of a symmetric
-/// 3×3 matrix by cyclic Jacobi rotations. Hand-written because nalgebra's general
-/// tridiagonal QR costs about three times as much at this size, and this sits in the
-/// optimiser's inner loop; Jacobi is also accurate for clustered eigenvalues.
+/// Whether the symmetric 3×3 `k` is positive definite: Sylvester's criterion as the pivots
+/// of an LDLᵀ factorisation, all positive (what a Cholesky factorisation decides, without
+/// computing the factor).
+fn is_positive_definite(k: &Matrix3<f64>) -> bool {
+    let d1 = k[(0, 0)];
+    if d1.is_nan() || d1 <= 0.0 {
+        return false;
+    }
+    let l10 = k[(1, 0)] / d1;
+    let l20 = k[(2, 0)] / d1;
+    let d2 = k[(1, 1)] - l10 * k[(1, 0)];
+    if d2.is_nan() || d2 <= 0.0 {
+        return false;
+    }
+    let l21 = (k[(2, 1)] - l20 * k[(1, 0)]) / d2;
+    let d3 = k[(2, 2)] - l20 * k[(2, 0)] - l21 * l21 * d2;
+    d3 > 0.0
+}
+
+/// Eigenvalues (unsorted) of the symmetric 3×3 `matrix` = Bᵀ A B and the unit eigenvectors
+/// of A (columns, in the same order), for an orthogonal `basis` B, by cyclic Jacobi rotations
+/// accumulated onto B. Hand-written because nalgebra's general tridiagonal QR costs about
+/// three times as much at this size, and this sits in the optimiser's inner loop; Jacobi is
+/// also accurate for clustered eigenvalues and fast from a nearly diagonalising basis.
 fn symmetric_eigen3(
     matrix: &Matrix3<f64>,
+    basis: &Matrix3<f64>,
     off_diagonal_tolerance: f64,
 ) -> ([f64; 3], Matrix3<f64>) {
     let mut a = [[0.0; 3]; 3];
@@ -439,7 +466,12 @@ fn symmetric_eigen3(
             *entry = matrix[(i, k)];
         }
     }
-    let mut v = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let mut v = [[0.0; 3]; 3];
+    for (i, row) in v.iter_mut().enumerate() {
+        for (k, entry) in row.iter_mut().enumerate() {
+            *entry = basis[(i, k)];
+        }
+    }
     let scale_squared = matrix.norm_squared();
     for _sweep in 0..12 {
         jacobi_rotation(&mut a, &mut v, 0, 1, 2);

@@ -56,7 +56,9 @@ impl WrenchScaling {
     /// The contact point's lever arm divided by L, `(p − c) / L` (dimensionless).
     #[inline]
     pub fn scaled_arm(&self, point: &Point3<f64>) -> Vector3<f64> {
-        (point - self.torque_origin) / self.characteristic_length
+        // One division and three products instead of three divisions: this sits in the
+        // force-closure estimate's inner loops.
+        (point - self.torque_origin) * (1.0 / self.characteristic_length)
     }
 
     /// The wrench `(f, (p − c) × f / L)` (N, N) of force `f` (N) applied at `point` (m).
