@@ -164,17 +164,21 @@ fn quality_burst_and_queued_jobs_do_not_starve_health_checks() {
         "too few health checks: {}",
         health.len()
     );
-    // Starvation (health checks waiting behind the CPU work) shows as checks of seconds, for
-    // as long as the burst lasts (2–5 s here). This is a correctness property, not a speed
-    // target: on a 2-core machine shared with other builds single checks miss their slice by
-    // a few hundred ms, so the bounds are the median within 100 ms and no check over 1 s
-    // (the percentiles are printed above for the record).
+    // Starvation (health checks waiting behind the CPU work) shows as a check lasting about
+    // as long as the burst (2–5 s here), since the poller checks back to back. This is a
+    // correctness property, not a speed target: on this 2-core machine shared with other
+    // tenants single checks miss their slice by up to about a second (one of 110 took 1.03 s
+    // in a CI run whose p99 was 11.5 ms). So the bounds are: median within 100 ms, at most
+    // two checks over 250 ms, and none longer than 2 s or three quarters of the burst.
     let p50 = percentile(&health, 0.5);
     assert!(p50 < 100.0, "healthz median {p50:.1} ms");
+    let slow = health.iter().filter(|&&ms| ms > 250.0).count();
+    assert!(slow <= 2, "{slow} health checks over 250 ms");
+    let longest = health[health.len() - 1];
+    let bound_ms = (0.75 * burst_s * 1e3).min(2000.0);
     assert!(
-        health[health.len() - 1] < 1000.0,
-        "healthz took {:.1} ms: starved behind the burst",
-        health[health.len() - 1]
+        longest < bound_ms,
+        "healthz took {longest:.1} ms (bound {bound_ms:.0} ms): starved behind the burst"
     );
     assert!(server.get("/v1/jobs").json().as_array().unwrap().len() >= JOBS);
     for id in &jobs {
