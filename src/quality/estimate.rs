@@ -272,13 +272,23 @@ struct SecularSolution {
 impl SecularProblem {
     fn new(points: &[Point3<f64>], scaling: &WrenchScaling) -> Self {
         let count = points.len() as f64;
-        let arm_sum: Vector3<f64> = points.iter().map(|p| scaling.scaled_arm(p)).sum();
-        let centroid = arm_sum / count;
-        let mut central_moment = Matrix3::zeros();
-        for p in points {
-            let q = scaling.scaled_arm(p) - centroid;
-            central_moment += Matrix3::identity() * q.norm_squared() - q * q.transpose();
+        // One pass: sums of the arms relative to the first contact (a pivot, so that the
+        // centring below cancels only at the scale of the contacts' spread, not of their
+        // distance from the torque origin), then T_c = Σ J(uᵢ) − J(Σ uᵢ)/n with
+        // J(u) = |u|²I − uuᵀ.
+        let pivot = scaling.scaled_arm(&points[0]);
+        let mut relative_sum = Vector3::zeros();
+        let mut relative_moment = Matrix3::zeros();
+        for p in &points[1..] {
+            let u = scaling.scaled_arm(p) - pivot;
+            relative_sum += u;
+            relative_moment += Matrix3::identity() * u.norm_squared() - u * u.transpose();
         }
+        let central_moment = relative_moment
+            - (Matrix3::identity() * relative_sum.norm_squared()
+                - relative_sum * relative_sum.transpose())
+                / count;
+        let arm_sum = pivot * count + relative_sum;
         let arm_sum_norm = arm_sum.norm();
         let frame = if arm_sum_norm > 0.0 {
             let direction = arm_sum / arm_sum_norm;
