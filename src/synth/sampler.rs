@@ -154,11 +154,12 @@ pub fn run_chain(
 ) -> Option<ChainResult> {
     let mut lowest: Option<ChainResult> = None;
     for run in 1..=1 + params.restarts {
-        let mut result = run_once(
+        let (mut result, stopped_passing) = run_once(
             model, params, allowed, start, rng, scratch, passes, cancelled,
         )?;
         result.runs = run;
-        if passes(&result.config, &result.contacts, &result.energy) {
+        // A refinement that stopped early has just measured its result passing.
+        if stopped_passing || passes(&result.config, &result.contacts, &result.energy) {
             return Some(result);
         }
         if lowest
@@ -174,7 +175,8 @@ pub fn run_chain(
     })
 }
 
-/// One annealing-plus-refinement run of [`run_chain`].
+/// One annealing-plus-refinement run of [`run_chain`], and whether refinement stopped early
+/// on a configuration that `passes` (then the result is that configuration).
 #[allow(clippy::too_many_arguments)]
 fn run_once(
     model: &EnergyModel<'_>,
@@ -185,7 +187,7 @@ fn run_once(
     scratch: &mut EnergyScratch,
     passes: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> bool,
     cancelled: &dyn Fn() -> bool,
-) -> Option<ChainResult> {
+) -> Option<(ChainResult, bool)> {
     let mut best: Option<Annealed> = None;
     for _ in 0..params.attempts {
         let first = start(rng);
@@ -218,6 +220,7 @@ fn run_once(
     // Lowest energy at the last stall check; a stalled refinement of a passing grasp stops
     // (the filter runs only then, and only once per configuration found passing or not).
     let mut checked_total = energy.total;
+    let mut stopped_passing = false;
     for t in 0..params.refine_steps {
         if t % 64 == 0 && cancelled() {
             return None;
@@ -227,6 +230,7 @@ fn run_once(
                 best.1.total > checked_total - params.refine_tolerance * checked_total.abs();
             checked_total = best.1.total;
             if stalled && passes(&best.0, &contacts, &best.1) {
+                stopped_passing = true;
                 break;
             }
         }
@@ -248,17 +252,20 @@ fn run_once(
         }
     }
     let (config, energy) = best;
-    Some(ChainResult {
-        config,
-        contacts,
-        energy,
-        acceptance: if params.steps > 0 {
-            accepted as f64 / params.steps as f64
-        } else {
-            0.0
+    Some((
+        ChainResult {
+            config,
+            contacts,
+            energy,
+            acceptance: if params.steps > 0 {
+                accepted as f64 / params.steps as f64
+            } else {
+                0.0
+            },
+            runs: 1,
         },
-        runs: 1,
-    })
+        stopped_passing,
+    ))
 }
 
 /// An annealing run's end state, with the RMSProp statistics refinement continues from.
