@@ -1,5 +1,7 @@
 //! Synthesis energy benchmarks: energy + analytic gradient per evaluation for Allegro and
-//! Shadow on the sphere fixture with 2 000 object samples (issue 4 target: ≤ 30 µs for Shadow).
+//! Shadow on the sphere fixture with 2 000 object samples (issue 4 target: ≤ 30 µs for Shadow),
+//! with the links' lists of nearby object samples kept (late-chain steps) and regathered on
+//! every evaluation (early-chain steps).
 //!
 //! Each hand is measured at a FIXED stored configuration (a filter-passing grasp of a default
 //! run, seed 7, stored below as its grasp record), not at one a sampler run produces, so that
@@ -81,6 +83,9 @@ fn bench_energy(c: &mut Criterion) {
         let model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
         let mut scratch = EnergyScratch::default();
         let mut grad = vec![0.0; model.coordinates()];
+        // Evaluated again and again, the configuration keeps every link's list of nearby
+        // object samples valid: the steady state of late-chain steps, which move links by
+        // well under the lists' margin.
         c.bench_function(&format!("{name} energy + gradient (2000 samples)"), |b| {
             b.iter(|| {
                 black_box(model.evaluate(
@@ -91,6 +96,30 @@ fn bench_energy(c: &mut Criterion) {
                 ));
             })
         });
+        // Alternating with the same grasp turned 0.2 rad about the object's vertical axis
+        // (links move 5-20 mm, beyond the margin), every evaluation gathers its lists again:
+        // the cost of early-chain steps.
+        let turn = nalgebra::UnitQuaternion::from_scaled_axis(nalgebra::Vector3::z() * 0.2);
+        let turned = HandConfig {
+            translation: turn * config.translation,
+            rotation: turn * config.rotation,
+            q: config.q.clone(),
+        };
+        let mut flip = false;
+        c.bench_function(
+            &format!("{name} energy + gradient (2000 samples, lists regathered)"),
+            |b| {
+                b.iter(|| {
+                    flip = !flip;
+                    black_box(model.evaluate(
+                        black_box(if flip { &turned } else { &config }),
+                        &contacts,
+                        &mut scratch,
+                        Some(&mut grad),
+                    ));
+                })
+            },
+        );
     }
 }
 

@@ -224,3 +224,53 @@ fn pruned_penetration_equals_a_brute_force_scan() {
         "too few penetrating configurations ({checked})"
     );
 }
+
+/// A scratch that carries sample lists from earlier evaluations (of nearby configurations,
+/// and of another model in between) gives bit-identical energies and gradients to a fresh
+/// one: the kept lists are an optimisation, never an approximation.
+#[test]
+fn kept_sample_lists_give_bit_identical_energies() {
+    let mug = ObjectModel::load(&root().join("fixtures/objects/mug.obj")).unwrap();
+    let sphere = ObjectModel::load(&root().join("fixtures/objects/sphere.obj")).unwrap();
+    let mut kept = EnergyScratch::default();
+    let mut penetrating = 0;
+    for hand in hands() {
+        let mug_model = EnergyModel::new(&hand, &mug, &EnergyParams::default()).unwrap();
+        let sphere_model = EnergyModel::new(&hand, &sphere, &EnergyParams::default()).unwrap();
+        let n = mug_model.coordinates();
+        for (i, start) in configurations(&mug_model, 3).into_iter().enumerate() {
+            let mut config = start;
+            let mut rng = chain_rng(23, i);
+            for step in 0..40 {
+                // Sampler-sized moves (about a millimetre, a few milliradians), now and then
+                // a larger one.
+                let size = if step % 10 == 9 { 0.01 } else { 0.001 };
+                let delta: Vec<f64> = (0..n)
+                    .map(|_| size * (2.0 * rng.random::<f64>() - 1.0))
+                    .collect();
+                config.step(&delta);
+                mug_model.space.project(&mut config.q);
+                let model = if step % 7 == 6 {
+                    &sphere_model
+                } else {
+                    &mug_model
+                };
+                let (mut grad_kept, mut grad_fresh) = (vec![0.0; n], vec![0.0; n]);
+                let with_kept = model.evaluate(&config, &[], &mut kept, Some(&mut grad_kept));
+                let fresh = model.evaluate(
+                    &config,
+                    &[],
+                    &mut EnergyScratch::default(),
+                    Some(&mut grad_fresh),
+                );
+                assert_eq!(with_kept, fresh, "{} step {step}", hand.name);
+                assert_eq!(grad_kept, grad_fresh, "{} step {step}", hand.name);
+                penetrating += usize::from(fresh.penetration > 0.0);
+            }
+        }
+    }
+    assert!(
+        penetrating > 20,
+        "too few penetrating steps ({penetrating})"
+    );
+}

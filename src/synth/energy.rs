@@ -10,7 +10,10 @@
 //!   shapes), plus Σ over hand penetration keypoints of their depth inside the object. Pruned:
 //!   each link only looks at the object samples in the grid cells its world bounding capsule
 //!   covers (a uniform grid over the samples, cells about one sample apart, scanned row by
-//!   row over the capsule's extent), and a keypoint is queried against the mesh only when the
+//!   row over the capsule's extent; a link that is one capsule is its own bound), and keeps
+//!   the list of samples within its capsule plus half a sample spacing until its capsule axis
+//!   moves that far, so most sampler steps test a short list, not grid rows (the same samples
+//!   in the same order: results are bit-identical), and a keypoint is queried against the mesh only when the
 //!   tangent plane of its nearest sample (a per-cell candidate list) does not put it clearly
 //!   outside, or, far from every sample, when the centre of its link's bounding sphere lies
 //!   inside the object.
@@ -24,7 +27,10 @@ use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::config::{HandConfig, JointSpace};
-use super::geometry::{HandGeometry, NearestGrid, PointGrid, object_distance_with_normal_jacobian};
+use super::geometry::{
+    HandGeometry, NearestGrid, PointGrid, SegmentNeighbourhood,
+    object_distance_with_normal_jacobian,
+};
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{HandModel, KinematicState};
 use crate::mesh::ObjectModel;
@@ -149,7 +155,17 @@ pub struct EnergyModel<'a> {
     fc_params: FcEstimateParams,
     prior_mid: Vec<f64>,
     prior_inv_range: Vec<f64>,
+    /// Distinguishes this model from every other one of the process (scratch buffers keep
+    /// sample lists that belong to one model).
+    id: u64,
 }
+
+/// The last [`EnergyModel`] id handed out (0: none).
+static LAST_MODEL_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// How far (in sample spacings) a link's bounding capsule axis may move before its list of
+/// nearby object samples is gathered again.
+const NEIGHBOURHOOD_MARGIN: f64 = 0.5;
 
 /// Per-thread buffers of the energy evaluation (no allocation after the first call).
 #[derive(Debug, Clone, Default)]
@@ -168,6 +184,10 @@ pub struct EnergyScratch {
     touched: Vec<usize>,
     generation: u32,
     sphere_world: Vec<Point3<f64>>,
+    /// Per link, the object samples near its bounding capsule's axis, and the
+    /// [`EnergyModel::id`] they belong to.
+    sample_neighbourhoods: Vec<SegmentNeighbourhood>,
+    neighbourhoods_model: u64,
 }
 
 impl<'a> EnergyModel<'a> {
@@ -260,6 +280,7 @@ impl<'a> EnergyModel<'a> {
             },
             prior_mid,
             prior_inv_range,
+            id: LAST_MODEL_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
         })
     }
 
@@ -396,6 +417,16 @@ impl<'a> EnergyModel<'a> {
         let generation = scratch.generation;
         scratch.touched.clear();
         scratch.sphere_world.clear();
+        if scratch.neighbourhoods_model != self.id {
+            scratch.neighbourhoods_model = self.id;
+            scratch.sample_neighbourhoods.clear();
+        }
+        scratch
+            .sample_neighbourhoods
+            .resize_with(links, SegmentNeighbourhood::default);
+        // Half a sample spacing: a sampler step moves a link by well under that late in a
+        // chain, and the lists stay short.
+        let margin = NEIGHBOURHOOD_MARGIN * self.sample_spacing;
         for link in 0..links {
             let pose = &scratch.state.link_poses[link];
             let center = pose * self.geometry.sphere_center[link];
@@ -410,28 +441,31 @@ impl<'a> EnergyModel<'a> {
                 deepest,
                 stamp,
                 touched,
+                sample_neighbourhoods,
                 ..
             } = scratch;
-            self.grid.for_each_within_segment(&a, &b, radius, |i, s| {
-                let local = inverse * s;
-                if !self.geometry.in_box(link, &local) {
-                    return;
-                }
-                let Some((sd, g)) = self.geometry.signed_distance_gradient(link, &local) else {
-                    return;
-                };
-                if sd >= 0.0 {
-                    return;
-                }
-                let depth = -sd;
-                if stamp[i] != generation {
-                    stamp[i] = generation;
-                    touched.push(i);
-                    deepest[i] = (depth, link, pose.rotation * g);
-                } else if depth > deepest[i].0 {
-                    deepest[i] = (depth, link, pose.rotation * g);
-                }
-            });
+            let near = &mut sample_neighbourhoods[link];
+            self.grid
+                .for_each_within_segment_near(near, &a, &b, radius, margin, |i, s| {
+                    let local = inverse * s;
+                    if !self.geometry.in_box(link, &local) {
+                        return;
+                    }
+                    let Some((sd, g)) = self.geometry.signed_distance_gradient(link, &local) else {
+                        return;
+                    };
+                    if sd >= 0.0 {
+                        return;
+                    }
+                    let depth = -sd;
+                    if stamp[i] != generation {
+                        stamp[i] = generation;
+                        touched.push(i);
+                        deepest[i] = (depth, link, pose.rotation * g);
+                    } else if depth > deepest[i].0 {
+                        deepest[i] = (depth, link, pose.rotation * g);
+                    }
+                });
         }
         let mut total = 0.0;
         for &i in &scratch.touched {

@@ -31,7 +31,8 @@ pub(crate) struct HandGeometry {
     /// Link-frame bounding box of each link (m).
     boxes: Vec<(Vector3<f64>, Vector3<f64>)>,
     /// Bounding capsule of each link (link frame): segment end points (m) and radius (m),
-    /// around the bounding box's longest axis; much tighter than the sphere for fingers.
+    /// the link's own shape when it is one capsule or ball, else around the bounding box's
+    /// longest axis; much tighter than the sphere for fingers.
     pub(crate) capsule: Vec<([Point3<f64>; 2], f64)>,
 }
 
@@ -64,10 +65,11 @@ impl HandGeometry {
                 sphere_center.push(Point3::from((mins + maxs) * 0.5));
                 sphere_radius.push((maxs - mins).norm() * 0.5);
             }
-            capsule.push(if entries.is_empty() {
-                ([Point3::origin(); 2], 0.0)
-            } else {
-                bounding_capsule(&mins, &maxs)
+            capsule.push(match link.shapes.as_slice() {
+                [] => ([Point3::origin(); 2], 0.0),
+                // A link that is one capsule (or ball) is its own bounding capsule.
+                [single] => exact_capsule(single).unwrap_or_else(|| bounding_capsule(&mins, &maxs)),
+                _ => bounding_capsule(&mins, &maxs),
             });
             shapes.push(entries);
             boxes.push((mins, maxs));
@@ -123,6 +125,19 @@ impl HandGeometry {
     }
 }
 
+/// The segment end points (link frame, m) and radius (m) of a capsule or ball shape.
+fn exact_capsule(shape: &crate::hand::CollisionShape) -> Option<([Point3<f64>; 2], f64)> {
+    let (shape, pose) = shape.parry_shape();
+    if let Some(c) = shape.as_capsule() {
+        let ends = [c.segment.a, c.segment.b].map(|e| pose * from_parry_point(e));
+        Some((ends, c.radius))
+    } else {
+        let ball = shape.as_ball()?;
+        let centre = pose * Point3::origin();
+        Some(([centre; 2], ball.radius))
+    }
+}
+
 /// The capsule around the box `mins..maxs` whose segment runs along the box's longest axis
 /// through its centre, spanning that axis, with radius the half diagonal of the other two:
 /// every point of the box is within the radius of the segment.
@@ -135,6 +150,19 @@ fn bounding_capsule(mins: &Vector3<f64>, maxs: &Vector3<f64>) -> ([Point3<f64>; 
         .max(0.0)
         .sqrt();
     ([centre - along, centre + along], radius)
+}
+
+/// The grid points near one moving segment, kept between queries by
+/// [`PointGrid::for_each_within_segment_near`] (empty until its first query).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct SegmentNeighbourhood {
+    /// End points (m) where the list was gathered.
+    ends: Option<[Point3<f64>; 2]>,
+    /// Reach and margin (m) it was gathered for.
+    reach: f64,
+    margin: f64,
+    /// Slots (into the grid's sorted points) within reach + margin of `ends`, ascending.
+    slots: Vec<u32>,
 }
 
 /// A segment with its direction and inverse squared length precomputed, for many distance
@@ -451,7 +479,7 @@ impl PointGrid {
 
     /// Calls `visit(i, point)` for exactly the points within `reach` (m) of the segment
     /// `a`–`b` (the rows [`PointGrid::for_each_near_segment`] scans, each point tested).
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn for_each_within_segment(
         &self,
         a: &Point3<f64>,
@@ -473,6 +501,57 @@ impl PointGrid {
                 }
             }
         });
+    }
+
+    /// [`PointGrid::for_each_within_segment`] through `near`, a list of the points within
+    /// `reach + margin` (m) of the segment where it was last gathered: while neither end point
+    /// has moved `margin` from there, every point within `reach` of `a`–`b` is on the list
+    /// (the two segments' points at equal parameters lie less than `margin` apart), so only
+    /// the list is tested; otherwise the list is gathered again here. The points visited, and
+    /// their order, are exactly those of the plain scan.
+    #[inline]
+    pub(crate) fn for_each_within_segment_near(
+        &self,
+        near: &mut SegmentNeighbourhood,
+        a: &Point3<f64>,
+        b: &Point3<f64>,
+        reach: f64,
+        margin: f64,
+        mut visit: impl FnMut(usize, &Point3<f64>),
+    ) {
+        let segment = Segment::new(*a, *b);
+        let reach2 = reach * reach;
+        let margin2 = margin * margin;
+        let valid = near.ends.is_some_and(|[na, nb]| {
+            near.reach == reach
+                && near.margin == margin
+                && (a - na).norm_squared() < margin2
+                && (b - nb).norm_squared() < margin2
+        });
+        if !valid {
+            // Gathered a little wider than `reach + margin`, so that rounding in the distances
+            // cannot drop a point the plain scan finds.
+            let gather = reach + margin * (1.0 + 1e-9) + 1e-12;
+            let gather2 = gather * gather;
+            near.slots.clear();
+            near.ends = Some([*a, *b]);
+            near.reach = reach;
+            near.margin = margin;
+            let slots = &mut near.slots;
+            self.segment_rows(a, b, gather, |start, end| {
+                for (slot, p) in self.sorted[start..end].iter().enumerate() {
+                    if segment.distance_squared(p) <= gather2 {
+                        slots.push((start + slot) as u32);
+                    }
+                }
+            });
+        }
+        for &slot in &near.slots {
+            let p = &self.sorted[slot as usize];
+            if segment.distance_squared(p) <= reach2 {
+                visit(self.indices[slot as usize] as usize, p);
+            }
+        }
     }
 
     /// Calls `row(start, end)` with the slot range (into `indices`) of every row's x-interval
@@ -655,6 +734,50 @@ mod tests {
         assert!(
             2 * visited_segment < visited_box,
             "segment scan visits {visited_segment}, box scan {visited_box}"
+        );
+    }
+
+    #[test]
+    fn kept_segment_neighbourhood_visits_exactly_what_the_scan_visits() {
+        let points = curve_points(4000);
+        let grid = PointGrid::new(&points, 0.004);
+        let (reach, margin) = (0.012, 0.002);
+        let mut near = SegmentNeighbourhood::default();
+        let (mut a, mut b) = (
+            Point3::new(-0.04, -0.03, -0.02),
+            Point3::new(0.0, 0.01, 0.02),
+        );
+        let (mut kept, mut gathered) = (0, 0);
+        for k in 0..400 {
+            // A walk with steps below and above the margin, and an occasional jump.
+            let t = k as f64;
+            let size = if k % 50 == 49 {
+                0.03
+            } else {
+                0.0015 * (1.0 + (0.3 * t).sin())
+            };
+            let step = Vector3::new((1.7 * t).sin(), (2.3 * t).cos(), (0.9 * t).sin()) * size;
+            a += step;
+            b -= step * 0.5;
+            let mut scan = Vec::new();
+            grid.for_each_within_segment(&a, &b, reach, |i, _| scan.push(i));
+            let before = near.ends;
+            let mut listed = Vec::new();
+            grid.for_each_within_segment_near(&mut near, &a, &b, reach, margin, |i, p| {
+                assert_eq!(*p, points[i]);
+                listed.push(i);
+            });
+            // Same points in the same order: sums over them round identically.
+            assert_eq!(listed, scan, "step {k}");
+            if near.ends == before {
+                kept += 1;
+            } else {
+                gathered += 1;
+            }
+        }
+        assert!(
+            kept > 100 && gathered > 20,
+            "kept {kept}, gathered {gathered}"
         );
     }
 
