@@ -92,8 +92,10 @@ pub fn simulation_vhacd_parameters() -> VHACDParameters {
 /// A checked object mesh with its BVH, ready for queries. `Send + Sync`: share it freely.
 pub struct ObjectModel {
     trimesh: TriMesh,
-    /// Distance bounds that keep parry's BVH search short; answers are unchanged.
-    seed_grid: SeedGrid,
+    /// Distance bounds that keep parry's BVH search short; answers are unchanged. Built on
+    /// the first query (about 0.6 G instructions for a 32³ grid): models that are only
+    /// sampled, like the initialisation's convex hull, never pay for it.
+    seed_grid: OnceLock<SeedGrid>,
     report: MeshReport,
     /// Cumulative triangle areas (m²), for area-weighted sampling.
     area_cdf: Vec<f64>,
@@ -160,10 +162,9 @@ impl ObjectModel {
                 total
             })
             .collect();
-        let seed_grid = SeedGrid::new(&trimesh);
         Ok(Self {
             trimesh,
-            seed_grid,
+            seed_grid: OnceLock::new(),
             report,
             area_cdf,
             convex_parts: OnceLock::new(),
@@ -211,12 +212,16 @@ impl ObjectModel {
     /// parry's surface projection of `p` with its inside flag from the pseudo-normals,
     /// exactly as `TriMesh::project_local_point_and_get_location(p, false)` answers it.
     fn project(&self, p: &Point3<f64>) -> Projection {
-        self.seed_grid.project(&self.trimesh, to_parry_point(p))
+        self.seed_grid().project(&self.trimesh, to_parry_point(p))
+    }
+
+    fn seed_grid(&self) -> &SeedGrid {
+        self.seed_grid.get_or_init(|| SeedGrid::new(&self.trimesh))
     }
 
     /// Bytes the query acceleration grid holds (for memory budgeting).
     pub fn query_grid_bytes(&self) -> usize {
-        self.seed_grid.memory_bytes()
+        self.seed_grid().memory_bytes()
     }
 
     /// The outward (pseudo-)normal of the face, edge or vertex a projection landed on.
@@ -297,25 +302,11 @@ impl ObjectModel {
         if pool.len() <= count {
             return pool;
         }
-        let mut nearest = vec![f64::INFINITY; pool.len()];
-        let mut chosen = Vec::with_capacity(count);
-        let mut next = 0usize;
-        for _ in 0..count {
-            chosen.push(pool[next]);
-            let c = pool[next].point;
-            let mut best = (0usize, -1.0f64);
-            for (i, s) in pool.iter().enumerate() {
-                let d = (s.point - c).norm_squared();
-                if d < nearest[i] {
-                    nearest[i] = d;
-                }
-                if nearest[i] > best.1 {
-                    best = (i, nearest[i]);
-                }
-            }
-            next = best.0;
-        }
-        chosen
+        let points: Vec<Point3<f64>> = pool.iter().map(|s| s.point).collect();
+        farthest_point_order(&points, count)
+            .into_iter()
+            .map(|i| pool[i])
+            .collect()
     }
 
     /// Mass, centre of mass and inertia about it (kg, m, kg·m²) for a given mass or density.
@@ -365,6 +356,76 @@ impl ObjectModel {
     }
 }
 
+/// The first `count` indices of farthest-point sampling over `points`: index 0, then again
+/// and again the point farthest from those chosen (the lowest index among equally far ones).
+/// Exactly the plain O(count × points) scan's choice, but each step only updates the points
+/// whose distance to the chosen set can shrink: those within the current largest distance of
+/// the new point, found in a slab of the points sorted by x, with the running maxima kept
+/// per block of 64 sorted points (about a sixth of the plain scan's work for 2 000 of
+/// 20 000 points on a sphere).
+fn farthest_point_order(points: &[Point3<f64>], count: usize) -> Vec<usize> {
+    const BLOCK: usize = 64;
+    let n = points.len();
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| points[a].x.total_cmp(&points[b].x).then(a.cmp(&b)));
+    let xs: Vec<f64> = order.iter().map(|&i| points[i].x).collect();
+    // Squared distance to the chosen set, by sorted position.
+    let mut nearest = vec![f64::INFINITY; n];
+    // Per block: (largest squared distance, lowest original index attaining it).
+    let best_of = |nearest: &[f64], block: usize| {
+        let range = block * BLOCK..((block + 1) * BLOCK).min(n);
+        range.fold((f64::NEG_INFINITY, usize::MAX), |best, s| {
+            pick_farther(best, (nearest[s], order[s]))
+        })
+    };
+    let mut block_best: Vec<(f64, usize)> = (0..n.div_ceil(BLOCK))
+        .map(|b| best_of(&nearest, b))
+        .collect();
+    let mut chosen = Vec::with_capacity(count);
+    let (mut next, mut largest) = (0usize, f64::INFINITY);
+    for _ in 0..count.min(n) {
+        chosen.push(next);
+        let c = points[next];
+        // Points farther than `largest` (≥ every current distance) cannot get closer.
+        let (lo, hi) = if largest.is_finite() {
+            let r = largest.sqrt() * (1.0 + 1e-12);
+            (
+                xs.partition_point(|&x| x < c.x - r),
+                xs.partition_point(|&x| x <= c.x + r),
+            )
+        } else {
+            (0, n)
+        };
+        for s in lo..hi {
+            let d = (points[order[s]] - c).norm_squared();
+            if d < nearest[s] {
+                nearest[s] = d;
+            }
+        }
+        if lo < hi {
+            let touched = lo / BLOCK..=(hi - 1) / BLOCK;
+            for (best, block) in block_best[touched.clone()].iter_mut().zip(touched) {
+                *best = best_of(&nearest, block);
+            }
+        }
+        (largest, next) = block_best
+            .iter()
+            .fold((f64::NEG_INFINITY, usize::MAX), |best, &b| {
+                pick_farther(best, b)
+            });
+    }
+    chosen
+}
+
+/// The farther of two (squared distance, index) candidates, the lower index on a tie.
+fn pick_farther(a: (f64, usize), b: (f64, usize)) -> (f64, usize) {
+    if b.0 > a.0 || (b.0 == a.0 && b.1 < a.1) {
+        b
+    } else {
+        a
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -374,5 +435,49 @@ mod tests {
     #[test]
     fn object_model_is_send_and_sync() {
         assert_send_sync::<ObjectModel>();
+    }
+
+    /// The plain farthest-point scan: every point's distance updated at every step.
+    fn plain_farthest_point_order(points: &[Point3<f64>], count: usize) -> Vec<usize> {
+        let mut nearest = vec![f64::INFINITY; points.len()];
+        let mut chosen = Vec::new();
+        let mut next = 0;
+        for _ in 0..count {
+            chosen.push(next);
+            let c = points[next];
+            let mut best = (0usize, -1.0f64);
+            for (i, p) in points.iter().enumerate() {
+                nearest[i] = nearest[i].min((p - c).norm_squared());
+                if nearest[i] > best.1 {
+                    best = (i, nearest[i]);
+                }
+            }
+            next = best.0;
+        }
+        chosen
+    }
+
+    #[test]
+    fn pruned_farthest_point_order_equals_the_plain_scan() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        // Random points in a flat box, and a lattice with duplicates (ties everywhere).
+        let random: Vec<Point3<f64>> = (0..3000)
+            .map(|_| {
+                Point3::new(
+                    rng.random::<f64>() * 0.1,
+                    rng.random::<f64>() * 0.05,
+                    rng.random::<f64>() * 0.01,
+                )
+            })
+            .collect();
+        let lattice: Vec<Point3<f64>> = (0..1200)
+            .map(|i| Point3::new((i % 10) as f64, ((i / 10) % 6) as f64, (i % 7) as f64) * 0.01)
+            .collect();
+        for (points, count) in [(&random, 300), (&random, 3000), (&lattice, 400)] {
+            assert_eq!(
+                farthest_point_order(points, count),
+                plain_farthest_point_order(points, count)
+            );
+        }
     }
 }
