@@ -274,3 +274,41 @@ fn kept_sample_lists_give_bit_identical_energies() {
         "too few penetrating steps ({penetrating})"
     );
 }
+
+/// A contact switch's evaluation (force closure and distance only, the rest reused from the
+/// configuration's full evaluation with other contacts) equals a full evaluation bit for bit.
+#[test]
+fn contact_switch_evaluation_equals_a_full_evaluation() {
+    let object = ObjectModel::load(&root().join("fixtures/objects/mug.obj")).unwrap();
+    let mut scratch = EnergyScratch::default();
+    let mut checked = 0;
+    for hand in hands() {
+        let model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
+        let n = model.coordinates();
+        let candidates = hand.contact_candidates.len();
+        for (i, config) in configurations(&model, 4).into_iter().enumerate() {
+            let before: Vec<usize> = (0..4).map(|k| (i * 7 + k * 13) % candidates).collect();
+            let mut after = before.clone();
+            after[i % 4] = (before[i % 4] + 5) % candidates;
+            let mut grad = vec![0.0; n];
+            model.evaluate(&config, &before, &mut scratch, Some(&mut grad));
+            let part = scratch.configuration_terms().clone();
+            let (mut switched_grad, mut full_grad) = (vec![0.0; n], vec![0.0; n]);
+            let switched = model.evaluate_contacts_of(
+                &config,
+                &after,
+                &part,
+                &mut scratch,
+                Some(&mut switched_grad),
+            );
+            let full = model.evaluate(&config, &after, &mut scratch, Some(&mut full_grad));
+            assert_eq!(switched, full, "{}", hand.name);
+            assert_eq!(switched_grad, full_grad, "{}", hand.name);
+            checked += usize::from(full.penetration > 0.0 && full.force_closure > 0.0);
+        }
+    }
+    assert!(
+        checked > 3,
+        "too few configurations with every term active ({checked})"
+    );
+}

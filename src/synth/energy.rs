@@ -167,6 +167,19 @@ static LAST_MODEL_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU6
 /// nearby object samples is gathered again.
 const NEIGHBOURHOOD_MARGIN: f64 = 0.5;
 
+/// The energy terms that depend on the configuration only, not on the contacts
+/// (penetration, self-penetration, joints, prior; unweighted, units as in [`EnergyTerms`]),
+/// with their weighted gradient before couplings are chained into leaders.
+#[derive(Debug, Clone, Default)]
+pub struct ConfigurationTerms {
+    penetration: f64,
+    self_penetration: f64,
+    joints: f64,
+    prior: f64,
+    grad: Vec<f64>,
+    has_grad: bool,
+}
+
 /// Per-thread buffers of the energy evaluation (no allocation after the first call).
 #[derive(Debug, Clone, Default)]
 pub struct EnergyScratch {
@@ -184,10 +197,19 @@ pub struct EnergyScratch {
     touched: Vec<usize>,
     generation: u32,
     sphere_world: Vec<Point3<f64>>,
+    /// The contact-independent terms of the last [`EnergyModel::evaluate`].
+    configuration: ConfigurationTerms,
     /// Per link, the object samples near its bounding capsule's axis, and the
     /// [`EnergyModel::id`] they belong to.
     sample_neighbourhoods: Vec<SegmentNeighbourhood>,
     neighbourhoods_model: u64,
+}
+
+impl EnergyScratch {
+    /// The contact-independent terms of the last [`EnergyModel::evaluate`] with this scratch.
+    pub fn configuration_terms(&self) -> &ConfigurationTerms {
+        &self.configuration
+    }
 }
 
 impl<'a> EnergyModel<'a> {
@@ -292,7 +314,9 @@ impl<'a> EnergyModel<'a> {
     /// The energy of `config` with contacts at candidate indices `contacts`; when `grad` is
     /// given (length [`EnergyModel::coordinates`]) it receives ∂E/∂H over translation (1/m),
     /// world rotation vector (1/rad) and joints (zero for coupling followers, whose influence
-    /// is chained into their leaders). `config.q` must satisfy the couplings.
+    /// is chained into their leaders). `config.q` must satisfy the couplings. Afterwards
+    /// [`EnergyScratch::configuration_terms`] holds the terms that do not depend on the
+    /// contacts, for [`EnergyModel::evaluate_contacts_of`].
     pub fn evaluate(
         &self,
         config: &HandConfig,
@@ -300,28 +324,79 @@ impl<'a> EnergyModel<'a> {
         scratch: &mut EnergyScratch,
         grad: Option<&mut [f64]>,
     ) -> EnergyTerms {
-        let hand = self.hand;
-        let w = self.weights;
         let want_grad = grad.is_some();
-        hand.update_state(&config.root_pose(), &config.q, &mut scratch.state)
+        self.hand
+            .update_state(&config.root_pose(), &config.q, &mut scratch.state)
             .expect("configuration has the hand's dof");
         let n = self.coordinates();
-        scratch.grad.clear();
-        scratch.grad.resize(n, 0.0);
-        let mut terms = EnergyTerms::default();
-
-        self.contact_terms(contacts, scratch, want_grad, &mut terms);
-        terms.penetration = self.penetration(scratch, want_grad);
-        terms.self_penetration = self.self_penetration(scratch, want_grad);
+        let mut part = std::mem::take(&mut scratch.configuration);
+        part.grad.clear();
+        part.grad.resize(n, 0.0);
+        part.has_grad = want_grad;
+        part.penetration = self.penetration(scratch, want_grad.then_some(&mut part.grad));
+        part.self_penetration = self.self_penetration(scratch, want_grad.then_some(&mut part.grad));
+        let w = self.weights;
         let q = &config.q;
-        terms.joints = self
+        part.joints = self
             .space
-            .violation(q, want_grad.then_some((&mut scratch.grad[..], 6, w.joints)));
+            .violation(q, want_grad.then_some((&mut part.grad[..], 6, w.joints)));
+        part.prior = 0.0;
         for (k, &v) in q.iter().enumerate() {
             let u = (v - self.prior_mid[k]) * self.prior_inv_range[k];
-            terms.prior += u * u;
-            scratch.grad[6 + k] += w.prior * 2.0 * u * self.prior_inv_range[k];
+            part.prior += u * u;
+            part.grad[6 + k] += w.prior * 2.0 * u * self.prior_inv_range[k];
         }
+        let terms = self.with_contact_terms(config, contacts, &part, scratch, grad);
+        scratch.configuration = part;
+        terms
+    }
+
+    /// The energy of `config` with contacts `contacts` given the terms of `config` that do not
+    /// depend on the contacts (from [`EnergyScratch::configuration_terms`] after an
+    /// [`EnergyModel::evaluate`] of the same `config`): only force closure and contact
+    /// distance are computed, and the result is bit-identical to a full evaluation. A contact
+    /// switch of the sampler costs this much, a small part of a full evaluation. `grad` needs
+    /// `part` evaluated with a gradient.
+    pub fn evaluate_contacts_of(
+        &self,
+        config: &HandConfig,
+        contacts: &[usize],
+        part: &ConfigurationTerms,
+        scratch: &mut EnergyScratch,
+        grad: Option<&mut [f64]>,
+    ) -> EnergyTerms {
+        assert!(
+            grad.is_none() || part.has_grad,
+            "configuration terms were evaluated without a gradient"
+        );
+        self.hand
+            .update_state(&config.root_pose(), &config.q, &mut scratch.state)
+            .expect("configuration has the hand's dof");
+        self.with_contact_terms(config, contacts, part, scratch, grad)
+    }
+
+    /// Contact terms at the state in `scratch`, combined with `part` (see
+    /// [`EnergyModel::evaluate`]).
+    fn with_contact_terms(
+        &self,
+        config: &HandConfig,
+        contacts: &[usize],
+        part: &ConfigurationTerms,
+        scratch: &mut EnergyScratch,
+        grad: Option<&mut [f64]>,
+    ) -> EnergyTerms {
+        let w = self.weights;
+        let want_grad = grad.is_some();
+        scratch.grad.clear();
+        scratch.grad.resize(self.coordinates(), 0.0);
+        let mut terms = EnergyTerms {
+            penetration: part.penetration,
+            self_penetration: part.self_penetration,
+            joints: part.joints,
+            prior: part.prior,
+            ..EnergyTerms::default()
+        };
+        self.contact_terms(contacts, scratch, want_grad, &mut terms);
         terms.total = w.force_closure * terms.force_closure
             + w.distance * terms.distance
             + w.penetration * terms.penetration
@@ -329,7 +404,10 @@ impl<'a> EnergyModel<'a> {
             + w.joints * terms.joints
             + w.prior * terms.prior;
         if let Some(grad) = grad {
-            self.space.chain_gradient(q, &mut scratch.grad, 6);
+            for (g, p) in scratch.grad.iter_mut().zip(&part.grad) {
+                *g += p;
+            }
+            self.space.chain_gradient(&config.q, &mut scratch.grad, 6);
             grad.copy_from_slice(&scratch.grad);
         }
         terms
@@ -401,7 +479,7 @@ impl<'a> EnergyModel<'a> {
     }
 
     /// Object samples inside the hand and hand keypoints inside the object (m).
-    fn penetration(&self, scratch: &mut EnergyScratch, want_grad: bool) -> f64 {
+    fn penetration(&self, scratch: &mut EnergyScratch, mut grad: Option<&mut Vec<f64>>) -> f64 {
         let hand = self.hand;
         let weight = self.weights.penetration;
         let links = hand.links.len();
@@ -471,7 +549,7 @@ impl<'a> EnergyModel<'a> {
         for &i in &scratch.touched {
             let (depth, link, g) = scratch.deepest[i];
             total += depth;
-            if want_grad {
+            if let Some(grad) = grad.as_deref_mut() {
                 // The sample is fixed; the link moving by Jv moves it by −Jv in link terms:
                 // ∂depth/∂H = Jᵀ ∇sd (world).
                 hand.add_jacobian_transpose(
@@ -479,7 +557,7 @@ impl<'a> EnergyModel<'a> {
                     link,
                     &self.samples[i],
                     &(g * weight),
-                    &mut scratch.grad,
+                    grad,
                 );
             }
         }
@@ -514,15 +592,9 @@ impl<'a> EnergyModel<'a> {
                 let query = self.object.query(&x);
                 if query.signed_distance < 0.0 {
                     total -= query.signed_distance;
-                    if want_grad {
+                    if let Some(grad) = grad.as_deref_mut() {
                         let force = -query.normal.into_inner() * weight;
-                        hand.add_jacobian_transpose(
-                            &scratch.state,
-                            link,
-                            &x,
-                            &force,
-                            &mut scratch.grad,
-                        );
+                        hand.add_jacobian_transpose(&scratch.state, link, &x, &force, grad);
                     }
                 }
             }
@@ -531,13 +603,12 @@ impl<'a> EnergyModel<'a> {
     }
 
     /// Keypoints of each link of a self-collision pair inside the other link (m).
-    fn self_penetration(&self, scratch: &mut EnergyScratch, want_grad: bool) -> f64 {
+    fn self_penetration(&self, scratch: &EnergyScratch, mut grad: Option<&mut Vec<f64>>) -> f64 {
         let hand = self.hand;
         let weight = self.weights.self_penetration;
         let mut total = 0.0;
         let EnergyScratch {
             state,
-            grad,
             sphere_world,
             ..
         } = scratch;
@@ -553,7 +624,7 @@ impl<'a> EnergyModel<'a> {
                 a,
                 b,
                 |from, into, x, g, _| {
-                    if want_grad {
+                    if let Some(grad) = grad.as_deref_mut() {
                         // depth = −sd(x relative to `into`): x moves with `from`, the
                         // surface with `into`.
                         let g = g * weight;

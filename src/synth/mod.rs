@@ -29,7 +29,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 pub use config::{HandConfig, JointSpace};
-pub use energy::{EnergyModel, EnergyParams, EnergyScratch, EnergyTerms, EnergyWeights};
+pub use energy::{
+    ConfigurationTerms, EnergyModel, EnergyParams, EnergyScratch, EnergyTerms, EnergyWeights,
+};
 pub use filter::{FilterParams, GraspMetrics};
 pub use init::{Approach, InitParams};
 pub use sampler::{ChainResult, ChainStart, SamplerParams};

@@ -7,7 +7,8 @@
 //! otherwise one contact slot is resampled among the allowed candidates not in use: with
 //! probability `guided_switch_probability` weighted towards candidates touching and facing
 //! the surface (estimated from the nearest object sample, no mesh query) and cancelling the
-//! other contacts' normals (‖G n‖², sharper as T falls), else uniformly. With `attempts` > 1
+//! other contacts' normals (‖G n‖², sharper as T falls), else uniformly; a switch keeps the
+//! configuration, so only its force-closure and distance terms are evaluated. With `attempts` > 1
 //! a grasp anneals from several starts and refines only the lowest-energy end.
 //! Either proposal is accepted with probability min(1, exp((E − E*)/T)) (plain Metropolis on
 //! the energy, as the seed and DexGraspNet do: no proposal-density correction). The step size
@@ -296,6 +297,9 @@ fn anneal(
     let free: Vec<bool> = (0..n).map(|k| k < 6 || model.space.free[k - 6]).collect();
     let mut grad = vec![0.0; n];
     let mut energy = model.evaluate(&config, &contacts, scratch, Some(&mut grad));
+    // The current configuration's contact-independent terms: a contact switch keeps the
+    // configuration, so it only recomputes force closure and contact distance.
+    let mut configuration_terms = scratch.configuration_terms().clone();
     let mut ema: Vec<f64> = grad.iter().map(|g| g * g).collect();
     let mut proposal_grad = vec![0.0; n];
     let mut delta = vec![0.0; n];
@@ -317,7 +321,9 @@ fn anneal(
         let step = params.step_size * params.step_decay.powi((t / step_period) as i32);
         let mut proposal = config.clone();
         let mut proposal_contacts = contacts.clone();
-        if rng.random::<f64>() < params.langevin_probability || allowed.len() <= contacts.len() {
+        let langevin =
+            rng.random::<f64>() < params.langevin_probability || allowed.len() <= contacts.len();
+        if langevin {
             let noise = params.noise * (temperature / params.temperature).sqrt();
             for k in 0..n {
                 ema[k] = params.rmsprop_decay * ema[k]
@@ -356,17 +362,30 @@ fn anneal(
                 }
             });
         }
-        let proposal_energy = model.evaluate(
-            &proposal,
-            &proposal_contacts,
-            scratch,
-            Some(&mut proposal_grad),
-        );
+        let proposal_energy = if langevin {
+            model.evaluate(
+                &proposal,
+                &proposal_contacts,
+                scratch,
+                Some(&mut proposal_grad),
+            )
+        } else {
+            model.evaluate_contacts_of(
+                &proposal,
+                &proposal_contacts,
+                &configuration_terms,
+                scratch,
+                Some(&mut proposal_grad),
+            )
+        };
         let accept = proposal_energy.total.is_finite()
             && (proposal_energy.total <= energy.total
                 || rng.random::<f64>()
                     < ((energy.total - proposal_energy.total) / temperature).exp());
         if accept {
+            if langevin {
+                configuration_terms.clone_from(scratch.configuration_terms());
+            }
             config = proposal;
             contacts = proposal_contacts;
             energy = proposal_energy;
