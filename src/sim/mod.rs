@@ -1,5 +1,6 @@
-//! Physics validation in Rapier (rapier3d-f64 0.36): the protocols `six_axis_gravity/v1` and
-//! `drop/v1` of DESIGN.md, run on batches of grasps in parallel.
+//! Physics validation in Rapier (rapier3d-f64 0.36): the protocols `six_axis_gravity` and
+//! `drop` of DESIGN.md (versions 1–3, see [`ProtocolParams`]), run on batches of grasps in
+//! parallel.
 //!
 //! Per grasp ([`validate_grasps`] runs them with rayon, one world per task, results in input
 //! order and identical for any thread count):
@@ -26,7 +27,8 @@
 //! 4. Trials, each from a clone of the squeezed world: gravity along ±x, ±y, ±z (object frame)
 //!    for `trial_s`; a trial holds while the object's centre of mass moves less than
 //!    `max_displacement_m` and it turns less than `max_rotation_deg` (a trial stops at the
-//!    first violation). `drop/v1` runs one trial along −z for `drop_steps` steps and holds
+//!    first violation; from v3 on it ends early, held, once the object is at rest in the hand:
+//!    the equilibrium end in [`ProtocolParams`]). `drop` runs one trial along −z for `drop_steps` steps and holds
 //!    while the vertical drop stays under `max_drop_m`. Any body quarantined by Rapier
 //!    (NaN/inf) or leaving `bounds_radius_m` ⇒ `unstable_simulation`.
 
@@ -75,6 +77,21 @@ impl FailureReason {
     }
 }
 
+/// How a trial ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialEnd {
+    /// Held: the object reached static equilibrium in the hand before the cap (v3's
+    /// equilibrium end, see [`ProtocolParams`]).
+    AtRest,
+    /// Held for the whole trial.
+    FullTime,
+    /// Not held: the object moved or turned past the hold thresholds.
+    Violated,
+    /// Not held: a body became NaN/inf or left the bounding region.
+    Unstable,
+}
+
 /// One gravity trial.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialResult {
@@ -87,11 +104,14 @@ pub struct TrialResult {
     pub rotation_deg: f64,
     /// Whether the object held (and the simulation stayed stable) for the whole trial.
     pub held: bool,
-    /// Steps simulated (fewer than the trial's when it stopped at a violation).
+    /// Steps simulated (fewer than the trial's when it stopped at a violation or at rest).
     pub steps: usize,
+    /// How the trial ended.
+    pub ended: TrialEnd,
     /// Sum of all hand contact forces (normal + friction) on the object (N), averaged over
-    /// the last tenth of the trial (0 when the trial stopped early); in a held trial it
-    /// balances gravity: ≈ −m·g.
+    /// the last tenth of the trial's steps (a tenth of the cap, ending where the trial
+    /// ended at rest; 0 when it stopped at a violation early); in a held trial it balances
+    /// gravity: ≈ −m·g.
     pub contact_force_n: [f64; 3],
 }
 

@@ -1,7 +1,7 @@
 //! The validation protocols and their parameters: every number has a default, can be set per
 //! request, and is written into the output beside the protocol name and version.
 //!
-//! `six_axis_gravity/v2` (DESIGN.md, "Validation protocol"; defaults in brackets):
+//! `six_axis_gravity/v3` (DESIGN.md, "Validation protocol"; defaults in brackets):
 //! 1. Pre-check: the hand's collision shapes may penetrate the object's simulation shape by at
 //!    most `max_penetration_m` [5 mm] at the grasp pose, else `penetration`, not simulated.
 //! 2. World: hand root fixed at the grasp pose, force-based PD motors, object dynamic with
@@ -13,12 +13,40 @@
 //!    [0.25 s] with the object held, then `release_s` [0.1 s] with it free, no gravity.
 //! 4. Six trials from the squeezed state, gravity `gravity_m_s2` [9.81 m/s²] along ±x, ±y, ±z
 //!    of the object frame for `trial_s` [1 s] each; a trial holds while the object moves less
-//!    than `max_displacement_m` [2 cm] and turns less than `max_rotation_deg` [15°].
+//!    than `max_displacement_m` [2 cm] and turns less than `max_rotation_deg` [15°]. A trial
+//!    fails at its first violation. It holds when it reaches its end, `trial_s`, which is a
+//!    cap: the trial ends earlier, held, once the object is in static equilibrium in the hand
+//!    (the equilibrium end, below).
 //!
-//! `drop/v2` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
-//! vertical drop stays under `max_drop_m` [2 cm]. v1 of both differed only in integration:
-//! `dt_s` 1/240 s, 4 substeps (the same 1/960 s substep), prediction distance 0.02 m, no soft
-//! CCD ([`ProtocolParams::for_version`] reproduces it).
+//! Equilibrium end (v3). Let W = `rest_window_s` [0.05 s] (n = W / `dt_s` steps, 6), x(k) and
+//! R(k) the object's centre of mass and orientation after step k (k = 0: the squeezed start),
+//! its drift speeds at step k v(k) = |x(k) − x(k−n)| / W and ω(k) = ∠(R(k−n), R(k)) / W (the
+//! net motion over the window: the solver's contact jitter, about 1 mm/s and 1–2°/s in
+//! single-step velocities of held objects, averages out). The object is calm at step k when
+//! v(k) ≤ `rest_linear_speed_m_s` [1 mm/s] and ω(k) ≤ `rest_angular_speed_deg_s` [2°/s]. The
+//! trial ends held ("at_rest") after the first step k with
+//! - t = k·`dt_s` ≥ `rest_min_s` [0.2 s],
+//! - the object calm at each of the last n steps (so over the last 2W of motion), and
+//! - the current displacement d(k) and rotation r(k) plus creep at the rest speeds for the
+//!   rest of the cap, d(k) + v_rest·(`trial_s` − t) < `max_displacement_m` and r(k) +
+//!   ω_rest·(`trial_s` − t) < `max_rotation_deg` (`drop`: the vertical drop against
+//!   `max_drop_m`, over `drop_steps`), so that creeping on at the rest speed could not change
+//!   the verdict.
+//!
+//! Trials record how they ended (`at_rest`, `full_time`, `violated`, `unstable`) and their
+//! steps. Palm and hand root are fixed, so the object's motion is its motion relative to the
+//! palm. On 288 synthesized grasps (three_finger, Allegro, Shadow × sphere, box, cylinder, mug;
+//! 208 reached the trials, 1248 trials) v3 gave the same verdict as v2 for every grasp and for
+//! 1247 of the 1248 trials (the other: a grasp failing all six trials anyway, at rest at 12.2°
+//! for 0.6 s, then a sudden slip to 15.01° at 0.83 s) and held trials ended after 75 steps
+//! instead of 120 on average. Objects that creep (about half the held trials drift faster than
+//! 1 mm/s or 1.6°/s after 0.2 s) run to the cap as before.
+//!
+//! `drop/v3` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while
+//! the vertical drop stays under `max_drop_m` [2 cm]. v2 is v3 without the equilibrium end
+//! (`rest_window_s` = 0). v1 differed from v2 only in integration: `dt_s` 1/240 s, 4 substeps
+//! (the same 1/960 s substep), prediction distance 0.02 m, no soft CCD
+//! ([`ProtocolParams::for_version`] reproduces both).
 
 use serde::{Deserialize, Serialize};
 
@@ -28,9 +56,11 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ProtocolKind {
-    /// `six_axis_gravity/v2`: pre-check, squeeze, six one-second gravity trials (±x, ±y, ±z).
+    /// `six_axis_gravity/v3`: pre-check, squeeze, six gravity trials (±x, ±y, ±z) of at most
+    /// one second each, ending early at static equilibrium.
     SixAxisGravity,
-    /// `drop/v2`: pre-check, squeeze, one trial with gravity along −z for `drop_steps` steps.
+    /// `drop/v3`: pre-check, squeeze, one trial with gravity along −z for at most `drop_steps`
+    /// steps, ending early at static equilibrium.
     Drop,
 }
 
@@ -44,13 +74,14 @@ impl ProtocolKind {
     }
 
     /// The current version of the protocol (bumped whenever a change of defaults could alter
-    /// a verdict). v2 differs from v1 only in the integration parameters, see
-    /// [`ProtocolParams::for_version`].
+    /// a verdict). v2 differs from v1 only in the integration parameters, v3 from v2 only in
+    /// the equilibrium end of trials, see [`ProtocolParams::for_version`].
     pub fn version(self) -> u32 {
         CURRENT_VERSION
     }
 
-    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` or `/v2`.
+    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1`, `/v2` or
+    /// `/v3`.
     /// The kind only: the version is dropped ([`ProtocolParams::named`] honours it).
     pub fn parse(text: &str) -> Result<ProtocolKind> {
         parse_name(text).map(|(kind, _)| kind)
@@ -58,7 +89,7 @@ impl ProtocolKind {
 }
 
 /// The version [`ProtocolParams::default`] follows.
-pub const CURRENT_VERSION: u32 = 2;
+pub const CURRENT_VERSION: u32 = 3;
 
 /// v1's integration parameters: (dt (s), solver substeps, prediction distance (m), soft-CCD
 /// look-ahead (m)).
@@ -71,6 +102,7 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
             let version = match suffix {
                 "v1" => 1,
                 "v2" => 2,
+                "v3" => 3,
                 _ => return Err(unknown_protocol(text)),
             };
             (name, version)
@@ -87,23 +119,24 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
 
 fn unknown_protocol(text: &str) -> HoldfastError {
     invalid(format!(
-        "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1 or /v2; \
+        "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1, /v2 or /v3; \
          without a suffix: v{CURRENT_VERSION})"
     ))
 }
 
-/// Every parameter of a validation run. `Default` is the current version (v2) of the protocol
+/// Every parameter of a validation run. `Default` is the current version (v3) of the protocol
 /// as written in DESIGN.md; fields missing from a JSON request take their defaults.
 ///
 /// Versions: v1 integrated at `dt_s` = 1/240 s with 4 solver substeps and Rapier's 0.02 m
-/// prediction distance. v2 (current) integrates at 1/120 s with 8 substeps, so the substep,
+/// prediction distance. v2 integrates at 1/120 s with 8 substeps, so the substep,
 /// which sets the contact and motor dynamics (1/960 s), is unchanged while collision detection
 /// runs half as often, and predicts contacts 5 mm ahead (further for fast bodies: soft CCD up
 /// to 2 cm per step). On the synthesized grasps of `holdfast bench --count 16` (188 validated,
 /// 5 hands × 4 objects) 16 of the 20 success counts are the same, 3 gain one grasp and 1
 /// loses one (the flipped grasps are marginal: 13–16° turns in v1). v2 runs a held Allegro or Shadow grasp in 1.6–2.1× fewer instructions.
-/// The output names the version whose integration parameters the run used (see
-/// [`ProtocolParams::version`]) beside every parameter.
+/// v3 (current) adds the equilibrium end of trials (module documentation; `rest_*` fields).
+/// The output names the version whose settings the run used (see [`ProtocolParams::version`])
+/// beside every parameter.
 ///
 /// Squeeze rule: at the grasp pose, every hand link within `squeeze_contact_distance_m` of the
 /// object contributes its closest point p and the object's outward normal n there. Each
@@ -141,7 +174,7 @@ pub struct ProtocolParams {
     pub settle_s: f64,
     /// Duration of the release phase: the object free, no gravity (s).
     pub release_s: f64,
-    /// Duration of each gravity trial (s).
+    /// Duration of each gravity trial (s): with the equilibrium end, its cap.
     pub trial_s: f64,
     /// Gravity magnitude during the trials (m/s²).
     pub gravity_m_s2: f64,
@@ -153,6 +186,15 @@ pub struct ProtocolParams {
     pub drop_steps: usize,
     /// `drop`: success when the object's centre of mass drops less than this (m).
     pub max_drop_m: f64,
+    /// Equilibrium end: the window W over which the object's drift speeds are measured, and
+    /// for which they must have stayed calm (s; 0: no equilibrium end, as in v1 and v2).
+    pub rest_window_s: f64,
+    /// Equilibrium end: the earliest time a trial may end at rest (s).
+    pub rest_min_s: f64,
+    /// Equilibrium end: the object's centre of mass drifts no faster than this (m/s).
+    pub rest_linear_speed_m_s: f64,
+    /// Equilibrium end: the object turns no faster than this (degrees/s).
+    pub rest_angular_speed_deg_s: f64,
     /// Time step (s): collision detection, the hold checks and the contact read-out run once
     /// per step.
     pub dt_s: f64,
@@ -219,6 +261,10 @@ impl Default for ProtocolParams {
             max_rotation_deg: 15.0,
             drop_steps: 1000,
             max_drop_m: 0.02,
+            rest_window_s: 0.05,
+            rest_min_s: 0.2,
+            rest_linear_speed_m_s: 0.001,
+            rest_angular_speed_deg_s: 2.0,
             dt_s: 1.0 / 120.0,
             solver_iterations: 8,
             contact_frequency_hz: 240.0,
@@ -248,22 +294,25 @@ impl ProtocolParams {
         }
     }
 
-    /// The defaults of `kind` in `version` (1 or 2).
+    /// The defaults of `kind` in `version` (1, 2 or 3).
     pub fn for_version(kind: ProtocolKind, version: u32) -> Result<Self> {
         let mut params = Self::for_protocol(kind);
         match version {
-            1 => {
-                (
-                    params.dt_s,
-                    params.solver_iterations,
-                    params.prediction_distance_m,
-                    params.ccd_prediction_m,
-                ) = V1_INTEGRATION;
+            1 | 2 => {
+                params.rest_window_s = 0.0;
+                if version == 1 {
+                    (
+                        params.dt_s,
+                        params.solver_iterations,
+                        params.prediction_distance_m,
+                        params.ccd_prediction_m,
+                    ) = V1_INTEGRATION;
+                }
             }
             CURRENT_VERSION => {}
             other => {
                 return Err(invalid(format!(
-                    "unknown version {other} of protocol {} (known: 1, 2)",
+                    "unknown version {other} of protocol {} (known: 1, 2, 3)",
                     kind.name()
                 )));
             }
@@ -271,16 +320,17 @@ impl ProtocolParams {
         Ok(params)
     }
 
-    /// The defaults of a protocol named `six_axis_gravity`, `drop`, or either with `/v1` or
-    /// `/v2` (no suffix: the current version).
+    /// The defaults of a protocol named `six_axis_gravity`, `drop`, or either with `/v1`,
+    /// `/v2` or `/v3` (no suffix: the current version).
     pub fn named(text: &str) -> Result<Self> {
         let (kind, version) = parse_name(text)?;
         Self::for_version(kind, version)
     }
 
-    /// The version whose integration parameters (`dt_s`, `solver_iterations`,
-    /// `prediction_distance_m`, `ccd_prediction_m`) these are: 1 when they are v1's, else the
-    /// current one (with any other parameters as set; the output lists them all).
+    /// The version whose settings these are: 3 when trials end at equilibrium
+    /// (`rest_window_s` > 0); else 1 when the integration parameters (`dt_s`,
+    /// `solver_iterations`, `prediction_distance_m`, `ccd_prediction_m`) are v1's, else 2 (with
+    /// any other parameters as set; the output lists them all).
     pub fn version(&self) -> u32 {
         let integration = (
             self.dt_s,
@@ -288,10 +338,12 @@ impl ProtocolParams {
             self.prediction_distance_m,
             self.ccd_prediction_m,
         );
-        if integration == V1_INTEGRATION {
+        if self.rest_window_s > 0.0 {
+            3
+        } else if integration == V1_INTEGRATION {
             1
         } else {
-            CURRENT_VERSION
+            2
         }
     }
 
@@ -315,6 +367,14 @@ impl ProtocolParams {
             ("max_displacement_m", self.max_displacement_m, false),
             ("max_rotation_deg", self.max_rotation_deg, false),
             ("max_drop_m", self.max_drop_m, false),
+            ("rest_window_s", self.rest_window_s, true),
+            ("rest_min_s", self.rest_min_s, true),
+            ("rest_linear_speed_m_s", self.rest_linear_speed_m_s, true),
+            (
+                "rest_angular_speed_deg_s",
+                self.rest_angular_speed_deg_s,
+                true,
+            ),
             ("dt_s", self.dt_s, false),
             ("contact_frequency_hz", self.contact_frequency_hz, false),
             ("contact_damping_ratio", self.contact_damping_ratio, true),
@@ -386,6 +446,15 @@ impl ProtocolParams {
         match self.protocol {
             ProtocolKind::SixAxisGravity => ((self.trial_s / self.dt_s).round() as usize).max(1),
             ProtocolKind::Drop => self.drop_steps,
+        }
+    }
+
+    /// Steps of the equilibrium end's window W (0: no equilibrium end; else at least one).
+    pub fn rest_window_steps(&self) -> usize {
+        if self.rest_window_s > 0.0 {
+            ((self.rest_window_s / self.dt_s).round() as usize).max(1)
+        } else {
+            0
         }
     }
 

@@ -2,7 +2,9 @@
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use std::collections::VecDeque;
+
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use parry3d_f64::query;
 use parry3d_f64::shape::SharedShape;
 use rapier3d_f64::prelude::PhysicsPipeline;
@@ -15,7 +17,7 @@ use crate::quality::{Contact, QualityParams, WrenchScaling, evaluate_contacts};
 
 use super::protocol::{ProtocolKind, ProtocolParams};
 use super::world::{ObjectBody, RawContact, Scene};
-use super::{FailureReason, GraspResult, SimContact, TrialResult};
+use super::{FailureReason, GraspResult, SimContact, TrialEnd, TrialResult};
 
 /// The six gravity directions of `six_axis_gravity/v1`, in trial order.
 pub const SIX_DIRECTIONS: [(&str, [f64; 3]); 6] = [
@@ -254,8 +256,9 @@ struct TrialRun {
     unstable: bool,
 }
 
-/// One trial from the squeezed snapshot: gravity along `dir` until the trial's end or until
-/// the hold criterion is violated (then the trial has failed and stops early).
+/// One trial from the squeezed snapshot: gravity along `dir` until the trial's end, until
+/// the hold criterion is violated (then the trial has failed and stops early), or, with the
+/// equilibrium end, until the object is at rest (module documentation of `protocol`).
 fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolParams) -> TrialRun {
     let mut scene = squeezed.clone();
     let mut pipeline = PhysicsPipeline::new();
@@ -266,54 +269,169 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
     let total_steps = params.trial_steps();
     // The support force is averaged over the last tenth of the trial: single steps carry
     // stick–slip noise that averages out.
-    let average_from = total_steps - (total_steps / 10).max(1);
+    let average_steps = (total_steps / 10).max(1);
+    let average_from = total_steps - average_steps;
     let mut support = Vector3::zeros();
     let mut support_steps = 0usize;
+    let mut rest = RestDetector::new(params, total_steps, com0, rot0);
+    // With the equilibrium end the trial may end at any step: the last tenth's forces are
+    // kept in a ring.
+    let mut recent_support: VecDeque<Vector3<f64>> = VecDeque::new();
     let mut steps = 0;
-    let mut unstable = false;
-    let mut violated = false;
+    let mut ended = TrialEnd::FullTime;
     let (mut displacement, mut rotation) = (0.0, 0.0);
     for step in 0..total_steps {
         steps += 1;
         if !scene.sets.step(&mut pipeline, gravity) || !scene.within_bounds(params.bounds_radius_m)
         {
-            unstable = true;
+            ended = TrialEnd::Unstable;
             break;
         }
-        let moved = scene.object_com() - com0;
+        let com = scene.object_com();
+        let rot = scene.object_rotation();
+        let moved = com - com0;
         displacement = moved.norm();
-        rotation = rot0.angle_to(&scene.object_rotation());
-        violated = match params.protocol {
-            ProtocolKind::SixAxisGravity => {
-                displacement >= params.max_displacement_m || rotation >= max_rotation
-            }
+        rotation = rot0.angle_to(&rot);
+        // the measure each protocol limits, and its limit
+        let (measure, limit) = match params.protocol {
+            ProtocolKind::SixAxisGravity => (displacement, params.max_displacement_m),
             // the vertical drop of the centre of mass
-            ProtocolKind::Drop => -moved.z >= params.max_drop_m,
+            ProtocolKind::Drop => (-moved.z, params.max_drop_m),
         };
+        let violated = measure >= limit
+            || (params.protocol == ProtocolKind::SixAxisGravity && rotation >= max_rotation);
         if violated {
+            ended = TrialEnd::Violated;
             break;
         }
-        if step >= average_from {
-            support += scene
-                .contacts()
-                .iter()
-                .map(|c| c.normal * c.normal_force + c.friction_force)
-                .sum::<Vector3<f64>>();
-            support_steps += 1;
+        let record_support = step >= average_from || rest.enabled();
+        if record_support {
+            let force = scene.support_force();
+            if step >= average_from {
+                support += force;
+                support_steps += 1;
+            }
+            if rest.enabled() {
+                if recent_support.len() == average_steps {
+                    recent_support.pop_front();
+                }
+                recent_support.push_back(force);
+            }
+        }
+        let rotation_limit = match params.protocol {
+            ProtocolKind::SixAxisGravity => max_rotation,
+            ProtocolKind::Drop => f64::INFINITY,
+        };
+        if rest.at_rest(steps, com, rot, measure, limit, rotation, rotation_limit) {
+            ended = TrialEnd::AtRest;
+            break;
         }
     }
-    let contact_force = support / support_steps.max(1) as f64;
+    let contact_force = if ended == TrialEnd::AtRest {
+        recent_support.iter().sum::<Vector3<f64>>() / recent_support.len().max(1) as f64
+    } else {
+        support / support_steps.max(1) as f64
+    };
+    let held = matches!(ended, TrialEnd::AtRest | TrialEnd::FullTime);
     TrialRun {
         result: TrialResult {
             direction: name.to_string(),
             displacement_m: displacement,
             rotation_deg: rotation.to_degrees(),
-            held: !unstable && !violated,
+            held,
             steps,
+            ended,
             contact_force_n: contact_force.into(),
         },
         steps,
-        unstable,
+        unstable: ended == TrialEnd::Unstable,
+    }
+}
+
+/// The equilibrium end of a trial (protocol v3; the definition is in the module documentation
+/// of `protocol`): the object's poses over the last window, and for how many steps in a row
+/// its drift speeds over the window have been calm.
+struct RestDetector {
+    /// Window steps n (0: no equilibrium end).
+    window: usize,
+    /// Earliest step at which the trial may end at rest.
+    min_steps: usize,
+    /// The trial's cap (steps).
+    total_steps: usize,
+    dt: f64,
+    max_speed: f64,
+    /// rad/s
+    max_angular_speed: f64,
+    /// Poses after the last n + 1 steps, oldest first (the start state is step 0).
+    poses: VecDeque<(Point3<f64>, UnitQuaternion<f64>)>,
+    calm_steps: usize,
+}
+
+impl RestDetector {
+    fn new(
+        params: &ProtocolParams,
+        total_steps: usize,
+        com0: Point3<f64>,
+        rot0: UnitQuaternion<f64>,
+    ) -> Self {
+        let window = params.rest_window_steps();
+        let mut poses = VecDeque::with_capacity(window + 1);
+        poses.push_back((com0, rot0));
+        Self {
+            window,
+            min_steps: (params.rest_min_s / params.dt_s).round() as usize,
+            total_steps,
+            dt: params.dt_s,
+            max_speed: params.rest_linear_speed_m_s,
+            max_angular_speed: params.rest_angular_speed_deg_s.to_radians(),
+            poses,
+            calm_steps: 0,
+        }
+    }
+
+    fn enabled(&self) -> bool {
+        self.window > 0
+    }
+
+    /// Records the pose after step `step` (1-based) and tells whether the trial ends there at
+    /// rest: calm for the last n steps, past the minimum time, and the limited `measure`
+    /// (displacement or drop, m) and `rotation` (rad) plus creep at the rest speeds for the
+    /// rest of the cap still within `limit` and `max_rotation`.
+    #[allow(clippy::too_many_arguments)]
+    fn at_rest(
+        &mut self,
+        step: usize,
+        com: Point3<f64>,
+        rot: UnitQuaternion<f64>,
+        measure: f64,
+        limit: f64,
+        rotation: f64,
+        max_rotation: f64,
+    ) -> bool {
+        if !self.enabled() {
+            return false;
+        }
+        self.poses.push_back((com, rot));
+        if self.poses.len() > self.window + 1 {
+            self.poses.pop_front();
+        }
+        if self.poses.len() == self.window + 1 {
+            // the pose n steps ago
+            let (com_then, rot_then) = self.poses[0];
+            let span = self.window as f64 * self.dt;
+            let speed = (com - com_then).norm() / span;
+            let angular_speed = rot_then.angle_to(&rot) / span;
+            if speed <= self.max_speed && angular_speed <= self.max_angular_speed {
+                self.calm_steps += 1;
+            } else {
+                self.calm_steps = 0;
+            }
+        }
+        let remaining = self.total_steps.saturating_sub(step) as f64 * self.dt;
+        step >= self.min_steps
+            && self.calm_steps >= self.window
+            && measure + self.max_speed * remaining < limit
+            && rotation + self.max_angular_speed * remaining < max_rotation
     }
 }
 

@@ -536,8 +536,40 @@ impl Scene {
 
     /// The contacts between the hand and the object that carried force in the last step.
     pub fn contacts(&self) -> Vec<RawContact> {
-        let dt = self.sets.params.dt;
         let mut out = Vec::new();
+        self.visit_contacts(|link, normal, normal_force, friction, manifold, sc| {
+            let (p1, p2) = manifold
+                .data
+                .solver_contact_world_points(sc, &self.sets.bodies);
+            out.push(RawContact {
+                link,
+                point: Point3::from(from_parry_vector((p1 + p2) * 0.5)),
+                normal: from_parry_vector(normal),
+                normal_force,
+                friction_force: from_parry_vector(friction),
+            });
+        });
+        out
+    }
+
+    /// Sum of the forces (normal + friction) of [`Scene::contacts`] on the object (N), without
+    /// collecting them (it runs once per trial step).
+    pub fn support_force(&self) -> Vector3<f64> {
+        let mut sum = Vector3::zeros();
+        self.visit_contacts(|_, normal, normal_force, friction, _, _| {
+            sum += from_parry_vector(normal) * normal_force + from_parry_vector(friction);
+        });
+        sum
+    }
+
+    /// Calls `visit(link, normal into the object, normal force (N), friction force (N),
+    /// manifold, solver contact)` for every hand–object contact that carried force in the last
+    /// step, in the narrow phase's order.
+    fn visit_contacts(
+        &self,
+        mut visit: impl FnMut(usize, Vector, f64, Vector, &ContactManifold, &SolverContact),
+    ) {
+        let dt = self.sets.params.dt;
         for pair in self
             .sets
             .narrow_phase
@@ -560,9 +592,6 @@ impl Scene {
                     if point.data.impulse <= 0.0 {
                         continue; // speculative contact: no force
                     }
-                    let (p1, p2) = manifold
-                        .data
-                        .solver_contact_world_points(sc, &self.sets.bodies);
                     let normal_force = point.data.impulse / dt;
                     // Friction impulse of the last substep, scaled to the whole step by the
                     // ratio of accumulated to last-substep tangent impulse magnitudes.
@@ -574,17 +603,10 @@ impl Scene {
                     } else {
                         Vector::ZERO
                     };
-                    out.push(RawContact {
-                        link,
-                        point: Point3::from(from_parry_vector((p1 + p2) * 0.5)),
-                        normal: from_parry_vector(normal),
-                        normal_force,
-                        friction_force: from_parry_vector(friction),
-                    });
+                    visit(link, normal, normal_force, friction, manifold, sc);
                 }
             }
         }
-        out
     }
 }
 
