@@ -1,10 +1,11 @@
-//! `six_axis_gravity/v1` on the fixture hands: analytic known-good grasps hold with contacts on
-//! the expected links and contact forces that balance gravity; known-bad grasps fail for the
-//! right reason.
+//! `six_axis_gravity` (current version, v3) on the fixture hands: analytic known-good grasps
+//! hold with contacts on the expected links and contact forces that balance gravity; known-bad
+//! grasps fail for the right reason; v3's equilibrium end shortens held trials without changing
+//! their verdict.
 
 mod sim_common;
 
-use holdfast::sim::{FailureReason, ProtocolParams};
+use holdfast::sim::{FailureReason, ProtocolParams, TrialEnd};
 use nalgebra::Isometry3;
 use sim_common::*;
 
@@ -131,4 +132,68 @@ fn object_a_hundred_times_heavier_slips() {
     assert!(!r.contacts.is_empty());
     let held = r.trials.iter().filter(|t| t.held).count();
     assert!(held < 6);
+    // v3's equilibrium end never rescues a slipping trial: each failed one ran to its violation.
+    for t in r.trials.iter().filter(|t| !t.held) {
+        assert_eq!(t.ended, TrialEnd::Violated, "{t:?}");
+        assert!(
+            t.displacement_m >= params.max_displacement_m
+                || t.rotation_deg >= params.max_rotation_deg,
+            "{t:?}"
+        );
+    }
+}
+
+/// v3 against v2 on two known-good fixture grasps: the same squeeze (contacts, joints), the same
+/// verdict, every trial held; in v3 trials end at rest before the 1 s cap (the jaw's box is
+/// motionless within 0.2 s), each within the creep margin the rule demands, with contact forces
+/// that still balance gravity, and the grasp takes fewer steps.
+#[test]
+fn equilibrium_end_shortens_held_trials_with_the_same_verdict() {
+    let v2 = ProtocolParams::named("six_axis_gravity/v2").unwrap();
+    let v3 = ProtocolParams::named("six_axis_gravity/v3").unwrap();
+    let jaw = hand("parallel_jaw.urdf");
+    let three = hand("three_finger.urdf");
+    let (box_, cylinder) = (object("box.stl"), object("cylinder.ply"));
+    let cases = [
+        (
+            "jaw/box",
+            &jaw,
+            &box_,
+            grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]),
+        ),
+        (
+            "three_finger/cylinder",
+            &three,
+            &cylinder,
+            three_finger_cylinder_grasp(&three, &cylinder),
+        ),
+    ];
+    for (what, h, o, g) in cases {
+        let r2 = &run(h, o, std::slice::from_ref(&g), &v2).results[0];
+        let r3 = &run(h, o, std::slice::from_ref(&g), &v3).results[0];
+        assert_holds(r2, what);
+        assert_holds(r3, what);
+        assert_eq!(r3.contacts, r2.contacts, "{what}");
+        assert_eq!(r3.squeezed_joints, r2.squeezed_joints, "{what}");
+        assert!(r2.trials.iter().all(|t| t.ended == TrialEnd::FullTime));
+        let cap = v3.trial_steps();
+        let at_rest: Vec<_> = r3
+            .trials
+            .iter()
+            .filter(|t| t.ended == TrialEnd::AtRest)
+            .collect();
+        assert!(!at_rest.is_empty(), "{what}: {:?}", r3.trials);
+        for t in &at_rest {
+            assert!(t.steps < cap, "{what} {t:?}");
+            assert!(t.steps as f64 * v3.dt_s >= v3.rest_min_s - 1e-12);
+            let remaining = (cap - t.steps) as f64 * v3.dt_s;
+            assert!(
+                t.displacement_m + v3.rest_linear_speed_m_s * remaining < v3.max_displacement_m
+            );
+            assert!(t.rotation_deg + v3.rest_angular_speed_deg_s * remaining < v3.max_rotation_deg);
+        }
+        assert_force_balance(r3, 9.81, what);
+        assert!(r3.steps < r2.steps, "{what}: {} vs {}", r3.steps, r2.steps);
+        eprintln!("{what}: {} steps in v2, {} in v3", r2.steps, r3.steps);
+    }
 }

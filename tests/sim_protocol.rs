@@ -1,5 +1,5 @@
-//! Determinism (rerun, 1 vs 2 threads), `drop/v2`, protocol versions, output shape, parameters
-//! and cancellation.
+//! Determinism (rerun, 1 vs 2 threads), `drop`, protocol versions (v3's equilibrium end against
+//! v2's full trials), output shape, parameters and cancellation.
 
 mod sim_common;
 
@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use holdfast::ErrorKind;
 use holdfast::sim::{
-    CURRENT_VERSION, FailureReason, ProtocolKind, ProtocolParams, validate_grasps,
+    CURRENT_VERSION, FailureReason, ProtocolKind, ProtocolParams, TrialEnd, validate_grasps,
 };
 use sim_common::*;
 
@@ -62,10 +62,17 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     assert_eq!(s.penetration.rejected, 1);
     let json: serde_json::Value = serde_json::to_value(&out).unwrap();
     assert_eq!(json["protocol"]["name"], "six_axis_gravity");
-    assert_eq!(json["protocol"]["version"], 2);
+    assert_eq!(json["protocol"]["version"], 3);
     assert_eq!(json["protocol"]["parameters"]["friction"], 0.6);
     let trial = &json["results"][0]["trials"][0];
-    for key in ["direction", "displacement_m", "rotation_deg", "held"] {
+    for key in [
+        "direction",
+        "displacement_m",
+        "rotation_deg",
+        "held",
+        "steps",
+        "ended",
+    ] {
         assert!(trial.get(key).is_some(), "{key} missing in {trial}");
     }
     let contact = &json["results"][0]["contacts"][0];
@@ -84,14 +91,26 @@ fn batch_output_has_the_documented_shape_in_input_order() {
 
 /// v1 and v2 differ only in the step (1/240 s vs 1/120 s) and the contact prediction: the same
 /// 1/960 s substep, the same verdicts on the jaw batch (a grasp, a penetration, a grasp 5 mm
-/// off centre, a lost contact), v2 in half the steps; each output names its version.
+/// off centre, a lost contact), v2 in half the steps; v3 only in the equilibrium end, which v1
+/// and v2 do not have; each output names its version.
 #[test]
 fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v1 = ProtocolParams::named("six_axis_gravity/v1").unwrap();
     let v2 = ProtocolParams::named("six_axis_gravity/v2").unwrap();
-    assert_eq!(CURRENT_VERSION, 2);
-    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v2);
-    assert_eq!(v2, ProtocolParams::default());
+    let v3 = ProtocolParams::named("six_axis_gravity/v3").unwrap();
+    assert_eq!(CURRENT_VERSION, 3);
+    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v3);
+    assert_eq!(v3, ProtocolParams::default());
+    assert_eq!((v1.rest_window_s, v2.rest_window_s), (0.0, 0.0));
+    assert_eq!(
+        v2,
+        ProtocolParams {
+            rest_window_s: 0.0,
+            ..v3.clone()
+        }
+    );
+    assert_eq!(v3.rest_window_steps(), 6);
+    assert_eq!(v3.header().version, 3);
     assert_eq!((v1.dt_s, v1.solver_iterations), (1.0 / 240.0, 4));
     assert_eq!((v1.prediction_distance_m, v1.ccd_prediction_m), (0.02, 0.0));
     let substep = |p: &ProtocolParams| p.dt_s / p.solver_iterations as f64;
@@ -101,7 +120,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert_eq!(drop_v1.protocol, ProtocolKind::Drop);
     assert_eq!(drop_v1.header().version, 1);
     for bad in [
-        "six_axis_gravity/v3",
+        "six_axis_gravity/v4",
         "six_axis_gravity/",
         "drop/2",
         "shake/v1",
@@ -133,23 +152,34 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert!(moved(&out1) < 2e-3 && moved(&out2) < 2e-3);
 }
 
+/// `drop/v2` runs the held box for all 1000 steps; `drop/v3` ends the same trial at rest, far
+/// sooner, with the same verdict, and still drops the heavy box at its first violation.
 #[test]
 fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let h = hand("parallel_jaw.urdf");
     let o = object("box.stl");
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
+    let v2 = ProtocolParams::named("drop/v2").unwrap();
+    let r2 = &run(&h, &o, std::slice::from_ref(&g), &v2).results[0];
+    assert!(r2.success, "{r2:?}");
+    assert_eq!(r2.trials.len(), 1);
+    assert_eq!(r2.trials[0].direction, "-z");
+    assert_eq!(r2.trials[0].steps, 1000);
+    assert_eq!(r2.trials[0].ended, TrialEnd::FullTime);
     let params = ProtocolParams::for_protocol(ProtocolKind::Drop);
+    assert_eq!(params, ProtocolParams::named("drop/v3").unwrap());
     let r = &run(&h, &o, std::slice::from_ref(&g), &params).results[0];
     assert!(r.success, "{r:?}");
-    assert_eq!(r.trials.len(), 1);
-    assert_eq!(r.trials[0].direction, "-z");
-    assert_eq!(r.trials[0].steps, 1000);
+    assert_eq!(r.trials[0].ended, TrialEnd::AtRest);
+    assert!(r.trials[0].steps < 200, "{:?}", r.trials[0]);
+    assert_eq!(r.contacts, r2.contacts, "the squeeze is the same");
     let heavy = ProtocolParams {
         object_mass_kg: 10.0,
         ..params
     };
     let r = &run(&h, &o, &[g], &heavy).results[0];
     assert_eq!(r.failure_reason, Some(FailureReason::Slipped));
+    assert_eq!(r.trials[0].ended, TrialEnd::Violated);
     assert!(r.trials[0].steps < 1000, "stops at the first violation");
 }
 
