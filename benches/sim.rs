@@ -1,6 +1,7 @@
 //! Validation throughput: one grasp through `six_axis_gravity` (pre-check, squeeze, release,
-//! six 1 s trials) for the three fixture grasps, single-threaded, in v1 and v2 (same grasps,
-//! same binary: the speed-up of the v2 integration parameters).
+//! six trials of at most 1 s) for the three fixture grasps, single-threaded, in v1, v2 and v3
+//! (same grasps, same binary: the speed-ups of v2's integration parameters and of v3's
+//! equilibrium end).
 
 #[path = "../tests/sim_common/mod.rs"]
 mod sim_common;
@@ -35,7 +36,11 @@ fn bench_validation(c: &mut Criterion) {
     ];
     let mut group = c.benchmark_group("validate_grasp");
     group.sample_size(10);
-    for version in ["six_axis_gravity/v1", "six_axis_gravity/v2"] {
+    for version in [
+        "six_axis_gravity/v1",
+        "six_axis_gravity/v2",
+        "six_axis_gravity/v3",
+    ] {
         let params = ProtocolParams::named(version).unwrap();
         for (name, h, o) in &cases {
             let g = match *name {
