@@ -255,3 +255,36 @@ fn progress_is_reported_and_cancellation_stops_the_batch() {
     .unwrap_err();
     assert_eq!(err.kind, ErrorKind::Cancelled);
 }
+
+/// A synthesized three-finger grasp of the box on which rapier3d 0.36.1 panics (a multibody
+/// motor impulse clamped between NaN bounds) when stepped with 6 substeps per step: the batch
+/// still returns, the grasp failing as `unstable_simulation`, with the default 8 substeps it is
+/// simulated normally, and the same request gives the same answer twice.
+#[test]
+fn a_panic_inside_rapier_is_an_unstable_simulation_not_a_crash() {
+    let h = hand("three_finger.urdf");
+    let o = object("box.stl");
+    let record = r#"{"grasps": [{"joints": {"finger_a_distal_joint": 0.5368469088264769,
+        "finger_a_medial_joint": 0.7428053382527747, "finger_a_proximal_joint": 0.22600347531006507,
+        "finger_b_distal_joint": 0.449985387005711, "finger_b_medial_joint": 0.5122992169149052,
+        "finger_b_proximal_joint": -0.1288225947938057, "finger_b_scissor": -0.34774167578958637,
+        "finger_c_distal_joint": 0.5579802556763855, "finger_c_medial_joint": 0.382418617924671,
+        "finger_c_proximal_joint": 0.24012117653602327, "finger_c_scissor": 0.34774167578958637},
+        "root": {"position": [-0.023095638777559678, 0.0255080923036914, -0.03614238189835851],
+        "quat_wxyz": [0.5994883242637525, 0.6626028119702588, -0.3226430026260245, 0.3122062707522267]}}]}"#;
+    let grasps = holdfast::grasp::parse_grasps(record).unwrap();
+    let six = ProtocolParams {
+        solver_iterations: 6,
+        ..ProtocolParams::default()
+    };
+    let out = run(&h, &o, &grasps, &six);
+    let r = &out.results[0];
+    assert_eq!(
+        r.failure_reason,
+        Some(FailureReason::UnstableSimulation),
+        "{r:?}"
+    );
+    assert_eq!(out, run(&h, &o, &grasps, &six));
+    let r = &run(&h, &o, &grasps, &ProtocolParams::default()).results[0];
+    assert_ne!(r.failure_reason, Some(FailureReason::UnstableSimulation));
+}

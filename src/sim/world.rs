@@ -120,24 +120,30 @@ impl Sets {
     }
 
     /// One step under `gravity` (m/s²). False when Rapier quarantined a body (its pose or
-    /// velocity became NaN/inf; Rapier resets and disables it, so positions never show NaN).
+    /// velocity became NaN/inf; Rapier resets and disables it, so positions never show NaN)
+    /// or panicked: rapier3d 0.36.1 clamps a multibody motor impulse between NaN bounds
+    /// (`unit_joint_motor_constraint`) when a link's state has gone NaN before quarantine
+    /// catches it, seen with 6 substeps per step. The world is then inconsistent and the
+    /// caller stops using it.
     pub fn step(&mut self, pipeline: &mut PhysicsPipeline, gravity: Vector3<f64>) -> bool {
-        pipeline.step(
-            to_parry_vector(&gravity),
-            &self.params,
-            &mut self.islands,
-            &mut self.broad_phase,
-            &mut self.narrow_phase,
-            &mut self.bodies,
-            &mut self.colliders,
-            &mut self.impulse_joints,
-            &mut self.multibody_joints,
-            &mut self.soft_bodies,
-            &mut self.ccd,
-            &*self.self_contacts,
-            &(),
-        );
-        pipeline.quarantine().is_empty()
+        let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pipeline.step(
+                to_parry_vector(&gravity),
+                &self.params,
+                &mut self.islands,
+                &mut self.broad_phase,
+                &mut self.narrow_phase,
+                &mut self.bodies,
+                &mut self.colliders,
+                &mut self.impulse_joints,
+                &mut self.multibody_joints,
+                &mut self.soft_bodies,
+                &mut self.ccd,
+                &*self.self_contacts,
+                &(),
+            )
+        }));
+        stepped.is_ok() && pipeline.quarantine().is_empty()
     }
 }
 
