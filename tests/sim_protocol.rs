@@ -152,27 +152,27 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert!(moved(&out1) < 2e-3 && moved(&out2) < 2e-3);
 }
 
-/// `drop/v2` runs the held box for all 1000 steps; `drop/v3` ends the same trial at rest, far
-/// sooner, with the same verdict, and still drops the heavy box at its first violation.
+/// `drop` runs the held box for all 1000 steps, in v3 as in v2 (the equilibrium end does not
+/// apply to it), and drops the heavy box at its first violation.
 #[test]
 fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let h = hand("parallel_jaw.urdf");
     let o = object("box.stl");
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
-    let v2 = ProtocolParams::named("drop/v2").unwrap();
-    let r2 = &run(&h, &o, std::slice::from_ref(&g), &v2).results[0];
-    assert!(r2.success, "{r2:?}");
-    assert_eq!(r2.trials.len(), 1);
-    assert_eq!(r2.trials[0].direction, "-z");
-    assert_eq!(r2.trials[0].steps, 1000);
-    assert_eq!(r2.trials[0].ended, TrialEnd::FullTime);
     let params = ProtocolParams::for_protocol(ProtocolKind::Drop);
     assert_eq!(params, ProtocolParams::named("drop/v3").unwrap());
-    let r = &run(&h, &o, std::slice::from_ref(&g), &params).results[0];
+    let out = run(&h, &o, std::slice::from_ref(&g), &params);
+    let r = &out.results[0];
     assert!(r.success, "{r:?}");
-    assert_eq!(r.trials[0].ended, TrialEnd::AtRest);
-    assert!(r.trials[0].steps < 200, "{:?}", r.trials[0]);
-    assert_eq!(r.contacts, r2.contacts, "the squeeze is the same");
+    assert_eq!(r.trials.len(), 1);
+    assert_eq!(r.trials[0].direction, "-z");
+    assert_eq!(r.trials[0].steps, 1000);
+    assert_eq!(r.trials[0].ended, TrialEnd::FullTime);
+    let v2 = ProtocolParams::named("drop/v2").unwrap();
+    assert_eq!(
+        run(&h, &o, std::slice::from_ref(&g), &v2).results,
+        out.results
+    );
     let heavy = ProtocolParams {
         object_mass_kg: 10.0,
         ..params

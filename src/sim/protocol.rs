@@ -29,9 +29,8 @@
 //! - the object calm at each of the last n steps (so over the last 2W of motion), and
 //! - the current displacement d(k) and rotation r(k) plus creep at the rest speeds for the
 //!   rest of the cap, d(k) + v_rest·(`trial_s` − t) < `max_displacement_m` and r(k) +
-//!   ω_rest·(`trial_s` − t) < `max_rotation_deg` (`drop`: the vertical drop against
-//!   `max_drop_m`, over `drop_steps`), so that creeping on at the rest speed could not change
-//!   the verdict.
+//!   ω_rest·(`trial_s` − t) < `max_rotation_deg`, so that creeping on at the rest speed could
+//!   not change the verdict.
 //!
 //! Trials record how they ended (`at_rest`, `full_time`, `violated`, `unstable`) and their
 //! steps. Palm and hand root are fixed, so the object's motion is its motion relative to the
@@ -43,8 +42,12 @@
 //! 1 mm/s or 1.6°/s after 0.2 s) run to the cap as before.
 //!
 //! `drop/v3` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while
-//! the vertical drop stays under `max_drop_m` [2 cm]. v2 is v3 without the equilibrium end
-//! (`rest_window_s` = 0). v1 differed from v2 only in integration: `dt_s` 1/240 s, 4 substeps
+//! the vertical drop stays under `max_drop_m` [2 cm], run to its end: the equilibrium end does
+//! not apply to `drop`, so drop/v3 gives drop/v2's results. On the same 288 grasps (208 trials)
+//! the rule above disagreed with the full trial 4 times: objects at rest within 0.4–1.5 s
+//! slipped 2.7–7.2 s later, which no creep bound foresees; of 96 stricter settings tried, those
+//! without disagreement saved about a third of the steps, on this one set. v2 is v3 without
+//! the equilibrium end (`rest_window_s` = 0). v1 differed from v2 only in integration: `dt_s` 1/240 s, 4 substeps
 //! (the same 1/960 s substep), prediction distance 0.02 m, no soft CCD
 //! ([`ProtocolParams::for_version`] reproduces both).
 
@@ -59,8 +62,8 @@ pub enum ProtocolKind {
     /// `six_axis_gravity/v3`: pre-check, squeeze, six gravity trials (±x, ±y, ±z) of at most
     /// one second each, ending early at static equilibrium.
     SixAxisGravity,
-    /// `drop/v3`: pre-check, squeeze, one trial with gravity along −z for at most `drop_steps`
-    /// steps, ending early at static equilibrium.
+    /// `drop/v3`: pre-check, squeeze, one trial with gravity along −z for `drop_steps` steps
+    /// (the equilibrium end does not apply: v3 runs it as v2).
     Drop,
 }
 
@@ -186,8 +189,9 @@ pub struct ProtocolParams {
     pub drop_steps: usize,
     /// `drop`: success when the object's centre of mass drops less than this (m).
     pub max_drop_m: f64,
-    /// Equilibrium end: the window W over which the object's drift speeds are measured, and
-    /// for which they must have stayed calm (s; 0: no equilibrium end, as in v1 and v2).
+    /// Equilibrium end (`six_axis_gravity` only): the window W over which the object's drift
+    /// speeds are measured, and for which they must have stayed calm (s; 0: no equilibrium
+    /// end, as in v1 and v2).
     pub rest_window_s: f64,
     /// Equilibrium end: the earliest time a trial may end at rest (s).
     pub rest_min_s: f64,

@@ -318,11 +318,7 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
                 recent_support.push_back(force);
             }
         }
-        let rotation_limit = match params.protocol {
-            ProtocolKind::SixAxisGravity => max_rotation,
-            ProtocolKind::Drop => f64::INFINITY,
-        };
-        if rest.at_rest(steps, com, rot, measure, limit, rotation, rotation_limit) {
+        if rest.at_rest(steps, com, rot, displacement, rotation) {
             ended = TrialEnd::AtRest;
             break;
         }
@@ -348,12 +344,16 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
     }
 }
 
-/// The equilibrium end of a trial (protocol v3; the definition is in the module documentation
-/// of `protocol`): the object's poses over the last window, and for how many steps in a row
-/// its drift speeds over the window have been calm.
+/// The equilibrium end of a `six_axis_gravity` trial (protocol v3; the definition is in the
+/// module documentation of `protocol`; `drop` trials run to their end): the object's poses over
+/// the last window, and for how many steps in a row its drift speeds over the window have been
+/// calm.
 struct RestDetector {
     /// Window steps n (0: no equilibrium end).
     window: usize,
+    /// The hold limits: displacement (m) and rotation (rad).
+    max_displacement: f64,
+    max_rotation: f64,
     /// Earliest step at which the trial may end at rest.
     min_steps: usize,
     /// The trial's cap (steps).
@@ -374,11 +374,16 @@ impl RestDetector {
         com0: Point3<f64>,
         rot0: UnitQuaternion<f64>,
     ) -> Self {
-        let window = params.rest_window_steps();
+        let window = match params.protocol {
+            ProtocolKind::SixAxisGravity => params.rest_window_steps(),
+            ProtocolKind::Drop => 0,
+        };
         let mut poses = VecDeque::with_capacity(window + 1);
         poses.push_back((com0, rot0));
         Self {
             window,
+            max_displacement: params.max_displacement_m,
+            max_rotation: params.max_rotation_deg.to_radians(),
             min_steps: (params.rest_min_s / params.dt_s).round() as usize,
             total_steps,
             dt: params.dt_s,
@@ -394,19 +399,16 @@ impl RestDetector {
     }
 
     /// Records the pose after step `step` (1-based) and tells whether the trial ends there at
-    /// rest: calm for the last n steps, past the minimum time, and the limited `measure`
-    /// (displacement or drop, m) and `rotation` (rad) plus creep at the rest speeds for the
-    /// rest of the cap still within `limit` and `max_rotation`.
-    #[allow(clippy::too_many_arguments)]
+    /// rest: calm for the last n steps, past the minimum time, and the `displacement` (m) and
+    /// `rotation` (rad) plus creep at the rest speeds for the rest of the cap still within the
+    /// hold limits.
     fn at_rest(
         &mut self,
         step: usize,
         com: Point3<f64>,
         rot: UnitQuaternion<f64>,
-        measure: f64,
-        limit: f64,
+        displacement: f64,
         rotation: f64,
-        max_rotation: f64,
     ) -> bool {
         if !self.enabled() {
             return false;
@@ -430,8 +432,8 @@ impl RestDetector {
         let remaining = self.total_steps.saturating_sub(step) as f64 * self.dt;
         step >= self.min_steps
             && self.calm_steps >= self.window
-            && measure + self.max_speed * remaining < limit
-            && rotation + self.max_angular_speed * remaining < max_rotation
+            && displacement + self.max_speed * remaining < self.max_displacement
+            && rotation + self.max_angular_speed * remaining < self.max_rotation
     }
 }
 
