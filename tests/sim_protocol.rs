@@ -194,6 +194,17 @@ fn bad_parameters_and_protocol_names_are_refused_by_name() {
     let err =
         validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
     assert!(err.message.contains("dt_s"), "{}", err.message);
+    let params = ProtocolParams {
+        rest_linear_speed_m_s: -0.001,
+        ..ProtocolParams::default()
+    };
+    let err =
+        validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
+    assert!(
+        err.message.contains("rest_linear_speed_m_s"),
+        "{}",
+        err.message
+    );
     assert!(ProtocolKind::parse("drop/v1").is_ok());
     assert_eq!(
         ProtocolKind::parse("six_axis_gravity/v2").unwrap(),
