@@ -28,8 +28,8 @@
 //!    for `trial_s`; a trial holds while the object's centre of mass moves less than
 //!    `max_displacement_m` and it turns less than `max_rotation_deg` (a trial stops at the
 //!    first violation; from v3 on a `six_axis_gravity` trial ends early, held, once the object
-//!    is at rest in the hand:
-//!    the equilibrium end in [`ProtocolParams`]). `drop` runs one trial along −z for `drop_steps` steps and holds
+//!    is at rest in the hand: the `rest_*` fields of [`ProtocolParams`], defined in
+//!    `src/sim/protocol.rs`). `drop` runs one trial along −z for `drop_steps` steps and holds
 //!    while the vertical drop stays under `max_drop_m`. Any body quarantined by Rapier
 //!    (NaN/inf) or leaving `bounds_radius_m` ⇒ `unstable_simulation`.
 

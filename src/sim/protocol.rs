@@ -36,20 +36,21 @@
 //! steps. Palm and hand root are fixed, so the object's motion is its motion relative to the
 //! palm. On 288 synthesized grasps (three_finger, Allegro, Shadow × sphere, box, cylinder, mug;
 //! 208 reached the trials, 1248 trials) v3 gave the same verdict as v2 for every grasp and for
-//! 1247 of the 1248 trials (the other: a grasp failing all six trials anyway, at rest at 12.2°
-//! for 0.6 s, then a sudden slip to 15.01° at 0.83 s) and held trials ended after 75 steps
-//! instead of 120 on average. Objects that creep (about half the held trials drift faster than
-//! 1 mm/s or 1.6°/s after 0.2 s) run to the cap as before.
+//! 1247 of the 1248 trials (the other: a grasp failing all six trials anyway, nearly still at
+//! 12.2° from 0.1 s, then a sudden slip to 15.01° at 0.83 s) and held trials ended after 75
+//! steps instead of 120 on average; 424 of the 1044 held trials, whose object keeps drifting
+//! faster than the rest speeds, run to the cap as before.
 //!
 //! `drop/v3` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while
 //! the vertical drop stays under `max_drop_m` [2 cm], run to its end: the equilibrium end does
 //! not apply to `drop`, so drop/v3 gives drop/v2's results. On the same 288 grasps (208 trials)
 //! the rule above disagreed with the full trial 4 times: objects at rest within 0.4–1.5 s
 //! slipped 2.7–7.2 s later, which no creep bound foresees; of 96 stricter settings tried, those
-//! without disagreement saved about a third of the steps, on this one set. v2 is v3 without
-//! the equilibrium end (`rest_window_s` = 0). v1 differed from v2 only in integration: `dt_s` 1/240 s, 4 substeps
-//! (the same 1/960 s substep), prediction distance 0.02 m, no soft CCD
-//! ([`ProtocolParams::for_version`] reproduces both).
+//! without disagreement saved about a third of the steps, on this one set.
+//!
+//! v2 is v3 without the equilibrium end (`rest_window_s` = 0). v1 differed from v2 only in
+//! integration: `dt_s` 1/240 s, 4 substeps (the same 1/960 s substep), prediction distance
+//! 0.02 m, no soft CCD ([`ProtocolParams::for_version`] reproduces both).
 
 use serde::{Deserialize, Serialize};
 
