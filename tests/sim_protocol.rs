@@ -1,5 +1,5 @@
-//! Determinism (rerun, 1 vs 2 threads), `drop/v2`, protocol versions, output shape, parameters
-//! and cancellation.
+//! Determinism (rerun, 1 vs 2 threads), `drop`, protocol versions (v3's equilibrium end against
+//! v2's full trials), output shape, parameters and cancellation.
 
 mod sim_common;
 
@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 use holdfast::ErrorKind;
 use holdfast::sim::{
-    CURRENT_VERSION, FailureReason, ProtocolKind, ProtocolParams, validate_grasps,
+    CURRENT_VERSION, FailureReason, ProtocolKind, ProtocolParams, TrialEnd, validate_grasps,
 };
 use sim_common::*;
 
@@ -62,10 +62,17 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     assert_eq!(s.penetration.rejected, 1);
     let json: serde_json::Value = serde_json::to_value(&out).unwrap();
     assert_eq!(json["protocol"]["name"], "six_axis_gravity");
-    assert_eq!(json["protocol"]["version"], 2);
+    assert_eq!(json["protocol"]["version"], 3);
     assert_eq!(json["protocol"]["parameters"]["friction"], 0.6);
     let trial = &json["results"][0]["trials"][0];
-    for key in ["direction", "displacement_m", "rotation_deg", "held"] {
+    for key in [
+        "direction",
+        "displacement_m",
+        "rotation_deg",
+        "held",
+        "steps",
+        "ended",
+    ] {
         assert!(trial.get(key).is_some(), "{key} missing in {trial}");
     }
     let contact = &json["results"][0]["contacts"][0];
@@ -84,14 +91,26 @@ fn batch_output_has_the_documented_shape_in_input_order() {
 
 /// v1 and v2 differ only in the step (1/240 s vs 1/120 s) and the contact prediction: the same
 /// 1/960 s substep, the same verdicts on the jaw batch (a grasp, a penetration, a grasp 5 mm
-/// off centre, a lost contact), v2 in half the steps; each output names its version.
+/// off centre, a lost contact), v2 in half the steps; v3 only in the equilibrium end, which v1
+/// and v2 do not have; each output names its version.
 #[test]
 fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v1 = ProtocolParams::named("six_axis_gravity/v1").unwrap();
     let v2 = ProtocolParams::named("six_axis_gravity/v2").unwrap();
-    assert_eq!(CURRENT_VERSION, 2);
-    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v2);
-    assert_eq!(v2, ProtocolParams::default());
+    let v3 = ProtocolParams::named("six_axis_gravity/v3").unwrap();
+    assert_eq!(CURRENT_VERSION, 3);
+    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v3);
+    assert_eq!(v3, ProtocolParams::default());
+    assert_eq!((v1.rest_window_s, v2.rest_window_s), (0.0, 0.0));
+    assert_eq!(
+        v2,
+        ProtocolParams {
+            rest_window_s: 0.0,
+            ..v3.clone()
+        }
+    );
+    assert_eq!(v3.rest_window_steps(), 6);
+    assert_eq!(v3.header().version, 3);
     assert_eq!((v1.dt_s, v1.solver_iterations), (1.0 / 240.0, 4));
     assert_eq!((v1.prediction_distance_m, v1.ccd_prediction_m), (0.02, 0.0));
     let substep = |p: &ProtocolParams| p.dt_s / p.solver_iterations as f64;
@@ -101,7 +120,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert_eq!(drop_v1.protocol, ProtocolKind::Drop);
     assert_eq!(drop_v1.header().version, 1);
     for bad in [
-        "six_axis_gravity/v3",
+        "six_axis_gravity/v4",
         "six_axis_gravity/",
         "drop/2",
         "shake/v1",
@@ -133,23 +152,34 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert!(moved(&out1) < 2e-3 && moved(&out2) < 2e-3);
 }
 
+/// `drop` runs the held box for all 1000 steps, in v3 as in v2 (the equilibrium end does not
+/// apply to it), and drops the heavy box at its first violation.
 #[test]
 fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let h = hand("parallel_jaw.urdf");
     let o = object("box.stl");
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
     let params = ProtocolParams::for_protocol(ProtocolKind::Drop);
-    let r = &run(&h, &o, std::slice::from_ref(&g), &params).results[0];
+    assert_eq!(params, ProtocolParams::named("drop/v3").unwrap());
+    let out = run(&h, &o, std::slice::from_ref(&g), &params);
+    let r = &out.results[0];
     assert!(r.success, "{r:?}");
     assert_eq!(r.trials.len(), 1);
     assert_eq!(r.trials[0].direction, "-z");
     assert_eq!(r.trials[0].steps, 1000);
+    assert_eq!(r.trials[0].ended, TrialEnd::FullTime);
+    let v2 = ProtocolParams::named("drop/v2").unwrap();
+    assert_eq!(
+        run(&h, &o, std::slice::from_ref(&g), &v2).results,
+        out.results
+    );
     let heavy = ProtocolParams {
         object_mass_kg: 10.0,
         ..params
     };
     let r = &run(&h, &o, &[g], &heavy).results[0];
     assert_eq!(r.failure_reason, Some(FailureReason::Slipped));
+    assert_eq!(r.trials[0].ended, TrialEnd::Violated);
     assert!(r.trials[0].steps < 1000, "stops at the first violation");
 }
 
@@ -164,6 +194,17 @@ fn bad_parameters_and_protocol_names_are_refused_by_name() {
     let err =
         validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
     assert!(err.message.contains("dt_s"), "{}", err.message);
+    let params = ProtocolParams {
+        rest_linear_speed_m_s: -0.001,
+        ..ProtocolParams::default()
+    };
+    let err =
+        validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
+    assert!(
+        err.message.contains("rest_linear_speed_m_s"),
+        "{}",
+        err.message
+    );
     assert!(ProtocolKind::parse("drop/v1").is_ok());
     assert_eq!(
         ProtocolKind::parse("six_axis_gravity/v2").unwrap(),
@@ -224,4 +265,37 @@ fn progress_is_reported_and_cancellation_stops_the_batch() {
     )
     .unwrap_err();
     assert_eq!(err.kind, ErrorKind::Cancelled);
+}
+
+/// A synthesized three-finger grasp of the box on which rapier3d 0.36.1 panics (a multibody
+/// motor impulse clamped between NaN bounds) when stepped with 6 substeps per step: the batch
+/// still returns, the grasp failing as `unstable_simulation`, with the default 8 substeps it is
+/// simulated normally, and the same request gives the same answer twice.
+#[test]
+fn a_panic_inside_rapier_is_an_unstable_simulation_not_a_crash() {
+    let h = hand("three_finger.urdf");
+    let o = object("box.stl");
+    let record = r#"{"grasps": [{"joints": {"finger_a_distal_joint": 0.5368469088264769,
+        "finger_a_medial_joint": 0.7428053382527747, "finger_a_proximal_joint": 0.22600347531006507,
+        "finger_b_distal_joint": 0.449985387005711, "finger_b_medial_joint": 0.5122992169149052,
+        "finger_b_proximal_joint": -0.1288225947938057, "finger_b_scissor": -0.34774167578958637,
+        "finger_c_distal_joint": 0.5579802556763855, "finger_c_medial_joint": 0.382418617924671,
+        "finger_c_proximal_joint": 0.24012117653602327, "finger_c_scissor": 0.34774167578958637},
+        "root": {"position": [-0.023095638777559678, 0.0255080923036914, -0.03614238189835851],
+        "quat_wxyz": [0.5994883242637525, 0.6626028119702588, -0.3226430026260245, 0.3122062707522267]}}]}"#;
+    let grasps = holdfast::grasp::parse_grasps(record).unwrap();
+    let six = ProtocolParams {
+        solver_iterations: 6,
+        ..ProtocolParams::default()
+    };
+    let out = run(&h, &o, &grasps, &six);
+    let r = &out.results[0];
+    assert_eq!(
+        r.failure_reason,
+        Some(FailureReason::UnstableSimulation),
+        "{r:?}"
+    );
+    assert_eq!(out, run(&h, &o, &grasps, &six));
+    let r = &run(&h, &o, &grasps, &ProtocolParams::default()).results[0];
+    assert_ne!(r.failure_reason, Some(FailureReason::UnstableSimulation));
 }

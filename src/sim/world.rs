@@ -120,24 +120,30 @@ impl Sets {
     }
 
     /// One step under `gravity` (m/s²). False when Rapier quarantined a body (its pose or
-    /// velocity became NaN/inf; Rapier resets and disables it, so positions never show NaN).
+    /// velocity became NaN/inf; Rapier resets and disables it, so positions never show NaN)
+    /// or panicked: rapier3d 0.36.1 clamps a multibody motor impulse between NaN bounds
+    /// (`unit_joint_motor_constraint`) when a link's state has gone NaN before quarantine
+    /// catches it, seen with 6 substeps per step. The world is then inconsistent and the
+    /// caller stops using it.
     pub fn step(&mut self, pipeline: &mut PhysicsPipeline, gravity: Vector3<f64>) -> bool {
-        pipeline.step(
-            to_parry_vector(&gravity),
-            &self.params,
-            &mut self.islands,
-            &mut self.broad_phase,
-            &mut self.narrow_phase,
-            &mut self.bodies,
-            &mut self.colliders,
-            &mut self.impulse_joints,
-            &mut self.multibody_joints,
-            &mut self.soft_bodies,
-            &mut self.ccd,
-            &*self.self_contacts,
-            &(),
-        );
-        pipeline.quarantine().is_empty()
+        let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            pipeline.step(
+                to_parry_vector(&gravity),
+                &self.params,
+                &mut self.islands,
+                &mut self.broad_phase,
+                &mut self.narrow_phase,
+                &mut self.bodies,
+                &mut self.colliders,
+                &mut self.impulse_joints,
+                &mut self.multibody_joints,
+                &mut self.soft_bodies,
+                &mut self.ccd,
+                &*self.self_contacts,
+                &(),
+            )
+        }));
+        stepped.is_ok() && pipeline.quarantine().is_empty()
     }
 }
 
@@ -536,8 +542,40 @@ impl Scene {
 
     /// The contacts between the hand and the object that carried force in the last step.
     pub fn contacts(&self) -> Vec<RawContact> {
-        let dt = self.sets.params.dt;
         let mut out = Vec::new();
+        self.visit_contacts(|link, normal, normal_force, friction, manifold, sc| {
+            let (p1, p2) = manifold
+                .data
+                .solver_contact_world_points(sc, &self.sets.bodies);
+            out.push(RawContact {
+                link,
+                point: Point3::from(from_parry_vector((p1 + p2) * 0.5)),
+                normal: from_parry_vector(normal),
+                normal_force,
+                friction_force: from_parry_vector(friction),
+            });
+        });
+        out
+    }
+
+    /// Sum of the forces (normal + friction) of [`Scene::contacts`] on the object (N), without
+    /// collecting them (it runs once per trial step).
+    pub fn support_force(&self) -> Vector3<f64> {
+        let mut sum = Vector3::zeros();
+        self.visit_contacts(|_, normal, normal_force, friction, _, _| {
+            sum += from_parry_vector(normal) * normal_force + from_parry_vector(friction);
+        });
+        sum
+    }
+
+    /// Calls `visit(link, normal into the object, normal force (N), friction force (N),
+    /// manifold, solver contact)` for every hand–object contact that carried force in the last
+    /// step, in the narrow phase's order.
+    fn visit_contacts(
+        &self,
+        mut visit: impl FnMut(usize, Vector, f64, Vector, &ContactManifold, &SolverContact),
+    ) {
+        let dt = self.sets.params.dt;
         for pair in self
             .sets
             .narrow_phase
@@ -560,9 +598,6 @@ impl Scene {
                     if point.data.impulse <= 0.0 {
                         continue; // speculative contact: no force
                     }
-                    let (p1, p2) = manifold
-                        .data
-                        .solver_contact_world_points(sc, &self.sets.bodies);
                     let normal_force = point.data.impulse / dt;
                     // Friction impulse of the last substep, scaled to the whole step by the
                     // ratio of accumulated to last-substep tangent impulse magnitudes.
@@ -574,17 +609,10 @@ impl Scene {
                     } else {
                         Vector::ZERO
                     };
-                    out.push(RawContact {
-                        link,
-                        point: Point3::from(from_parry_vector((p1 + p2) * 0.5)),
-                        normal: from_parry_vector(normal),
-                        normal_force,
-                        friction_force: from_parry_vector(friction),
-                    });
+                    visit(link, normal, normal_force, friction, manifold, sc);
                 }
             }
         }
-        out
     }
 }
 
