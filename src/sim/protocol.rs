@@ -36,10 +36,10 @@
 //! steps. Palm and hand root are fixed, so the object's motion is its motion relative to the
 //! palm. On 288 synthesized grasps (three_finger, Allegro, Shadow × sphere, box, cylinder, mug;
 //! 208 reached the trials, 1248 trials) v3 gave the same verdict as v2 for every grasp and for
-//! 1247 of the 1248 trials (the other: a grasp failing all six trials anyway, nearly still at
-//! 12.2° from 0.1 s, then a sudden slip to 15.01° at 0.83 s) and held trials ended after 75
-//! steps instead of 120 on average; 424 of the 1044 held trials, whose object keeps drifting
-//! faster than the rest speeds, run to the cap as before.
+//! 1247 of the 1248 trials (the other: +y of a grasp that fails four other trials anyway,
+//! nearly still at 12.2° from 0.1 s, then a sudden slip to 15.01° at 0.83 s) and held trials
+//! ended after 75 steps instead of 120 on average; 424 of the 1044 held trials, whose object
+//! keeps drifting faster than the rest speeds, run to the cap as before.
 //!
 //! `drop/v3` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while
 //! the vertical drop stays under `max_drop_m` [2 cm], run to its end: the equilibrium end does
