@@ -126,6 +126,8 @@ impl Sets {
     /// catches it, seen with 6 substeps per step. The world is then inconsistent and the
     /// caller stops using it.
     pub fn step(&mut self, pipeline: &mut PhysicsPipeline, gravity: Vector3<f64>) -> bool {
+        quiet_rapier_panics();
+        IN_RAPIER_STEP.set(true);
         let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             pipeline.step(
                 to_parry_vector(&gravity),
@@ -143,8 +145,33 @@ impl Sets {
                 &(),
             )
         }));
+        IN_RAPIER_STEP.set(false);
         stepped.is_ok() && pipeline.quarantine().is_empty()
     }
+}
+
+thread_local! {
+    /// Whether this thread is inside [`Sets::step`], whose panics are caught and reported as
+    /// an unstable simulation.
+    static IN_RAPIER_STEP: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Installs (once per process) a panic hook that turns a panic inside [`Sets::step`] into one
+/// warning line instead of the default hook's message and backtrace on stderr: the panic is
+/// caught and becomes the result `unstable_simulation`, so it is not a crash. Every other
+/// panic goes to the hook that was installed before.
+fn quiet_rapier_panics() {
+    static INSTALL: std::sync::Once = std::sync::Once::new();
+    INSTALL.call_once(|| {
+        let previous = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            if IN_RAPIER_STEP.get() {
+                tracing::warn!("rapier panicked inside a simulation step ({info}); the grasp's phase ends as unstable_simulation");
+            } else {
+                previous(info);
+            }
+        }));
+    });
 }
 
 /// The object's simulation geometry and mass, built once per batch and shared by every world.
