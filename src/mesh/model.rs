@@ -215,6 +215,12 @@ impl ObjectModel {
         self.seed_grid().project(&self.trimesh, to_parry_point(p))
     }
 
+    /// Builds the query acceleration grid now (in parallel) rather than on the first query:
+    /// callers about to query from several threads avoid all but one of them waiting for it.
+    pub fn prepare_queries(&self) {
+        self.seed_grid();
+    }
+
     fn seed_grid(&self) -> &SeedGrid {
         self.seed_grid.get_or_init(|| SeedGrid::new(&self.trimesh))
     }

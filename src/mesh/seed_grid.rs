@@ -14,6 +14,7 @@
 use parry3d_f64::math::Vector;
 use parry3d_f64::query::{PointProjection, PointQuery, PointQueryWithLocation};
 use parry3d_f64::shape::{TriMesh, TrianglePointLocation};
+use rayon::prelude::*;
 
 /// Cells along the longest axis of the inflated bounding box. 32 keeps the slack of the bound
 /// (at most the cell diagonal) small against household-object features while building in a
@@ -60,17 +61,25 @@ impl SeedGrid {
         // Centre the grid on the box so the margin is even on every axis.
         let span = Vector::new(cells[0] as f64, cells[1] as f64, cells[2] as f64) * cell;
         let first_centre = (aabb.mins + aabb.maxs - span) * 0.5 + Vector::splat(0.5 * cell);
-        let mut seeds = Vec::with_capacity(cells[0] * cells[1] * cells[2]);
-        for k in 0..cells[2] {
-            for j in 0..cells[1] {
-                for i in 0..cells[0] {
-                    let centre = first_centre + Vector::new(i as f64, j as f64, k as f64) * cell;
-                    let (_, (triangle, _)) =
-                        trimesh.project_local_point_and_get_location(centre, false);
-                    seeds.push(triangle);
+        // Slices in parallel (one exact projection per cell centre, about 0.6 G instructions
+        // for a 32³ grid), concatenated in order: the grid does not depend on the threads.
+        let slices: Vec<Vec<u32>> = (0..cells[2])
+            .into_par_iter()
+            .map(|k| {
+                let mut slice = Vec::with_capacity(cells[0] * cells[1]);
+                for j in 0..cells[1] {
+                    for i in 0..cells[0] {
+                        let centre =
+                            first_centre + Vector::new(i as f64, j as f64, k as f64) * cell;
+                        let (_, (triangle, _)) =
+                            trimesh.project_local_point_and_get_location(centre, false);
+                        slice.push(triangle);
+                    }
                 }
-            }
-        }
+                slice
+            })
+            .collect();
+        let seeds = slices.concat();
         Self {
             first_centre,
             inverse_cell: 1.0 / cell,

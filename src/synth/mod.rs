@@ -136,10 +136,19 @@ pub fn synthesize(
     let start = Instant::now();
     let allowed = allowed_candidates(hand, params)?;
     check_params(params)?;
-    let model = EnergyModel::new(hand, object, &params.energy)?;
+    // The setup's independent parts side by side: the energy model (surface samples and
+    // their grids), the object's query grid, and the initialisation's hull points.
+    let (model, hull) = rayon::join(
+        || EnergyModel::new(hand, object, &params.energy),
+        || {
+            object.prepare_queries();
+            init::hull_points(object, params.count.min(MAX_HULL_POINTS), params.seed)
+        },
+    );
+    let model = model?;
     let approach = init::approach(hand, &model.space, &allowed)?;
     let warnings = size_warnings(hand, object, &approach)?;
-    let hull = init::hull_points(object, params.count.min(MAX_HULL_POINTS), params.seed)?;
+    let hull = hull?;
     let dense = filter::dense_hand_samples(&model);
     let done = AtomicUsize::new(0);
     let cancelled = || cancel.load(Ordering::Relaxed);
