@@ -478,37 +478,12 @@ impl PointGrid {
     }
 
     /// Calls `visit(i, point)` for exactly the points within `reach` (m) of the segment
-    /// `a`–`b` (the rows [`PointGrid::for_each_near_segment`] scans, each point tested).
-    #[cfg(test)]
-    pub(crate) fn for_each_within_segment(
-        &self,
-        a: &Point3<f64>,
-        b: &Point3<f64>,
-        reach: f64,
-        mut visit: impl FnMut(usize, &Point3<f64>),
-    ) {
-        let segment = Segment::new(*a, *b);
-        let reach2 = reach * reach;
-        self.segment_rows(a, b, reach, |start, end| {
-            // Copies kept in registers across the row (the visitor writes memory).
-            let (segment, reach2) = (segment, reach2);
-            for (p, &i) in self.sorted[start..end]
-                .iter()
-                .zip(&self.indices[start..end])
-            {
-                if segment.distance_squared(p) <= reach2 {
-                    visit(i as usize, p);
-                }
-            }
-        });
-    }
-
-    /// [`PointGrid::for_each_within_segment`] through `near`, a list of the points within
+    /// `a`–`b`, in slot order, through `near`, a list of the points within
     /// `reach + margin` (m) of the segment where it was last gathered: while neither end point
     /// has moved `margin` from there, every point within `reach` of `a`–`b` is on the list
     /// (the two segments' points at equal parameters lie less than `margin` apart), so only
-    /// the list is tested; otherwise the list is gathered again here. The points visited, and
-    /// their order, are exactly those of the plain scan.
+    /// the list is tested; otherwise the list is gathered again here from the grid's rows. A
+    /// kept list and a fresh one visit the same points in the same order.
     #[inline]
     pub(crate) fn for_each_within_segment_near(
         &self,
@@ -723,13 +698,6 @@ mod tests {
                 .filter(|&i| Segment::new(a, b).distance_squared(&points[i]) <= reach * reach)
                 .collect();
             assert_eq!(found, scan);
-            let mut within = Vec::new();
-            grid.for_each_within_segment(&a, &b, reach, |i, p| {
-                assert_eq!(*p, points[i]);
-                within.push(i);
-            });
-            within.sort();
-            assert_eq!(within, scan);
         }
         assert!(
             2 * visited_segment < visited_box,
@@ -738,7 +706,7 @@ mod tests {
     }
 
     #[test]
-    fn kept_segment_neighbourhood_visits_exactly_what_the_scan_visits() {
+    fn kept_segment_neighbourhood_visits_exactly_what_a_full_scan_visits() {
         let points = curve_points(4000);
         let grid = PointGrid::new(&points, 0.004);
         let (reach, margin) = (0.012, 0.002);
@@ -759,8 +727,12 @@ mod tests {
             let step = Vector3::new((1.7 * t).sin(), (2.3 * t).cos(), (0.9 * t).sin()) * size;
             a += step;
             b -= step * 0.5;
-            let mut scan = Vec::new();
-            grid.for_each_within_segment(&a, &b, reach, |i, _| scan.push(i));
+            // Every point in slot order, tested directly.
+            let segment = Segment::new(a, b);
+            let scan: Vec<usize> = (0..points.len())
+                .filter(|&slot| segment.distance_squared(&grid.sorted[slot]) <= reach * reach)
+                .map(|slot| grid.indices[slot] as usize)
+                .collect();
             let before = near.ends;
             let mut listed = Vec::new();
             grid.for_each_within_segment_near(&mut near, &a, &b, reach, margin, |i, p| {
