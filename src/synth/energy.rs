@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::{HandConfig, JointSpace};
 use super::geometry::{
-    HandGeometry, NearestGrid, PointGrid, SegmentNeighbourhood,
+    HandGeometry, NearestGrid, PointGrid, Segment, SegmentNeighbourhood,
     object_distance_with_normal_jacobian,
 };
 use crate::error::{ErrorKind, HoldfastError, Result};
@@ -515,6 +515,14 @@ impl<'a> EnergyModel<'a> {
             let ([a, b], radius) = self.geometry.capsule[link];
             let (a, b) = (pose * a, pose * b);
             let inverse = pose.inverse();
+            // A sample can be inside only within the link's capsule and its box. A capsule
+            // link is tested against its capsule; for others the capsule is loose around the
+            // box (and, near a touching link, around much of the surface), so the box is
+            // tested, first by a filter cheaper than the transform.
+            let capsule = Segment::new(a, b);
+            let radius2 = radius * radius;
+            let box_filter =
+                (!self.geometry.is_capsule[link]).then(|| self.geometry.box_filter(link, pose));
             let EnergyScratch {
                 deepest,
                 stamp,
@@ -524,7 +532,14 @@ impl<'a> EnergyModel<'a> {
             } = scratch;
             let near = &mut sample_neighbourhoods[link];
             self.grid
-                .for_each_within_segment_near(near, &a, &b, radius, margin, |i, s| {
+                .for_each_kept_near_segment(near, &a, &b, radius, margin, |i, s| {
+                    let may_be_inside = match &box_filter {
+                        Some(filter) => filter.may_contain(s),
+                        None => capsule.distance_squared(s) <= radius2,
+                    };
+                    if !may_be_inside {
+                        return;
+                    }
                     let local = inverse * s;
                     if !self.geometry.in_box(link, &local) {
                         return;

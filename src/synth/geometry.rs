@@ -34,6 +34,8 @@ pub(crate) struct HandGeometry {
     /// the link's own shape when it is one capsule or ball, else around the bounding box's
     /// longest axis; much tighter than the sphere for fingers.
     pub(crate) capsule: Vec<([Point3<f64>; 2], f64)>,
+    /// Whether the link is one capsule or ball shape (its bounding capsule is exact).
+    pub(crate) is_capsule: Vec<bool>,
 }
 
 impl HandGeometry {
@@ -43,6 +45,7 @@ impl HandGeometry {
         let mut sphere_radius = Vec::with_capacity(hand.links.len());
         let mut boxes = Vec::with_capacity(hand.links.len());
         let mut capsule = Vec::with_capacity(hand.links.len());
+        let mut is_capsule = Vec::with_capacity(hand.links.len());
         for link in &hand.links {
             let mut mins = Vector3::repeat(f64::INFINITY);
             let mut maxs = Vector3::repeat(f64::NEG_INFINITY);
@@ -65,11 +68,16 @@ impl HandGeometry {
                 sphere_center.push(Point3::from((mins + maxs) * 0.5));
                 sphere_radius.push((maxs - mins).norm() * 0.5);
             }
-            capsule.push(match link.shapes.as_slice() {
-                [] => ([Point3::origin(); 2], 0.0),
-                // A link that is one capsule (or ball) is its own bounding capsule.
-                [single] => exact_capsule(single).unwrap_or_else(|| bounding_capsule(&mins, &maxs)),
-                _ => bounding_capsule(&mins, &maxs),
+            // A link that is one capsule (or ball) is its own bounding capsule.
+            let own = match link.shapes.as_slice() {
+                [single] => exact_capsule(single),
+                _ => None,
+            };
+            is_capsule.push(own.is_some());
+            capsule.push(match own {
+                Some(own) => own,
+                None if entries.is_empty() => ([Point3::origin(); 2], 0.0),
+                None => bounding_capsule(&mins, &maxs),
             });
             shapes.push(entries);
             boxes.push((mins, maxs));
@@ -80,6 +88,7 @@ impl HandGeometry {
             sphere_radius,
             boxes,
             capsule,
+            is_capsule,
         }
     }
 
@@ -88,6 +97,22 @@ impl HandGeometry {
     pub(crate) fn in_box(&self, link: usize, p: &Point3<f64>) -> bool {
         let (lo, hi) = &self.boxes[link];
         (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a])
+    }
+
+    /// A test of world points against `link`'s bounding box at link pose `pose` that is cheaper
+    /// than transforming them (it stops at the first axis outside) and never rejects a point
+    /// that [`HandGeometry::in_box`] accepts after `pose.inverse() * p` (a 1 nm allowance covers
+    /// the two computations' rounding).
+    pub(crate) fn box_filter(&self, link: usize, pose: &Isometry3<f64>) -> BoxFilter {
+        const ALLOWANCE: f64 = 1e-9;
+        let (lo, hi) = &self.boxes[link];
+        let rotation = pose.rotation.to_rotation_matrix();
+        BoxFilter {
+            axes: [0, 1, 2].map(|k| rotation.matrix().column(k).into_owned()),
+            origin: Point3::from(pose.translation.vector),
+            lo: lo.add_scalar(-ALLOWANCE),
+            hi: hi.add_scalar(ALLOWANCE),
+        }
     }
 
     /// Whether `link` has collision geometry.
@@ -122,6 +147,29 @@ impl HandGeometry {
             best = Some((sd, grad));
         }
         best
+    }
+}
+
+/// A link's bounding box at one pose, slightly inflated, for [`BoxFilter::may_contain`].
+pub(crate) struct BoxFilter {
+    /// The link's axes in world coordinates.
+    axes: [Vector3<f64>; 3],
+    /// The link frame's origin in world coordinates (m).
+    origin: Point3<f64>,
+    /// Inflated box corners (link frame, m).
+    lo: Vector3<f64>,
+    hi: Vector3<f64>,
+}
+
+impl BoxFilter {
+    /// Whether world point `p` may lie in the box (false: it certainly does not).
+    #[inline]
+    pub(crate) fn may_contain(&self, p: &Point3<f64>) -> bool {
+        let offset = p - self.origin;
+        (0..3).all(|k| {
+            let x = self.axes[k].dot(&offset);
+            x >= self.lo[k] && x <= self.hi[k]
+        })
     }
 }
 
@@ -477,15 +525,16 @@ impl PointGrid {
         });
     }
 
-    /// Calls `visit(i, point)` for exactly the points within `reach` (m) of the segment
-    /// `a`–`b`, in slot order, through `near`, a list of the points within
-    /// `reach + margin` (m) of the segment where it was last gathered: while neither end point
-    /// has moved `margin` from there, every point within `reach` of `a`–`b` is on the list
-    /// (the two segments' points at equal parameters lie less than `margin` apart), so only
-    /// the list is tested; otherwise the list is gathered again here from the grid's rows. A
-    /// kept list and a fresh one visit the same points in the same order.
+    /// Calls `visit(i, point)`, in slot order, for the points of `near`: a list of the points
+    /// within `reach + margin` (m) of the segment where it was last gathered. While neither
+    /// end point has moved `margin` from there, every point within `reach` of `a`–`b` is on
+    /// the list (the two segments' points at equal parameters lie less than `margin` apart),
+    /// so the list is kept; otherwise it is gathered again here from the grid's rows. So the
+    /// visited points include every point within `reach` of `a`–`b`, in slot order, and lie
+    /// within `reach + 2·margin` of it; the caller tests them (a kept list and a fresh one
+    /// give the same points within any distance below `reach`, in the same order).
     #[inline]
-    pub(crate) fn for_each_within_segment_near(
+    pub(crate) fn for_each_kept_near_segment(
         &self,
         near: &mut SegmentNeighbourhood,
         a: &Point3<f64>,
@@ -494,8 +543,6 @@ impl PointGrid {
         margin: f64,
         mut visit: impl FnMut(usize, &Point3<f64>),
     ) {
-        let segment = Segment::new(*a, *b);
-        let reach2 = reach * reach;
         let margin2 = margin * margin;
         let valid = near.ends.is_some_and(|[na, nb]| {
             near.reach == reach
@@ -506,6 +553,7 @@ impl PointGrid {
         if !valid {
             // Gathered a little wider than `reach + margin`, so that rounding in the distances
             // cannot drop a point the plain scan finds.
+            let segment = Segment::new(*a, *b);
             let gather = reach + margin * (1.0 + 1e-9) + 1e-12;
             let gather2 = gather * gather;
             near.slots.clear();
@@ -522,10 +570,10 @@ impl PointGrid {
             });
         }
         for &slot in &near.slots {
-            let p = &self.sorted[slot as usize];
-            if segment.distance_squared(p) <= reach2 {
-                visit(self.indices[slot as usize] as usize, p);
-            }
+            visit(
+                self.indices[slot as usize] as usize,
+                &self.sorted[slot as usize],
+            );
         }
     }
 
@@ -639,6 +687,60 @@ mod tests {
             .collect()
     }
 
+    /// The world-frame box filter keeps every point the link-frame box test accepts (also
+    /// points on the box's faces and corners) and drops points clearly outside.
+    #[test]
+    fn box_filter_keeps_every_point_in_the_box() {
+        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let hand = HandModel::load(
+            root.join("fixtures/hands/three_finger.urdf"),
+            &crate::hand::HandLoadOptions::default(),
+        )
+        .unwrap();
+        let geometry = HandGeometry::new(&hand);
+        let mut seed = 3u64;
+        let mut uniform = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut inside, mut dropped) = (0, 0);
+        for link in (0..hand.links.len()).filter(|&l| geometry.has_shapes(l)) {
+            let (lo, hi) = geometry.boxes[link];
+            for _ in 0..200 {
+                let axis = Vector3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5);
+                let pose = Isometry3::new(
+                    Vector3::new(uniform() - 0.5, uniform() - 0.5, uniform() - 0.5),
+                    axis * 6.0,
+                );
+                let filter = geometry.box_filter(link, &pose);
+                for k in 0..40 {
+                    // Corners and face points exactly, then points in and around the box.
+                    let local = Point3::from(Vector3::from_fn(|a, _| {
+                        let u = uniform();
+                        match k % 4 {
+                            0 => [lo[a], hi[a]][(u * 2.0) as usize % 2],
+                            1 if a == 0 => lo[a],
+                            _ => lo[a] + (hi[a] - lo[a]) * (1.4 * u - 0.2),
+                        }
+                    }));
+                    let world = pose * local;
+                    if geometry.in_box(link, &(pose.inverse() * world)) {
+                        inside += 1;
+                        assert!(filter.may_contain(&world), "link {link}: {local:?} dropped");
+                    } else if !filter.may_contain(&world) {
+                        dropped += 1;
+                    }
+                }
+            }
+        }
+        assert!(
+            inside > 1000 && dropped > 1000,
+            "inside {inside}, dropped {dropped}"
+        );
+    }
+
     #[test]
     fn bounding_capsule_contains_its_box() {
         for (mins, maxs) in [
@@ -706,7 +808,7 @@ mod tests {
     }
 
     #[test]
-    fn kept_segment_neighbourhood_visits_exactly_what_a_full_scan_visits() {
+    fn kept_segment_neighbourhood_lists_every_point_a_full_scan_finds() {
         let points = curve_points(4000);
         let grid = PointGrid::new(&points, 0.004);
         let (reach, margin) = (0.012, 0.002);
@@ -735,11 +837,17 @@ mod tests {
                 .collect();
             let before = near.ends;
             let mut listed = Vec::new();
-            grid.for_each_within_segment_near(&mut near, &a, &b, reach, margin, |i, p| {
+            grid.for_each_kept_near_segment(&mut near, &a, &b, reach, margin, |i, p| {
                 assert_eq!(*p, points[i]);
-                listed.push(i);
+                assert!(
+                    segment.distance_squared(p).sqrt() <= reach + 2.0 * margin + 1e-12,
+                    "step {k}: point {i} listed though beyond reach + 2 margins"
+                );
+                if segment.distance_squared(p) <= reach * reach {
+                    listed.push(i);
+                }
             });
-            // Same points in the same order: sums over them round identically.
+            // The points within reach, in the same order: sums over them round identically.
             assert_eq!(listed, scan, "step {k}");
             if near.ends == before {
                 kept += 1;
