@@ -318,9 +318,24 @@ pub(crate) struct NearestGrid {
     cell: f64,
     dims: [usize; 3],
     radius: f64,
-    /// Cell `c`'s candidates are `candidates[starts[c]..starts[c + 1]]`.
+    /// A bound (m) on the distance from a position to its cell's centre.
+    centre_reach: f64,
+    /// Cell `c`'s candidates are `candidates[starts[c]..starts[c + 1]]`, nearest to the
+    /// cell's centre first.
     starts: Vec<u32>,
-    candidates: Vec<u32>,
+    candidates: Vec<NearCandidate>,
+}
+
+/// A point that can be nearest to some position in a cell of a [`NearestGrid`].
+#[derive(Clone, Copy)]
+struct NearCandidate {
+    /// Distance (m) from the cell's centre.
+    centre_distance: f64,
+    /// Point index.
+    index: u32,
+    /// Position in the cell's candidates in grid order, which breaks ties between equally
+    /// near points (the first in grid order wins, as in a plain scan of the cell).
+    rank: u32,
 }
 
 impl NearestGrid {
@@ -360,7 +375,19 @@ impl NearestGrid {
                     let nearest = near.iter().map(|n| n.0).fold(f64::INFINITY, f64::min);
                     if nearest <= reach {
                         let bound = nearest + 2.0 * half_diagonal;
-                        candidates.extend(near.iter().filter(|n| n.0 <= bound).map(|n| n.1));
+                        let first = candidates.len();
+                        candidates.extend(near.iter().filter(|n| n.0 <= bound).enumerate().map(
+                            |(rank, n)| NearCandidate {
+                                centre_distance: n.0,
+                                index: n.1,
+                                rank: rank as u32,
+                            },
+                        ));
+                        candidates[first..].sort_unstable_by(|a, b| {
+                            a.centre_distance
+                                .total_cmp(&b.centre_distance)
+                                .then(a.rank.cmp(&b.rank))
+                        });
                     }
                     starts.push(candidates.len() as u32);
                 }
@@ -371,6 +398,8 @@ impl NearestGrid {
             cell,
             dims,
             radius,
+            // Rounding in the cell index and the centre is far below the allowance.
+            centre_reach: half_diagonal * (1.0 + 1e-9) + 1e-12,
             starts,
             candidates,
         }
@@ -389,11 +418,20 @@ impl NearestGrid {
             index = index * self.dims[a] + c as usize;
         }
         let cell = self.starts[index] as usize..self.starts[index + 1] as usize;
-        let mut best = (f64::INFINITY, 0usize);
-        for &i in &self.candidates[cell] {
-            let d2 = (points[i as usize] - x).norm_squared();
-            if d2 < best.0 {
-                best = (d2, i as usize);
+        // (squared distance, index, rank) of the nearest so far. Candidates come by distance
+        // from the cell's centre, which is within `centre_reach` of `x`: once one is farther
+        // from the centre than the best distance plus that, every later one is strictly
+        // farther from `x` than the best.
+        let mut best = (f64::INFINITY, 0usize, u32::MAX);
+        let mut limit = f64::INFINITY;
+        for c in &self.candidates[cell] {
+            if c.centre_distance > limit {
+                break;
+            }
+            let d2 = (points[c.index as usize] - x).norm_squared();
+            if d2 < best.0 || (d2 == best.0 && c.rank < best.2) {
+                best = (d2, c.index as usize, c.rank);
+                limit = d2.sqrt() + self.centre_reach;
             }
         }
         (best.0 <= self.radius * self.radius).then_some((best.1, best.0))
@@ -886,6 +924,32 @@ mod tests {
             }
         }
         assert!(found > 300 && none > 300, "found {found}, none {none}");
+        // A lattice and lattice-aligned queries: many exactly equal distances, where the
+        // early exit must still find a nearest point.
+        let lattice: Vec<Point3<f64>> = (0..1000)
+            .map(|k| Point3::new((k % 10) as f64, (k / 10 % 10) as f64, (k / 100) as f64) * 0.002)
+            .collect();
+        let nearest = NearestGrid::new(&lattice, &PointGrid::new(&lattice, 0.004), 0.001, 0.004);
+        let mut ties = 0;
+        for k in 0..2000 {
+            let x =
+                Point3::new((k % 19) as f64, (k / 19 % 19) as f64, (k / 361 % 19) as f64) * 0.001;
+            let brute = lattice
+                .iter()
+                .map(|p| (p - x).norm_squared())
+                .fold(f64::INFINITY, f64::min);
+            let (i, d2) = nearest.nearest(&lattice, &x).expect("inside the lattice");
+            assert_eq!(d2, brute, "at {x:?}");
+            assert_eq!((lattice[i] - x).norm_squared(), d2);
+            ties += usize::from(
+                lattice
+                    .iter()
+                    .filter(|p| (*p - x).norm_squared() == brute)
+                    .count()
+                    > 1,
+            );
+        }
+        assert!(ties > 500, "only {ties} queries with tied nearest points");
     }
 
     #[test]
