@@ -15,7 +15,7 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::Point3;
+use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use super::config::HandConfig;
@@ -103,7 +103,8 @@ pub(crate) fn dense_hand_samples(model: &EnergyModel<'_>) -> Vec<Vec<Point3<f64>
 /// Whether the grasp `config` with contacts at candidate indices `contacts` and energy terms
 /// `energy` passes `filter`: cheap necessary conditions on the energy terms first (force
 /// closure, joints, Σ|d| ≤ contacts × the largest allowed |d|), then the measurements
-/// [`finish`] records.
+/// [`finish`] records, the contacts' distances (four mesh queries, the commonest failure)
+/// before the dense penetration.
 pub(crate) fn passes(
     model: &EnergyModel<'_>,
     dense: &[Vec<Point3<f64>>],
@@ -112,10 +113,28 @@ pub(crate) fn passes(
     contacts: &[usize],
     energy: &EnergyTerms,
 ) -> bool {
-    energy.force_closure <= filter.max_force_closure
+    if !(energy.force_closure <= filter.max_force_closure
         && energy.joints <= filter.max_joint_violation
-        && energy.distance <= contacts.len() as f64 * filter.max_contact_distance
-        && filter.passes(&measure(model, dense, config, contacts, energy, 0.0).0)
+        && energy.distance <= contacts.len() as f64 * filter.max_contact_distance)
+    {
+        return false;
+    }
+    let poses = link_poses(model, config);
+    let contacts = contact_records(model, &poses, contacts);
+    if contacts
+        .iter()
+        .any(|c| c.distance.abs() > filter.max_contact_distance)
+    {
+        return false;
+    }
+    let (max_penetration, max_self) = penetration_depths(model, dense, &poses);
+    filter.passes(&metrics_of(
+        &contacts,
+        max_penetration,
+        max_self,
+        energy,
+        0.0,
+    ))
 }
 
 /// The filter's measurements of a grasp (and its contacts as recorded): dense penetration,
@@ -129,11 +148,56 @@ fn measure(
     energy: &EnergyTerms,
     acceptance: f64,
 ) -> (GraspMetrics, Vec<GraspContact>) {
-    let hand = model.hand;
-    let object = model.object;
+    let poses = link_poses(model, config);
+    let contacts = contact_records(model, &poses, contact_indices);
+    let (max_penetration, max_self) = penetration_depths(model, dense, &poses);
+    let metrics = metrics_of(&contacts, max_penetration, max_self, energy, acceptance);
+    (metrics, contacts)
+}
+
+/// The link poses of `config` (world frame).
+fn link_poses(model: &EnergyModel<'_>, config: &HandConfig) -> Vec<Isometry3<f64>> {
     let mut poses = Vec::new();
-    hand.forward_kinematics(&config.root_pose(), &config.q, &mut poses)
+    model
+        .hand
+        .forward_kinematics(&config.root_pose(), &config.q, &mut poses)
         .expect("configuration has the hand's dof");
+    poses
+}
+
+/// The contacts at candidate indices `contact_indices` as recorded: link, point, the object's
+/// normal and signed distance there.
+fn contact_records(
+    model: &EnergyModel<'_>,
+    poses: &[Isometry3<f64>],
+    contact_indices: &[usize],
+) -> Vec<GraspContact> {
+    let hand = model.hand;
+    contact_indices
+        .iter()
+        .map(|&c| {
+            let cand = &hand.contact_candidates[c];
+            let x = poses[cand.link] * cand.point;
+            let q = model.object.query(&x);
+            GraspContact {
+                link: hand.links[cand.link].name.clone(),
+                point: [x.x, x.y, x.z],
+                normal: [q.normal.x, q.normal.y, q.normal.z],
+                distance: q.signed_distance,
+            }
+        })
+        .collect()
+}
+
+/// Deepest penetration between hand and object (every object sample's depth in the hand, dense
+/// hand surface samples' depth in the object) and deepest self-penetration at the keypoints
+/// (m), at link poses `poses`.
+fn penetration_depths(
+    model: &EnergyModel<'_>,
+    dense: &[Vec<Point3<f64>>],
+    poses: &[Isometry3<f64>],
+) -> (f64, f64) {
+    let object = model.object;
     let mut max_penetration: f64 = 0.0;
     let mut max_self: f64 = 0.0;
     for (link, pose) in poses.iter().enumerate() {
@@ -166,7 +230,7 @@ fn measure(
         pair_depth(
             &model.geometry,
             &model.keypoints,
-            &poses,
+            poses,
             a,
             b,
             |_, _, _, _, depth| {
@@ -174,32 +238,28 @@ fn measure(
             },
         );
     }
-    let contacts: Vec<GraspContact> = contact_indices
-        .iter()
-        .map(|&c| {
-            let cand = &hand.contact_candidates[c];
-            let x = poses[cand.link] * cand.point;
-            let q = object.query(&x);
-            GraspContact {
-                link: hand.links[cand.link].name.clone(),
-                point: [x.x, x.y, x.z],
-                normal: [q.normal.x, q.normal.y, q.normal.z],
-                distance: q.signed_distance,
-            }
-        })
-        .collect();
+    (max_penetration, max_self)
+}
+
+/// The grasp metrics from its recorded contacts, penetration depths (m) and energy terms.
+fn metrics_of(
+    contacts: &[GraspContact],
+    max_penetration: f64,
+    max_self_penetration: f64,
+    energy: &EnergyTerms,
+    acceptance: f64,
+) -> GraspMetrics {
     let distances: Vec<f64> = contacts.iter().map(|c| c.distance.abs()).collect();
-    let metrics = GraspMetrics {
+    GraspMetrics {
         max_penetration,
-        max_self_penetration: max_self,
+        max_self_penetration,
         mean_contact_distance: distances.iter().sum::<f64>() / distances.len().max(1) as f64,
         max_contact_distance: distances.iter().copied().fold(0.0, f64::max),
         force_closure: energy.force_closure,
         joint_violation: energy.joints,
         acceptance,
         runs: 1,
-    };
-    (metrics, contacts)
+    }
 }
 
 /// Measures the chain's final grasp and builds its record.
