@@ -1,7 +1,7 @@
-//! `six_axis_gravity` (current version, v3) on the fixture hands: analytic known-good grasps
+//! `six_axis_gravity` (current version, v4) on the fixture hands: analytic known-good grasps
 //! hold with contacts on the expected links and contact forces that balance gravity; known-bad
-//! grasps fail for the right reason; v3's equilibrium end shortens held trials without changing
-//! their verdict.
+//! grasps fail for the right reason; v3's equilibrium end and v4's bounded-drift end shorten
+//! held trials without changing their verdict.
 
 mod sim_common;
 
@@ -146,11 +146,12 @@ fn object_a_hundred_times_heavier_slips() {
 /// v3 against v2 on two known-good fixture grasps: the same squeeze (contacts, joints), the same
 /// verdict, every trial held; in v3 trials end at rest before the 1 s cap (the jaw's box is
 /// motionless within 0.2 s), each within the creep margin the rule demands, with contact forces
-/// that still balance gravity, and the grasp takes fewer steps.
+/// that still balance gravity, and the grasp takes fewer steps. v4 ends no trial later than v3.
 #[test]
 fn equilibrium_end_shortens_held_trials_with_the_same_verdict() {
     let v2 = ProtocolParams::named("six_axis_gravity/v2").unwrap();
     let v3 = ProtocolParams::named("six_axis_gravity/v3").unwrap();
+    let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
     let jaw = hand("parallel_jaw.urdf");
     let three = hand("three_finger.urdf");
     let (box_, cylinder) = (object("box.stl"), object("cylinder.ply"));
@@ -194,6 +195,67 @@ fn equilibrium_end_shortens_held_trials_with_the_same_verdict() {
         }
         assert_force_balance(r3, 9.81, what);
         assert!(r3.steps < r2.steps, "{what}: {} vs {}", r3.steps, r2.steps);
-        eprintln!("{what}: {} steps in v2, {} in v3", r2.steps, r3.steps);
+        // v4 adds the bounded-drift end: never later than v3, the same verdict, and a
+        // drift-bounded trial has measured its drift over two windows.
+        let r4 = &run(h, o, std::slice::from_ref(&g), &v4).results[0];
+        assert_holds(r4, what);
+        assert_eq!(r4.contacts, r2.contacts, "{what}");
+        for (t3, t4) in r3.trials.iter().zip(&r4.trials) {
+            assert!(t4.steps <= t3.steps, "{what}: {t3:?} vs {t4:?}");
+            if t4.ended == TrialEnd::DriftBounded {
+                assert!(t4.steps >= 2 * v4.drift_window_steps() && t4.steps < cap);
+            } else {
+                assert_eq!(t4, t3, "{what}");
+            }
+        }
+        assert_force_balance(r4, 9.81, what);
+        eprintln!(
+            "{what}: {} steps in v2, {} in v3, {} in v4",
+            r2.steps, r3.steps, r4.steps
+        );
+    }
+}
+
+/// The reported contact set merges the solver's repeated points: on the five-finger sphere
+/// grasp the merged set is smaller, carries the same total force, has no two contacts of one
+/// link within the merge distance and angle, and the simulation (every trial) is unchanged.
+#[test]
+fn merged_contact_set_reports_each_touching_point_once() {
+    let h = hand("five_finger.xml");
+    let o = object("sphere.obj");
+    let g = five_finger_sphere_grasp(&h, &o);
+    let merged_params = ProtocolParams::default();
+    let raw_params = ProtocolParams {
+        contact_merge_distance_m: 0.0,
+        ..ProtocolParams::default()
+    };
+    let merged = &run(&h, &o, std::slice::from_ref(&g), &merged_params).results[0];
+    let raw = &run(&h, &o, std::slice::from_ref(&g), &raw_params).results[0];
+    assert_eq!(merged.trials, raw.trials);
+    assert_eq!(merged.success, raw.success);
+    assert!(
+        merged.contacts.len() < raw.contacts.len(),
+        "{} merged vs {} raw contacts",
+        merged.contacts.len(),
+        raw.contacts.len()
+    );
+    let total = |contacts: &[holdfast::sim::SimContact]| {
+        contacts.iter().fold(nalgebra::Vector3::zeros(), |sum, c| {
+            sum + nalgebra::Vector3::from(c.normal) * c.normal_force_n
+                + nalgebra::Vector3::from(c.friction_force_n)
+        })
+    };
+    let (f_merged, f_raw) = (total(&merged.contacts), total(&raw.contacts));
+    assert!((f_merged - f_raw).norm() < 1e-9, "{f_merged} vs {f_raw}");
+    let min_cosine = merged_params.contact_merge_angle_deg.to_radians().cos();
+    for (i, a) in merged.contacts.iter().enumerate() {
+        for b in &merged.contacts[i + 1..] {
+            let apart = (nalgebra::Vector3::from(a.point) - nalgebra::Vector3::from(b.point))
+                .norm()
+                > merged_params.contact_merge_distance_m;
+            let turned = nalgebra::Vector3::from(a.normal).dot(&nalgebra::Vector3::from(b.normal))
+                < min_cosine;
+            assert!(a.link != b.link || apart || turned, "{a:?} and {b:?}");
+        }
     }
 }

@@ -23,9 +23,9 @@ pub struct ValidateArgs {
     /// JSON file with a `grasps` list of grasp records (e.g. `holdfast synthesize` output).
     #[arg(long)]
     pub grasps: PathBuf,
-    /// Protocol: `six_axis_gravity/v3` (trials end once the object rests in the hand) or
-    /// `drop/v3`; `/v2` and `/v1` reproduce the earlier versions.
-    #[arg(long, default_value = "six_axis_gravity/v3")]
+    /// Protocol: `six_axis_gravity/v4` (trials end once the object rests in the hand or its
+    /// drift is bounded) or `drop/v4`; `/v3`, `/v2` and `/v1` reproduce the earlier versions.
+    #[arg(long, default_value = "six_axis_gravity/v4")]
     pub protocol: String,
     /// Coulomb friction of hand and object (dimensionless).
     #[arg(long, default_value_t = 0.6, allow_negative_numbers = true)]

@@ -1,5 +1,5 @@
 //! Physics validation in Rapier (rapier3d-f64 0.36): the protocols `six_axis_gravity` and
-//! `drop` of DESIGN.md (versions 1–3, see [`ProtocolParams`]), run on batches of grasps in
+//! `drop` of DESIGN.md (versions 1–4, see [`ProtocolParams`]), run on batches of grasps in
 //! parallel.
 //!
 //! Per grasp ([`validate_grasps`] runs them with rayon, one world per task, results in input
@@ -28,8 +28,9 @@
 //!    for `trial_s`; a trial holds while the object's centre of mass moves less than
 //!    `max_displacement_m` and it turns less than `max_rotation_deg` (a trial stops at the
 //!    first violation; from v3 on a `six_axis_gravity` trial ends early, held, once the object
-//!    is at rest in the hand: the `rest_*` fields of [`ProtocolParams`], defined in
-//!    `src/sim/protocol.rs`). `drop` runs one trial along −z for `drop_steps` steps and holds
+//!    is at rest in the hand, from v4 on also once its drift is bounded: the `rest_*` and
+//!    `drift_*` fields of [`ProtocolParams`], defined in `src/sim/protocol.rs`). The reported
+//!    contact set merges the solver's repeated points (`contact_merge_*`). `drop` runs one trial along −z for `drop_steps` steps and holds
 //!    while the vertical drop stays under `max_drop_m`. Any body quarantined by Rapier
 //!    (NaN/inf) or leaving `bounds_radius_m` ⇒ `unstable_simulation`.
 
@@ -85,6 +86,10 @@ pub enum TrialEnd {
     /// Held: the object reached static equilibrium in the hand before the cap (v3's
     /// equilibrium end, see [`ProtocolParams`]).
     AtRest,
+    /// Held: the object still drifted, but no faster than before and so slowly that the
+    /// drift, extrapolated with a safety factor over the rest of the cap, stays within the
+    /// hold limits (v4's bounded-drift end, see [`ProtocolParams`]).
+    DriftBounded,
     /// Held for the whole trial.
     FullTime,
     /// Not held: the object moved or turned past the hold thresholds.

@@ -1,7 +1,7 @@
 //! The validation protocols and their parameters: every number has a default, can be set per
 //! request, and is written into the output beside the protocol name and version.
 //!
-//! `six_axis_gravity/v3` (DESIGN.md, "Validation protocol"; defaults in brackets):
+//! `six_axis_gravity/v4` (DESIGN.md, "Validation protocol"; defaults in brackets):
 //! 1. Pre-check: the hand's collision shapes may penetrate the object's simulation shape by at
 //!    most `max_penetration_m` [5 mm] at the grasp pose, else `penetration`, not simulated.
 //! 2. World: hand root fixed at the grasp pose, force-based PD motors, object dynamic with
@@ -16,7 +16,7 @@
 //!    than `max_displacement_m` [2 cm] and turns less than `max_rotation_deg` [15°]. A trial
 //!    fails at its first violation. It holds when it reaches its end, `trial_s`, which is a
 //!    cap: the trial ends earlier, held, once the object is in static equilibrium in the hand
-//!    (the equilibrium end, below).
+//!    (the equilibrium end, below) or once its drift is bounded (the bounded-drift end, below).
 //!
 //! Equilibrium end (v3). Let W = `rest_window_s` [0.05 s] (n = W / `dt_s` steps, 6), x(k) and
 //! R(k) the object's centre of mass and orientation after step k (k = 0: the squeezed start),
@@ -32,23 +32,47 @@
 //!   ω_rest·(`trial_s` − t) < `max_rotation_deg`, so that creeping on at the rest speed could
 //!   not change the verdict.
 //!
-//! Trials record how they ended (`at_rest`, `full_time`, `violated`, `unstable`) and their
-//! steps. Palm and hand root are fixed, so the object's motion is its motion relative to the
-//! palm. On 288 synthesized grasps (three_finger, Allegro, Shadow × sphere, box, cylinder, mug;
+//! Palm and hand root are fixed, so the object's motion is its motion relative to the palm. On
+//! 288 synthesized grasps (three_finger, Allegro, Shadow × sphere, box, cylinder, mug;
 //! 208 reached the trials, 1248 trials) v3 gave the same verdict as v2 for every grasp and for
 //! 1247 of the 1248 trials (the other: +y of a grasp that fails four other trials anyway,
 //! nearly still at 12.2° from 0.1 s, then a sudden slip to 15.01° at 0.83 s) and held trials
 //! ended after 75 steps instead of 120 on average; 424 of the 1044 held trials, whose object
 //! keeps drifting faster than the rest speeds, run to the cap as before.
 //!
-//! `drop/v3` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while
-//! the vertical drop stays under `max_drop_m` [2 cm], run to its end: the equilibrium end does
-//! not apply to `drop`, so drop/v3 gives drop/v2's results. On the same 288 grasps (208 trials)
-//! the rule above disagreed with the full trial 4 times: objects at rest within 0.4–1.5 s
-//! slipped 2.7–7.2 s later, which no creep bound foresees; of 96 stricter settings tried, those
-//! without disagreement saved about a third of the steps, on this one set.
+//! Bounded-drift end (v4). Let D = `drift_window_s` [0.2 s] (m = D / `dt_s` steps, 24), the
+//! drift speeds over the last window u(k) = |x(k) − x(k−m)| / D and φ(k) = ∠(R(k−m), R(k)) / D,
+//! and over the window before u(k−m), φ(k−m). The trial ends held ("drift_bounded") after the
+//! first step k ≥ 2m (and t ≥ `rest_min_s`) at which, with F = `drift_safety_factor` [4],
+//! - the drift is not speeding up: u(k) ≤ u(k−m) + v_rest and φ(k) ≤ φ(k−m) + ω_rest, and
+//! - F times the faster of the two drifts for the rest of the cap stays within the limits:
+//!   d(k) + F·max(u(k), u(k−m))·(`trial_s` − t) < `max_displacement_m`, likewise for r(k).
 //!
-//! v2 is v3 without the equilibrium end (`rest_window_s` = 0). v1 differed from v2 only in
+//! It ends the trials whose object creeps on at a steady or slowing rate far from the limits,
+//! which the equilibrium end, at 1 mm/s and 2°/s, leaves running to the cap. On the same 288
+//! grasps (v2, every trial to the cap, as the reference; 1248 trials) v4 gave the same
+//! verdict for every grasp and for 1246 trials: the one v3 disagreement and one more, the +z
+//! trial of a three-finger mug grasp that fails three other trials, steady at 4.9 mm and 5.4°
+//! from 0.45 s to 0.6 s, then a slip past 15° at 0.7 s. Held trials ended 499 at rest, 541
+//! with bounded drift and 5 at the cap; steps per grasp fell from v3's 281 / 310 / 413 to
+//! 223 / 234 / 287 (three-finger / Allegro / Shadow; v2: 468 / 500 / 523). The settings were
+//! chosen on these traces among 132 (factor 1.5–8, windows 0.05–0.3 s): shorter windows or
+//! smaller factors end more late-slipping trials held (up to 13 trials and 4 grasps), longer
+//! windows save less (0.3 s: a fifth of the trial steps instead of 29 %).
+//!
+//! Trials record how they ended (`at_rest`, `drift_bounded`, `full_time`, `violated`,
+//! `unstable`) and their steps.
+//!
+//! `drop/v4` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while
+//! the vertical drop stays under `max_drop_m` [2 cm], run to its end: neither early end
+//! applies to `drop`, so drop/v4 and drop/v3 give drop/v2's results. On the same 288 grasps
+//! (208 trials) the equilibrium end disagreed with the full trial 4 times: objects at rest
+//! within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees; of 96 stricter
+//! settings tried, those without disagreement saved about a third of the steps, on this one
+//! set.
+//!
+//! v3 is v4 without the bounded-drift end (`drift_window_s` = 0), v2 is v3 without the
+//! equilibrium end (`rest_window_s` = 0). v1 differed from v2 only in
 //! integration: `dt_s` 1/240 s, 4 substeps (the same 1/960 s substep), prediction distance
 //! 0.02 m, no soft CCD ([`ProtocolParams::for_version`] reproduces both).
 
@@ -60,11 +84,11 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ProtocolKind {
-    /// `six_axis_gravity/v3`: pre-check, squeeze, six gravity trials (±x, ±y, ±z) of at most
-    /// one second each, ending early at static equilibrium.
+    /// `six_axis_gravity/v4`: pre-check, squeeze, six gravity trials (±x, ±y, ±z) of at most
+    /// one second each, ending early at static equilibrium or with bounded drift.
     SixAxisGravity,
-    /// `drop/v3`: pre-check, squeeze, one trial with gravity along −z for `drop_steps` steps
-    /// (the equilibrium end does not apply: v3 runs it as v2).
+    /// `drop/v4`: pre-check, squeeze, one trial with gravity along −z for `drop_steps` steps
+    /// (the early ends do not apply: v4 and v3 run it as v2).
     Drop,
 }
 
@@ -79,13 +103,13 @@ impl ProtocolKind {
 
     /// The current version of the protocol (bumped whenever a change of defaults could alter
     /// a verdict). v2 differs from v1 only in the integration parameters, v3 from v2 only in
-    /// the equilibrium end of trials, see [`ProtocolParams::for_version`].
+    /// the equilibrium end of trials, v4 from v3 only in the bounded-drift end, see
+    /// [`ProtocolParams::for_version`].
     pub fn version(self) -> u32 {
         CURRENT_VERSION
     }
 
-    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1`, `/v2` or
-    /// `/v3`.
+    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` to `/v4`.
     /// The kind only: the version is dropped ([`ProtocolParams::named`] honours it).
     pub fn parse(text: &str) -> Result<ProtocolKind> {
         parse_name(text).map(|(kind, _)| kind)
@@ -93,7 +117,7 @@ impl ProtocolKind {
 }
 
 /// The version [`ProtocolParams::default`] follows.
-pub const CURRENT_VERSION: u32 = 3;
+pub const CURRENT_VERSION: u32 = 4;
 
 /// v1's integration parameters: (dt (s), solver substeps, prediction distance (m), soft-CCD
 /// look-ahead (m)).
@@ -107,6 +131,7 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
                 "v1" => 1,
                 "v2" => 2,
                 "v3" => 3,
+                "v4" => 4,
                 _ => return Err(unknown_protocol(text)),
             };
             (name, version)
@@ -123,12 +148,12 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
 
 fn unknown_protocol(text: &str) -> HoldfastError {
     invalid(format!(
-        "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1, /v2 or /v3; \
-         without a suffix: v{CURRENT_VERSION})"
+        "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1, /v2, /v3 or \
+         /v4; without a suffix: v{CURRENT_VERSION})"
     ))
 }
 
-/// Every parameter of a validation run. `Default` is the current version (v3) of the protocol
+/// Every parameter of a validation run. `Default` is the current version (v4) of the protocol
 /// as written in DESIGN.md; fields missing from a JSON request take their defaults.
 ///
 /// Versions: v1 integrated at `dt_s` = 1/240 s with 4 solver substeps and Rapier's 0.02 m
@@ -138,7 +163,8 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 /// to 2 cm per step). On the synthesized grasps of `holdfast bench --count 16` (188 validated,
 /// 5 hands × 4 objects) 16 of the 20 success counts are the same, 3 gain one grasp and 1
 /// loses one (the flipped grasps are marginal: 13–16° turns in v1). v2 runs a held Allegro or Shadow grasp in 1.6–2.1× fewer instructions.
-/// v3 (current) adds the equilibrium end of trials (module documentation; `rest_*` fields).
+/// v3 adds the equilibrium end of trials (module documentation; `rest_*` fields), v4 (current)
+/// the bounded-drift end (`drift_*` fields).
 /// The output names the version whose settings the run used (see [`ProtocolParams::version`])
 /// beside every parameter.
 ///
@@ -200,6 +226,12 @@ pub struct ProtocolParams {
     pub rest_linear_speed_m_s: f64,
     /// Equilibrium end: the object turns no faster than this (degrees/s).
     pub rest_angular_speed_deg_s: f64,
+    /// Bounded-drift end (`six_axis_gravity` only): the window over which the object's drift
+    /// is measured, twice in a row (s; 0: no bounded-drift end, as in v1–v3).
+    pub drift_window_s: f64,
+    /// Bounded-drift end: the drift, times this factor, extrapolated over the rest of the cap
+    /// must stay within the hold limits (dimensionless, ≥ 1).
+    pub drift_safety_factor: f64,
     /// Time step (s): collision detection, the hold checks and the contact read-out run once
     /// per step.
     pub dt_s: f64,
@@ -244,6 +276,16 @@ pub struct ProtocolParams {
     /// The simulation is `unstable` when the object or a link leaves a ball of this radius
     /// around the object frame's origin (m), or Rapier quarantines a body (NaN/inf).
     pub bounds_radius_m: f64,
+    /// Reported contact set: solver contacts of the same link closer than this to the first
+    /// contact of a group (m) and with normals within `contact_merge_angle_deg` of it are
+    /// reported, and scored, as one contact (0: no merging): Rapier's solver reports many
+    /// touching points two or three times over, at the same point to 1e-15 m. Merging
+    /// changes only the report and its quality metrics; the simulation, and so every
+    /// verdict, is unaffected.
+    pub contact_merge_distance_m: f64,
+    /// Reported contact set: the largest angle between the normals of merged contacts
+    /// (degrees).
+    pub contact_merge_angle_deg: f64,
 }
 
 impl Default for ProtocolParams {
@@ -270,6 +312,8 @@ impl Default for ProtocolParams {
             rest_min_s: 0.2,
             rest_linear_speed_m_s: 0.001,
             rest_angular_speed_deg_s: 2.0,
+            drift_window_s: 0.2,
+            drift_safety_factor: 4.0,
             dt_s: 1.0 / 120.0,
             solver_iterations: 8,
             contact_frequency_hz: 240.0,
@@ -286,6 +330,8 @@ impl Default for ProtocolParams {
             link_density_kg_m3: 1000.0,
             massless_link_mass_kg: 0.005,
             bounds_radius_m: 10.0,
+            contact_merge_distance_m: 0.001,
+            contact_merge_angle_deg: 5.0,
         }
     }
 }
@@ -299,10 +345,14 @@ impl ProtocolParams {
         }
     }
 
-    /// The defaults of `kind` in `version` (1, 2 or 3).
+    /// The defaults of `kind` in `version` (1 to 4).
     pub fn for_version(kind: ProtocolKind, version: u32) -> Result<Self> {
         let mut params = Self::for_protocol(kind);
+        if version < CURRENT_VERSION {
+            params.drift_window_s = 0.0;
+        }
         match version {
+            3 => {}
             1 | 2 => {
                 params.rest_window_s = 0.0;
                 if version == 1 {
@@ -317,7 +367,7 @@ impl ProtocolParams {
             CURRENT_VERSION => {}
             other => {
                 return Err(invalid(format!(
-                    "unknown version {other} of protocol {} (known: 1, 2, 3)",
+                    "unknown version {other} of protocol {} (known: 1, 2, 3, 4)",
                     kind.name()
                 )));
             }
@@ -326,14 +376,14 @@ impl ProtocolParams {
     }
 
     /// The defaults of a protocol named `six_axis_gravity`, `drop`, or either with `/v1`,
-    /// `/v2` or `/v3` (no suffix: the current version).
+    /// `/v2`, `/v3` or `/v4` (no suffix: the current version).
     pub fn named(text: &str) -> Result<Self> {
         let (kind, version) = parse_name(text)?;
         Self::for_version(kind, version)
     }
 
-    /// The version whose settings these are: 3 when trials end at equilibrium
-    /// (`rest_window_s` > 0); else 1 when the integration parameters (`dt_s`,
+    /// The version whose settings these are: 4 when trials end with bounded drift
+    /// (`drift_window_s` > 0); else 3 when they end at equilibrium (`rest_window_s` > 0); else 1 when the integration parameters (`dt_s`,
     /// `solver_iterations`, `prediction_distance_m`, `ccd_prediction_m`) are v1's, else 2 (with
     /// any other parameters as set; the output lists them all).
     pub fn version(&self) -> u32 {
@@ -343,7 +393,9 @@ impl ProtocolParams {
             self.prediction_distance_m,
             self.ccd_prediction_m,
         );
-        if self.rest_window_s > 0.0 {
+        if self.drift_window_s > 0.0 {
+            4
+        } else if self.rest_window_s > 0.0 {
             3
         } else if integration == V1_INTEGRATION {
             1
@@ -380,6 +432,7 @@ impl ProtocolParams {
                 self.rest_angular_speed_deg_s,
                 true,
             ),
+            ("drift_window_s", self.drift_window_s, true),
             ("dt_s", self.dt_s, false),
             ("contact_frequency_hz", self.contact_frequency_hz, false),
             ("contact_damping_ratio", self.contact_damping_ratio, true),
@@ -410,6 +463,16 @@ impl ProtocolParams {
             ("link_density_kg_m3", self.link_density_kg_m3, false),
             ("massless_link_mass_kg", self.massless_link_mass_kg, false),
             ("bounds_radius_m", self.bounds_radius_m, false),
+            (
+                "contact_merge_distance_m",
+                self.contact_merge_distance_m,
+                true,
+            ),
+            (
+                "contact_merge_angle_deg",
+                self.contact_merge_angle_deg,
+                true,
+            ),
         ];
         for (name, value, zero_allowed) in positive {
             let ok = value.is_finite() && (value > 0.0 || (zero_allowed && value == 0.0));
@@ -425,6 +488,12 @@ impl ProtocolParams {
         {
             return Err(invalid(format!(
                 "protocol parameter object_density_kg_m3 = {rho} must be finite and > 0"
+            )));
+        }
+        if !(self.drift_safety_factor.is_finite() && self.drift_safety_factor >= 1.0) {
+            return Err(invalid(format!(
+                "protocol parameter drift_safety_factor = {} must be finite and ≥ 1",
+                self.drift_safety_factor
             )));
         }
         if self.solver_iterations == 0 {
@@ -451,6 +520,15 @@ impl ProtocolParams {
         match self.protocol {
             ProtocolKind::SixAxisGravity => ((self.trial_s / self.dt_s).round() as usize).max(1),
             ProtocolKind::Drop => self.drop_steps,
+        }
+    }
+
+    /// Steps of the bounded-drift end's window (0: no bounded-drift end; else at least one).
+    pub fn drift_window_steps(&self) -> usize {
+        if self.drift_window_s > 0.0 {
+            ((self.drift_window_s / self.dt_s).round() as usize).max(1)
+        } else {
+            0
         }
     }
 

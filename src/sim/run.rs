@@ -183,8 +183,7 @@ pub(crate) fn validate_one(
         }
     }
     // Evidence if the release fails; replaced by the released contact set otherwise.
-    result.contacts = scene
-        .contacts()
+    result.contacts = merge_contacts(&scene.contacts(), params)
         .iter()
         .map(|c| sim_contact(hand, c))
         .collect();
@@ -217,7 +216,7 @@ pub(crate) fn validate_one(
     }
     result.squeezed_joints = scene.joint_values();
     result.object_mass_kg = scene.object_mass();
-    let raw = scene.contacts();
+    let raw = merge_contacts(&scene.contacts(), params);
     result.contacts = raw.iter().map(|c| sim_contact(hand, c)).collect();
     if raw.is_empty() {
         result.failure_reason = Some(FailureReason::LostContact);
@@ -257,8 +256,9 @@ struct TrialRun {
 }
 
 /// One trial from the squeezed snapshot: gravity along `dir` until the trial's end, until
-/// the hold criterion is violated (then the trial has failed and stops early), or, with the
-/// equilibrium end, until the object is at rest (module documentation of `protocol`).
+/// the hold criterion is violated (then the trial has failed and stops early), or until an
+/// early end holds it: the object at rest (v3) or its drift bounded (v4; module documentation
+/// of `protocol`).
 fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolParams) -> TrialRun {
     let mut scene = squeezed.clone();
     let mut pipeline = PhysicsPipeline::new();
@@ -273,8 +273,8 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
     let average_from = total_steps - average_steps;
     let mut support = Vector3::zeros();
     let mut support_steps = 0usize;
-    let mut rest = RestDetector::new(params, total_steps, com0, rot0);
-    // With the equilibrium end the trial may end at any step: the last tenth's forces are
+    let mut early = EarlyEnd::new(params, total_steps, com0, rot0);
+    // With an early end the trial may end at any step: the last tenth's forces are
     // kept in a ring.
     let mut recent_support: VecDeque<Vector3<f64>> = VecDeque::new();
     let mut steps = 0;
@@ -304,31 +304,34 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
             ended = TrialEnd::Violated;
             break;
         }
-        let record_support = step >= average_from || rest.enabled();
+        let record_support = step >= average_from || early.enabled();
         if record_support {
             let force = scene.support_force();
             if step >= average_from {
                 support += force;
                 support_steps += 1;
             }
-            if rest.enabled() {
+            if early.enabled() {
                 if recent_support.len() == average_steps {
                     recent_support.pop_front();
                 }
                 recent_support.push_back(force);
             }
         }
-        if rest.at_rest(steps, com, rot, displacement, rotation) {
-            ended = TrialEnd::AtRest;
+        if let Some(end) = early.end_at(steps, com, rot, displacement, rotation) {
+            ended = end;
             break;
         }
     }
-    let contact_force = if ended == TrialEnd::AtRest {
+    let contact_force = if matches!(ended, TrialEnd::AtRest | TrialEnd::DriftBounded) {
         recent_support.iter().sum::<Vector3<f64>>() / recent_support.len().max(1) as f64
     } else {
         support / support_steps.max(1) as f64
     };
-    let held = matches!(ended, TrialEnd::AtRest | TrialEnd::FullTime);
+    let held = matches!(
+        ended,
+        TrialEnd::AtRest | TrialEnd::DriftBounded | TrialEnd::FullTime
+    );
     TrialRun {
         result: TrialResult {
             direction: name.to_string(),
@@ -344,17 +347,21 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
     }
 }
 
-/// The equilibrium end of a `six_axis_gravity` trial (protocol v3; the definition is in the
-/// module documentation of `protocol`; `drop` trials run to their end): the object's poses over
-/// the last window, and for how many steps in a row its drift speeds over the window have been
-/// calm.
-struct RestDetector {
-    /// Window steps n (0: no equilibrium end).
-    window: usize,
+/// The early ends of a `six_axis_gravity` trial (`drop` trials run to their end; definitions
+/// in the module documentation of `protocol`): the equilibrium end (v3) and the bounded-drift
+/// end (v4). Keeps the object's recent poses and for how many steps in a row its drift speeds
+/// over the rest window have been calm.
+struct EarlyEnd {
+    /// Rest window steps n (0: no equilibrium end).
+    rest_window: usize,
+    /// Drift window steps m (0: no bounded-drift end).
+    drift_window: usize,
+    /// The extrapolated drift must stay within the limits this many times over.
+    drift_safety: f64,
     /// The hold limits: displacement (m) and rotation (rad).
     max_displacement: f64,
     max_rotation: f64,
-    /// Earliest step at which the trial may end at rest.
+    /// Earliest step at which the trial may end early.
     min_steps: usize,
     /// The trial's cap (steps).
     total_steps: usize,
@@ -362,26 +369,33 @@ struct RestDetector {
     max_speed: f64,
     /// rad/s
     max_angular_speed: f64,
-    /// Poses after the last n + 1 steps, oldest first (the start state is step 0).
+    /// Poses after the last `kept` steps, oldest first (the start state is step 0).
     poses: VecDeque<(Point3<f64>, UnitQuaternion<f64>)>,
+    /// max(n, 2m) + 1
+    kept: usize,
     calm_steps: usize,
 }
 
-impl RestDetector {
+impl EarlyEnd {
     fn new(
         params: &ProtocolParams,
         total_steps: usize,
         com0: Point3<f64>,
         rot0: UnitQuaternion<f64>,
     ) -> Self {
-        let window = match params.protocol {
-            ProtocolKind::SixAxisGravity => params.rest_window_steps(),
-            ProtocolKind::Drop => 0,
+        let (rest_window, drift_window) = match params.protocol {
+            ProtocolKind::SixAxisGravity => {
+                (params.rest_window_steps(), params.drift_window_steps())
+            }
+            ProtocolKind::Drop => (0, 0),
         };
-        let mut poses = VecDeque::with_capacity(window + 1);
+        let kept = rest_window.max(2 * drift_window) + 1;
+        let mut poses = VecDeque::with_capacity(kept);
         poses.push_back((com0, rot0));
         Self {
-            window,
+            rest_window,
+            drift_window,
+            drift_safety: params.drift_safety_factor,
             max_displacement: params.max_displacement_m,
             max_rotation: params.max_rotation_deg.to_radians(),
             min_steps: (params.rest_min_s / params.dt_s).round() as usize,
@@ -390,51 +404,151 @@ impl RestDetector {
             max_speed: params.rest_linear_speed_m_s,
             max_angular_speed: params.rest_angular_speed_deg_s.to_radians(),
             poses,
+            kept,
             calm_steps: 0,
         }
     }
 
     fn enabled(&self) -> bool {
-        self.window > 0
+        self.rest_window > 0 || self.drift_window > 0
     }
 
-    /// Records the pose after step `step` (1-based) and tells whether the trial ends there at
-    /// rest: calm for the last n steps, past the minimum time, and the `displacement` (m) and
-    /// `rotation` (rad) plus creep at the rest speeds for the rest of the cap still within the
-    /// hold limits.
-    fn at_rest(
+    /// Drift speeds (m/s, rad/s) between the poses `back` and `back + window` steps before
+    /// the newest one.
+    fn drift(&self, back: usize, window: usize) -> (f64, f64) {
+        let newest = self.poses.len() - 1;
+        let (com_late, rot_late) = self.poses[newest - back];
+        let (com_early, rot_early) = self.poses[newest - back - window];
+        let span = window as f64 * self.dt;
+        (
+            (com_late - com_early).norm() / span,
+            rot_early.angle_to(&rot_late) / span,
+        )
+    }
+
+    /// Records the pose after step `step` (1-based) and tells whether the trial ends there,
+    /// held: at rest (calm for the last n steps, and the `displacement` (m) and `rotation`
+    /// (rad) plus creep at the rest speeds for the rest of the cap within the hold limits),
+    /// or with bounded drift (the drift over the last window no faster than over the window
+    /// before, plus the rest speeds, and the current motion plus the faster of the two drifts,
+    /// times the safety factor, for the rest of the cap within the limits); either only from
+    /// the minimum time on.
+    fn end_at(
         &mut self,
         step: usize,
         com: Point3<f64>,
         rot: UnitQuaternion<f64>,
         displacement: f64,
         rotation: f64,
-    ) -> bool {
+    ) -> Option<TrialEnd> {
         if !self.enabled() {
-            return false;
+            return None;
         }
         self.poses.push_back((com, rot));
-        if self.poses.len() > self.window + 1 {
+        if self.poses.len() > self.kept {
             self.poses.pop_front();
         }
-        if self.poses.len() == self.window + 1 {
-            // the pose n steps ago
-            let (com_then, rot_then) = self.poses[0];
-            let span = self.window as f64 * self.dt;
-            let speed = (com - com_then).norm() / span;
-            let angular_speed = rot_then.angle_to(&rot) / span;
+        let history = self.poses.len() - 1;
+        if self.rest_window > 0 && history >= self.rest_window {
+            let (speed, angular_speed) = self.drift(0, self.rest_window);
             if speed <= self.max_speed && angular_speed <= self.max_angular_speed {
                 self.calm_steps += 1;
             } else {
                 self.calm_steps = 0;
             }
         }
+        if step < self.min_steps {
+            return None;
+        }
         let remaining = self.total_steps.saturating_sub(step) as f64 * self.dt;
-        step >= self.min_steps
-            && self.calm_steps >= self.window
-            && displacement + self.max_speed * remaining < self.max_displacement
-            && rotation + self.max_angular_speed * remaining < self.max_rotation
+        let within = |speed: f64, angular_speed: f64| {
+            displacement + speed * remaining < self.max_displacement
+                && rotation + angular_speed * remaining < self.max_rotation
+        };
+        if self.rest_window > 0
+            && self.calm_steps >= self.rest_window
+            && within(self.max_speed, self.max_angular_speed)
+        {
+            return Some(TrialEnd::AtRest);
+        }
+        let m = self.drift_window;
+        if m > 0 && history >= 2 * m {
+            let (speed, angular_speed) = self.drift(0, m);
+            let (speed_before, angular_speed_before) = self.drift(m, m);
+            let decelerating = speed <= speed_before + self.max_speed
+                && angular_speed <= angular_speed_before + self.max_angular_speed;
+            if decelerating
+                && within(
+                    self.drift_safety * speed.max(speed_before),
+                    self.drift_safety * angular_speed.max(angular_speed_before),
+                )
+            {
+                return Some(TrialEnd::DriftBounded);
+            }
+        }
+        None
     }
+}
+
+/// The reported contact set: `contacts` in groups of the same link, each group's points
+/// within `contact_merge_distance_m` of its first contact and its normals within
+/// `contact_merge_angle_deg` of that contact's (groups formed greedily in solver order, so the
+/// result is deterministic). A group becomes one contact that carries the group's total force:
+/// normal along the sum of its normal forces, normal force that sum's length, friction the sum
+/// of its friction forces, point the normal-force-weighted mean (which keeps the torque of
+/// parallel normal forces).
+pub(crate) fn merge_contacts(contacts: &[RawContact], params: &ProtocolParams) -> Vec<RawContact> {
+    let max_distance = params.contact_merge_distance_m;
+    if max_distance == 0.0 {
+        return contacts.to_vec();
+    }
+    let min_cosine = params.contact_merge_angle_deg.to_radians().cos();
+    /// A group's first contact and its sums: Σ f·p, Σ f, Σ f·n, Σ friction.
+    struct Group<'a> {
+        first: &'a RawContact,
+        weighted_points: Vector3<f64>,
+        normal_forces: f64,
+        force_vectors: Vector3<f64>,
+        friction: Vector3<f64>,
+    }
+    let mut groups: Vec<Group> = Vec::new();
+    for c in contacts {
+        let at = groups.iter().position(|g| {
+            g.first.link == c.link
+                && (g.first.point - c.point).norm() <= max_distance
+                && g.first.normal.dot(&c.normal) >= min_cosine
+        });
+        let group = match at {
+            Some(at) => &mut groups[at],
+            None => {
+                groups.push(Group {
+                    first: c,
+                    weighted_points: Vector3::zeros(),
+                    normal_forces: 0.0,
+                    force_vectors: Vector3::zeros(),
+                    friction: Vector3::zeros(),
+                });
+                groups.last_mut().expect("just pushed")
+            }
+        };
+        group.weighted_points += c.point.coords * c.normal_force;
+        group.normal_forces += c.normal_force;
+        group.force_vectors += c.normal * c.normal_force;
+        group.friction += c.friction_force;
+    }
+    groups
+        .into_iter()
+        .map(|g| {
+            let normal_force = g.force_vectors.norm();
+            RawContact {
+                link: g.first.link,
+                point: Point3::from(g.weighted_points / g.normal_forces),
+                normal: g.force_vectors / normal_force,
+                normal_force,
+                friction_force: g.friction,
+            }
+        })
+        .collect()
 }
 
 fn sim_contact(hand: &HandModel, c: &RawContact) -> SimContact {
@@ -470,4 +584,142 @@ fn contact_metrics(
         ..QualityParams::default()
     };
     evaluate_contacts(&contacts, &params).ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn contact(link: usize, point: [f64; 3], normal: Vector3<f64>, force: f64) -> RawContact {
+        RawContact {
+            link,
+            point: Point3::from(point),
+            normal: normal.normalize(),
+            normal_force: force,
+            friction_force: Vector3::new(0.1 * force, 0.0, 0.0),
+        }
+    }
+
+    fn total_force_and_torque(contacts: &[RawContact]) -> (Vector3<f64>, Vector3<f64>) {
+        contacts.iter().fold(
+            (Vector3::zeros(), Vector3::zeros()),
+            |(force, torque), c| {
+                let f = c.normal * c.normal_force + c.friction_force;
+                (force + f, torque + c.point.coords.cross(&f))
+            },
+        )
+    }
+
+    #[test]
+    fn merging_joins_repeated_points_of_one_link_and_keeps_their_force_and_torque() {
+        let z = Vector3::z();
+        let tilted = Vector3::new(3f64.to_radians().tan(), 0.0, 1.0);
+        let contacts = [
+            contact(0, [0.01, 0.0, 0.0], z, 1.0),
+            contact(0, [0.0104, 0.0, 0.0], z, 3.0), // 0.4 mm away: joins
+            contact(1, [0.01, 0.0, 0.0], z, 2.0),   // another link
+            contact(0, [0.01, 0.0005, 0.0], tilted, 0.5), // 3° off: joins
+            contact(0, [0.0115, 0.0, 0.0], z, 1.0), // 1.5 mm from the first: apart
+            contact(0, [0.01, 0.0, 0.0], Vector3::x(), 1.0), // 90° off: apart
+        ];
+        let params = ProtocolParams::default();
+        let merged = merge_contacts(&contacts, &params);
+        assert_eq!(merged.len(), 4, "{merged:?}");
+        let group = &merged[0];
+        assert_eq!(group.link, 0);
+        let (f_group, _) = total_force_and_torque(std::slice::from_ref(group));
+        let joined = [contacts[0], contacts[1], contacts[3]];
+        let (f_joined, _) = total_force_and_torque(&joined);
+        assert!(
+            (f_group - f_joined).norm() < 1e-12,
+            "{f_group} vs {f_joined}"
+        );
+        assert!((group.normal.norm() - 1.0).abs() < 1e-12);
+        // The first two are parallel: their weighted mean point keeps their torque exactly.
+        let parallel = merge_contacts(&contacts[..2], &params);
+        assert_eq!(parallel.len(), 1);
+        let (f_pair, t_pair) = total_force_and_torque(&contacts[..2]);
+        let (f_one, t_one) = total_force_and_torque(&parallel);
+        assert!((f_pair - f_one).norm() < 1e-12 && (t_pair - t_one).norm() < 1e-15);
+        assert!((parallel[0].point.x - 0.0103).abs() < 1e-12);
+        // The whole set keeps its total force; the unmerged ones pass through unchanged.
+        let (f_all, _) = total_force_and_torque(&contacts);
+        let (f_merged, _) = total_force_and_torque(&merged);
+        assert!((f_all - f_merged).norm() < 1e-12);
+        assert_eq!(merged[1].link, 1);
+        assert_eq!(merged[2].point, contacts[4].point);
+        assert_eq!(merged[3].normal, Vector3::x());
+    }
+
+    #[test]
+    fn a_zero_merge_distance_reports_every_solver_contact() {
+        let z = Vector3::z();
+        let contacts = [
+            contact(0, [0.0, 0.0, 0.0], z, 1.0),
+            contact(0, [0.0, 0.0, 0.0], z, 2.0),
+        ];
+        let params = ProtocolParams {
+            contact_merge_distance_m: 0.0,
+            ..ProtocolParams::default()
+        };
+        assert_eq!(merge_contacts(&contacts, &params).len(), 2);
+        assert_eq!(
+            merge_contacts(&contacts, &ProtocolParams::default()).len(),
+            1
+        );
+    }
+
+    /// The first early end before the cap of a trial whose object's centre of mass is at
+    /// `x(t)` (m, along x, t in s) and which does not turn, under `params`.
+    fn first_end(params: &ProtocolParams, x: impl Fn(f64) -> f64) -> Option<(usize, TrialEnd)> {
+        let cap = params.trial_steps();
+        let rot = UnitQuaternion::identity();
+        let mut early = EarlyEnd::new(params, cap, Point3::origin(), rot);
+        (1..cap).find_map(|step| {
+            let d = x(step as f64 * params.dt_s);
+            early
+                .end_at(step, Point3::new(d, 0.0, 0.0), rot, d.abs(), 0.0)
+                .map(|end| (step, end))
+        })
+    }
+
+    #[test]
+    fn bounded_drift_ends_a_steady_creep_where_the_extrapolation_fits_the_limit() {
+        let v4 = ProtocolParams::default();
+        assert_eq!((v4.drift_window_steps(), v4.trial_steps()), (24, 120));
+        // 5 mm/s: at the first chance, step 48 (two windows), 2 mm + 4 × 5 mm/s × 0.6 s
+        // = 14 mm < 20 mm.
+        assert_eq!(
+            first_end(&v4, |t| 0.005 * t),
+            Some((48, TrialEnd::DriftBounded))
+        );
+        // 8 mm/s: 8k/120 mm + 4 × 8 mm/s × (120 − k)/120 s < 20 mm from step 61 on.
+        assert_eq!(
+            first_end(&v4, |t| 0.008 * t),
+            Some((61, TrialEnd::DriftBounded))
+        );
+        // v3 has no bounded-drift end, and the creep is too fast for its rest end.
+        let v3 = ProtocolParams::named("six_axis_gravity/v3").unwrap();
+        assert_eq!(first_end(&v3, |t| 0.005 * t), None);
+    }
+
+    #[test]
+    fn bounded_drift_never_ends_an_accelerating_or_fast_drift() {
+        let v4 = ProtocolParams::default();
+        // 0.01 m/s² from rest: each window's drift is 2 mm/s faster than the one before,
+        // more than the 1 mm/s allowance; the extrapolation alone would end it at step 48
+        // (0.8 mm + 4 × 3 mm/s × 0.6 s < 2 cm).
+        assert_eq!(first_end(&v4, |t| 0.005 * t * t), None);
+        // Just under 20 mm/s steady: the current displacement plus four times that drift
+        // over the remaining time stays above 2 cm until the cap.
+        assert_eq!(first_end(&v4, |t| 0.01998 * t), None);
+    }
+
+    #[test]
+    fn an_object_at_rest_still_ends_at_rest_at_the_minimum_time() {
+        let v4 = ProtocolParams::default();
+        assert_eq!(first_end(&v4, |_| 0.001), Some((24, TrialEnd::AtRest)));
+        let drop = ProtocolParams::for_protocol(ProtocolKind::Drop);
+        assert_eq!(first_end(&drop, |t| 0.005 * t), None);
+    }
 }
