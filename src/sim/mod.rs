@@ -8,9 +8,9 @@
 //!    simulation shape (its hull or convex decomposition, each hull limited to
 //!    [`ProtocolParams::max_hull_vertices`]; parry contact queries at the grasp pose). Deeper than
 //!    [`ProtocolParams::max_penetration_m`] ⇒ `penetration`, not simulated.
-//! 2. World: the object frame is the world frame; the hand's root link (and links welded to it
-//!    by fixed joints) is fixed at the grasp pose, every subtree hanging from it (a finger) is
-//!    a Rapier multibody on a fixed anchor there, one force-based PD motor per movable joint
+//! 2. World: the object frame is the world frame; links joined by fixed joints form one rigid
+//!    body; the hand's root link (and links welded to it) is fixed at the grasp pose, every
+//!    subtree hanging from it (a finger) is a Rapier multibody on a fixed anchor there, one force-based PD motor per movable joint
 //!    (coupling followers aim at the targets their leaders' targets imply), frictionless
 //!    contacts between non-adjacent hand links apart at the grasp pose; the object is one
 //!    dynamic body (compound of its convex hulls), sleeping disabled everywhere, Coulomb

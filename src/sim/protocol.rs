@@ -72,7 +72,11 @@
 //! set.
 //!
 //! v3 is v4 without the bounded-drift end (`drift_window_s` = 0), v2 is v3 without the
-//! equilibrium end (`rest_window_s` = 0). v1 differed from v2 only in
+//! equilibrium end (`rest_window_s` = 0). Since v4, links joined by fixed joints are one body
+//! in the simulation (before, a fixed multibody link of their own): the same mechanics, but
+//! different rounding, so grasps on the edge of holding may flip in any version (on the 96
+//! Allegro grasps of the study, whose fingertips are welded, 2 flipped in the release, one each
+//! way; the three-finger and Shadow hands have no fixed joints and are unchanged). v1 differed from v2 only in
 //! integration: `dt_s` 1/240 s, 4 substeps (the same 1/960 s substep), prediction distance
 //! 0.02 m, no soft CCD ([`ProtocolParams::for_version`] reproduces both).
 

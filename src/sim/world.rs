@@ -294,8 +294,11 @@ pub(crate) struct Scene {
     pub sets: Sets,
     pub object: RigidBodyHandle,
     pub object_collider: ColliderHandle,
-    /// Rapier body of every hand link (index as in `HandModel::links`).
+    /// Rapier body of every hand link (index as in `HandModel::links`): its weld host's.
     pub link_bodies: Vec<RigidBodyHandle>,
+    /// Pose of every hand link in its body's frame.
+    #[cfg(test)]
+    pub link_offsets: Vec<Isometry3<f64>>,
     /// Motor of every configuration entry.
     pub motors: Vec<DofMotor>,
 }
@@ -310,18 +313,18 @@ const HAND_GROUPS: InteractionGroups = InteractionGroups::new(
 const OBJECT_GROUPS: InteractionGroups =
     InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
 
-/// Which links are welded to the hand's root: the root and links reached from it through
-/// fixed joints only (index as in `HandModel::links`).
-fn welded_to_root(hand: &HandModel) -> Vec<bool> {
-    let mut welded = vec![false; hand.links.len()];
-    welded[hand.root] = true;
+/// The weld host of every link (index as in `HandModel::links`): the nearest link up its
+/// chain reached through fixed joints only; itself when the joint to its parent moves (or it
+/// is the root).
+fn weld_hosts(hand: &HandModel) -> Vec<usize> {
+    let mut hosts: Vec<usize> = (0..hand.links.len()).collect();
     for &ji in &hand.topological_order {
         let joint = &hand.joints[ji];
-        if joint.kind == JointKind::Fixed && welded[joint.parent] {
-            welded[joint.child] = true;
+        if joint.kind == JointKind::Fixed {
+            hosts[joint.child] = hosts[joint.parent];
         }
     }
-    welded
+    hosts
 }
 
 /// Collider user data of hand colliders: link index + 1 (0 marks the object).
@@ -392,16 +395,42 @@ impl Scene {
         // the fingers reach their contact forces without shoving the object around.
         sets.bodies[object_body].set_body_type(RigidBodyType::Fixed, false);
 
-        // Links welded to the fixed root (through fixed joints only) are fixed bodies; every
-        // joint from such a link to a moving one starts its own multibody, rooted at a fixed
+        // Every link rides on the body of its weld host (links joined by fixed joints form
+        // one rigid body, with their colliders and summed mass properties): the same rigid
+        // mechanics, while Rapier's multibody work per substep grows with the links of a
+        // multibody (Allegro's fingertips: 5 links per finger instead of 6). The root's body
+        // is fixed; every movable joint from it starts its own multibody, rooted at a fixed
         // anchor body at the parent's pose. With the root fixed the fingers are dynamically
         // independent, so this is the same mechanics as one multibody for the whole hand, but
         // Rapier's dense mass matrix and its factorisation (per substep, cubic in the DoFs)
         // then cost per finger instead of per hand.
-        let welded = welded_to_root(hand);
-        let mut link_bodies = Vec::with_capacity(hand.links.len());
+        let hosts = weld_hosts(hand);
+        // (exactly the identity for hosts: grasps near the edge of holding flip on changes in
+        // the last bits)
+        let offsets: Vec<Isometry3<f64>> = (0..hand.links.len())
+            .map(|l| match hosts[l] {
+                host if host == l => Isometry3::identity(),
+                host => link_poses[host].inverse() * link_poses[l],
+            })
+            .collect();
+        let mut host_mass: Vec<Option<MassProperties>> = vec![None; hand.links.len()];
+        let mut collider_densities = Vec::with_capacity(hand.links.len());
         for (index, link) in hand.links.iter().enumerate() {
-            let builder = if welded[index] {
+            let (mass, density) = link_mass(link, params);
+            collider_densities.push(density);
+            if let Some(mass) = mass {
+                let mass = if hosts[index] == index {
+                    mass
+                } else {
+                    mass.transform_by(&to_parry_pose(&offsets[index]))
+                };
+                let host = &mut host_mass[hosts[index]];
+                *host = Some(host.map_or(mass, |m| m + mass));
+            }
+        }
+        let mut host_bodies = vec![None; hand.links.len()];
+        for index in (0..hand.links.len()).filter(|&l| hosts[l] == l) {
+            let builder = if index == hand.root {
                 RigidBodyBuilder::fixed()
             } else {
                 RigidBodyBuilder::dynamic()
@@ -409,13 +438,26 @@ impl Scene {
                     .soft_ccd_prediction(params.ccd_prediction_m)
             }
             .pose(to_parry_pose(&link_poses[index]));
-            let (builder, collider_density) = link_mass(link, params, builder);
-            let body = sets.bodies.insert(builder);
+            let builder = match host_mass[index] {
+                Some(mass) => builder.additional_mass_properties(mass),
+                None => builder,
+            };
+            host_bodies[index] = Some(sets.bodies.insert(builder));
+        }
+        let link_bodies: Vec<RigidBodyHandle> = hosts
+            .iter()
+            .map(|&host| host_bodies[host].expect("every host has a body"))
+            .collect();
+        for (index, link) in hand.links.iter().enumerate() {
             for shape in &link.shapes {
                 let (parry_shape, pose) = shape.parry_shape();
                 let collider = ColliderBuilder::new(parry_shape.clone())
-                    .position(to_parry_pose(pose))
-                    .density(collider_density)
+                    .position(if hosts[index] == index {
+                        to_parry_pose(pose)
+                    } else {
+                        to_parry_pose(&(offsets[index] * pose))
+                    })
+                    .density(collider_densities[index])
                     .friction(params.friction)
                     .collision_groups(HAND_GROUPS)
                     .active_hooks(
@@ -423,25 +465,25 @@ impl Scene {
                     )
                     .user_data(link_tag(index));
                 sets.colliders
-                    .insert_with_parent(collider, body, &mut sets.bodies);
+                    .insert_with_parent(collider, link_bodies[index], &mut sets.bodies);
             }
-            link_bodies.push(body);
         }
 
         let mut joint_handles = vec![None; hand.joints.len()];
         for &ji in &hand.topological_order {
             let joint = &hand.joints[ji];
-            if welded[joint.child] {
-                continue; // both links are fixed bodies already
+            if hosts[joint.child] != joint.child {
+                continue; // welded: no joint
             }
-            let parent_body = if welded[joint.parent] {
-                sets.bodies.insert(
-                    RigidBodyBuilder::fixed().pose(to_parry_pose(&link_poses[joint.parent])),
-                )
+            // The joint's frame on the parent side, relative to the body it is attached to.
+            let (parent_body, parent_offset) = if hosts[joint.parent] == hand.root {
+                let anchor =
+                    RigidBodyBuilder::fixed().pose(to_parry_pose(&link_poses[joint.parent]));
+                (sets.bodies.insert(anchor), Isometry3::identity())
             } else {
-                link_bodies[joint.parent]
+                (link_bodies[joint.parent], offsets[joint.parent])
             };
-            let data = multibody_joint(hand, ji, targets, params);
+            let data = multibody_joint(hand, ji, &parent_offset, targets, params);
             let handle = sets
                 .multibody_joints
                 .insert(parent_body, link_bodies[joint.child], data, true)
@@ -467,6 +509,8 @@ impl Scene {
             object: object_body,
             object_collider,
             link_bodies,
+            #[cfg(test)]
+            link_offsets: offsets,
             motors,
         };
         scene.set_configuration(q);
@@ -538,6 +582,7 @@ impl Scene {
     #[cfg(test)]
     pub fn link_pose(&self, link: usize) -> Isometry3<f64> {
         crate::math::from_parry_pose(self.sets.bodies[self.link_bodies[link]].position())
+            * self.link_offsets[link]
     }
 
     /// World position of the object's centre of mass (m).
@@ -664,14 +709,11 @@ fn joint_axis(kind: JointKind) -> (JointAxis, usize) {
     }
 }
 
-/// The link's mass: the file's inertial when given (colliders then weigh nothing), else
-/// colliders at `link_density_kg_m3`, else a small ball of `massless_link_mass_kg` so that
-/// the multibody's mass matrix stays invertible.
-fn link_mass(
-    link: &crate::hand::Link,
-    params: &ProtocolParams,
-    builder: RigidBodyBuilder,
-) -> (RigidBodyBuilder, f64) {
+/// The link's mass, as (mass properties beside its colliders' in the link frame, density of
+/// its colliders (kg/m³)): the file's inertial when given (colliders then weigh nothing),
+/// else colliders at `link_density_kg_m3`, else a small ball of `massless_link_mass_kg` so
+/// that the multibody's mass matrix stays invertible.
+fn link_mass(link: &crate::hand::Link, params: &ProtocolParams) -> (Option<MassProperties>, f64) {
     if let Some(inertial) = &link.inertial
         && inertial.mass > 0.0
     {
@@ -687,29 +729,31 @@ fn link_mass(
                     .expect("a 3×3 matrix has 9 entries"),
             ),
         );
-        (builder.additional_mass_properties(mprops), 0.0)
+        (Some(mprops), 0.0)
     } else if !link.shapes.is_empty() {
-        (builder, params.link_density_kg_m3)
+        (None, params.link_density_kg_m3)
     } else {
         let m = params.massless_link_mass_kg;
         let ball_inertia = 0.4 * m * 0.01 * 0.01; // solid ball of radius 1 cm
         let mprops = MassProperties::new(Vector::ZERO, m, Vector::splat(ball_inertia));
-        (builder.additional_mass_properties(mprops), 0.0)
+        (Some(mprops), 0.0)
     }
 }
 
-/// The Rapier joint of hand joint `ji`: free DoF along the local x of a joint frame whose x is
-/// the joint axis, limits from the file, a force-based PD motor aiming at the joint's target,
-/// and no contacts between the two links it connects.
+/// The Rapier joint of hand joint `ji`, attached to a parent body whose frame sees the parent
+/// link at `parent_offset`: free DoF along the local x of a joint frame whose x is the joint
+/// axis, limits from the file, a force-based PD motor aiming at the joint's target, and no
+/// contacts between the two links it connects.
 fn multibody_joint(
     hand: &HandModel,
     ji: usize,
+    parent_offset: &Isometry3<f64>,
     targets: &[f64],
     params: &ProtocolParams,
 ) -> GenericJoint {
     let joint = &hand.joints[ji];
     let align = Rotation::from_rotation_arc(Vector::X, to_parry_vector(&joint.axis));
-    let frame1 = to_parry_pose(&joint.origin) * Pose::from_rotation(align);
+    let frame1 = to_parry_pose(&(parent_offset * joint.origin)) * Pose::from_rotation(align);
     let frame2 = to_parry_pose(&joint.child_offset.inverse()) * Pose::from_rotation(align);
     let mask = match joint.kind {
         JointKind::Revolute | JointKind::Continuous => JointAxesMask::LOCKED_REVOLUTE_AXES,
@@ -835,6 +879,63 @@ mod tests {
         }
         assert!((scene.object_mass() - 0.1).abs() < 1e-12);
     }
+    /// A fingertip on a fixed joint rides on its finger's body: at the forward-kinematics pose,
+    /// with no multibody link of its own, and the body carries both links' masses at their
+    /// combined centre of mass.
+    #[test]
+    fn a_welded_fingertip_shares_its_finger_body() {
+        let urdf = r#"<robot name="finger">
+  <link name="palm"><collision><geometry><box size="0.1 0.1 0.02"/></geometry></collision></link>
+  <link name="proximal"><inertial><origin xyz="0 0 0.02"/><mass value="0.04"/>
+    <inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><origin xyz="0 0 0.02"/><geometry><box size="0.02 0.02 0.04"/></geometry></collision></link>
+  <link name="tip"><inertial><origin xyz="0 0.01 0"/><mass value="0.01"/>
+    <inertia ixx="1e-6" iyy="1e-6" izz="1e-6" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><sphere radius="0.01"/></geometry></collision></link>
+  <joint name="j" type="revolute"><parent link="palm"/><child link="proximal"/><origin xyz="0 0 0.01"/>
+    <axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+  <joint name="weld" type="fixed"><parent link="proximal"/><child link="tip"/>
+    <origin xyz="0 0 0.05" rpy="0.3 0 0"/></joint>
+</robot>"#;
+        let hand = HandModel::from_urdf_str(urdf, ".", &HandLoadOptions::default()).unwrap();
+        let (proximal, tip) = (
+            hand.link_index("proximal").unwrap(),
+            hand.link_index("tip").unwrap(),
+        );
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let object = ObjectModel::load(&dir.join("objects/sphere.obj")).unwrap();
+        let params = ProtocolParams::default();
+        let body = ObjectBody::new(&object, &params).unwrap();
+        let root = Isometry3::new(Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.2, -0.1, 0.4));
+        let q = [0.4];
+        let scene = Scene::build(&hand, &body, &root, &q, &q, &params).unwrap();
+        let mut fk = Vec::new();
+        hand.forward_kinematics(&root, &q, &mut fk).unwrap();
+        for (l, pose) in fk.iter().enumerate() {
+            let sim = scene.link_pose(l);
+            assert!((sim.translation.vector - pose.translation.vector).norm() < 1e-12);
+            assert!(sim.rotation.angle_to(&pose.rotation) < 1e-12, "link {l}");
+        }
+        assert_eq!(scene.link_bodies[tip], scene.link_bodies[proximal]);
+        let multibodies: Vec<usize> = scene
+            .sets
+            .multibody_joints
+            .multibodies()
+            .map(|mb| mb.num_links())
+            .collect();
+        assert_eq!(multibodies, vec![2], "anchor and proximal only");
+        let mut finger = scene.sets.bodies[scene.link_bodies[proximal]].clone();
+        // (Rapier sums the additional mass properties into the body at the first step)
+        finger.recompute_mass_properties_from_colliders(&scene.sets.colliders);
+        assert!((finger.mass() - 0.05).abs() < 1e-12, "{}", finger.mass());
+        let com = |l: usize, local: Vector3<f64>| fk[l] * nalgebra::Point3::from(local);
+        let expected = (com(proximal, Vector3::new(0.0, 0.0, 0.02)).coords * 0.04
+            + com(tip, Vector3::new(0.0, 0.01, 0.0)).coords * 0.01)
+            / 0.05;
+        let actual = crate::math::from_parry_vector(finger.center_of_mass());
+        assert!((actual - expected).norm() < 1e-12, "{actual} vs {expected}");
+    }
+
     /// Two sliders on one palm whose motors drive them through each other: with the hand's
     /// self-contacts (the sliders are a self-collision pair) they stop face to face; the palm,
     /// adjacent to both and overlapping them at the joints by design, never pushes them.
