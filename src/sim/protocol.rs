@@ -51,14 +51,18 @@
 //! It ends the trials whose object creeps on at a steady or slowing rate far from the limits,
 //! which the equilibrium end, at 1 mm/s and 2°/s, leaves running to the cap. On the same 288
 //! grasps (v2, every trial to the cap, as the reference; 1248 trials) v4 gave the same
-//! verdict for every grasp and for 1246 trials: the one v3 disagreement and one more, the +z
-//! trial of a three-finger mug grasp that fails three other trials, steady at 4.9 mm and 5.4°
-//! from 0.45 s to 0.6 s, then a slip past 15° at 0.7 s. Held trials ended 499 at rest, 541
-//! with bounded drift and 5 at the cap; steps per grasp fell from v3's 281 / 310 / 413 to
-//! 223 / 234 / 287 (three-finger / Allegro / Shadow; v2: 468 / 500 / 523). The settings were
-//! chosen on these traces among 132 (factor 1.5–8, windows 0.05–0.3 s): shorter windows or
-//! smaller factors end more late-slipping trials held (up to 13 trials and 4 grasps), longer
-//! windows save less (0.3 s: a fifth of the trial steps instead of 29 %).
+//! verdict for 287 grasps and 1244 trials. One trial ended early with bounded drift and
+//! failed in full: the +z trial of a three-finger mug grasp that fails three other trials,
+//! steady at 4.9 mm and 5.4° from 0.45 s to 0.6 s, then a slip past 15° at 0.7 s. The other
+//! three ended at rest (v3's rule) and slipped later, all Allegro: past 15.05–15.56° at
+//! 0.48–0.89 s; one of them, the −y trial of a mug grasp at rest from 0.6 s, is the one grasp
+//! whose verdict differs. (With the build before fixed-joint links became one body, the study
+//! gave 288 grasps and 1246 trials: rounding moves such marginal trials.) Held trials ended
+//! 502 at rest, 539 with bounded drift and 5 at the cap; steps per grasp fell from v3's
+//! 281 / 310 / 413 to 223 / 234 / 287 (three-finger / Allegro / Shadow; v2: 468 / 500 / 523).
+//! The settings were chosen on these traces among 132 (factor 1.5–8, windows 0.05–0.3 s):
+//! shorter windows or smaller factors end more late-slipping trials held (up to 13 trials and
+//! 4 grasps), longer windows save less (0.3 s: a fifth of the trial steps instead of 29 %).
 //!
 //! Trials record how they ended (`at_rest`, `drift_bounded`, `full_time`, `violated`,
 //! `unstable`) and their steps.
