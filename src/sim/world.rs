@@ -405,8 +405,8 @@ impl Scene {
         // Rapier's dense mass matrix and its factorisation (per substep, cubic in the DoFs)
         // then cost per finger instead of per hand.
         let hosts = weld_hosts(hand);
-        // (exactly the identity for hosts: grasps near the edge of holding flip on changes in
-        // the last bits)
+        // (exactly the identity for hosts, which moves nothing, not even in the last bit:
+        // grasps near the edge of holding flip on such changes)
         let offsets: Vec<Isometry3<f64>> = (0..hand.links.len())
             .map(|l| match hosts[l] {
                 host if host == l => Isometry3::identity(),
@@ -419,11 +419,7 @@ impl Scene {
             let (mass, density) = link_mass(link, params);
             collider_densities.push(density);
             if let Some(mass) = mass {
-                let mass = if hosts[index] == index {
-                    mass
-                } else {
-                    mass.transform_by(&to_parry_pose(&offsets[index]))
-                };
+                let mass = mass.transform_by(&to_parry_pose(&offsets[index]));
                 let host = &mut host_mass[hosts[index]];
                 *host = Some(host.map_or(mass, |m| m + mass));
             }
@@ -452,11 +448,7 @@ impl Scene {
             for shape in &link.shapes {
                 let (parry_shape, pose) = shape.parry_shape();
                 let collider = ColliderBuilder::new(parry_shape.clone())
-                    .position(if hosts[index] == index {
-                        to_parry_pose(pose)
-                    } else {
-                        to_parry_pose(&(offsets[index] * pose))
-                    })
+                    .position(to_parry_pose(&(offsets[index] * pose)))
                     .density(collider_densities[index])
                     .friction(params.friction)
                     .collision_groups(HAND_GROUPS)
