@@ -397,6 +397,62 @@ fn validate_refuses_an_unknown_protocol_and_a_bad_grasp_file() {
 }
 
 #[test]
+fn validate_takes_protocol_parameters_from_a_file() {
+    let dir = tempfile::tempdir().unwrap();
+    // The jaw 5 cm below the box: no contact after the squeeze, so the run is short.
+    let grasps = serde_json::json!({"grasps": [
+        {"root": {"position": [0.0, 0.0, -0.13], "quat_wxyz": [1.0, 0.0, 0.0, 0.0]},
+         "joints": {"left_finger_joint": 0.02}}
+    ]});
+    let grasps_path = write(dir.path(), "grasps.json", grasps.to_string().as_bytes());
+    let params_path = write(
+        dir.path(),
+        "params.json",
+        br#"{"friction": 0.8, "object_mass_kg": 0.3, "solver_iterations": 4, "dt_s": 0.0125}"#,
+    );
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "validate",
+            "--hand",
+            "fixtures/hands/parallel_jaw.urdf",
+            "--object",
+            "fixtures/objects/box.stl",
+            "--grasps",
+            &grasps_path,
+            "--params",
+            &params_path,
+        ];
+        args.extend_from_slice(extra);
+        args.iter().map(|a| a.to_string()).collect::<Vec<_>>()
+    };
+    let args = run(&["--mass", "0.2"]);
+    let doc = json_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let parameters = &doc["protocol"]["parameters"];
+    // The file's values where no flag is given, the flag's where one is, defaults elsewhere.
+    assert_eq!(parameters["friction"], 0.8, "{parameters}");
+    assert_eq!(parameters["object_mass_kg"], 0.2);
+    assert_eq!(parameters["solver_iterations"], 4);
+    assert_eq!(parameters["dt_s"], 0.0125);
+    assert_eq!(parameters["max_rotation_deg"], 15.0);
+    assert_eq!(doc["results"][0]["failure_reason"], "lost_contact");
+    // The squeeze is 0.25 s: 20 steps of 12.5 ms.
+    assert_eq!(doc["results"][0]["steps"], 20, "{}", doc["results"][0]);
+
+    let bad = write(dir.path(), "bad.json", br#"{"solver_iteratons": 4}"#);
+    let mut args = run(&[]);
+    let last = args.len() - 1;
+    args[last] = bad.clone();
+    let error = json_err(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(error["kind"], "parse", "{error}");
+    let message = error["message"].as_str().unwrap();
+    assert!(message.contains("solver_iteratons"), "{error}");
+    assert!(
+        error["file"].as_str().unwrap().ends_with("bad.json"),
+        "{error}"
+    );
+}
+
+#[test]
 fn synthesize_writes_grasp_records_that_validate_reads() {
     let dir = tempfile::tempdir().unwrap();
     let grasps_path = dir.path().join("grasps.json");

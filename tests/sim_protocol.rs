@@ -219,6 +219,17 @@ fn bad_parameters_and_protocol_names_are_refused_by_name() {
         "{}",
         err.message
     );
+    let params = ProtocolParams {
+        solver_pgs_iterations: 0,
+        ..ProtocolParams::default()
+    };
+    let err =
+        validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
+    assert!(
+        err.message.contains("solver_pgs_iterations"),
+        "{}",
+        err.message
+    );
     assert!(ProtocolKind::parse("drop/v1").is_ok());
     assert_eq!(
         ProtocolKind::parse("six_axis_gravity/v2").unwrap(),

@@ -5,11 +5,11 @@ use std::sync::atomic::AtomicBool;
 
 use serde_json::Value;
 
-use crate::error::{HoldfastError, Result};
+use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::parse_grasps;
 use crate::mesh::ObjectModel;
 use crate::service::commands::{ValidateOptions, validation_document};
-use crate::sim::validate_grasps;
+use crate::sim::{ProtocolParams, validate_grasps};
 
 /// Arguments of `holdfast validate`.
 #[derive(Debug, clap::Args)]
@@ -27,12 +27,18 @@ pub struct ValidateArgs {
     /// drift is bounded) or `drop/v4`; `/v3`, `/v2` and `/v1` reproduce the earlier versions.
     #[arg(long, default_value = "six_axis_gravity/v4")]
     pub protocol: String,
-    /// Coulomb friction of hand and object (dimensionless).
-    #[arg(long, default_value_t = 0.6, allow_negative_numbers = true)]
-    pub mu: f64,
-    /// Object mass (kg).
-    #[arg(long, default_value_t = 0.1, allow_negative_numbers = true)]
-    pub mass: f64,
+    /// Coulomb friction of hand and object (dimensionless) [default: 0.6, or the `--params`
+    /// file's `friction`].
+    #[arg(long, allow_negative_numbers = true)]
+    pub mu: Option<f64>,
+    /// Object mass (kg) [default: 0.1, or the `--params` file's `object_mass_kg`].
+    #[arg(long, allow_negative_numbers = true)]
+    pub mass: Option<f64>,
+    /// JSON file with any protocol parameters (the service's `protocol_params`; missing fields
+    /// take the current version's defaults, `--protocol` then sets the protocol kind and
+    /// `--mu`, `--mass` override).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
     /// Cut the hand out of a larger description at this link.
     #[arg(long)]
     pub root_link: Option<String>,
@@ -43,12 +49,13 @@ pub struct ValidateArgs {
 
 /// Runs the protocol on every grasp of the file; the output lists results in input order.
 pub fn validate(args: &ValidateArgs) -> Result<Value> {
+    let base = args.params.as_deref().map(read_params).transpose()?;
     let protocol = ValidateOptions {
         protocol: Some(args.protocol.clone()),
-        mu: Some(args.mu),
-        mass: Some(args.mass),
+        mu: args.mu,
+        mass: args.mass,
     }
-    .apply(None)?;
+    .apply(base)?;
     let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
     let object = ObjectModel::load(&args.object)?;
     let text =
@@ -58,4 +65,13 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
     let output = validate_grasps(&hand, &object, &grasps, &protocol, &|_, _| {}, &cancel)
         .map_err(|e| e.in_file(&args.grasps))?;
     Ok(validation_document(&output))
+}
+
+/// Protocol parameters from a JSON file; an unknown or ill-typed field is an error naming the
+/// file and the field.
+fn read_params(path: &std::path::Path) -> Result<ProtocolParams> {
+    let text = std::fs::read_to_string(path).map_err(|e| HoldfastError::io(path, &e))?;
+    serde_json::from_str(&text).map_err(|e| {
+        HoldfastError::new(ErrorKind::Parse, format!("protocol parameters: {e}")).in_file(path)
+    })
 }

@@ -247,6 +247,9 @@ pub struct ProtocolParams {
     /// solver_iterations` sets how stiff contacts and motors can act (1/960 s in v1 and v2:
     /// at 1/480 s marginal grasps lose their grip: 3 of 48 synthesized Allegro grasps).
     pub solver_iterations: usize,
+    /// Projected Gauss–Seidel passes over the constraints per substep
+    /// (`num_internal_pgs_iterations`; dimensionless, ≥ 1).
+    pub solver_pgs_iterations: usize,
     /// Contact natural frequency (Hz): stiff enough that fingers sink < 0.1 mm at 10 N.
     pub contact_frequency_hz: f64,
     /// Contact damping ratio (dimensionless, Rapier's convention).
@@ -324,6 +327,7 @@ impl Default for ProtocolParams {
             drift_safety_factor: 4.0,
             dt_s: 1.0 / 120.0,
             solver_iterations: 8,
+            solver_pgs_iterations: 1,
             contact_frequency_hz: 240.0,
             contact_damping_ratio: 10.0,
             prediction_distance_m: 0.005,
@@ -503,6 +507,11 @@ impl ProtocolParams {
                 "protocol parameter drift_safety_factor = {} must be finite and ≥ 1",
                 self.drift_safety_factor
             )));
+        }
+        if self.solver_pgs_iterations == 0 {
+            return Err(invalid(
+                "protocol parameter solver_pgs_iterations must be ≥ 1",
+            ));
         }
         if self.solver_iterations == 0 {
             return Err(invalid("protocol parameter solver_iterations must be ≥ 1"));

@@ -346,6 +346,7 @@ pub(crate) fn integration_parameters(params: &ProtocolParams) -> IntegrationPara
     let mut p = IntegrationParameters {
         dt: params.dt_s,
         num_solver_iterations: params.solver_iterations,
+        num_internal_pgs_iterations: params.solver_pgs_iterations,
         contact_recycling: false,
         // Per-point Coulomb friction for contacts with fixed hand links too (multibody links
         // always use it): the reported friction forces are read per contact point.
