@@ -1,7 +1,8 @@
-//! `six_axis_gravity` (current version, v4) on the fixture hands: analytic known-good grasps
+//! `six_axis_gravity` (current version, v5) on the fixture hands: analytic known-good grasps
 //! hold with contacts on the expected links and contact forces that balance gravity; known-bad
 //! grasps fail for the right reason; v3's equilibrium end and v4's bounded-drift end shorten
-//! held trials without changing their verdict.
+//! held trials without changing their verdict; v5's cold release keeps the squeeze's
+//! impulses against the fixed object out of the free one.
 
 mod sim_common;
 
@@ -258,4 +259,60 @@ fn merged_contact_set_reports_each_touching_point_once() {
             assert!(a.link != b.link || apart || turned, "{a:?} and {b:?}");
         }
     }
+}
+
+/// A synthesized Allegro grasp on the box (study grasp 10) whose thumb base, which barely
+/// yields along the contact normal, starts 1.5 mm inside the object: against the box held
+/// fixed for the squeeze that contact's impulses run away to kilonewtons. v4 warm-starts the
+/// released box with them and fires it out of the hand (33 mm and 28° in its first free step:
+/// "slipped" in the release); v5 releases cold and the grasp holds every trial within a few
+/// millimetres, as it does in v4 at 32 substeps (1.5 mm, 2°). Needs `../shared/hands`.
+#[test]
+fn cold_release_keeps_squeeze_impulses_against_the_fixed_object_out_of_the_free_one() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/hands/allegro_right/right_hand.xml");
+    if !path.exists() {
+        eprintln!("skipped: {} not present", path.display());
+        return;
+    }
+    let h = holdfast::hand::HandModel::load(&path, &Default::default()).unwrap();
+    let o = object("box.stl");
+    let grasps = holdfast::grasp::parse_grasps(
+        r#"{"grasps": [{"root": {"position": [0.020905110869470417, 0.04757272543082651,
+            0.010987301047865237], "quat_wxyz": [-0.5685723239949965, 0.2810904953807489,
+            -0.25643438221706094, 0.7293524891371029]}, "joints": {"ffj0": 0.0,
+            "ffj1": 0.706999999992244, "ffj2": 0.7677236803199529, "ffj3": 0.6957884302476874,
+            "mfj0": -0.001498120237179408, "mfj1": 0.582877144654321, "mfj2": 0.7623904469139182,
+            "mfj3": 0.691514980548429, "rfj0": 0.3484944858649792, "rfj1": 1.0180249984358123,
+            "rfj2": 0.6010865051020752, "rfj3": 1.0469899586549067, "thj0": 0.9651093653860192,
+            "thj1": 0.04651562851739934, "thj2": 0.6466922583745804,
+            "thj3": 0.7527014018454532}}]}"#,
+    )
+    .unwrap();
+    let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
+    let warm = &run(&h, &o, &grasps, &v4).results[0];
+    assert_eq!(
+        warm.failure_reason,
+        Some(FailureReason::Slipped),
+        "{warm:?}"
+    );
+    assert_eq!(warm.failed_trial.as_deref(), Some("release"));
+    // The evidence of the failed release is the squeezed contact set, with the runaway.
+    let strongest = warm
+        .contacts
+        .iter()
+        .max_by(|a, b| a.normal_force_n.total_cmp(&b.normal_force_n))
+        .unwrap();
+    assert!(
+        strongest.link == "th_base" && strongest.normal_force_n > 1000.0,
+        "{strongest:?}"
+    );
+    let cold = &run(&h, &o, &grasps, &ProtocolParams::default()).results[0];
+    assert_holds(cold, "allegro/box 10");
+    for t in &cold.trials {
+        assert!(t.displacement_m < 0.003 && t.rotation_deg < 4.0, "{t:?}");
+    }
+    // After the release the contacts carry forces of a grasp, not of the runaway.
+    let total: f64 = cold.contacts.iter().map(|c| c.normal_force_n).sum();
+    assert!(total < 100.0, "{total} N");
 }

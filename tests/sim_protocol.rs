@@ -62,7 +62,7 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     assert_eq!(s.penetration.rejected, 1);
     let json: serde_json::Value = serde_json::to_value(&out).unwrap();
     assert_eq!(json["protocol"]["name"], "six_axis_gravity");
-    assert_eq!(json["protocol"]["version"], 4);
+    assert_eq!(json["protocol"]["version"], 5);
     assert_eq!(json["protocol"]["parameters"]["friction"], 0.6);
     let trial = &json["results"][0]["trials"][0];
     for key in [
@@ -92,17 +92,27 @@ fn batch_output_has_the_documented_shape_in_input_order() {
 /// v1 and v2 differ only in the step (1/240 s vs 1/120 s) and the contact prediction: the same
 /// 1/960 s substep, the same verdicts on the jaw batch (a grasp, a penetration, a grasp 5 mm
 /// off centre, a lost contact), v2 in half the steps; v3 only in the equilibrium end, which v1
-/// and v2 do not have, v4 only in the bounded-drift end, which v1–v3 do not have; each output
-/// names its version.
+/// and v2 do not have, v4 only in the bounded-drift end, which v1–v3 do not have, v5 only in
+/// the cold release; each output names its version.
 #[test]
 fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v1 = ProtocolParams::named("six_axis_gravity/v1").unwrap();
     let v2 = ProtocolParams::named("six_axis_gravity/v2").unwrap();
     let v3 = ProtocolParams::named("six_axis_gravity/v3").unwrap();
     let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
-    assert_eq!(CURRENT_VERSION, 4);
-    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v4);
-    assert_eq!(v4, ProtocolParams::default());
+    let v5 = ProtocolParams::named("six_axis_gravity/v5").unwrap();
+    assert_eq!(CURRENT_VERSION, 5);
+    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v5);
+    assert_eq!(v5, ProtocolParams::default());
+    assert_eq!(
+        v4,
+        ProtocolParams {
+            release_cold_start: false,
+            ..v5.clone()
+        }
+    );
+    assert_eq!(v5.header().version, 5);
+    assert!(!v1.release_cold_start && !v2.release_cold_start && !v3.release_cold_start);
     assert_eq!(
         v3,
         ProtocolParams {
@@ -134,7 +144,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert_eq!(drop_v1.protocol, ProtocolKind::Drop);
     assert_eq!(drop_v1.header().version, 1);
     for bad in [
-        "six_axis_gravity/v5",
+        "six_axis_gravity/v6",
         "six_axis_gravity/",
         "drop/2",
         "shake/v1",
@@ -166,7 +176,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert!(moved(&out1) < 2e-3 && moved(&out2) < 2e-3);
 }
 
-/// `drop` runs the held box for all 1000 steps, in v4 as in v2 (neither the equilibrium nor the
+/// `drop` runs the held box for all 1000 steps, in v5 as in v2 (neither the equilibrium nor the
 /// bounded-drift end applies to it), and drops the heavy box at its first violation.
 #[test]
 fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
@@ -174,7 +184,7 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let o = object("box.stl");
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
     let params = ProtocolParams::for_protocol(ProtocolKind::Drop);
-    assert_eq!(params, ProtocolParams::named("drop/v4").unwrap());
+    assert_eq!(params, ProtocolParams::named("drop/v5").unwrap());
     let out = run(&h, &o, std::slice::from_ref(&g), &params);
     let r = &out.results[0];
     assert!(r.success, "{r:?}");
@@ -182,7 +192,11 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     assert_eq!(r.trials[0].direction, "-z");
     assert_eq!(r.trials[0].steps, 1000);
     assert_eq!(r.trials[0].ended, TrialEnd::FullTime);
-    let v2 = ProtocolParams::named("drop/v2").unwrap();
+    // drop/v5 is drop/v2 with the cold release.
+    let v2 = ProtocolParams {
+        release_cold_start: true,
+        ..ProtocolParams::named("drop/v2").unwrap()
+    };
     assert_eq!(
         run(&h, &o, std::slice::from_ref(&g), &v2).results,
         out.results

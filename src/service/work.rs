@@ -74,8 +74,8 @@ pub struct JobRequest {
     /// Only these links may carry contacts.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contact_links: Option<Vec<String>>,
-    /// Validation protocol: `six_axis_gravity/v4` (default) or `drop/v4`; `/v3`, `/v2` and
-    /// `/v1` reproduce the earlier versions.
+    /// Validation protocol: `six_axis_gravity/v5` (default) or `drop/v5`; `/v4` to `/v1`
+    /// reproduce the earlier versions.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub protocol: Option<String>,
     /// Coulomb friction of hand and object (default 0.6).

@@ -20,7 +20,8 @@
 //! 3. Squeeze: motor targets move past the grasp pose (rule in [`ProtocolParams`]) and the
 //!    world settles for `settle_s` without gravity, the object held in place so the fingers
 //!    reach their forces without shoving it. No contact carrying force ⇒ `lost_contact`.
-//!    Then the object is released and settles into the grasp for `release_s`, still without
+//!    Then the object is released (from v5 its first free step starts the contacts from zero
+//!    impulse, `release_cold_start`) and settles into the grasp for `release_s`, still without
 //!    gravity; if it moves or turns past the hold thresholds meanwhile ⇒ `slipped` (trial
 //!    `release`). The contact set after the release (link, point, normal, forces)
 //!    and its quality metrics are recorded.

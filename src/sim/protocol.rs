@@ -1,7 +1,7 @@
 //! The validation protocols and their parameters: every number has a default, can be set per
 //! request, and is written into the output beside the protocol name and version.
 //!
-//! `six_axis_gravity/v4` (DESIGN.md, "Validation protocol"; defaults in brackets):
+//! `six_axis_gravity/v5` (DESIGN.md, "Validation protocol"; defaults in brackets):
 //! 1. Pre-check: the hand's collision shapes may penetrate the object's simulation shape by at
 //!    most `max_penetration_m` [5 mm] at the grasp pose, else `penetration`, not simulated.
 //! 2. World: hand root fixed at the grasp pose, force-based PD motors, object dynamic with
@@ -10,7 +10,8 @@
 //!    `contact_frequency_hz` [240 Hz], speculative contacts within `prediction_distance_m` [5 mm]
 //!    or, for fast bodies, their motion in a step up to `ccd_prediction_m` [2 cm].
 //! 3. Squeeze: motor targets past the grasp pose (rule on [`ProtocolParams`]), `settle_s`
-//!    [0.25 s] with the object held, then `release_s` [0.1 s] with it free, no gravity.
+//!    [0.25 s] with the object held, then `release_s` [0.1 s] with it free, no gravity; the
+//!    first free step starts its contacts cold (v5, below).
 //! 4. Six trials from the squeezed state, gravity `gravity_m_s2` [9.81 m/s²] along ±x, ±y, ±z
 //!    of the object frame for `trial_s` [1 s] each; a trial holds while the object moves less
 //!    than `max_displacement_m` [2 cm] and turns less than `max_rotation_deg` [15°]. A trial
@@ -67,22 +68,50 @@
 //! Trials record how they ended (`at_rest`, `drift_bounded`, `full_time`, `violated`,
 //! `unstable`) and their steps.
 //!
-//! `drop/v4` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while
-//! the vertical drop stays under `max_drop_m` [2 cm], run to its end: neither early end
-//! applies to `drop`, so drop/v4 and drop/v3 give drop/v2's results. On the same 288 grasps
-//! (208 trials) the equilibrium end disagreed with the full trial 4 times: objects at rest
-//! within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees; of 96 stricter
-//! settings tried, those without disagreement saved about a third of the steps, on this one
-//! set.
+//! Cold release (v5). While the object is held fixed for the squeeze, a hand link that barely
+//! yields along a contact's normal (a thumb base whose joint axis nearly passes through the
+//! contact, starting inside the object within the pre-check's tolerance) meets a body that cannot
+//! yield either: the soft contact's push-out then needs impulses that grow without bound, thousands
+//! of newtons, and warm-starting carries them from step to step. v1–v4 warm-start the first free
+//! step of the object with them, which fires it out of the hand: on the 288 synthesized grasps of
+//! the studies above 18 squeezes ended with more than 200 N of summed normal force and 11 first
+//! free steps moved the object by more than 5 mm or 5° (4 of them by 14 cm to 2.6 m in 1/120 s).
+//! From v5 that step starts every contact from zero impulse (`release_cold_start`); the squeeze and
+//! every later step are unchanged. With full trials (v2's ends) the success count on the 288 grasps
+//! rose from 139 to 145 (8 grasps gained, 2 lost), and release slips fell from 76 to 69. v5 with
+//! its early ends agreed with v5 run to every trial's cap on 287 of 288 grasps and 1288 of 1290
+//! trials (the other grasp, an Allegro sphere grasp, ended −y at rest at 0.34 s and slipped to
+//! 15.1° by 1 s); held trials ended 514 at rest, 561 with bounded drift and 7 at the cap; steps per
+//! grasp: 233 / 237 / 286 (three-finger / Allegro / Shadow).
 //!
-//! v3 is v4 without the bounded-drift end (`drift_window_s` = 0), v2 is v3 without the
-//! equilibrium end (`rest_window_s` = 0). Since v4, links joined by fixed joints are one body
-//! in the simulation (before, a fixed multibody link of their own): the same mechanics, but
-//! different rounding, so grasps on the edge of holding may flip in any version (on the 96
-//! Allegro grasps of the study, whose fingertips are welded, 2 flipped in the release, one each
-//! way; the three-finger and Shadow hands have no fixed joints and are unchanged). v1 differed from v2 only in
-//! integration: `dt_s` 1/240 s, 4 substeps (the same 1/960 s substep), prediction distance
-//! 0.02 m, no soft CCD ([`ProtocolParams::for_version`] reproduces both).
+//! Integration resolution: verdicts are not converged in the substep. On the same 288 grasps, with
+//! v2's ends and `dt_s` 1/120 s, the successes were 129 / 139 / 146 / 153 at 4 / 8 / 16 / 32
+//! substeps (v4's warm release) and 145 / 156 at 8 / 32 (v5's cold release); 8 against 32 substeps
+//! disagree on 20 grasps with the warm release and 13 with the cold one, nearly all gained at 32.
+//! The objects of held trials move less at finer substeps (median 2.0 mm at 8, 1.6 mm at 32): the
+//! solver's contact and friction error lets marginal grasps creep and slip. `dt_s` at the same
+//! substep matters little: 1/60 s with 16 substeps disagreed with 1/120 s with 8 on 7 grasps (139 /
+//! 140 successes). A `six_axis_gravity/v5` verdict is that of the default 1/960 s substep, which
+//! costs a quarter of 32 substeps; `solver_iterations` (and `solver_pgs_iterations`: 2 passes at 8
+//! substeps gave 148 successes, warm) buy fidelity per request.
+//!
+//! `drop/v5` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
+//! vertical drop stays under `max_drop_m` [2 cm], run to its end: neither early end applies to
+//! `drop`, so drop/v4 and drop/v3 give drop/v2's results, drop/v5 those of drop/v2 with the cold
+//! release. On the same 288 grasps (208 trials) the equilibrium end disagreed with the full trial 4
+//! times: objects at rest within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees;
+//! of 96 stricter settings tried, those without disagreement saved about a third of the steps, on
+//! this one set.
+//!
+//! v4 is v5 with the warm release (`release_cold_start` = false), v3 is v4 without the
+//! bounded-drift end (`drift_window_s` = 0), v2 is v3 without the equilibrium end (`rest_window_s`
+//! = 0). Since v4, links joined by fixed joints are one body in the simulation (before, a fixed
+//! multibody link of their own): the same mechanics, but different rounding, so grasps on the edge
+//! of holding may flip in any version (on the 96 Allegro grasps of the study, whose fingertips are
+//! welded, 2 flipped in the release, one each way; the three-finger and Shadow hands have no fixed
+//! joints and are unchanged). v1 differed from v2 only in integration: `dt_s` 1/240 s, 4 substeps
+//! (the same 1/960 s substep), prediction distance 0.02 m, no soft CCD
+//! ([`ProtocolParams::for_version`] reproduces both).
 
 use serde::{Deserialize, Serialize};
 
@@ -92,11 +121,11 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ProtocolKind {
-    /// `six_axis_gravity/v4`: pre-check, squeeze, six gravity trials (±x, ±y, ±z) of at most
-    /// one second each, ending early at static equilibrium or with bounded drift.
+    /// `six_axis_gravity/v5`: pre-check, squeeze, release, six gravity trials (±x, ±y, ±z) of
+    /// at most one second each, ending early at static equilibrium or with bounded drift.
     SixAxisGravity,
-    /// `drop/v4`: pre-check, squeeze, one trial with gravity along −z for `drop_steps` steps
-    /// (the early ends do not apply: v4 and v3 run it as v2).
+    /// `drop/v5`: pre-check, squeeze, release, one trial with gravity along −z for
+    /// `drop_steps` steps (the early ends do not apply: v3 to v5 run it as v2).
     Drop,
 }
 
@@ -111,13 +140,14 @@ impl ProtocolKind {
 
     /// The current version of the protocol (bumped whenever a change of defaults could alter
     /// a verdict). v2 differs from v1 only in the integration parameters, v3 from v2 only in
-    /// the equilibrium end of trials, v4 from v3 only in the bounded-drift end, see
+    /// the equilibrium end of trials, v4 from v3 only in the bounded-drift end, v5 from v4
+    /// only in the cold release, see
     /// [`ProtocolParams::for_version`].
     pub fn version(self) -> u32 {
         CURRENT_VERSION
     }
 
-    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` to `/v4`.
+    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` to `/v5`.
     /// The kind only: the version is dropped ([`ProtocolParams::named`] honours it).
     pub fn parse(text: &str) -> Result<ProtocolKind> {
         parse_name(text).map(|(kind, _)| kind)
@@ -125,7 +155,7 @@ impl ProtocolKind {
 }
 
 /// The version [`ProtocolParams::default`] follows.
-pub const CURRENT_VERSION: u32 = 4;
+pub const CURRENT_VERSION: u32 = 5;
 
 /// v1's integration parameters: (dt (s), solver substeps, prediction distance (m), soft-CCD
 /// look-ahead (m)).
@@ -140,6 +170,7 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
                 "v2" => 2,
                 "v3" => 3,
                 "v4" => 4,
+                "v5" => 5,
                 _ => return Err(unknown_protocol(text)),
             };
             (name, version)
@@ -156,12 +187,12 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
 
 fn unknown_protocol(text: &str) -> HoldfastError {
     invalid(format!(
-        "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1, /v2, /v3 or \
-         /v4; without a suffix: v{CURRENT_VERSION})"
+        "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1, /v2, /v3, \
+         /v4, /v5; without a suffix: v{CURRENT_VERSION})"
     ))
 }
 
-/// Every parameter of a validation run. `Default` is the current version (v4) of the protocol
+/// Every parameter of a validation run. `Default` is the current version (v5) of the protocol
 /// as written in DESIGN.md; fields missing from a JSON request take their defaults.
 ///
 /// Versions: v1 integrated at `dt_s` = 1/240 s with 4 solver substeps and Rapier's 0.02 m
@@ -171,8 +202,9 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 /// to 2 cm per step). On the synthesized grasps of `holdfast bench --count 16` (188 validated,
 /// 5 hands × 4 objects) 16 of the 20 success counts are the same, 3 gain one grasp and 1
 /// loses one (the flipped grasps are marginal: 13–16° turns in v1). v2 runs a held Allegro or Shadow grasp in 1.6–2.1× fewer instructions.
-/// v3 adds the equilibrium end of trials (module documentation; `rest_*` fields), v4 (current)
-/// the bounded-drift end (`drift_*` fields).
+/// v3 adds the equilibrium end of trials (module documentation; `rest_*` fields), v4 the
+/// bounded-drift end (`drift_*` fields), v5 (current) the cold release
+/// (`release_cold_start`).
 /// The output names the version whose settings the run used (see [`ProtocolParams::version`])
 /// beside every parameter.
 ///
@@ -212,6 +244,10 @@ pub struct ProtocolParams {
     pub settle_s: f64,
     /// Duration of the release phase: the object free, no gravity (s).
     pub release_s: f64,
+    /// Whether the object's first step after the squeeze starts its contacts from zero
+    /// impulse (v5) instead of from the impulses that pressed the fingers against it while it
+    /// was fixed (v1–v4; see the module documentation, "Cold release").
+    pub release_cold_start: bool,
     /// Duration of each gravity trial (s): with the equilibrium end, its cap.
     pub trial_s: f64,
     /// Gravity magnitude during the trials (m/s²).
@@ -313,6 +349,7 @@ impl Default for ProtocolParams {
             squeeze_prismatic_m: 0.005,
             settle_s: 0.25,
             release_s: 0.1,
+            release_cold_start: true,
             trial_s: 1.0,
             gravity_m_s2: 9.81,
             max_displacement_m: 0.02,
@@ -360,11 +397,14 @@ impl ProtocolParams {
     /// The defaults of `kind` in `version` (1 to 4).
     pub fn for_version(kind: ProtocolKind, version: u32) -> Result<Self> {
         let mut params = Self::for_protocol(kind);
-        if version < CURRENT_VERSION {
+        if version < 5 {
+            params.release_cold_start = false;
+        }
+        if version < 4 {
             params.drift_window_s = 0.0;
         }
         match version {
-            3 => {}
+            3 | 4 => {}
             1 | 2 => {
                 params.rest_window_s = 0.0;
                 if version == 1 {
@@ -379,7 +419,7 @@ impl ProtocolParams {
             CURRENT_VERSION => {}
             other => {
                 return Err(invalid(format!(
-                    "unknown version {other} of protocol {} (known: 1, 2, 3, 4)",
+                    "unknown version {other} of protocol {} (known: 1, 2, 3, 4, 5)",
                     kind.name()
                 )));
             }
@@ -388,13 +428,14 @@ impl ProtocolParams {
     }
 
     /// The defaults of a protocol named `six_axis_gravity`, `drop`, or either with `/v1`,
-    /// `/v2`, `/v3` or `/v4` (no suffix: the current version).
+    /// `/v2`, `/v3`, `/v4` or `/v5` (no suffix: the current version).
     pub fn named(text: &str) -> Result<Self> {
         let (kind, version) = parse_name(text)?;
         Self::for_version(kind, version)
     }
 
-    /// The version whose settings these are: 4 when trials end with bounded drift
+    /// The version whose settings these are: 5 when the release starts cold
+    /// (`release_cold_start`); else 4 when trials end with bounded drift
     /// (`drift_window_s` > 0); else 3 when they end at equilibrium (`rest_window_s` > 0); else 1 when the integration parameters (`dt_s`,
     /// `solver_iterations`, `prediction_distance_m`, `ccd_prediction_m`) are v1's, else 2 (with
     /// any other parameters as set; the output lists them all).
@@ -405,7 +446,9 @@ impl ProtocolParams {
             self.prediction_distance_m,
             self.ccd_prediction_m,
         );
-        if self.drift_window_s > 0.0 {
+        if self.release_cold_start {
+            5
+        } else if self.drift_window_s > 0.0 {
             4
         } else if self.rest_window_s > 0.0 {
             3

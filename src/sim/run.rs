@@ -194,7 +194,7 @@ pub(crate) fn validate_one(
 
     // Release: the object becomes dynamic and settles into the grasp, still without gravity.
     // A grasp that cannot even hold it then (unbalanced forces shove it out) has slipped.
-    scene.release_object();
+    scene.release_object(params.release_cold_start);
     let com0 = scene.object_com();
     let rot0 = scene.object_rotation();
     for _ in 0..params.release_steps() {

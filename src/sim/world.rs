@@ -28,6 +28,9 @@ pub(crate) struct Sets {
     pub ccd: CCDSolver,
     /// Which hand links may touch each other (shared by snapshots).
     pub self_contacts: std::sync::Arc<SelfContactFilter>,
+    /// Whether the next step starts every contact from zero impulse instead of warm-starting
+    /// from the last step's (cleared by that step).
+    pub cold_start: bool,
 }
 
 /// Rapier's contact-pair filter for a hand: links touch each other only when the hand model
@@ -106,6 +109,7 @@ impl Sets {
     fn new(params: IntegrationParameters, self_contacts: SelfContactFilter) -> Self {
         Self {
             self_contacts: std::sync::Arc::new(self_contacts),
+            cold_start: false,
             params,
             islands: IslandManager::new(),
             broad_phase: BroadPhaseBvh::new(),
@@ -126,6 +130,10 @@ impl Sets {
     /// catches it, seen with 6 substeps per step. The world is then inconsistent and the
     /// caller stops using it.
     pub fn step(&mut self, pipeline: &mut PhysicsPipeline, gravity: Vector3<f64>) -> bool {
+        let warmstart = self.params.warmstart_coefficient;
+        if std::mem::take(&mut self.cold_start) {
+            self.params.warmstart_coefficient = 0.0;
+        }
         quiet_rapier_panics();
         IN_RAPIER_STEP.set(true);
         let stepped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
@@ -146,6 +154,7 @@ impl Sets {
             )
         }));
         IN_RAPIER_STEP.set(false);
+        self.params.warmstart_coefficient = warmstart;
         stepped.is_ok() && pipeline.quarantine().is_empty()
     }
 }
@@ -551,9 +560,14 @@ impl Scene {
         }
     }
 
-    /// Releases the object: from now on it is a dynamic body.
-    pub fn release_object(&mut self) {
+    /// Releases the object: from now on it is a dynamic body. With `cold_start` its first
+    /// step as one starts the contacts from zero impulse: impulses that pressed the fingers
+    /// against the fixed object are no measure of what it takes to hold the free one (a link
+    /// that cannot yield, such as a thumb base penetrating the object, accumulates thousands
+    /// of newtons against a fixed body, which warm-starting then fires into the free object).
+    pub fn release_object(&mut self, cold_start: bool) {
         self.sets.bodies[self.object].set_body_type(RigidBodyType::Dynamic, true);
+        self.sets.cold_start = cold_start;
     }
 
     /// Current joint values (rad or m, configuration order).
