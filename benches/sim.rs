@@ -1,7 +1,10 @@
-//! Validation throughput: one grasp through `six_axis_gravity` (pre-check, squeeze, release,
-//! six trials of at most 1 s) for the three fixture grasps, single-threaded, in v1, v2 and v3
-//! (same grasps, same binary: the speed-ups of v2's integration parameters and of v3's
-//! equilibrium end).
+//! Validation throughput, single-threaded: one grasp through `six_axis_gravity` (pre-check,
+//! squeeze, release, six trials of at most 1 s) in the current version (v5, trials ending
+//! early) and with v2's ends (every trial to its 1 s cap), for the three fixture grasps and, when
+//! `../shared/hands` is present, a synthesized Allegro grasp on the box and a Shadow grasp on
+//! the sphere (the study grasps of `tests/sim_common`). `setup/<object>` is the per-batch
+//! part (the object's simulation shape, built once per batch): a grasp's own cost is its case
+//! minus the setup of its object. Each case prints its steps, so per-step rates follow.
 
 #[path = "../tests/sim_common/mod.rs"]
 mod sim_common;
@@ -9,6 +12,9 @@ mod sim_common;
 use std::sync::atomic::AtomicBool;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use holdfast::grasp::GraspRecord;
+use holdfast::hand::HandModel;
+use holdfast::mesh::ObjectModel;
 use holdfast::sim::{ProtocolParams, validate_grasps};
 use sim_common::*;
 
@@ -17,46 +23,83 @@ fn bench_validation(c: &mut Criterion) {
         .num_threads(1)
         .build()
         .unwrap();
-    let cases = [
+    let (jaw, three, five) = (
+        hand("parallel_jaw.urdf"),
+        hand("three_finger.urdf"),
+        hand("five_finger.xml"),
+    );
+    let (boxed, cylinder, sphere) = (
+        object("box.stl"),
+        object("cylinder.ply"),
+        object("sphere.obj"),
+    );
+    let mut cases: Vec<(&str, HandModel, &ObjectModel, GraspRecord)> = vec![
         (
             "parallel_jaw/box",
-            hand("parallel_jaw.urdf"),
-            object("box.stl"),
+            jaw,
+            &boxed,
+            grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]),
         ),
         (
             "three_finger/cylinder",
-            hand("three_finger.urdf"),
-            object("cylinder.ply"),
+            three.clone(),
+            &cylinder,
+            three_finger_cylinder_grasp(&three, &cylinder),
         ),
         (
             "five_finger/sphere",
-            hand("five_finger.xml"),
-            object("sphere.obj"),
+            five.clone(),
+            &sphere,
+            five_finger_sphere_grasp(&five, &sphere),
         ),
     ];
+    if let Some(allegro) = shared_hand("allegro_right/right_hand.xml") {
+        cases.push((
+            "allegro/box",
+            allegro,
+            &boxed,
+            study_grasp(ALLEGRO_BOX_GRASP),
+        ));
+    }
+    if let Some(shadow) = shared_hand("shadow_dexgraspnet/shadow_hand_wrist_free.xml") {
+        cases.push((
+            "shadow/sphere",
+            shadow,
+            &sphere,
+            study_grasp(SHADOW_SPHERE_GRASP),
+        ));
+    }
+    let cancel = AtomicBool::new(false);
     let mut group = c.benchmark_group("validate_grasp");
     group.sample_size(10);
-    for version in [
-        "six_axis_gravity/v1",
-        "six_axis_gravity/v2",
-        "six_axis_gravity/v3",
+    let current = ProtocolParams::default();
+    for (name, o) in [
+        ("box", &boxed),
+        ("cylinder", &cylinder),
+        ("sphere", &sphere),
     ] {
-        let params = ProtocolParams::named(version).unwrap();
-        for (name, h, o) in &cases {
-            let g = match *name {
-                "parallel_jaw/box" => grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]),
-                "three_finger/cylinder" => three_finger_cylinder_grasp(h, o),
-                _ => five_finger_sphere_grasp(h, o),
-            };
-            let cancel = AtomicBool::new(false);
+        let h = &cases[0].1;
+        group.bench_function(format!("setup/{name}"), |b| {
+            b.iter(|| {
+                pool.install(|| validate_grasps(h, o, &[], &current, &|_, _| {}, &cancel).unwrap())
+            })
+        });
+    }
+    let full_trials = ProtocolParams {
+        rest_window_s: 0.0,
+        drift_window_s: 0.0,
+        ..current.clone()
+    };
+    for (variant, params) in [("v5", &current), ("v5_full_trials", &full_trials)] {
+        for (name, h, o, g) in &cases {
             let once = || {
                 pool.install(|| {
-                    validate_grasps(h, o, std::slice::from_ref(&g), &params, &|_, _| {}, &cancel)
+                    validate_grasps(h, o, std::slice::from_ref(g), params, &|_, _| {}, &cancel)
                         .unwrap()
                 })
             };
             let out = once();
-            let id = format!("{}/{name}", &version[version.len() - 2..]);
+            let id = format!("{variant}/{name}");
             assert!(out.results[0].success, "{id} holds");
             eprintln!("{id}: {} steps per grasp", out.summary.total_steps);
             group.bench_function(id, |b| b.iter(once));

@@ -269,26 +269,11 @@ fn merged_contact_set_reports_each_touching_point_once() {
 /// millimetres, as it does in v4 at 32 substeps (1.5 mm, 2°). Needs `../shared/hands`.
 #[test]
 fn cold_release_keeps_squeeze_impulses_against_the_fixed_object_out_of_the_free_one() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../shared/hands/allegro_right/right_hand.xml");
-    if !path.exists() {
-        eprintln!("skipped: {} not present", path.display());
+    let Some(h) = shared_hand("allegro_right/right_hand.xml") else {
         return;
-    }
-    let h = holdfast::hand::HandModel::load(&path, &Default::default()).unwrap();
+    };
     let o = object("box.stl");
-    let grasps = holdfast::grasp::parse_grasps(
-        r#"{"grasps": [{"root": {"position": [0.020905110869470417, 0.04757272543082651,
-            0.010987301047865237], "quat_wxyz": [-0.5685723239949965, 0.2810904953807489,
-            -0.25643438221706094, 0.7293524891371029]}, "joints": {"ffj0": 0.0,
-            "ffj1": 0.706999999992244, "ffj2": 0.7677236803199529, "ffj3": 0.6957884302476874,
-            "mfj0": -0.001498120237179408, "mfj1": 0.582877144654321, "mfj2": 0.7623904469139182,
-            "mfj3": 0.691514980548429, "rfj0": 0.3484944858649792, "rfj1": 1.0180249984358123,
-            "rfj2": 0.6010865051020752, "rfj3": 1.0469899586549067, "thj0": 0.9651093653860192,
-            "thj1": 0.04651562851739934, "thj2": 0.6466922583745804,
-            "thj3": 0.7527014018454532}}]}"#,
-    )
-    .unwrap();
+    let grasps = [study_grasp(ALLEGRO_BOX_GRASP)];
     let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
     let warm = &run(&h, &o, &grasps, &v4).results[0];
     assert_eq!(
@@ -315,4 +300,35 @@ fn cold_release_keeps_squeeze_impulses_against_the_fixed_object_out_of_the_free_
     // After the release the contacts carry forces of a grasp, not of the runaway.
     let total: f64 = cold.contacts.iter().map(|c| c.normal_force_n).sum();
     assert!(total < 100.0, "{total} N");
+}
+
+/// A synthesized Shadow grasp enveloping the sphere (study grasp 5) holds every trial, the
+/// thumb opposing at least two fingers, with contact forces that balance gravity. Needs
+/// `../shared/hands`.
+#[test]
+fn synthesized_shadow_grasp_on_the_sphere_holds() {
+    let Some(h) = shared_hand("shadow_dexgraspnet/shadow_hand_wrist_free.xml") else {
+        return;
+    };
+    let o = object("sphere.obj");
+    let r = &run(
+        &h,
+        &o,
+        &[study_grasp(SHADOW_SPHERE_GRASP)],
+        &ProtocolParams::default(),
+    )
+    .results[0];
+    assert_holds(r, "shadow/sphere 5");
+    assert_force_balance(r, 9.81, "shadow/sphere 5");
+    let fingers: std::collections::BTreeSet<&str> = r
+        .contacts
+        .iter()
+        // Shadow links are named `robot0:<finger><segment>`, fingers ff, mf, rf, lf, th.
+        .map(|c| &c.link.trim_start_matches("robot0:")[..2])
+        .collect();
+    assert!(
+        fingers.contains("th") && fingers.len() >= 3,
+        "{:?}",
+        r.contacts.iter().map(|c| &c.link).collect::<Vec<_>>()
+    );
 }

@@ -247,3 +247,52 @@ pub fn five_finger_sphere_grasp(
 fn leak(s: String) -> &'static str {
     Box::leak(s.into_boxed_str())
 }
+
+/// A reference hand from `../shared/hands` (`rel` below it), when that directory is present
+/// beside the repository (as in CI); `None` otherwise.
+pub fn shared_hand(rel: &str) -> Option<HandModel> {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/hands")
+        .join(rel);
+    if !path.exists() {
+        eprintln!("skipped: {} not present", path.display());
+        return None;
+    }
+    Some(HandModel::load(&path, &HandLoadOptions::default()).unwrap())
+}
+
+/// Allegro (`allegro_right/right_hand.xml`) on the fixture box: grasp 10 of the validation
+/// study (synthesized). Its thumb base starts 1.5 mm inside the box; in v5 it holds all six
+/// trials within 1.3 mm and 2.3° (228 steps).
+pub const ALLEGRO_BOX_GRASP: &str = r#"{"grasps": [{"root": {"position": [0.020905110869470417,
+    0.04757272543082651, 0.010987301047865237], "quat_wxyz": [-0.5685723239949965,
+    0.2810904953807489, -0.25643438221706094, 0.7293524891371029]}, "joints": {"ffj0": 0.0,
+    "ffj1": 0.706999999992244, "ffj2": 0.7677236803199529, "ffj3": 0.6957884302476874,
+    "mfj0": -0.001498120237179408, "mfj1": 0.582877144654321, "mfj2": 0.7623904469139182,
+    "mfj3": 0.691514980548429, "rfj0": 0.3484944858649792, "rfj1": 1.0180249984358123,
+    "rfj2": 0.6010865051020752, "rfj3": 1.0469899586549067, "thj0": 0.9651093653860192,
+    "thj1": 0.04651562851739934, "thj2": 0.6466922583745804,
+    "thj3": 0.7527014018454532}}]}"#;
+
+/// Shadow (`shadow_dexgraspnet/shadow_hand_wrist_free.xml`) on the fixture sphere: grasp 5 of
+/// the validation study (synthesized); in v5 it holds all six trials within 1.5 mm and 2.9°
+/// (331 steps).
+pub const SHADOW_SPHERE_GRASP: &str = r#"{"grasps": [{"root": {"position": [0.03472727763453937,
+    -0.12693938813562106, 0.017528622029897065], "quat_wxyz": [0.39137177249418004,
+    -0.6300130562819308, 0.1478299136126359, 0.6542614165991631]}, "joints": {
+    "robot0:FFJ0": 0.6587745585812456, "robot0:FFJ1": 0.6810686103264498,
+    "robot0:FFJ2": 0.15139709050581995, "robot0:FFJ3": 0.2933863379217475,
+    "robot0:LFJ0": 0.7854637218287644, "robot0:LFJ1": 0.7245125061525648,
+    "robot0:LFJ2": 0.7971391341817684, "robot0:LFJ3": 0.058196111432562966,
+    "robot0:LFJ4": 0.6887807812149446, "robot0:MFJ0": 0.47586957907393385,
+    "robot0:MFJ1": 0.3833104320086284, "robot0:MFJ2": 0.548297595525144,
+    "robot0:MFJ3": 0.3322876949637903, "robot0:RFJ0": 0.7855096170218948,
+    "robot0:RFJ1": 0.76142896668284, "robot0:RFJ2": 0.8072468461766688,
+    "robot0:RFJ3": 0.11845419000612939, "robot0:THJ0": -0.23030593001386884,
+    "robot0:THJ1": 0.047655122891619994, "robot0:THJ2": 0.19715240608073295,
+    "robot0:THJ3": 0.7075877888994111, "robot0:THJ4": -0.0524363596313959}}]}"#;
+
+/// The one grasp record of a study-grasp document.
+pub fn study_grasp(document: &str) -> GraspRecord {
+    holdfast::grasp::parse_grasps(document).unwrap().remove(0)
+}
