@@ -320,6 +320,29 @@ fn contact_points_on_the_sphere_are_force_closure() {
     assert!(doc["max_surface_distance"].as_f64().unwrap() < 1e-4);
 }
 
+/// `holdfast validate` arguments for the parallel-jaw fixture on the box with the grasps in
+/// `grasps_path`, then `extra`.
+fn validate_jaw_on_box(grasps_path: &str, extra: &[&str]) -> Vec<String> {
+    [
+        "validate",
+        "--hand",
+        "fixtures/hands/parallel_jaw.urdf",
+        "--object",
+        "fixtures/objects/box.stl",
+        "--grasps",
+        grasps_path,
+    ]
+    .iter()
+    .chain(extra)
+    .map(|a| a.to_string())
+    .collect()
+}
+
+/// [`holdfast`] with owned arguments.
+fn holdfast_owned(args: &[String]) -> Output {
+    holdfast(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
 #[test]
 fn validate_holds_the_jaw_on_the_box_and_drops_it_from_afar() {
     let dir = tempfile::tempdir().unwrap();
@@ -333,17 +356,10 @@ fn validate_holds_the_jaw_on_the_box_and_drops_it_from_afar() {
     ]});
     let grasps_path = write(dir.path(), "grasps.json", grasps.to_string().as_bytes());
     let out_path = dir.path().join("validation.json");
-    let out = holdfast(&[
-        "validate",
-        "--hand",
-        "fixtures/hands/parallel_jaw.urdf",
-        "--object",
-        "fixtures/objects/box.stl",
-        "--grasps",
+    let out = holdfast_owned(&validate_jaw_on_box(
         &grasps_path,
-        "--out",
-        out_path.to_str().unwrap(),
-    ]);
+        &["--out", out_path.to_str().unwrap()],
+    ));
     assert!(
         out.status.success(),
         "{}",
@@ -374,22 +390,18 @@ fn validate_holds_the_jaw_on_the_box_and_drops_it_from_afar() {
 fn validate_refuses_an_unknown_protocol_and_a_bad_grasp_file() {
     let dir = tempfile::tempdir().unwrap();
     let grasps_path = write(dir.path(), "grasps.json", br#"{"grasps": [{"root": {}}]}"#);
-    let args = |protocol: &'static str| {
-        vec![
-            "validate",
-            "--hand",
-            "fixtures/hands/parallel_jaw.urdf",
-            "--object",
-            "fixtures/objects/box.stl",
-            "--grasps",
-            Box::leak(grasps_path.clone().into_boxed_str()),
-            "--protocol",
-            protocol,
-        ]
+    let error = |protocol: &str| {
+        let args = validate_jaw_on_box(&grasps_path, &["--protocol", protocol]);
+        json_err(&args.iter().map(String::as_str).collect::<Vec<_>>())
     };
-    let error = json_err(&args("wiggle/v9"));
-    assert!(error["message"].as_str().unwrap().contains("wiggle/v9"));
-    let error = json_err(&args("six_axis_gravity/v1"));
+    let error_unknown = error("wiggle/v9");
+    assert!(
+        error_unknown["message"]
+            .as_str()
+            .unwrap()
+            .contains("wiggle/v9")
+    );
+    let error = error("six_axis_gravity/v1");
     assert!(
         error["message"].as_str().unwrap().starts_with("grasp 0:"),
         "{error}"
@@ -410,22 +422,7 @@ fn validate_takes_protocol_parameters_from_a_file() {
         "params.json",
         br#"{"friction": 0.8, "object_mass_kg": 0.3, "solver_iterations": 4, "dt_s": 0.0125}"#,
     );
-    let run = |extra: &[&str]| {
-        let mut args = vec![
-            "validate",
-            "--hand",
-            "fixtures/hands/parallel_jaw.urdf",
-            "--object",
-            "fixtures/objects/box.stl",
-            "--grasps",
-            &grasps_path,
-            "--params",
-            &params_path,
-        ];
-        args.extend_from_slice(extra);
-        args.iter().map(|a| a.to_string()).collect::<Vec<_>>()
-    };
-    let args = run(&["--mass", "0.2"]);
+    let args = validate_jaw_on_box(&grasps_path, &["--params", &params_path, "--mass", "0.2"]);
     let doc = json_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
     let parameters = &doc["protocol"]["parameters"];
     // The file's values where no flag is given, the flag's where one is, defaults elsewhere.
@@ -439,9 +436,7 @@ fn validate_takes_protocol_parameters_from_a_file() {
     assert_eq!(doc["results"][0]["steps"], 20, "{}", doc["results"][0]);
 
     let bad = write(dir.path(), "bad.json", br#"{"solver_iteratons": 4}"#);
-    let mut args = run(&[]);
-    let last = args.len() - 1;
-    args[last] = bad.clone();
+    let args = validate_jaw_on_box(&grasps_path, &["--params", &bad]);
     let error = json_err(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(error["kind"], "parse", "{error}");
     let message = error["message"].as_str().unwrap();

@@ -215,35 +215,33 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
 fn bad_parameters_and_protocol_names_are_refused_by_name() {
     let h = hand("parallel_jaw.urdf");
     let o = object("box.stl");
-    let params = ProtocolParams {
-        dt_s: 0.0,
-        ..ProtocolParams::default()
-    };
-    let err =
-        validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
-    assert!(err.message.contains("dt_s"), "{}", err.message);
-    let params = ProtocolParams {
-        rest_linear_speed_m_s: -0.001,
-        ..ProtocolParams::default()
-    };
-    let err =
-        validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
-    assert!(
-        err.message.contains("rest_linear_speed_m_s"),
-        "{}",
-        err.message
-    );
-    let params = ProtocolParams {
-        solver_pgs_iterations: 0,
-        ..ProtocolParams::default()
-    };
-    let err =
-        validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
-    assert!(
-        err.message.contains("solver_pgs_iterations"),
-        "{}",
-        err.message
-    );
+    for (params, field) in [
+        (
+            ProtocolParams {
+                dt_s: 0.0,
+                ..ProtocolParams::default()
+            },
+            "dt_s",
+        ),
+        (
+            ProtocolParams {
+                rest_linear_speed_m_s: -0.001,
+                ..ProtocolParams::default()
+            },
+            "rest_linear_speed_m_s",
+        ),
+        (
+            ProtocolParams {
+                solver_pgs_iterations: 0,
+                ..ProtocolParams::default()
+            },
+            "solver_pgs_iterations",
+        ),
+    ] {
+        let err =
+            validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();
+        assert!(err.message.contains(field), "{field}: {}", err.message);
+    }
     assert!(ProtocolKind::parse("drop/v1").is_ok());
     assert_eq!(
         ProtocolKind::parse("six_axis_gravity/v2").unwrap(),
