@@ -108,6 +108,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
         v4,
         ProtocolParams {
             release_cold_start: false,
+            max_object_speed_m_s: 0.0,
             ..v5.clone()
         }
     );

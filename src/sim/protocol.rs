@@ -84,6 +84,15 @@
 //! 15.1° by 1 s); held trials ended 514 at rest, 561 with bounded drift and 7 at the cap; steps per
 //! grasp: 233 / 237 / 286 (three-finger / Allegro / Shadow).
 //!
+//! Speed check (v5). A world in which the object moves faster than `max_object_speed_m_s` [10 m/s]
+//! is `unstable`, like one with a body beyond `bounds_radius_m` or quarantined by Rapier: v4's warm
+//! release flung objects up to 2.6 m in one step, inside the 10 m bounds, and called them slipped.
+//! On the 288 grasps no v5 release step moved the object more than 13 mm (1.6 m/s), and the check
+//! changed no v5 result; with v4's warm release it turns 3 of the 76 release slips into
+//! `unstable_simulation`. Hand links are not checked: light fingers (Allegro, Shadow) swing to
+//! their squeeze targets at up to 22 m/s in grasps that then hold; the file's joint velocity limits
+//! are not enforced in simulation.
+//!
 //! Integration resolution: verdicts are not converged in the substep. On the same 288 grasps, with
 //! v2's ends and `dt_s` 1/120 s, the successes were 129 / 139 / 146 / 153 at 4 / 8 / 16 / 32
 //! substeps (v4's warm release) and 145 / 156 at 8 / 32 (v5's cold release); 8 against 32 substeps
@@ -323,6 +332,11 @@ pub struct ProtocolParams {
     /// The simulation is `unstable` when the object or a link leaves a ball of this radius
     /// around the object frame's origin (m), or Rapier quarantines a body (NaN/inf).
     pub bounds_radius_m: f64,
+    /// The simulation is `unstable` when the object moves faster than this (m/s; 0: no speed
+    /// check, as in v1–v4). Held objects creep at mm/s and slipping ones leave the hold limits
+    /// at under 2 m/s; v4's warm release flung objects at up to 310 m/s. (Hand links are not
+    /// checked: light fingers swing to their targets at up to about 20 m/s in the squeeze.)
+    pub max_object_speed_m_s: f64,
     /// Reported contact set: solver contacts of the same link closer than this to the first
     /// contact of a group (m) and with normals within `contact_merge_angle_deg` of it are
     /// reported, and scored, as one contact (0: no merging): Rapier's solver reports many
@@ -379,6 +393,7 @@ impl Default for ProtocolParams {
             link_density_kg_m3: 1000.0,
             massless_link_mass_kg: 0.005,
             bounds_radius_m: 10.0,
+            max_object_speed_m_s: 10.0,
             contact_merge_distance_m: 0.001,
             contact_merge_angle_deg: 5.0,
         }
@@ -399,6 +414,7 @@ impl ProtocolParams {
         let mut params = Self::for_protocol(kind);
         if version < 5 {
             params.release_cold_start = false;
+            params.max_object_speed_m_s = 0.0;
         }
         if version < 4 {
             params.drift_window_s = 0.0;
@@ -518,6 +534,7 @@ impl ProtocolParams {
             ("link_density_kg_m3", self.link_density_kg_m3, false),
             ("massless_link_mass_kg", self.massless_link_mass_kg, false),
             ("bounds_radius_m", self.bounds_radius_m, false),
+            ("max_object_speed_m_s", self.max_object_speed_m_s, true),
             (
                 "contact_merge_distance_m",
                 self.contact_merge_distance_m,

@@ -609,14 +609,17 @@ impl Scene {
         self.sets.bodies[self.object].mass()
     }
 
-    /// Whether the object and every hand link are within `radius` (m) of the origin.
-    pub fn within_bounds(&self, radius: f64) -> bool {
-        std::iter::once(self.object)
-            .chain(self.link_bodies.iter().copied())
-            .all(|h| {
-                let t = self.sets.bodies[h].translation();
-                t.is_finite() && t.length() <= radius
-            })
+    /// Whether the object and every hand link are within `bounds_radius_m` of the origin and,
+    /// when `max_object_speed_m_s` > 0, the object is no faster than that.
+    pub fn within_bounds(&self, params: &ProtocolParams) -> bool {
+        let max_speed = params.max_object_speed_m_s;
+        (max_speed == 0.0 || self.sets.bodies[self.object].linvel().length() <= max_speed)
+            && std::iter::once(self.object)
+                .chain(self.link_bodies.iter().copied())
+                .all(|h| {
+                    let t = self.sets.bodies[h].translation();
+                    t.is_finite() && t.length() <= params.bounds_radius_m
+                })
     }
 
     /// The contacts between the hand and the object that carried force in the last step.
@@ -886,6 +889,35 @@ mod tests {
         }
         assert!((scene.object_mass() - 0.1).abs() < 1e-12);
     }
+    /// An object flung faster than `max_object_speed_m_s` (v5: 10 m/s) makes the world unstable
+    /// even inside the bounds radius; with the check off (0, v1–v4) only the radius counts.
+    /// Hand links are not speed-checked: light fingers swing to their targets at up to about
+    /// 20 m/s in the squeeze of grasps that hold.
+    #[test]
+    fn a_flung_object_is_out_of_bounds_from_v5() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let hand = HandModel::load(
+            dir.join("hands/parallel_jaw.urdf"),
+            &HandLoadOptions::default(),
+        )
+        .unwrap();
+        let object = ObjectModel::load(&dir.join("objects/box.stl")).unwrap();
+        let v5 = ProtocolParams::default();
+        let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
+        let body = ObjectBody::new(&object, &v5).unwrap();
+        let root = Isometry3::translation(0.0, 0.0, -0.3);
+        let q = vec![0.02; hand.dof()];
+        let mut scene = Scene::build(&hand, &body, &root, &q, &q, &v5).unwrap();
+        scene.release_object(true);
+        assert!(scene.within_bounds(&v5) && scene.within_bounds(&v4));
+        let object_body = scene.object;
+        for (speed, v5_sane) in [(9.0, true), (11.0, false)] {
+            scene.sets.bodies[object_body].set_linvel(Vector::new(0.0, speed, 0.0), true);
+            assert_eq!(scene.within_bounds(&v5), v5_sane, "{speed} m/s");
+            assert!(scene.within_bounds(&v4), "{speed} m/s");
+        }
+    }
+
     /// A fingertip on a fixed joint rides on its finger's body: at the forward-kinematics pose,
     /// with no multibody link of its own, and the body carries both links' masses at their
     /// combined centre of mass.
