@@ -14,7 +14,7 @@ use std::path::PathBuf;
 
 use clap::{Parser, Subcommand};
 
-use crate::error::Result;
+use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{HandLoadOptions, HandModel};
 
 /// holdfast: grasp synthesis and physics validation for any hand on any object.
@@ -200,6 +200,14 @@ fn exit_code(outcome: Result<()>) -> i32 {
 }
 
 /// Prints `doc` on stdout, or writes it to `out`.
+/// A JSON document of type `T` from `path`; an unreadable file or a document that does not
+/// parse (unknown or ill-typed field) is an error naming the file and `what` it should hold.
+fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path, what: &str) -> Result<T> {
+    let text = std::fs::read_to_string(path).map_err(|e| HoldfastError::io(path, &e))?;
+    serde_json::from_str(&text)
+        .map_err(|e| HoldfastError::new(ErrorKind::Parse, format!("{what}: {e}")).in_file(path))
+}
+
 fn write_json(doc: &serde_json::Value, out: Option<&std::path::Path>) -> Result<()> {
     let text = serde_json::to_string_pretty(doc).expect("JSON values always serialise");
     match out {

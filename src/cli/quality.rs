@@ -4,7 +4,7 @@ use std::path::Path;
 
 use serde_json::Value;
 
-use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::error::Result;
 use crate::mesh::ObjectModel;
 use crate::quality::{ContactPointsParams, ContactsInput, force_closure_contact_points};
 use crate::service::commands::quality_document;
@@ -17,11 +17,7 @@ pub fn quality(
     mu: f64,
     edges: usize,
 ) -> Result<Value> {
-    let text =
-        std::fs::read_to_string(contacts_file).map_err(|e| HoldfastError::io(contacts_file, &e))?;
-    let input: ContactsInput = serde_json::from_str(&text).map_err(|e| {
-        HoldfastError::new(ErrorKind::Parse, format!("contacts file: {e}")).in_file(contacts_file)
-    })?;
+    let input: ContactsInput = super::read_json(contacts_file, "contacts file")?;
     let object = object.map(ObjectModel::load).transpose()?;
     quality_document(&input, object.as_ref(), mu, edges).map_err(|e| e.in_file(contacts_file))
 }

@@ -5,7 +5,7 @@ use std::sync::atomic::AtomicBool;
 
 use serde_json::Value;
 
-use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::error::{HoldfastError, Result};
 use crate::grasp::parse_grasps;
 use crate::mesh::ObjectModel;
 use crate::service::commands::{ValidateOptions, validation_document};
@@ -50,7 +50,11 @@ pub struct ValidateArgs {
 
 /// Runs the protocol on every grasp of the file; the output lists results in input order.
 pub fn validate(args: &ValidateArgs) -> Result<Value> {
-    let base = args.params.as_deref().map(read_params).transpose()?;
+    let base: Option<ProtocolParams> = args
+        .params
+        .as_deref()
+        .map(|path| super::read_json(path, "protocol parameters"))
+        .transpose()?;
     let protocol = ValidateOptions {
         protocol: Some(args.protocol.clone()),
         mu: args.mu,
@@ -66,13 +70,4 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
     let output = validate_grasps(&hand, &object, &grasps, &protocol, &|_, _| {}, &cancel)
         .map_err(|e| e.in_file(&args.grasps))?;
     Ok(validation_document(&output))
-}
-
-/// Protocol parameters from a JSON file; an unknown or ill-typed field is an error naming the
-/// file and the field.
-fn read_params(path: &std::path::Path) -> Result<ProtocolParams> {
-    let text = std::fs::read_to_string(path).map_err(|e| HoldfastError::io(path, &e))?;
-    serde_json::from_str(&text).map_err(|e| {
-        HoldfastError::new(ErrorKind::Parse, format!("protocol parameters: {e}")).in_file(path)
-    })
 }

@@ -174,7 +174,7 @@ pub(crate) fn validate_one(
     let mut pipeline = PhysicsPipeline::new();
     for _ in 0..params.settle_steps() {
         result.steps += 1;
-        if !scene.sets.step(&mut pipeline, Vector3::zeros()) || !scene.within_bounds(params) {
+        if !scene.step(&mut pipeline, Vector3::zeros(), params) {
             result.failure_reason = Some(FailureReason::UnstableSimulation);
             result.failed_trial = Some("squeeze".to_string());
             return Ok(result);
@@ -197,7 +197,7 @@ pub(crate) fn validate_one(
     let rot0 = scene.object_rotation();
     for _ in 0..params.release_steps() {
         result.steps += 1;
-        if !scene.sets.step(&mut pipeline, Vector3::zeros()) || !scene.within_bounds(params) {
+        if !scene.step(&mut pipeline, Vector3::zeros(), params) {
             result.failure_reason = Some(FailureReason::UnstableSimulation);
             result.failed_trial = Some("release".to_string());
             return Ok(result);
@@ -278,7 +278,7 @@ fn run_trial(squeezed: &Scene, name: &str, dir: Vector3<f64>, params: &ProtocolP
     let (mut displacement, mut rotation) = (0.0, 0.0);
     for step in 0..total_steps {
         steps += 1;
-        if !scene.sets.step(&mut pipeline, gravity) || !scene.within_bounds(params) {
+        if !scene.step(&mut pipeline, gravity, params) {
             ended = TrialEnd::Unstable;
             break;
         }

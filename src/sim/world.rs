@@ -609,6 +609,17 @@ impl Scene {
         self.sets.bodies[self.object].mass()
     }
 
+    /// One step under `gravity` (m/s²); false when the world is unstable: Rapier failed
+    /// ([`Sets::step`]) or a body is out of bounds ([`Scene::within_bounds`]).
+    pub fn step(
+        &mut self,
+        pipeline: &mut PhysicsPipeline,
+        gravity: Vector3<f64>,
+        params: &ProtocolParams,
+    ) -> bool {
+        self.sets.step(pipeline, gravity) && self.within_bounds(params)
+    }
+
     /// Whether the object and every hand link are within `bounds_radius_m` of the origin and,
     /// when `max_object_speed_m_s` > 0, the object is no faster than that.
     pub fn within_bounds(&self, params: &ProtocolParams) -> bool {
@@ -809,13 +820,30 @@ mod tests {
     use super::*;
     use crate::hand::HandLoadOptions;
 
+    fn fixture(rel: &str) -> std::path::PathBuf {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("fixtures")
+            .join(rel)
+    }
+
+    fn fixture_hand(name: &str) -> HandModel {
+        HandModel::load(
+            fixture(&format!("hands/{name}")),
+            &HandLoadOptions::default(),
+        )
+        .unwrap()
+    }
+
+    fn fixture_object(name: &str) -> ObjectModel {
+        ObjectModel::load(&fixture(&format!("objects/{name}"))).unwrap()
+    }
+
     /// The fixture sphere's 2562-vertex hull limited to the default 512 vertices: a subset
     /// hull inside the original, shrunk by less than 1 % of the radius (0.385 mm of 40 mm: the
     /// farthest original vertex outside it), and the same subset on every call.
     #[test]
     fn limited_hull_is_a_close_inner_subset() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-        let object = ObjectModel::load(&dir.join("objects/sphere.obj")).unwrap();
+        let object = fixture_object("sphere.obj");
         let full = object_compound(&object, 0).unwrap();
         let n = ProtocolParams::default().max_hull_vertices;
         let limited = object_compound(&object, n).unwrap();
@@ -861,13 +889,8 @@ mod tests {
     /// the object weighs what the protocol says.
     #[test]
     fn built_world_matches_forward_kinematics_and_object_mass() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-        let hand = HandModel::load(
-            dir.join("hands/three_finger.urdf"),
-            &HandLoadOptions::default(),
-        )
-        .unwrap();
-        let object = ObjectModel::load(&dir.join("objects/box.stl")).unwrap();
+        let hand = fixture_hand("three_finger.urdf");
+        let object = fixture_object("box.stl");
         let params = ProtocolParams::default();
         let body = ObjectBody::new(&object, &params).unwrap();
         let root = Isometry3::new(Vector3::new(0.1, -0.2, 0.3), Vector3::new(0.3, 0.2, -0.1));
@@ -895,13 +918,8 @@ mod tests {
     /// 20 m/s in the squeeze of grasps that hold.
     #[test]
     fn a_flung_object_is_out_of_bounds_from_v5() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-        let hand = HandModel::load(
-            dir.join("hands/parallel_jaw.urdf"),
-            &HandLoadOptions::default(),
-        )
-        .unwrap();
-        let object = ObjectModel::load(&dir.join("objects/box.stl")).unwrap();
+        let hand = fixture_hand("parallel_jaw.urdf");
+        let object = fixture_object("box.stl");
         let v5 = ProtocolParams::default();
         let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
         let body = ObjectBody::new(&object, &v5).unwrap();
@@ -941,8 +959,7 @@ mod tests {
             hand.link_index("proximal").unwrap(),
             hand.link_index("tip").unwrap(),
         );
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-        let object = ObjectModel::load(&dir.join("objects/sphere.obj")).unwrap();
+        let object = fixture_object("sphere.obj");
         let params = ProtocolParams::default();
         let body = ObjectBody::new(&object, &params).unwrap();
         let root = Isometry3::new(Vector3::new(0.0, 0.0, 1.0), Vector3::new(0.2, -0.1, 0.4));
@@ -994,8 +1011,7 @@ mod tests {
         let hand = HandModel::from_urdf_str(urdf, ".", &HandLoadOptions::default()).unwrap();
         let (a, b) = (hand.link_index("a").unwrap(), hand.link_index("b").unwrap());
         assert!(hand.self_collision_pairs.contains(&(a.min(b), a.max(b))));
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-        let object = ObjectModel::load(&dir.join("objects/sphere.obj")).unwrap();
+        let object = fixture_object("sphere.obj");
         let params = ProtocolParams::default();
         let body = ObjectBody::new(&object, &params).unwrap();
         // The hand 1 m above the object: only self-contacts can stop the sliders.
