@@ -307,10 +307,14 @@ fn progress_is_reported_and_cancellation_stops_the_batch() {
 
 /// A synthesized three-finger grasp of the box on which rapier3d 0.36.1 panics (a multibody
 /// motor impulse clamped between NaN bounds) when stepped with 6 substeps per step: the batch
-/// still returns, the grasp failing as `unstable_simulation`, with the default 8 substeps it is
-/// simulated normally, and the same request gives the same answer twice.
+/// still returns, the grasp failing as `unstable_simulation`, and the same request gives the
+/// same answer twice. With the default 8 substeps its squeeze diverges instead: link speeds go
+/// from about 20 m/s to 10¹⁰ m/s in one step and then overflow, while every link stays within
+/// 10 cm (their poses follow bounded joint coordinates) and Rapier quarantines nothing. The link
+/// speed check ends it as `unstable_simulation` in the squeeze (before the check it was
+/// reported as `lost_contact`); with the speed limit off the overflow still ends it there.
 #[test]
-fn a_panic_inside_rapier_is_an_unstable_simulation_not_a_crash() {
+fn a_panic_or_a_diverging_squeeze_inside_rapier_is_an_unstable_simulation() {
     let h = hand("three_finger.urdf");
     let o = object("box.stl");
     let record = r#"{"grasps": [{"joints": {"finger_a_distal_joint": 0.5368469088264769,
@@ -334,6 +338,20 @@ fn a_panic_inside_rapier_is_an_unstable_simulation_not_a_crash() {
         "{r:?}"
     );
     assert_eq!(out, run(&h, &o, &grasps, &six));
-    let r = &run(&h, &o, &grasps, &ProtocolParams::default()).results[0];
-    assert_ne!(r.failure_reason, Some(FailureReason::UnstableSimulation));
+    let no_speed_limit = ProtocolParams {
+        max_link_speed_m_s: 0.0,
+        ..ProtocolParams::default()
+    };
+    for params in [ProtocolParams::default(), no_speed_limit] {
+        let r = &run(&h, &o, &grasps, &params).results[0];
+        assert_eq!(
+            (r.failure_reason, r.failed_trial.as_deref()),
+            (Some(FailureReason::UnstableSimulation), Some("squeeze")),
+            "{r:?}"
+        );
+        assert!(
+            r.steps < params.settle_steps() && r.contacts.is_empty(),
+            "{r:?}"
+        );
+    }
 }

@@ -33,7 +33,8 @@
 //!    `drift_*` fields of [`ProtocolParams`], defined in `src/sim/protocol.rs`). The reported
 //!    contact set merges the solver's repeated points (`contact_merge_*`). `drop` runs one trial along −z for `drop_steps` steps and holds
 //!    while the vertical drop stays under `max_drop_m`. Any body quarantined by Rapier
-//!    (NaN/inf), leaving `bounds_radius_m` or, from v5, an object faster than
+//!    (NaN/inf), leaving `bounds_radius_m`, a point of a hand link faster than
+//!    `max_link_speed_m_s` or with a non-finite velocity or, from v5, an object faster than
 //!    `max_object_speed_m_s` ⇒ `unstable_simulation`.
 
 mod protocol;

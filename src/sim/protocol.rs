@@ -93,6 +93,17 @@
 //! their squeeze targets at up to 22 m/s in grasps that then hold; the file's joint velocity limits
 //! are not enforced in simulation.
 //!
+//! Link speed check (every version). A world in which a point of a hand link moves faster than
+//! `max_link_speed_m_s` [1000 m/s] or a link's velocity is not finite is `unstable`. Rapier
+//! quarantines bodies whose pose goes non-finite, but a multibody link's pose follows its joint
+//! coordinates, which stay bounded while its velocity diverges: in one synthesized three-finger
+//! grasp of the box the squeeze went from 660 rad/s to 10¹² rad/s and then to overflow in three
+//! steps with every link within 10 cm, and the grasp was reported as `lost_contact` (or, after
+//! an unrelated change of rounding, with contacts carrying NaN forces). On the 288 grasps of the
+//! studies this is the only world the check stops; no other link moved faster than 22 m/s or
+//! turned faster than 331 rad/s. The check applies to every version: it labels an exploded world,
+//! it is not a rule of the protocol.
+//!
 //! Integration resolution: verdicts are not converged in the substep. On the same 288 grasps, with
 //! v2's ends and `dt_s` 1/120 s, the successes were 129 / 139 / 146 / 153 at 4 / 8 / 16 / 32
 //! substeps (v4's warm release) and 145 / 156 at 8 / 32 (v5's cold release); 8 against 32 substeps
@@ -337,6 +348,15 @@ pub struct ProtocolParams {
     /// at under 2 m/s; v4's warm release flung objects at up to 310 m/s. (Hand links are not
     /// checked: light fingers swing to their targets at up to about 20 m/s in the squeeze.)
     pub max_object_speed_m_s: f64,
+    /// The simulation is `unstable` when a point of a hand link moves faster than this (m/s:
+    /// the link's centre-of-mass speed plus its angular speed times its reach, the farthest
+    /// point of its colliders from its centre of mass), in every version; with 0 only
+    /// non-finite link velocities count. On 288 synthesized grasps no link's centre of mass
+    /// moved faster than 22 m/s nor turned faster than 331 rad/s, while a diverging
+    /// three-finger squeeze went from 18 m/s to 10¹⁰ m/s in one step, its joint coordinates,
+    /// and so its poses, still bounded, which neither `bounds_radius_m` nor Rapier's
+    /// quarantine catches.
+    pub max_link_speed_m_s: f64,
     /// Reported contact set: solver contacts of the same link closer than this to the first
     /// contact of a group (m) and with normals within `contact_merge_angle_deg` of it are
     /// reported, and scored, as one contact (0: no merging): Rapier's solver reports many
@@ -394,6 +414,7 @@ impl Default for ProtocolParams {
             massless_link_mass_kg: 0.005,
             bounds_radius_m: 10.0,
             max_object_speed_m_s: 10.0,
+            max_link_speed_m_s: 1000.0,
             contact_merge_distance_m: 0.001,
             contact_merge_angle_deg: 5.0,
         }
@@ -535,6 +556,7 @@ impl ProtocolParams {
             ("massless_link_mass_kg", self.massless_link_mass_kg, false),
             ("bounds_radius_m", self.bounds_radius_m, false),
             ("max_object_speed_m_s", self.max_object_speed_m_s, true),
+            ("max_link_speed_m_s", self.max_link_speed_m_s, true),
             (
                 "contact_merge_distance_m",
                 self.contact_merge_distance_m,

@@ -305,6 +305,9 @@ pub(crate) struct Scene {
     pub object_collider: ColliderHandle,
     /// Rapier body of every hand link (index as in `HandModel::links`): its weld host's.
     pub link_bodies: Vec<RigidBodyHandle>,
+    /// Reach of every link's body (index as `link_bodies`): the farthest distance from its
+    /// centre of mass to a point of its colliders' bounding spheres (m).
+    pub link_reach_m: Vec<f64>,
     /// Pose of every hand link in its body's frame.
     #[cfg(test)]
     pub link_offsets: Vec<Isometry3<f64>>,
@@ -334,6 +337,25 @@ fn weld_hosts(hand: &HandModel) -> Vec<usize> {
         }
     }
     hosts
+}
+
+/// The farthest distance from `body`'s centre of mass to a point of its colliders' bounding
+/// spheres (m).
+fn body_reach(bodies: &RigidBodySet, colliders: &ColliderSet, body: RigidBodyHandle) -> f64 {
+    // (Rapier sums the additional mass properties into the body only at the first step)
+    let mut body = bodies[body].clone();
+    body.recompute_mass_properties_from_colliders(colliders);
+    let com = body.center_of_mass();
+    body.colliders()
+        .iter()
+        .map(|&c| {
+            let collider = &colliders[c];
+            let sphere = collider
+                .shape()
+                .compute_bounding_sphere(collider.position());
+            (sphere.center() - com).length() + sphere.radius()
+        })
+        .fold(0.0, f64::max)
 }
 
 /// Collider user data of hand colliders: link index + 1 (0 marks the object).
@@ -506,11 +528,16 @@ impl Scene {
             })
             .collect();
 
+        let link_reach_m = link_bodies
+            .iter()
+            .map(|&h| body_reach(&sets.bodies, &sets.colliders, h))
+            .collect();
         let mut scene = Scene {
             sets,
             object: object_body,
             object_collider,
             link_bodies,
+            link_reach_m,
             #[cfg(test)]
             link_offsets: offsets,
             motors,
@@ -620,16 +647,33 @@ impl Scene {
         self.sets.step(pipeline, gravity) && self.within_bounds(params)
     }
 
-    /// Whether the object and every hand link are within `bounds_radius_m` of the origin and,
-    /// when `max_object_speed_m_s` > 0, the object is no faster than that.
+    /// Whether the object and every hand link are within `bounds_radius_m` of the origin, the
+    /// object no faster than `max_object_speed_m_s` (when > 0) and no point of a hand link
+    /// faster than `max_link_speed_m_s` (when > 0; link velocities must be finite in any case).
+    /// Rapier 0.36.1 quarantines bodies whose pose goes non-finite, but not multibody links
+    /// whose velocities diverge while their joint coordinates, and so their poses, stay bounded
+    /// (the protocol documentation's link speed check).
     pub fn within_bounds(&self, params: &ProtocolParams) -> bool {
+        let bodies = &self.sets.bodies;
         let max_speed = params.max_object_speed_m_s;
-        (max_speed == 0.0 || self.sets.bodies[self.object].linvel().length() <= max_speed)
-            && std::iter::once(self.object)
-                .chain(self.link_bodies.iter().copied())
-                .all(|h| {
-                    let t = self.sets.bodies[h].translation();
-                    t.is_finite() && t.length() <= params.bounds_radius_m
+        let max_link_speed = params.max_link_speed_m_s;
+        let inside = |h: RigidBodyHandle| {
+            let t = bodies[h].translation();
+            t.is_finite() && t.length() <= params.bounds_radius_m
+        };
+        (max_speed == 0.0 || bodies[self.object].linvel().length() <= max_speed)
+            && inside(self.object)
+            && self
+                .link_bodies
+                .iter()
+                .zip(&self.link_reach_m)
+                .all(|(&h, reach)| {
+                    let body = &bodies[h];
+                    // bounds a point's speed; infinite or NaN once a component overflows
+                    let speed = body.linvel().length() + body.angvel().length() * reach;
+                    inside(h)
+                        && speed.is_finite()
+                        && (max_link_speed == 0.0 || speed <= max_link_speed)
                 })
     }
 
@@ -914,8 +958,9 @@ mod tests {
     }
     /// An object flung faster than `max_object_speed_m_s` (v5: 10 m/s) makes the world unstable
     /// even inside the bounds radius; with the check off (0, v1–v4) only the radius counts.
-    /// Hand links are not speed-checked: light fingers swing to their targets at up to about
-    /// 20 m/s in the squeeze of grasps that hold.
+    /// Hand links have a looser check in every version: no point of a link faster than
+    /// `max_link_speed_m_s` (light fingers swing to their targets at up to about 20 m/s in the
+    /// squeeze of grasps that hold) and, even with that limit off, finite velocities.
     #[test]
     fn a_flung_object_is_out_of_bounds_from_v5() {
         let hand = fixture_hand("parallel_jaw.urdf");
@@ -933,6 +978,26 @@ mod tests {
             scene.sets.bodies[object_body].set_linvel(Vector::new(0.0, speed, 0.0), true);
             assert_eq!(scene.within_bounds(&v5), v5_sane, "{speed} m/s");
             assert!(scene.within_bounds(&v4), "{speed} m/s");
+        }
+        scene.sets.bodies[object_body].set_linvel(Vector::ZERO, true);
+        let finger = *scene.link_bodies.last().unwrap();
+        assert!(scene.sets.bodies[finger].is_dynamic());
+        let reach = scene.link_reach_m[hand.links.len() - 1];
+        assert!(reach > 0.005 && reach < 0.1, "{reach}");
+        let unlimited = ProtocolParams {
+            max_link_speed_m_s: 0.0,
+            ..v5.clone()
+        };
+        // a point of the link at 990 and 1010 m/s, then overflowed
+        for (spin, sane) in [(990.0, true), (1010.0, false)] {
+            scene.sets.bodies[finger].set_angvel(Vector::new(0.0, spin / reach, 0.0), true);
+            assert_eq!(scene.within_bounds(&v5), sane, "{spin}");
+            assert_eq!(scene.within_bounds(&v4), sane, "{spin}");
+            assert!(scene.within_bounds(&unlimited), "{spin}");
+        }
+        for overflowed in [Vector::new(0.0, f64::INFINITY, 0.0), Vector::NAN] {
+            scene.sets.bodies[finger].set_angvel(overflowed, true);
+            assert!(!scene.within_bounds(&v5) && !scene.within_bounds(&unlimited));
         }
     }
 
@@ -990,6 +1055,14 @@ mod tests {
             / 0.05;
         let actual = crate::math::from_parry_vector(finger.center_of_mass());
         assert!((actual - expected).norm() < 1e-12, "{actual} vs {expected}");
+        // reach: the box's bounding sphere (its half-diagonal) or the tip's sphere, from the
+        // combined centre of mass
+        let box_reach: f64 = (com(proximal, Vector3::new(0.0, 0.0, 0.02)).coords - expected).norm()
+            + Vector3::new(0.01, 0.01, 0.02).norm();
+        let tip_reach = (fk[tip].translation.vector - expected).norm() + 0.01;
+        let reach = scene.link_reach_m[proximal];
+        assert!((reach - box_reach.max(tip_reach)).abs() < 1e-12, "{reach}");
+        assert_eq!(reach, scene.link_reach_m[tip]);
     }
 
     /// Two sliders on one palm whose motors drive them through each other: with the hand's
