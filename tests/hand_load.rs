@@ -95,6 +95,58 @@ fn shadow_hand_has_22_dof_tendons_and_wrist_warnings() {
     }
 }
 
+/// MJCF actuator force limits become joint efforts as MuJoCo applies them: gear × the larger
+/// end of `forcerange` when the actuator is force-limited (explicitly, or by `autolimits` when
+/// it has a range, also from a default class), summed over a joint's actuators, and none when
+/// one of them is unlimited or the joint has no actuator.
+#[test]
+fn mjcf_actuator_force_limits_are_joint_efforts() {
+    let chain: String = (1..=6)
+        .map(|k| {
+            format!(r#"<body name="b{k}" pos="0 0 0.02"><joint name="j{k}" axis="1 0 0" range="-1 1"/><geom type="sphere" size="0.005"/>"#)
+        })
+        .collect::<String>()
+        + &"</body>".repeat(6);
+    let mjcf = format!(
+        r#"<mujoco><default><default class="strong"><motor forcerange="-3 3"/></default></default>
+        <worldbody><body name="palm"><geom type="box" size="0.02 0.02 0.01"/>{chain}</body></worldbody>
+        <actuator>
+          <motor joint="j1" gear="2" forcerange="-0.5 0.3"/>
+          <position joint="j2" forcerange="-1 1" forcelimited="false"/>
+          <position joint="j3" forcerange="-0.4 0.4"/><motor joint="j3" forcerange="-0.1 0.1"/>
+          <position joint="j4" forcerange="-0.4 0.4"/><motor joint="j4"/>
+          <motor joint="j5" class="strong"/>
+        </actuator></mujoco>"#
+    );
+    let hand =
+        HandModel::from_mjcf_str(&mjcf, repo().join("fixtures"), &HandLoadOptions::default())
+            .unwrap();
+    let effort = |name: &str| hand.joints.iter().find(|j| j.name == name).unwrap().effort;
+    assert_eq!(effort("j1"), Some(1.0));
+    assert_eq!(effort("j2"), None);
+    assert!((effort("j3").unwrap() - 0.5).abs() < 1e-15);
+    assert_eq!(effort("j4"), None);
+    assert_eq!(effort("j5"), Some(3.0));
+    assert_eq!(effort("j6"), None);
+
+    let Some(path) = shared("shadow_dexgraspnet/shadow_hand_wrist_free.xml") else {
+        return;
+    };
+    let shadow = load(&path);
+    let effort = |name: &str| {
+        shadow
+            .joints
+            .iter()
+            .find(|j| j.name == name)
+            .unwrap()
+            .effort
+    };
+    assert_eq!(effort("robot0:FFJ1"), Some(0.7245));
+    assert_eq!(effort("robot0:THJ4"), Some(2.3722));
+    // the distal joints move through their tendons, with no actuator of their own
+    assert_eq!(effort("robot0:FFJ0"), None);
+}
+
 #[test]
 fn allegro_hand_has_16_dof_despite_missing_visual_meshes() {
     let Some(path) = shared("allegro_right/right_hand.xml") else {

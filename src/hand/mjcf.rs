@@ -1,6 +1,6 @@
 //! MJCF → [`RawHand`] through mjcf-rs (which resolves `<default>` classes, `childclass`,
 //! angle units and `<include>`s): bodies, hinge/slide joints, collision geoms, fixed tendons,
-//! joint equalities and `<contact><exclude>` pairs.
+//! joint equalities, `<contact><exclude>` pairs and actuator force limits (a joint's effort).
 //!
 //! MuJoCo semantics kept: a body's joints apply in order about their anchors in the body
 //! frame (bodies with several joints get intermediate links `body/joint`); q is MuJoCo's
@@ -249,14 +249,32 @@ pub(super) fn load(
             });
         }
     }
+    // MuJoCo clamps an actuator's force to `forcerange` when it is force-limited; the joint
+    // feels gear × force. A joint's effort is the sum over its actuators, unlimited when any
+    // of them is.
+    let mut joint_efforts: HashMap<&str, Option<f64>> = HashMap::new();
     for a in &model.actuators {
-        if let Some(j) = &a.joint
-            && !known_joints.contains(j)
-        {
+        let Some(j) = &a.joint else { continue };
+        if !known_joints.contains(j) {
             warnings.push(format!(
                 "actuator '{}' names joint '{j}', which the file does not contain; ignored",
                 a.name.as_deref().unwrap_or("(unnamed)")
             ));
+            continue;
+        }
+        let limited = a
+            .force_limited
+            .resolve(model.compiler.autolimits, a.force_range.is_some());
+        let limit = match (limited, a.force_range) {
+            (true, Some([lo, hi])) => Some(lo.abs().max(hi.abs()) * a.gear[0].abs()),
+            _ => None,
+        };
+        let effort = joint_efforts.entry(j.as_str()).or_insert(Some(0.0));
+        *effort = effort.zip(limit).map(|(sum, l)| sum + l);
+    }
+    for raw in &mut joints {
+        if let Some(&effort) = joint_efforts.get(raw.joint.name.as_str()) {
+            raw.joint.effort = effort;
         }
     }
     for s in &model.sensors {

@@ -149,7 +149,8 @@ pub struct Joint {
     pub lower: f64,
     /// Upper limit (rad or m; +∞ when unlimited).
     pub upper: f64,
-    /// Effort limit (N·m or N), if given.
+    /// Effort limit (N·m or N), if given: URDF `<limit effort>`; MJCF the force limits of the
+    /// actuators driving the joint (gear × `forcerange`, summed; none when one is unlimited).
     pub effort: Option<f64>,
     /// Velocity limit (rad/s or m/s), if given.
     pub velocity: Option<f64>,
