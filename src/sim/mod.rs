@@ -159,6 +159,10 @@ pub struct GraspResult {
     /// Trials in protocol order (empty when not reached).
     pub trials: Vec<TrialResult>,
     /// Contacts carrying force after the squeeze and release (the trials' starting state).
+    /// When the release fails: those at the end of the squeeze, the object still held fixed.
+    /// Their forces need not balance (the imbalance shoves the freed object out), and a link
+    /// pressed into the fixed object can carry a runaway of kilonewtons, solver output rather
+    /// than a grip. Empty when the squeeze ends unstable or without contact.
     pub contacts: Vec<SimContact>,
     /// Quality metrics of the contact set (normals into the object, μ = the protocol's
     /// friction, torques about the object's centre of mass / its characteristic length).
