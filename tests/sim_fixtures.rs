@@ -1,4 +1,4 @@
-//! `six_axis_gravity` (current version, v5) on the fixture hands: analytic known-good grasps
+//! `six_axis_gravity` (current version, v6) on the fixture hands: analytic known-good grasps
 //! hold with contacts on the expected links and contact forces that balance gravity; known-bad
 //! grasps fail for the right reason; v3's equilibrium end and v4's bounded-drift end shorten
 //! held trials without changing their verdict; v5's cold release keeps the squeeze's
@@ -265,7 +265,7 @@ fn merged_contact_set_reports_each_touching_point_once() {
 /// yields along the contact normal, starts 1.5 mm inside the object: against the box held
 /// fixed for the squeeze that contact's impulses run away to kilonewtons. v4 warm-starts the
 /// released box with them and fires it out of the hand (33 mm and 28° in its first free step:
-/// "slipped" in the release); v5 releases cold and the grasp holds every trial within a few
+/// "slipped" in the release); v5 and v6 release cold and the grasp holds every trial within a few
 /// millimetres, as it does in v4 at 32 substeps (1.5 mm, 2°). Needs `../shared/hands`.
 #[test]
 fn cold_release_keeps_squeeze_impulses_against_the_fixed_object_out_of_the_free_one() {

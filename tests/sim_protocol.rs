@@ -62,7 +62,7 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     assert_eq!(s.penetration.rejected, 1);
     let json: serde_json::Value = serde_json::to_value(&out).unwrap();
     assert_eq!(json["protocol"]["name"], "six_axis_gravity");
-    assert_eq!(json["protocol"]["version"], 5);
+    assert_eq!(json["protocol"]["version"], CURRENT_VERSION);
     assert_eq!(json["protocol"]["parameters"]["friction"], 0.6);
     let trial = &json["results"][0]["trials"][0];
     for key in [
@@ -93,7 +93,7 @@ fn batch_output_has_the_documented_shape_in_input_order() {
 /// 1/960 s substep, the same verdicts on the jaw batch (a grasp, a penetration, a grasp 5 mm
 /// off centre, a lost contact), v2 in half the steps; v3 only in the equilibrium end, which v1
 /// and v2 do not have, v4 only in the bounded-drift end, which v1–v3 do not have, v5 only in
-/// the cold release; each output names its version.
+/// the cold release, v6 only in two solver passes per substep; each output names its version.
 #[test]
 fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v1 = ProtocolParams::named("six_axis_gravity/v1").unwrap();
@@ -101,9 +101,18 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v3 = ProtocolParams::named("six_axis_gravity/v3").unwrap();
     let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
     let v5 = ProtocolParams::named("six_axis_gravity/v5").unwrap();
-    assert_eq!(CURRENT_VERSION, 5);
-    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v5);
-    assert_eq!(v5, ProtocolParams::default());
+    let v6 = ProtocolParams::named("six_axis_gravity/v6").unwrap();
+    assert_eq!(CURRENT_VERSION, 6);
+    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v6);
+    assert_eq!(v6, ProtocolParams::default());
+    assert_eq!(
+        v5,
+        ProtocolParams {
+            solver_pgs_iterations: 1,
+            ..v6.clone()
+        }
+    );
+    assert_eq!((v6.solver_pgs_iterations, v6.header().version), (2, 6));
     assert_eq!(
         v4,
         ProtocolParams {
@@ -145,7 +154,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert_eq!(drop_v1.protocol, ProtocolKind::Drop);
     assert_eq!(drop_v1.header().version, 1);
     for bad in [
-        "six_axis_gravity/v6",
+        "six_axis_gravity/v7",
         "six_axis_gravity/",
         "drop/2",
         "shake/v1",
@@ -177,7 +186,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert!(moved(&out1) < 2e-3 && moved(&out2) < 2e-3);
 }
 
-/// `drop` runs the held box for all 1000 steps, in v5 as in v2 (neither the equilibrium nor the
+/// `drop` runs the held box for all 1000 steps, in v6 as in v2 (neither the equilibrium nor the
 /// bounded-drift end applies to it), and drops the heavy box at its first violation.
 #[test]
 fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
@@ -185,7 +194,7 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let o = object("box.stl");
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
     let params = ProtocolParams::for_protocol(ProtocolKind::Drop);
-    assert_eq!(params, ProtocolParams::named("drop/v5").unwrap());
+    assert_eq!(params, ProtocolParams::named("drop/v6").unwrap());
     let out = run(&h, &o, std::slice::from_ref(&g), &params);
     let r = &out.results[0];
     assert!(r.success, "{r:?}");
@@ -193,9 +202,10 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     assert_eq!(r.trials[0].direction, "-z");
     assert_eq!(r.trials[0].steps, 1000);
     assert_eq!(r.trials[0].ended, TrialEnd::FullTime);
-    // drop/v5 is drop/v2 with the cold release.
+    // drop/v6 is drop/v2 with the cold release and two solver passes.
     let v2 = ProtocolParams {
         release_cold_start: true,
+        solver_pgs_iterations: 2,
         ..ProtocolParams::named("drop/v2").unwrap()
     };
     assert_eq!(
@@ -306,13 +316,15 @@ fn progress_is_reported_and_cancellation_stops_the_batch() {
 }
 
 /// A synthesized three-finger grasp of the box on which rapier3d 0.36.1 panics (a multibody
-/// motor impulse clamped between NaN bounds) when stepped with 6 substeps per step: the batch
+/// motor impulse clamped between NaN bounds) when stepped with 6 substeps of v5's one solver
+/// pass per step: the batch
 /// still returns, the grasp failing as `unstable_simulation`, and the same request gives the
-/// same answer twice. With the default 8 substeps its squeeze diverges instead: link speeds go
-/// from about 20 m/s to 10¹⁰ m/s in one step and then overflow, while every link stays within
-/// 10 cm (their poses follow bounded joint coordinates) and Rapier quarantines nothing. The link
-/// speed check ends it as `unstable_simulation` in the squeeze (before the check it was
-/// reported as `lost_contact`); with the speed limit off the overflow still ends it there.
+/// same answer twice. With v5's 8 substeps of one solver pass its squeeze diverges instead:
+/// link speeds go from about 20 m/s to 10¹⁰ m/s in one step and then overflow, while every
+/// link stays within 10 cm (their poses follow bounded joint coordinates) and Rapier
+/// quarantines nothing. The link speed check ends it as `unstable_simulation` in the squeeze
+/// (before the check it was reported as `lost_contact`); with the speed limit off the overflow
+/// still ends it there. In v6 (two solver passes) it does not diverge, and slips.
 #[test]
 fn a_panic_or_a_diverging_squeeze_inside_rapier_is_an_unstable_simulation() {
     let h = hand("three_finger.urdf");
@@ -326,9 +338,10 @@ fn a_panic_or_a_diverging_squeeze_inside_rapier_is_an_unstable_simulation() {
         "root": {"position": [-0.023095638777559678, 0.0255080923036914, -0.03614238189835851],
         "quat_wxyz": [0.5994883242637525, 0.6626028119702588, -0.3226430026260245, 0.3122062707522267]}}]}"#;
     let grasps = holdfast::grasp::parse_grasps(record).unwrap();
+    let v5 = ProtocolParams::named("six_axis_gravity/v5").unwrap();
     let six = ProtocolParams {
         solver_iterations: 6,
-        ..ProtocolParams::default()
+        ..v5.clone()
     };
     let out = run(&h, &o, &grasps, &six);
     let r = &out.results[0];
@@ -340,9 +353,9 @@ fn a_panic_or_a_diverging_squeeze_inside_rapier_is_an_unstable_simulation() {
     assert_eq!(out, run(&h, &o, &grasps, &six));
     let no_speed_limit = ProtocolParams {
         max_link_speed_m_s: 0.0,
-        ..ProtocolParams::default()
+        ..v5.clone()
     };
-    for params in [ProtocolParams::default(), no_speed_limit] {
+    for params in [v5, no_speed_limit] {
         let r = &run(&h, &o, &grasps, &params).results[0];
         assert_eq!(
             (r.failure_reason, r.failed_trial.as_deref()),
@@ -354,4 +367,8 @@ fn a_panic_or_a_diverging_squeeze_inside_rapier_is_an_unstable_simulation() {
             "{r:?}"
         );
     }
+    // v6's second solver pass keeps this squeeze from diverging (the grasp then slips: in the
+    // release or in a trial, depending on the build's rounding)
+    let r = &run(&h, &o, &grasps, &ProtocolParams::default()).results[0];
+    assert_eq!(r.failure_reason, Some(FailureReason::Slipped), "{r:?}");
 }

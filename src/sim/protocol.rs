@@ -1,12 +1,13 @@
 //! The validation protocols and their parameters: every number has a default, can be set per
 //! request, and is written into the output beside the protocol name and version.
 //!
-//! `six_axis_gravity/v5` (DESIGN.md, "Validation protocol"; defaults in brackets):
+//! `six_axis_gravity/v6` (DESIGN.md, "Validation protocol"; defaults in brackets):
 //! 1. Pre-check: the hand's collision shapes may penetrate the object's simulation shape by at
 //!    most `max_penetration_m` [5 mm] at the grasp pose, else `penetration`, not simulated.
 //! 2. World: hand root fixed at the grasp pose, force-based PD motors, object dynamic with
 //!    mass `object_mass_kg` [0.1 kg], friction `friction` [0.6]; Rapier steps of `dt_s`
-//!    [1/120 s] with `solver_iterations` [8] substeps (1/960 s), contacts at
+//!    [1/120 s] with `solver_iterations` [8] substeps (1/960 s) of `solver_pgs_iterations` [2]
+//!    solver passes (v6, below), contacts at
 //!    `contact_frequency_hz` [240 Hz], speculative contacts within `prediction_distance_m` [5 mm]
 //!    or, for fast bodies, their motion in a step up to `ccd_prediction_m` [2 cm].
 //! 3. Squeeze: motor targets past the grasp pose (rule on [`ProtocolParams`]), `settle_s`
@@ -104,6 +105,19 @@
 //! turned faster than 331 rad/s. The check applies to every version: it labels an exploded world,
 //! it is not a rule of the protocol.
 //!
+//! Two solver passes (v6). From v6 each substep runs `solver_pgs_iterations` = 2 projected
+//! Gauss–Seidel passes over the constraints instead of 1. A pass costs far less than a substep
+//! (a substep also updates every finger multibody's dynamics, about half of a step), and the
+//! better-converged contact forces let held objects come to rest sooner, so v6 runs fewer steps:
+//! 216 / 192 / 239 per grasp against v5's 233 / 237 / 287 (three-finger / Allegro / Shadow, the
+//! 288 grasps above), and the 96 Allegro grasps take 12–15 % less CPU (one thread: 8.21 / 7.41 s
+//! against 9.90 / 8.54 s), the 96 Shadow grasps 12 % less (13.40 / 12.88 s against 15.44 /
+//! 14.60 s). Verdicts move towards the finer integrations: against 32 substeps of 2 passes (162
+//! successes) v6 disagrees on 14 grasps (152 successes) and v5 on 16 (146 successes, all 16 failing
+//! where the fine integration holds); against 32 substeps of 1 pass (156 successes) on 14 and 12.
+//! Three passes (153 successes) gained nothing more; 16 substeps of 2 passes (157) disagree with
+//! 32 of 2 on 7 grasps, at about twice the cost.
+//!
 //! Integration resolution: verdicts are not converged in the substep. On the same 288 grasps, with
 //! v2's ends and `dt_s` 1/120 s, the successes were 129 / 139 / 146 / 153 at 4 / 8 / 16 / 32
 //! substeps (v4's warm release) and 145 / 156 at 8 / 32 (v5's cold release); 8 against 32 substeps
@@ -111,19 +125,20 @@
 //! The objects of held trials move less at finer substeps (median 2.0 mm at 8, 1.6 mm at 32): the
 //! solver's contact and friction error lets marginal grasps creep and slip. `dt_s` at the same
 //! substep matters little: 1/60 s with 16 substeps disagreed with 1/120 s with 8 on 7 grasps (139 /
-//! 140 successes). A `six_axis_gravity/v5` verdict is that of the default 1/960 s substep, which
-//! costs a quarter of 32 substeps; `solver_iterations` (and `solver_pgs_iterations`: 2 passes at 8
-//! substeps gave 148 successes, warm) buy fidelity per request.
+//! 140 successes). A `six_axis_gravity/v6` verdict is that of the default 1/960 s substep with
+//! two solver passes, which costs about a quarter of 32 substeps; `solver_iterations` and
+//! `solver_pgs_iterations` buy fidelity per request.
 //!
-//! `drop/v5` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
+//! `drop/v6` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
 //! vertical drop stays under `max_drop_m` [2 cm], run to its end: neither early end applies to
 //! `drop`, so drop/v4 and drop/v3 give drop/v2's results, drop/v5 those of drop/v2 with the cold
-//! release. On the same 288 grasps (208 trials) the equilibrium end disagreed with the full trial 4
+//! release, drop/v6 those of drop/v5 with two solver passes. On the same 288 grasps (208 trials) the equilibrium end disagreed with the full trial 4
 //! times: objects at rest within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees;
 //! of 96 stricter settings tried, those without disagreement saved about a third of the steps, on
 //! this one set.
 //!
-//! v4 is v5 with the warm release (`release_cold_start` = false), v3 is v4 without the
+//! v5 is v6 with one solver pass per substep (`solver_pgs_iterations` = 1), v4 is v5 with the
+//! warm release (`release_cold_start` = false), v3 is v4 without the
 //! bounded-drift end (`drift_window_s` = 0), v2 is v3 without the equilibrium end (`rest_window_s`
 //! = 0). Since v4, links joined by fixed joints are one body in the simulation (before, a fixed
 //! multibody link of their own): the same mechanics, but different rounding, so grasps on the edge
@@ -141,11 +156,11 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ProtocolKind {
-    /// `six_axis_gravity/v5`: pre-check, squeeze, release, six gravity trials (±x, ±y, ±z) of
+    /// `six_axis_gravity/v6`: pre-check, squeeze, release, six gravity trials (±x, ±y, ±z) of
     /// at most one second each, ending early at static equilibrium or with bounded drift.
     SixAxisGravity,
-    /// `drop/v5`: pre-check, squeeze, release, one trial with gravity along −z for
-    /// `drop_steps` steps (the early ends do not apply: v3 to v5 run it as v2).
+    /// `drop/v6`: pre-check, squeeze, release, one trial with gravity along −z for
+    /// `drop_steps` steps (the early ends do not apply: v3 to v6 run it as v2).
     Drop,
 }
 
@@ -161,13 +176,13 @@ impl ProtocolKind {
     /// The current version of the protocol (bumped whenever a change of defaults could alter
     /// a verdict). v2 differs from v1 only in the integration parameters, v3 from v2 only in
     /// the equilibrium end of trials, v4 from v3 only in the bounded-drift end, v5 from v4
-    /// only in the cold release, see
+    /// only in the cold release, v6 from v5 only in the solver's two passes per substep, see
     /// [`ProtocolParams::for_version`].
     pub fn version(self) -> u32 {
         CURRENT_VERSION
     }
 
-    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` to `/v5`.
+    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` to `/v6`.
     /// The kind only: the version is dropped ([`ProtocolParams::named`] honours it).
     pub fn parse(text: &str) -> Result<ProtocolKind> {
         parse_name(text).map(|(kind, _)| kind)
@@ -175,7 +190,7 @@ impl ProtocolKind {
 }
 
 /// The version [`ProtocolParams::default`] follows.
-pub const CURRENT_VERSION: u32 = 5;
+pub const CURRENT_VERSION: u32 = 6;
 
 /// v1's integration parameters: (dt (s), solver substeps, prediction distance (m), soft-CCD
 /// look-ahead (m)).
@@ -191,6 +206,7 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
                 "v3" => 3,
                 "v4" => 4,
                 "v5" => 5,
+                "v6" => 6,
                 _ => return Err(unknown_protocol(text)),
             };
             (name, version)
@@ -208,11 +224,11 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
 fn unknown_protocol(text: &str) -> HoldfastError {
     invalid(format!(
         "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1, /v2, /v3, \
-         /v4, /v5; without a suffix: v{CURRENT_VERSION})"
+         /v4, /v5, /v6; without a suffix: v{CURRENT_VERSION})"
     ))
 }
 
-/// Every parameter of a validation run. `Default` is the current version (v5) of the protocol
+/// Every parameter of a validation run. `Default` is the current version (v6) of the protocol
 /// as written in DESIGN.md; fields missing from a JSON request take their defaults.
 ///
 /// Versions: v1 integrated at `dt_s` = 1/240 s with 4 solver substeps and Rapier's 0.02 m
@@ -223,8 +239,8 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 /// 5 hands × 4 objects) 16 of the 20 success counts are the same, 3 gain one grasp and 1
 /// loses one (the flipped grasps are marginal: 13–16° turns in v1). v2 runs a held Allegro or Shadow grasp in 1.6–2.1× fewer instructions.
 /// v3 adds the equilibrium end of trials (module documentation; `rest_*` fields), v4 the
-/// bounded-drift end (`drift_*` fields), v5 (current) the cold release
-/// (`release_cold_start`).
+/// bounded-drift end (`drift_*` fields), v5 the cold release (`release_cold_start`), v6
+/// (current) two solver passes per substep (`solver_pgs_iterations`).
 /// The output names the version whose settings the run used (see [`ProtocolParams::version`])
 /// beside every parameter.
 ///
@@ -304,7 +320,7 @@ pub struct ProtocolParams {
     /// at 1/480 s marginal grasps lose their grip: 3 of 48 synthesized Allegro grasps).
     pub solver_iterations: usize,
     /// Projected Gauss–Seidel passes over the constraints per substep
-    /// (`num_internal_pgs_iterations`; dimensionless, ≥ 1).
+    /// (`num_internal_pgs_iterations`; dimensionless, ≥ 1; 1 in v1–v5).
     pub solver_pgs_iterations: usize,
     /// Contact natural frequency (Hz): stiff enough that fingers sink < 0.1 mm at 10 N.
     pub contact_frequency_hz: f64,
@@ -398,7 +414,7 @@ impl Default for ProtocolParams {
             drift_safety_factor: 4.0,
             dt_s: 1.0 / 120.0,
             solver_iterations: 8,
-            solver_pgs_iterations: 1,
+            solver_pgs_iterations: 2,
             contact_frequency_hz: 240.0,
             contact_damping_ratio: 10.0,
             prediction_distance_m: 0.005,
@@ -430,9 +446,12 @@ impl ProtocolParams {
         }
     }
 
-    /// The defaults of `kind` in `version` (1 to 4).
+    /// The defaults of `kind` in `version` (1 to 6).
     pub fn for_version(kind: ProtocolKind, version: u32) -> Result<Self> {
         let mut params = Self::for_protocol(kind);
+        if version < 6 {
+            params.solver_pgs_iterations = 1;
+        }
         if version < 5 {
             params.release_cold_start = false;
             params.max_object_speed_m_s = 0.0;
@@ -441,7 +460,7 @@ impl ProtocolParams {
             params.drift_window_s = 0.0;
         }
         match version {
-            3 | 4 => {}
+            3..=5 => {}
             1 | 2 => {
                 params.rest_window_s = 0.0;
                 if version == 1 {
@@ -456,7 +475,7 @@ impl ProtocolParams {
             CURRENT_VERSION => {}
             other => {
                 return Err(invalid(format!(
-                    "unknown version {other} of protocol {} (known: 1, 2, 3, 4, 5)",
+                    "unknown version {other} of protocol {} (known: 1, 2, 3, 4, 5, 6)",
                     kind.name()
                 )));
             }
@@ -465,14 +484,15 @@ impl ProtocolParams {
     }
 
     /// The defaults of a protocol named `six_axis_gravity`, `drop`, or either with `/v1`,
-    /// `/v2`, `/v3`, `/v4` or `/v5` (no suffix: the current version).
+    /// `/v2`, `/v3`, `/v4`, `/v5` or `/v6` (no suffix: the current version).
     pub fn named(text: &str) -> Result<Self> {
         let (kind, version) = parse_name(text)?;
         Self::for_version(kind, version)
     }
 
-    /// The version whose settings these are: 5 when the release starts cold
-    /// (`release_cold_start`); else 4 when trials end with bounded drift
+    /// The version whose settings these are: 6 when the release starts cold
+    /// (`release_cold_start`) and a substep runs more than one solver pass
+    /// (`solver_pgs_iterations`), 5 when it starts cold with one pass; else 4 when trials end with bounded drift
     /// (`drift_window_s` > 0); else 3 when they end at equilibrium (`rest_window_s` > 0); else 1 when the integration parameters (`dt_s`,
     /// `solver_iterations`, `prediction_distance_m`, `ccd_prediction_m`) are v1's, else 2 (with
     /// any other parameters as set; the output lists them all).
@@ -483,7 +503,9 @@ impl ProtocolParams {
             self.prediction_distance_m,
             self.ccd_prediction_m,
         );
-        if self.release_cold_start {
+        if self.release_cold_start && self.solver_pgs_iterations > 1 {
+            6
+        } else if self.release_cold_start {
             5
         } else if self.drift_window_s > 0.0 {
             4

@@ -262,7 +262,7 @@ pub fn shared_hand(rel: &str) -> Option<HandModel> {
 }
 
 /// Allegro (`allegro_right/right_hand.xml`) on the fixture box: grasp 10 of the validation
-/// study (synthesized). Its thumb base starts 1.5 mm inside the box; in v5 it holds all six
+/// study (synthesized). Its thumb base starts 1.5 mm inside the box; in v5 and v6 it holds all six
 /// trials within 1.3 mm and 2.3° (228 steps).
 pub const ALLEGRO_BOX_GRASP: &str = r#"{"grasps": [{"root": {"position": [0.020905110869470417,
     0.04757272543082651, 0.010987301047865237], "quat_wxyz": [-0.5685723239949965,
