@@ -116,7 +116,11 @@
 //! successes) v6 disagrees on 14 grasps (152 successes) and v5 on 16 (146 successes, all 16 failing
 //! where the fine integration holds); against 32 substeps of 1 pass (156 successes) on 14 and 12.
 //! Three passes (153 successes) gained nothing more; 16 substeps of 2 passes (157) disagree with
-//! 32 of 2 on 7 grasps, at about twice the cost.
+//! 32 of 2 on 7 grasps, at about twice the cost. v6 with its early ends agreed with v6 run to
+//! every trial's cap on all 288 grasps and on 1289 of 1290 trials (the other, a +y trial of a
+//! three-finger box grasp that fails two others, ended with bounded drift and slipped later);
+//! held trials ended 892 at rest, 201 with bounded drift and 6 at the cap (v5: 514 / 561 / 7):
+//! the better-converged contacts leave fewer objects creeping.
 //!
 //! Integration resolution: verdicts are not converged in the substep. On the same 288 grasps, with
 //! v2's ends and `dt_s` 1/120 s, the successes were 129 / 139 / 146 / 153 at 4 / 8 / 16 / 32
