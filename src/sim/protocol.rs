@@ -118,7 +118,7 @@
 //! Three passes (153 successes) gained nothing more; 16 substeps of 2 passes (157) disagree with
 //! 32 of 2 on 7 grasps, at about twice the cost. v6 with its early ends agreed with v6 run to
 //! every trial's cap on all 288 grasps and on 1289 of 1290 trials (the other, a +y trial of a
-//! three-finger box grasp that fails two others, ended with bounded drift and slipped later);
+//! three-finger box grasp that fails four others, ended with bounded drift and slipped later);
 //! held trials ended 892 at rest, 201 with bounded drift and 6 at the cap (v5: 514 / 561 / 7):
 //! the better-converged contacts leave fewer objects creeping.
 //!
