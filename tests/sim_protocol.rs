@@ -248,6 +248,13 @@ fn bad_parameters_and_protocol_names_are_refused_by_name() {
             },
             "solver_pgs_iterations",
         ),
+        (
+            ProtocolParams {
+                max_corrective_velocity_m_s: 0.0,
+                ..ProtocolParams::default()
+            },
+            "max_corrective_velocity_m_s",
+        ),
     ] {
         let err =
             validate_grasps(&h, &o, &[], &params, &|_, _| {}, &AtomicBool::new(false)).unwrap_err();

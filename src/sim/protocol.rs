@@ -330,6 +330,12 @@ pub struct ProtocolParams {
     pub contact_frequency_hz: f64,
     /// Contact damping ratio (dimensionless, Rapier's convention).
     pub contact_damping_ratio: f64,
+    /// The fastest the solver separates penetrating shapes (m/s; Rapier's
+    /// `normalized_max_corrective_velocity` at a length unit of 1 m, and its default in every
+    /// version so far). On the 288 study grasps (v6) 1 m/s changed no verdict, 0.3 m/s one
+    /// (the Allegro cylinder grasp whose squeeze ran a base link's contact away to 246 kN holds
+    /// instead of ending unstable in the release) and 0.1 m/s two, one each way.
+    pub max_corrective_velocity_m_s: f64,
     /// Speculative contact distance (m): Rapier builds contact constraints (zero-force until
     /// the gap would close within a step) for shape pairs closer than this. It must exceed the
     /// approach per step of bodies about to touch (a finger closing at 0.5 m/s moves 4.2 mm per
@@ -421,6 +427,7 @@ impl Default for ProtocolParams {
             solver_pgs_iterations: 2,
             contact_frequency_hz: 240.0,
             contact_damping_ratio: 10.0,
+            max_corrective_velocity_m_s: 3.0,
             prediction_distance_m: 0.005,
             ccd_prediction_m: 0.02,
             revolute_stiffness_nm_per_rad: 2.0,
@@ -554,6 +561,11 @@ impl ProtocolParams {
             ("dt_s", self.dt_s, false),
             ("contact_frequency_hz", self.contact_frequency_hz, false),
             ("contact_damping_ratio", self.contact_damping_ratio, true),
+            (
+                "max_corrective_velocity_m_s",
+                self.max_corrective_velocity_m_s,
+                false,
+            ),
             ("prediction_distance_m", self.prediction_distance_m, false),
             ("ccd_prediction_m", self.ccd_prediction_m, true),
             (

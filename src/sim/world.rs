@@ -384,6 +384,7 @@ pub(crate) fn integration_parameters(params: &ProtocolParams) -> IntegrationPara
         friction_model: FrictionModel::Coulomb,
         // length_unit stays 1 (m), so the normalized distance is the distance in metres.
         normalized_prediction_distance: params.prediction_distance_m,
+        normalized_max_corrective_velocity: params.max_corrective_velocity_m_s,
         ..IntegrationParameters::default()
     };
     let softness =
@@ -956,6 +957,32 @@ mod tests {
         }
         assert!((scene.object_mass() - 0.1).abs() < 1e-12);
     }
+    /// Every integration parameter of the protocol reaches Rapier as given.
+    #[test]
+    fn protocol_integration_parameters_reach_rapier() {
+        let params = ProtocolParams {
+            dt_s: 1.0 / 100.0,
+            solver_iterations: 5,
+            solver_pgs_iterations: 3,
+            prediction_distance_m: 0.004,
+            max_corrective_velocity_m_s: 0.5,
+            ..ProtocolParams::default()
+        };
+        let rapier = integration_parameters(&params);
+        assert_eq!(rapier.dt, 0.01);
+        assert_eq!(
+            (
+                rapier.num_solver_iterations,
+                rapier.num_internal_pgs_iterations
+            ),
+            (5, 3)
+        );
+        assert_eq!(rapier.normalized_prediction_distance, 0.004);
+        assert_eq!(rapier.normalized_max_corrective_velocity, 0.5);
+        assert_eq!(rapier.length_unit, 1.0);
+        assert!(!rapier.contact_recycling);
+    }
+
     /// An object flung faster than `max_object_speed_m_s` (v5: 10 m/s) makes the world unstable
     /// even inside the bounds radius; with the check off (0, v1–v4) only the radius counts.
     /// Hand links have a looser check in every version: no point of a link faster than
