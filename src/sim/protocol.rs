@@ -97,13 +97,13 @@
 //! Link speed check (every version). A world in which a point of a hand link moves faster than
 //! `max_link_speed_m_s` [1000 m/s] or a link's velocity is not finite is `unstable`. Rapier
 //! quarantines bodies whose pose goes non-finite, but a multibody link's pose follows its joint
-//! coordinates, which stay bounded while its velocity diverges: in one synthesized three-finger
-//! grasp of the box the squeeze went from 660 rad/s to 10¹² rad/s and then to overflow in three
-//! steps with every link within 10 cm, and the grasp was reported as `lost_contact` (or, after
-//! an unrelated change of rounding, with contacts carrying NaN forces). On the 288 grasps of the
-//! studies this is the only world the check stops; no other link moved faster than 22 m/s or
-//! turned faster than 331 rad/s. The check applies to every version: it labels an exploded world,
-//! it is not a rule of the protocol.
+//! coordinates, which stay bounded while its velocity diverges: in v5, in one synthesized
+//! three-finger grasp of the box, the squeeze went from 660 rad/s to 10¹² rad/s and then to
+//! overflow in three steps with every link within 10 cm, and the grasp was reported as
+//! `lost_contact` (or, after an unrelated change of rounding, with contacts carrying NaN forces).
+//! On the 288 grasps of the studies this is the only world the check stops in v5, and it stops
+//! none in v6; no other link moved faster than 22 m/s or turned faster than 331 rad/s. The check
+//! applies to every version: it labels an exploded world, it is not a rule of the protocol.
 //!
 //! Two solver passes (v6). From v6 each substep runs `solver_pgs_iterations` = 2 projected
 //! Gauss–Seidel passes over the constraints instead of 1. A pass costs far less than a substep
@@ -136,8 +136,8 @@
 //! `drop/v6` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
 //! vertical drop stays under `max_drop_m` [2 cm], run to its end: neither early end applies to
 //! `drop`, so drop/v4 and drop/v3 give drop/v2's results, drop/v5 those of drop/v2 with the cold
-//! release, drop/v6 those of drop/v5 with two solver passes. On the same 288 grasps (208 trials) the equilibrium end disagreed with the full trial 4
-//! times: objects at rest within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees;
+//! release, drop/v6 those of drop/v5 with two solver passes. On the same 288 grasps (208 trials)
+//! the equilibrium end disagreed with the full trial 4 times: objects at rest within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees;
 //! of 96 stricter settings tried, those without disagreement saved about a third of the steps, on
 //! this one set.
 //!

@@ -992,7 +992,7 @@ mod tests {
     fn a_flung_object_is_out_of_bounds_from_v5() {
         let hand = fixture_hand("parallel_jaw.urdf");
         let object = fixture_object("box.stl");
-        let v5 = ProtocolParams::default();
+        let v5 = ProtocolParams::named("six_axis_gravity/v5").unwrap();
         let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
         let body = ObjectBody::new(&object, &v5).unwrap();
         let root = Isometry3::translation(0.0, 0.0, -0.3);
