@@ -435,6 +435,21 @@ fn validate_takes_protocol_parameters_from_a_file() {
     // The squeeze is 0.25 s: 20 steps of 12.5 ms.
     assert_eq!(doc["results"][0]["steps"], 20, "{}", doc["results"][0]);
 
+    // Fields the file leaves out take the defaults of --protocol's version.
+    let v5 = validate_jaw_on_box(
+        &grasps_path,
+        &[
+            "--params",
+            &params_path,
+            "--protocol",
+            "six_axis_gravity/v5",
+        ],
+    );
+    let doc = json_ok(&v5.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(doc["protocol"]["version"], 5, "{}", doc["protocol"]);
+    assert_eq!(doc["protocol"]["parameters"]["solver_pgs_iterations"], 1);
+    assert_eq!(doc["protocol"]["parameters"]["friction"], 0.8);
+
     let bad = write(dir.path(), "bad.json", br#"{"solver_iteratons": 4}"#);
     let args = validate_jaw_on_box(&grasps_path, &["--params", &bad]);
     let error = json_err(&args.iter().map(String::as_str).collect::<Vec<_>>());

@@ -424,6 +424,15 @@ fn bad_input_gets_problem_documents_and_the_server_keeps_serving() {
             .unwrap()
             .contains("friction")
     );
+    // A misspelt protocol parameter is refused by name at submission.
+    let mut bad_params = tiny_job("synthesize_and_validate", "three_finger", "sphere");
+    bad_params["protocol_params"] = json!({"frictoin": 0.8});
+    assert!(
+        server.post_json("/v1/jobs", &bad_params).problem(422)["detail"]
+            .as_str()
+            .unwrap()
+            .contains("frictoin")
+    );
     let mut bad_links = tiny_job("synthesize", "three_finger", "sphere");
     bad_links["contact_links"] = json!(["tentacle"]);
     assert!(

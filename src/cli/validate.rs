@@ -9,7 +9,7 @@ use crate::error::{HoldfastError, Result};
 use crate::grasp::parse_grasps;
 use crate::mesh::ObjectModel;
 use crate::service::commands::{ValidateOptions, validation_document};
-use crate::sim::{ProtocolParams, validate_grasps};
+use crate::sim::validate_grasps;
 
 /// Arguments of `holdfast validate`.
 #[derive(Debug, clap::Args)]
@@ -36,8 +36,8 @@ pub struct ValidateArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub mass: Option<f64>,
     /// JSON file with any protocol parameters (the service's `protocol_params`; missing fields
-    /// take the current version's defaults, `--protocol` then sets the protocol kind and
-    /// `--mu`, `--mass` override).
+    /// take the defaults of `--protocol`'s version, which also sets the protocol kind; `--mu`,
+    /// `--mass` override).
     #[arg(long)]
     pub params: Option<PathBuf>,
     /// Cut the hand out of a larger description at this link.
@@ -50,7 +50,7 @@ pub struct ValidateArgs {
 
 /// Runs the protocol on every grasp of the file; the output lists results in input order.
 pub fn validate(args: &ValidateArgs) -> Result<Value> {
-    let base: Option<ProtocolParams> = args
+    let fields: Option<serde_json::Map<String, Value>> = args
         .params
         .as_deref()
         .map(|path| super::read_json(path, "protocol parameters"))
@@ -60,7 +60,11 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
         mu: args.mu,
         mass: args.mass,
     }
-    .apply(base)?;
+    .apply(fields.as_ref())
+    .map_err(|e| match &args.params {
+        Some(path) => e.in_file(path),
+        None => e,
+    })?;
     let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
     let object = ObjectModel::load(&args.object)?;
     let text =

@@ -55,10 +55,11 @@ impl SynthOptions {
 
 /// The validation options the CLI takes: protocol name (`six_axis_gravity`, `drop`, optionally
 /// with `/v1` to `/v6`; the current version by default),
-/// friction `mu` (dimensionless) and object `mass` (kg); `None` keeps the base value.
+/// friction `mu` (dimensionless) and object `mass` (kg); `None` keeps the value the given
+/// fields or the version's defaults set.
 #[derive(Debug, Clone, Default)]
 pub struct ValidateOptions {
-    /// Protocol name; a given name resets the base to that protocol's defaults.
+    /// Protocol name: its kind, and the version whose defaults fill the fields not given.
     pub protocol: Option<String>,
     /// Coulomb friction of hand and object.
     pub mu: Option<f64>,
@@ -67,16 +68,21 @@ pub struct ValidateOptions {
 }
 
 impl ValidateOptions {
-    /// `base` with these options applied, checked ([`ProtocolParams::validate`]).
-    pub fn apply(&self, base: Option<ProtocolParams>) -> Result<ProtocolParams> {
-        let mut params = match (&self.protocol, base) {
-            (Some(name), Some(base)) => ProtocolParams {
-                protocol: ProtocolParams::named(name)?.protocol,
-                ..base
-            },
-            (Some(name), None) => ProtocolParams::named(name)?,
-            (None, base) => base.unwrap_or_default(),
+    /// The parameters: the named version's defaults (the current version's without a name),
+    /// then `fields` (any [`ProtocolParams`] fields, as a JSON object), the name's kind, then
+    /// these options; checked ([`ProtocolParams::validate`]).
+    pub fn apply(&self, fields: Option<&serde_json::Map<String, Value>>) -> Result<ProtocolParams> {
+        let named = match &self.protocol {
+            Some(name) => ProtocolParams::named(name)?,
+            None => ProtocolParams::default(),
         };
+        let mut params = match fields {
+            Some(fields) => named.with_fields(fields)?,
+            None => named.clone(),
+        };
+        if self.protocol.is_some() {
+            params.protocol = named.protocol;
+        }
         if let Some(mu) = self.mu {
             params.friction = mu;
         }
@@ -241,4 +247,54 @@ pub fn quality_document(
     };
     let report = evaluate_contacts(&input.to_contacts(), &params)?;
     Ok(serde_json::to_value(report).expect("reports serialise"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fields(doc: Value) -> serde_json::Map<String, Value> {
+        doc.as_object().expect("an object").clone()
+    }
+
+    /// Fields not given take the named version's defaults, not the current version's; the name
+    /// sets the kind; the options override the fields; a misspelt field is refused by name.
+    #[test]
+    fn given_fields_fill_in_from_the_named_version() {
+        let v5 = ValidateOptions {
+            protocol: Some("six_axis_gravity/v5".into()),
+            mu: None,
+            mass: Some(0.3),
+        };
+        let given = fields(json!({"friction": 0.8, "object_mass_kg": 0.2, "protocol": "drop"}));
+        let params = v5.apply(Some(&given)).unwrap();
+        assert_eq!(
+            params,
+            ProtocolParams {
+                friction: 0.8,
+                object_mass_kg: 0.3,
+                ..ProtocolParams::named("six_axis_gravity/v5").unwrap()
+            }
+        );
+        assert_eq!(params.version(), 5);
+        let unnamed = ValidateOptions::default();
+        let drop = unnamed
+            .apply(Some(&fields(json!({"protocol": "drop"}))))
+            .unwrap();
+        assert_eq!(drop, ProtocolParams::named("drop").unwrap());
+        assert_eq!(unnamed.apply(None).unwrap(), ProtocolParams::default());
+        let err = v5
+            .apply(Some(&fields(json!({"frictoin": 0.8}))))
+            .unwrap_err();
+        assert_eq!(err.kind, crate::error::ErrorKind::Parse);
+        assert!(err.message.contains("frictoin"), "{}", err.message);
+        let err = v5
+            .apply(Some(&fields(json!({"solver_pgs_iterations": 0}))))
+            .unwrap_err();
+        assert!(
+            err.message.contains("solver_pgs_iterations"),
+            "{}",
+            err.message
+        );
+    }
 }

@@ -92,10 +92,11 @@ pub struct JobRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub synth_params: Option<SynthParams>,
-    /// Any validation protocol parameter (`ProtocolParams` as JSON).
+    /// Any validation protocol parameter (`ProtocolParams` fields as JSON); the fields not
+    /// given take the defaults of `protocol`'s version.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
-    pub protocol_params: Option<ProtocolParams>,
+    pub protocol_params: Option<serde_json::Map<String, Value>>,
 }
 
 /// Why a job request was refused.
@@ -199,7 +200,7 @@ impl JobRequest {
                     mu: self.mu,
                     mass: self.mass,
                 }
-                .apply(self.protocol_params.clone())
+                .apply(self.protocol_params.as_ref())
             })
             .transpose()?;
         let grasps = match &self.grasps {

@@ -494,6 +494,18 @@ impl ProtocolParams {
         Ok(params)
     }
 
+    /// These parameters with the fields of `fields` (a JSON object of any [`ProtocolParams`]
+    /// fields, as a request or a `--params` file gives them) set; the others keep their values
+    /// here. An unknown or ill-typed field is a `parse` error naming it.
+    pub fn with_fields(&self, fields: &serde_json::Map<String, serde_json::Value>) -> Result<Self> {
+        let mut doc = serde_json::to_value(self).expect("protocol parameters serialise");
+        doc.as_object_mut()
+            .expect("protocol parameters serialise as an object")
+            .extend(fields.clone());
+        serde_json::from_value(doc)
+            .map_err(|e| HoldfastError::new(ErrorKind::Parse, format!("protocol parameters: {e}")))
+    }
+
     /// The defaults of a protocol named `six_axis_gravity`, `drop`, or either with `/v1`,
     /// `/v2`, `/v3`, `/v4`, `/v5` or `/v6` (no suffix: the current version).
     pub fn named(text: &str) -> Result<Self> {
