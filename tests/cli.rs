@@ -450,6 +450,15 @@ fn validate_takes_protocol_parameters_from_a_file() {
     assert_eq!(doc["protocol"]["parameters"]["solver_pgs_iterations"], 1);
     assert_eq!(doc["protocol"]["parameters"]["friction"], 0.8);
 
+    // A bad flag beside a good file is the flag's error, not the file's.
+    let args = validate_jaw_on_box(&grasps_path, &["--params", &params_path, "--mu", "-1"]);
+    let error = json_err(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(
+        error["message"].as_str().unwrap().contains("friction"),
+        "{error}"
+    );
+    assert!(error["file"].is_null(), "{error}");
+
     let bad = write(dir.path(), "bad.json", br#"{"solver_iteratons": 4}"#);
     let args = validate_jaw_on_box(&grasps_path, &["--params", &bad]);
     let error = json_err(&args.iter().map(String::as_str).collect::<Vec<_>>());

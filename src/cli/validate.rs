@@ -5,7 +5,7 @@ use std::sync::atomic::AtomicBool;
 
 use serde_json::Value;
 
-use crate::error::{HoldfastError, Result};
+use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::parse_grasps;
 use crate::mesh::ObjectModel;
 use crate::service::commands::{ValidateOptions, validation_document};
@@ -62,8 +62,10 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
     }
     .apply(fields.as_ref())
     .map_err(|e| match &args.params {
-        Some(path) => e.in_file(path),
-        None => e,
+        // only the file's fields fail to parse; a bad --protocol, --mu or --mass is not the
+        // file's fault
+        Some(path) if e.kind == ErrorKind::Parse => e.in_file(path),
+        _ => e,
     })?;
     let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
     let object = ObjectModel::load(&args.object)?;

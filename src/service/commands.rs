@@ -76,12 +76,13 @@ impl ValidateOptions {
             Some(name) => ProtocolParams::named(name)?,
             None => ProtocolParams::default(),
         };
+        let kind = named.protocol;
         let mut params = match fields {
             Some(fields) => named.with_fields(fields)?,
-            None => named.clone(),
+            None => named,
         };
         if self.protocol.is_some() {
-            params.protocol = named.protocol;
+            params.protocol = kind;
         }
         if let Some(mu) = self.mu {
             params.friction = mu;
