@@ -1,4 +1,4 @@
-//! `six_axis_gravity` (current version, v6) on the fixture hands: analytic known-good grasps
+//! `six_axis_gravity` (current version, v7) on the fixture hands: analytic known-good grasps
 //! hold with contacts on the expected links and contact forces that balance gravity; known-bad
 //! grasps fail for the right reason; v3's equilibrium end and v4's bounded-drift end shorten
 //! held trials without changing their verdict; v5's cold release keeps the squeeze's
@@ -6,6 +6,7 @@
 
 mod sim_common;
 
+use holdfast::hand::Coupling;
 use holdfast::sim::{FailureReason, ProtocolParams, TrialEnd};
 use nalgebra::Isometry3;
 use sim_common::*;
@@ -300,6 +301,40 @@ fn cold_release_keeps_squeeze_impulses_against_the_fixed_object_out_of_the_free_
     // After the release the contacts carry forces of a grasp, not of the runaway.
     let total: f64 = cold.contacts.iter().map(|c| c.normal_force_n).sum();
     assert!(total < 100.0, "{total} N");
+}
+
+/// Shadow's distal joints hang on tendons (0.00705·J0 − 0.00805·J1 within ±1 mm). In study
+/// grasp 4 on the box, v6 (tendons ignored) aims the first finger 1.6 mm past its tendon's
+/// range and the squeeze leaves it 0.75 mm past; v7 projects the targets onto every range and
+/// holds the tendons in simulation (within 0.01 mm), and the grasp holds every trial. Needs
+/// `../shared/hands`.
+#[test]
+fn shadow_tendons_hold_from_v7() {
+    let Some(h) = shared_hand("shadow_dexgraspnet/shadow_hand_wrist_free.xml") else {
+        return;
+    };
+    let o = object("box.stl");
+    let tendon_excess = |q: &[f64]| {
+        h.couplings
+            .iter()
+            .filter(|c| matches!(c, Coupling::FixedTendon { .. }))
+            .map(|c| c.violation(q))
+            .fold(0.0, f64::max)
+    };
+    let g = study_grasp(SHADOW_BOX_GRASP);
+    let v6 = &run(
+        &h,
+        &o,
+        std::slice::from_ref(&g),
+        &ProtocolParams::named("six_axis_gravity/v6").unwrap(),
+    )
+    .results[0];
+    assert!(tendon_excess(&v6.squeeze_targets) > 1.5e-3, "{v6:?}");
+    assert!(tendon_excess(&v6.squeezed_joints) > 5e-4, "{v6:?}");
+    let v7 = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
+    assert!(tendon_excess(&v7.squeeze_targets) < 1e-12, "{v7:?}");
+    assert!(tendon_excess(&v7.squeezed_joints) < 1e-5, "{v7:?}");
+    assert_holds(v7, "shadow/box 4");
 }
 
 /// A synthesized Shadow grasp enveloping the sphere (study grasp 5) holds every trial, the

@@ -93,7 +93,8 @@ fn batch_output_has_the_documented_shape_in_input_order() {
 /// 1/960 s substep, the same verdicts on the jaw batch (a grasp, a penetration, a grasp 5 mm
 /// off centre, a lost contact), v2 in half the steps; v3 only in the equilibrium end, which v1
 /// and v2 do not have, v4 only in the bounded-drift end, which v1–v3 do not have, v5 only in
-/// the cold release, v6 only in two solver passes per substep; each output names its version.
+/// the cold release, v6 only in two solver passes per substep, v7 only in holding tendons; each
+/// output names its version.
 #[test]
 fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v1 = ProtocolParams::named("six_axis_gravity/v1").unwrap();
@@ -102,9 +103,19 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v4 = ProtocolParams::named("six_axis_gravity/v4").unwrap();
     let v5 = ProtocolParams::named("six_axis_gravity/v5").unwrap();
     let v6 = ProtocolParams::named("six_axis_gravity/v6").unwrap();
-    assert_eq!(CURRENT_VERSION, 6);
-    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v6);
-    assert_eq!(v6, ProtocolParams::default());
+    let v7 = ProtocolParams::named("six_axis_gravity/v7").unwrap();
+    assert_eq!(CURRENT_VERSION, 7);
+    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v7);
+    assert_eq!(v7, ProtocolParams::default());
+    assert_eq!(
+        v6,
+        ProtocolParams {
+            enforce_tendons: false,
+            ..v7.clone()
+        }
+    );
+    assert_eq!((v7.enforce_tendons, v7.header().version), (true, 7));
+    assert!(!v1.enforce_tendons && !v5.enforce_tendons);
     assert_eq!(
         v5,
         ProtocolParams {
@@ -154,7 +165,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert_eq!(drop_v1.protocol, ProtocolKind::Drop);
     assert_eq!(drop_v1.header().version, 1);
     for bad in [
-        "six_axis_gravity/v7",
+        "six_axis_gravity/v8",
         "six_axis_gravity/",
         "drop/2",
         "shake/v1",
@@ -162,7 +173,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
         let err = ProtocolParams::named(bad).unwrap_err();
         assert!(err.message.contains(bad), "{bad}: {}", err.message);
     }
-    assert!(ProtocolParams::for_version(ProtocolKind::Drop, 7).is_err());
+    assert!(ProtocolParams::for_version(ProtocolKind::Drop, 8).is_err());
 
     let h = hand("parallel_jaw.urdf");
     let o = object("box.stl");
@@ -186,7 +197,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert!(moved(&out1) < 2e-3 && moved(&out2) < 2e-3);
 }
 
-/// `drop` runs the held box for all 1000 steps, in v6 as in v2 (neither the equilibrium nor the
+/// `drop` runs the held box for all 1000 steps, in v7 as in v2 (neither the equilibrium nor the
 /// bounded-drift end applies to it), and drops the heavy box at its first violation.
 #[test]
 fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
@@ -194,7 +205,7 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let o = object("box.stl");
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
     let params = ProtocolParams::for_protocol(ProtocolKind::Drop);
-    assert_eq!(params, ProtocolParams::named("drop/v6").unwrap());
+    assert_eq!(params, ProtocolParams::named("drop/v7").unwrap());
     let out = run(&h, &o, std::slice::from_ref(&g), &params);
     let r = &out.results[0];
     assert!(r.success, "{r:?}");
@@ -202,10 +213,12 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     assert_eq!(r.trials[0].direction, "-z");
     assert_eq!(r.trials[0].steps, 1000);
     assert_eq!(r.trials[0].ended, TrialEnd::FullTime);
-    // drop/v6 is drop/v2 with the cold release and two solver passes.
+    // drop/v7 is drop/v2 with the cold release, two solver passes and tendons held (the jaw
+    // has none).
     let v2 = ProtocolParams {
         release_cold_start: true,
         solver_pgs_iterations: 2,
+        enforce_tendons: true,
         ..ProtocolParams::named("drop/v2").unwrap()
     };
     assert_eq!(

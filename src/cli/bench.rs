@@ -53,9 +53,9 @@ pub struct BenchArgs {
     /// Skip physics validation of the filter-passing grasps.
     #[arg(long)]
     pub no_validate: bool,
-    /// Validation protocol: `six_axis_gravity/v6` or `drop/v6` (`/v5` to `/v1` reproduce the
+    /// Validation protocol: `six_axis_gravity/v7` or `drop/v7` (`/v6` to `/v1` reproduce the
     /// earlier versions).
-    #[arg(long, default_value = "six_axis_gravity/v6")]
+    #[arg(long, default_value = "six_axis_gravity/v7")]
     pub protocol: String,
     /// Write the report here instead of stdout.
     #[arg(long)]

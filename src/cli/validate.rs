@@ -23,10 +23,10 @@ pub struct ValidateArgs {
     /// JSON file with a `grasps` list of grasp records (e.g. `holdfast synthesize` output).
     #[arg(long)]
     pub grasps: PathBuf,
-    /// Protocol: `six_axis_gravity/v6` (two solver passes per substep; the release starts
-    /// cold; trials end once the object rests in the hand or its drift is bounded) or
-    /// `drop/v6`; `/v5` to `/v1` reproduce the earlier versions.
-    #[arg(long, default_value = "six_axis_gravity/v6")]
+    /// Protocol: `six_axis_gravity/v7` (limited tendons hold; two solver passes per substep;
+    /// the release starts cold; trials end once the object rests in the hand or its drift is
+    /// bounded) or `drop/v7`; `/v6` to `/v1` reproduce the earlier versions.
+    #[arg(long, default_value = "six_axis_gravity/v7")]
     pub protocol: String,
     /// Coulomb friction of hand and object (dimensionless) [default: 0.6, or the `--params`
     /// file's `friction`].

@@ -54,7 +54,7 @@ impl SynthOptions {
 }
 
 /// The validation options the CLI takes: protocol name (`six_axis_gravity`, `drop`, optionally
-/// with `/v1` to `/v6`; the current version by default),
+/// with `/v1` to `/v7`; the current version by default),
 /// friction `mu` (dimensionless) and object `mass` (kg); `None` keeps the value the given
 /// fields or the version's defaults set.
 #[derive(Debug, Clone, Default)]

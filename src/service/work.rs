@@ -74,7 +74,7 @@ pub struct JobRequest {
     /// Only these links may carry contacts.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contact_links: Option<Vec<String>>,
-    /// Validation protocol: `six_axis_gravity/v6` (default) or `drop/v6`; `/v5` to `/v1`
+    /// Validation protocol: `six_axis_gravity/v7` (default) or `drop/v7`; `/v6` to `/v1`
     /// reproduce the earlier versions.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub protocol: Option<String>,

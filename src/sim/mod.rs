@@ -1,5 +1,5 @@
 //! Physics validation in Rapier (rapier3d-f64 0.36): the protocols `six_axis_gravity` and
-//! `drop` of DESIGN.md (versions 1–4, see [`ProtocolParams`]), run on batches of grasps in
+//! `drop` of DESIGN.md (versions 1–7, see [`ProtocolParams`]), run on batches of grasps in
 //! parallel.
 //!
 //! Per grasp ([`validate_grasps`] runs them with rayon, one world per task, results in input
@@ -11,7 +11,9 @@
 //! 2. World: the object frame is the world frame; links joined by fixed joints form one rigid
 //!    body; the hand's root link (and links welded to it) is fixed at the grasp pose, every
 //!    subtree hanging from it (a finger) is a Rapier multibody on a fixed anchor there, one force-based PD motor per movable joint
-//!    (coupling followers aim at the targets their leaders' targets imply), frictionless
+//!    (coupling followers aim at the targets their leaders' targets imply; from v7 the most
+//!    distal joint of each limited fixed tendon is limited, every step, to the interval the
+//!    tendon leaves it, `enforce_tendons`), frictionless
 //!    contacts between non-adjacent hand links apart at the grasp pose; the object is one
 //!    dynamic body (compound of its convex hulls), sleeping disabled everywhere, Coulomb
 //!    friction per contact point. Integration: [`ProtocolParams::dt_s`] steps of

@@ -1,7 +1,7 @@
 //! The validation protocols and their parameters: every number has a default, can be set per
 //! request, and is written into the output beside the protocol name and version.
 //!
-//! `six_axis_gravity/v6` (DESIGN.md, "Validation protocol"; defaults in brackets):
+//! `six_axis_gravity/v7` (DESIGN.md, "Validation protocol"; defaults in brackets):
 //! 1. Pre-check: the hand's collision shapes may penetrate the object's simulation shape by at
 //!    most `max_penetration_m` [5 mm] at the grasp pose, else `penetration`, not simulated.
 //! 2. World: hand root fixed at the grasp pose, force-based PD motors, object dynamic with
@@ -10,7 +10,8 @@
 //!    solver passes (v6, below), contacts at
 //!    `contact_frequency_hz` [240 Hz], speculative contacts within `prediction_distance_m` [5 mm]
 //!    or, for fast bodies, their motion in a step up to `ccd_prediction_m` [2 cm].
-//! 3. Squeeze: motor targets past the grasp pose (rule on [`ProtocolParams`]), `settle_s`
+//! 3. Squeeze: motor targets past the grasp pose (rule on [`ProtocolParams`]; from v7 on the
+//!    ranges of limited fixed tendons, and the tendons held in simulation: "Tendons"), `settle_s`
 //!    [0.25 s] with the object held, then `release_s` [0.1 s] with it free, no gravity; the
 //!    first free step starts its contacts cold (v5, below).
 //! 4. Six trials from the squeezed state, gravity `gravity_m_s2` [9.81 m/s²] along ±x, ±y, ±z
@@ -122,6 +123,21 @@
 //! held trials ended 892 at rest, 201 with bounded drift and 6 at the cap (v5: 514 / 561 / 7):
 //! the better-converged contacts leave fewer objects creeping.
 //!
+//! Tendons (v7, `enforce_tendons`). A limited fixed tendon (MJCF `<tendon><fixed>` with a
+//! range: Shadow's four `T_*J1c`, 0.00705·J0 − 0.00805·J1 within ±1 mm, which ties each distal
+//! joint J0 to 1.14·J1 within ±0.14 rad) holds twice from v7. The squeeze targets are projected
+//! onto its range, and in simulation its most distal joint is limited, before every step, to
+//! the interval the tendon leaves it at the other joints' current values (within the joint's own
+//! limits). Rapier's multibody has no constraint across joints, so that limit pushes the distal
+//! joint alone, where a tendon would also load the others. v1–v6 ignored tendons: on the 96
+//! Shadow grasps of the studies the squeeze targets left the range on 99 of 380 finger states
+//! (by up to 1.6 mm past it), and the squeezed joints on 43 of 280 (by up to 0.96 mm). In v7 no
+//! target leaves it and 6 of 288 squeezed states exceed it, by at most 0.01 mm (the limit
+//! constraint's softness). Verdicts: 55 successes against v6's 56 (2 lost, 1 gained); at 32
+//! substeps v6 and v7 give the same 61 successes, grasp for grasp, and v7 disagrees with its 32
+//! substeps on 6 grasps where v6 disagreed with its own on 5. Hands without limited tendons are
+//! simulated exactly as in v6 (the 192 three-finger and Allegro study grasps are bit-identical).
+//!
 //! Integration resolution: verdicts are not converged in the substep. On the same 288 grasps, with
 //! v2's ends and `dt_s` 1/120 s, the successes were 129 / 139 / 146 / 153 at 4 / 8 / 16 / 32
 //! substeps (v4's warm release) and 145 / 156 at 8 / 32 (v5's cold release); 8 against 32 substeps
@@ -129,19 +145,20 @@
 //! The objects of held trials move less at finer substeps (median 2.0 mm at 8, 1.6 mm at 32): the
 //! solver's contact and friction error lets marginal grasps creep and slip. `dt_s` at the same
 //! substep matters little: 1/60 s with 16 substeps disagreed with 1/120 s with 8 on 7 grasps (139 /
-//! 140 successes). A `six_axis_gravity/v6` verdict is that of the default 1/960 s substep with
+//! 140 successes). A `six_axis_gravity/v7` verdict is that of the default 1/960 s substep with
 //! two solver passes, which costs about a quarter of 32 substeps; `solver_iterations` and
 //! `solver_pgs_iterations` buy fidelity per request.
 //!
-//! `drop/v6` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
+//! `drop/v7` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
 //! vertical drop stays under `max_drop_m` [2 cm], run to its end: neither early end applies to
 //! `drop`, so drop/v4 and drop/v3 give drop/v2's results, drop/v5 those of drop/v2 with the cold
-//! release, drop/v6 those of drop/v5 with two solver passes. On the same 288 grasps (208 trials)
+//! release, drop/v6 those of drop/v5 with two solver passes, drop/v7 those of drop/v6 with tendons
+//! held. On the same 288 grasps (208 trials)
 //! the equilibrium end disagreed with the full trial 4 times: objects at rest within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees;
 //! of 96 stricter settings tried, those without disagreement saved about a third of the steps, on
 //! this one set.
 //!
-//! v5 is v6 with one solver pass per substep (`solver_pgs_iterations` = 1), v4 is v5 with the
+//! v6 is v7 without tendons (`enforce_tendons` = false), v5 is v6 with one solver pass per substep (`solver_pgs_iterations` = 1), v4 is v5 with the
 //! warm release (`release_cold_start` = false), v3 is v4 without the
 //! bounded-drift end (`drift_window_s` = 0), v2 is v3 without the equilibrium end (`rest_window_s`
 //! = 0). Since v4, links joined by fixed joints are one body in the simulation (before, a fixed
@@ -160,11 +177,11 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ProtocolKind {
-    /// `six_axis_gravity/v6`: pre-check, squeeze, release, six gravity trials (±x, ±y, ±z) of
+    /// `six_axis_gravity/v7`: pre-check, squeeze, release, six gravity trials (±x, ±y, ±z) of
     /// at most one second each, ending early at static equilibrium or with bounded drift.
     SixAxisGravity,
-    /// `drop/v6`: pre-check, squeeze, release, one trial with gravity along −z for
-    /// `drop_steps` steps (the early ends do not apply: v3 to v6 run it as v2).
+    /// `drop/v7`: pre-check, squeeze, release, one trial with gravity along −z for
+    /// `drop_steps` steps (the early ends do not apply: v3 to v7 run it as v2).
     Drop,
 }
 
@@ -180,13 +197,14 @@ impl ProtocolKind {
     /// The current version of the protocol (bumped whenever a change of defaults could alter
     /// a verdict). v2 differs from v1 only in the integration parameters, v3 from v2 only in
     /// the equilibrium end of trials, v4 from v3 only in the bounded-drift end, v5 from v4
-    /// only in the cold release, v6 from v5 only in the solver's two passes per substep, see
+    /// only in the cold release, v6 from v5 only in the solver's two passes per substep, v7 from
+    /// v6 only in holding tendons, see
     /// [`ProtocolParams::for_version`].
     pub fn version(self) -> u32 {
         CURRENT_VERSION
     }
 
-    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` to `/v6`.
+    /// Parses `six_axis_gravity` or `drop`, optionally with a version suffix `/v1` to `/v7`.
     /// The kind only: the version is dropped ([`ProtocolParams::named`] honours it).
     pub fn parse(text: &str) -> Result<ProtocolKind> {
         parse_name(text).map(|(kind, _)| kind)
@@ -194,7 +212,7 @@ impl ProtocolKind {
 }
 
 /// The version [`ProtocolParams::default`] follows.
-pub const CURRENT_VERSION: u32 = 6;
+pub const CURRENT_VERSION: u32 = 7;
 
 /// v1's integration parameters: (dt (s), solver substeps, prediction distance (m), soft-CCD
 /// look-ahead (m)).
@@ -211,6 +229,7 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
                 "v4" => 4,
                 "v5" => 5,
                 "v6" => 6,
+                "v7" => 7,
                 _ => return Err(unknown_protocol(text)),
             };
             (name, version)
@@ -228,11 +247,11 @@ fn parse_name(text: &str) -> Result<(ProtocolKind, u32)> {
 fn unknown_protocol(text: &str) -> HoldfastError {
     invalid(format!(
         "unknown protocol '{text}' (known: six_axis_gravity, drop, each with /v1, /v2, /v3, \
-         /v4, /v5, /v6; without a suffix: v{CURRENT_VERSION})"
+         /v4, /v5, /v6, /v7; without a suffix: v{CURRENT_VERSION})"
     ))
 }
 
-/// Every parameter of a validation run. `Default` is the current version (v6) of the protocol
+/// Every parameter of a validation run. `Default` is the current version (v7) of the protocol
 /// as written in DESIGN.md; fields missing from a JSON request take their defaults.
 ///
 /// Versions: v1 integrated at `dt_s` = 1/240 s with 4 solver substeps and Rapier's 0.02 m
@@ -243,8 +262,9 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 /// 5 hands × 4 objects) 16 of the 20 success counts are the same, 3 gain one grasp and 1
 /// loses one (the flipped grasps are marginal: 13–16° turns in v1). v2 runs a held Allegro or Shadow grasp in 1.6–2.1× fewer instructions.
 /// v3 adds the equilibrium end of trials (module documentation; `rest_*` fields), v4 the
-/// bounded-drift end (`drift_*` fields), v5 the cold release (`release_cold_start`), v6
-/// (current) two solver passes per substep (`solver_pgs_iterations`).
+/// bounded-drift end (`drift_*` fields), v5 the cold release (`release_cold_start`), v6 two
+/// solver passes per substep (`solver_pgs_iterations`), v7 (current) tendons held
+/// (`enforce_tendons`).
 /// The output names the version whose settings the run used (see [`ProtocolParams::version`])
 /// beside every parameter.
 ///
@@ -252,8 +272,10 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 /// object contributes its closest point p and the object's outward normal n there. Each
 /// actuated joint's target moves from the grasp value by `squeeze_*` times the cosine between
 /// the velocity the joint gives p and −n (summed over the links the joint moves, clamped to
-/// ±1): the Jᵀ(−n) direction, made unitless per joint. Coupling followers take the targets
-/// their leaders' targets imply (mimic, joint equality, two-joint fixed tendons).
+/// ±1): the Jᵀ(−n) direction, made unitless per joint. Mimic and joint-equality followers take
+/// the targets their leaders' targets imply; from v7 the targets are first projected onto the
+/// ranges of limited fixed tendons (the smallest change of each tendon's joints, as synthesis
+/// projects its poses; v1–v6 left tendon joints at their own targets).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ProtocolParams {
@@ -280,6 +302,11 @@ pub struct ProtocolParams {
     pub squeeze_revolute_rad: f64,
     /// Squeeze offset of prismatic joint targets past the grasp pose (m).
     pub squeeze_prismatic_m: f64,
+    /// Whether limited fixed tendons hold (v7; module documentation, "Tendons"): the squeeze
+    /// targets are projected onto every tendon's length range, and in simulation each
+    /// tendon's most distal joint is limited to the interval the tendon leaves it. v1–v6
+    /// ignore tendons (their joints follow their own targets).
+    pub enforce_tendons: bool,
     /// Duration of the squeeze phase, object held, without gravity (s).
     pub settle_s: f64,
     /// Duration of the release phase: the object free, no gravity (s).
@@ -407,6 +434,7 @@ impl Default for ProtocolParams {
             squeeze_contact_distance_m: 0.01,
             squeeze_revolute_rad: 0.2,
             squeeze_prismatic_m: 0.005,
+            enforce_tendons: true,
             settle_s: 0.25,
             release_s: 0.1,
             release_cold_start: true,
@@ -457,9 +485,12 @@ impl ProtocolParams {
         }
     }
 
-    /// The defaults of `kind` in `version` (1 to 6).
+    /// The defaults of `kind` in `version` (1 to 7).
     pub fn for_version(kind: ProtocolKind, version: u32) -> Result<Self> {
         let mut params = Self::for_protocol(kind);
+        if version < 7 {
+            params.enforce_tendons = false;
+        }
         if version < 6 {
             params.solver_pgs_iterations = 1;
         }
@@ -471,7 +502,7 @@ impl ProtocolParams {
             params.drift_window_s = 0.0;
         }
         match version {
-            3..=5 => {}
+            3..=6 => {}
             1 | 2 => {
                 params.rest_window_s = 0.0;
                 if version == 1 {
@@ -486,7 +517,7 @@ impl ProtocolParams {
             CURRENT_VERSION => {}
             other => {
                 return Err(invalid(format!(
-                    "unknown version {other} of protocol {} (known: 1, 2, 3, 4, 5, 6)",
+                    "unknown version {other} of protocol {} (known: 1, 2, 3, 4, 5, 6, 7)",
                     kind.name()
                 )));
             }
@@ -507,15 +538,16 @@ impl ProtocolParams {
     }
 
     /// The defaults of a protocol named `six_axis_gravity`, `drop`, or either with `/v1`,
-    /// `/v2`, `/v3`, `/v4`, `/v5` or `/v6` (no suffix: the current version).
+    /// `/v2`, `/v3`, `/v4`, `/v5`, `/v6` or `/v7` (no suffix: the current version).
     pub fn named(text: &str) -> Result<Self> {
         let (kind, version) = parse_name(text)?;
         Self::for_version(kind, version)
     }
 
-    /// The version whose settings these are: 6 when the release starts cold
-    /// (`release_cold_start`) and a substep runs more than one solver pass
-    /// (`solver_pgs_iterations`), 5 when it starts cold with one pass; else 4 when trials end with bounded drift
+    /// The version whose settings these are: 7 when the release starts cold
+    /// (`release_cold_start`), a substep runs more than one solver pass
+    /// (`solver_pgs_iterations`) and tendons hold (`enforce_tendons`), 6 when they do not, 5
+    /// when it starts cold with one pass; else 4 when trials end with bounded drift
     /// (`drift_window_s` > 0); else 3 when they end at equilibrium (`rest_window_s` > 0); else 1 when the integration parameters (`dt_s`,
     /// `solver_iterations`, `prediction_distance_m`, `ccd_prediction_m`) are v1's, else 2 (with
     /// any other parameters as set; the output lists them all).
@@ -527,7 +559,7 @@ impl ProtocolParams {
             self.ccd_prediction_m,
         );
         if self.release_cold_start && self.solver_pgs_iterations > 1 {
-            6
+            if self.enforce_tendons { 7 } else { 6 }
         } else if self.release_cold_start {
             5
         } else if self.drift_window_s > 0.0 {

@@ -14,6 +14,7 @@ use crate::grasp::GraspRecord;
 use crate::hand::{HandModel, JointKind, KinematicState};
 use crate::math::{from_parry_point, from_parry_vector, to_parry_pose};
 use crate::quality::{Contact, QualityParams, WrenchScaling, evaluate_contacts};
+use crate::synth::JointSpace;
 
 use super::protocol::{ProtocolKind, ProtocolParams};
 use super::world::{ObjectBody, RawContact, Scene};
@@ -123,7 +124,11 @@ pub(crate) fn squeeze_targets(
             q[k] + offset * cosines[k].clamp(-1.0, 1.0)
         })
         .collect();
-    hand.apply_couplings(&mut targets);
+    if params.enforce_tendons {
+        JointSpace::new(hand).project(&mut targets);
+    } else {
+        hand.apply_couplings(&mut targets);
+    }
     for (k, t) in targets.iter_mut().enumerate() {
         let j = hand.dof_joint(k);
         *t = t.clamp(j.lower, j.upper);

@@ -292,6 +292,21 @@ pub const SHADOW_SPHERE_GRASP: &str = r#"{"grasps": [{"root": {"position": [0.03
     "robot0:THJ1": 0.047655122891619994, "robot0:THJ2": 0.19715240608073295,
     "robot0:THJ3": 0.7075877888994111, "robot0:THJ4": -0.0524363596313959}}]}"#;
 
+/// Shadow on the fixture box: grasp 4 of the validation study (synthesized); its squeeze bends
+/// the first finger's distal joint past what the tendon allows when tendons are ignored (v6).
+pub const SHADOW_BOX_GRASP: &str = r#"{"grasps": [{"root": {"position": [0.1773946917587208, -0.0033626027084311633,
+    -0.03869992876557462], "quat_wxyz": [-0.7039297483248945, -0.03349405358701934,
+    0.6623688054370215, 0.2542216029008716]}, "joints": {"robot0:FFJ0": 0.8562062280667634,
+    "robot0:FFJ1": 0.6256216034621964, "robot0:FFJ2": 0.7444088009313583, "robot0:FFJ3":
+    0.10649468764389891, "robot0:LFJ0": 0.7854855448185561, "robot0:LFJ1": 0.7857049036746239,
+    "robot0:LFJ2": 0.7857957337237148, "robot0:LFJ3": 0.00015732972812580785, "robot0:LFJ4":
+    0.39234367893200955, "robot0:MFJ0": 0.054877384154097306, "robot0:MFJ1": 0.17228392028402312,
+    "robot0:MFJ2": 0.03717795440483247, "robot0:MFJ3": 0.21927331759820604, "robot0:RFJ0":
+    4.821659088593089e-05, "robot0:RFJ1": 0.04767029501749828, "robot0:RFJ2": 0.23915091589612084,
+    "robot0:RFJ3": 0.16099489494502345, "robot0:THJ0": -0.7858118222410834, "robot0:THJ1":
+    -1.5683461280815505e-05, "robot0:THJ2": -0.00021803426659286918, "robot0:THJ3":
+    0.6107503280578787, "robot0:THJ4": 0.00015865918328863466}}]}"#;
+
 /// The one grasp record of a study-grasp document.
 pub fn study_grasp(document: &str) -> GraspRecord {
     holdfast::grasp::parse_grasps(document).unwrap().remove(0)
