@@ -342,6 +342,59 @@ fn five_finger_couplings_follow_and_constrain() {
     assert!((tendon.violation(&q) - 0.49).abs() < 1e-12);
 }
 
+/// `Coupling::linear` gives `q_f = c·q_l + d` for mimics and first-order equalities (with their
+/// reference positions folded into d) and nothing for tendons, pinned or quadratic equalities.
+#[test]
+fn linear_couplings_are_mimics_and_first_order_equalities() {
+    let mimic = Coupling::Mimic {
+        follower: 1,
+        leader: 0,
+        multiplier: -2.0,
+        offset: 0.1,
+    };
+    assert_eq!(mimic.linear(), Some((1, 0, -2.0, 0.1)));
+    let equality = |leader: Option<usize>, polycoef: [f64; 5]| Coupling::JointEquality {
+        name: None,
+        follower: 2,
+        leader,
+        polycoef,
+        refs: [0.3, 0.5],
+    };
+    // q2 − 0.3 = 0.2 + 1.5·(q0 − 0.5)  ⇔  q2 = 1.5·q0 + (0.3 + 0.2 − 0.75)
+    let (f, l, c, d) = equality(Some(0), [0.2, 1.5, 0.0, 0.0, 0.0])
+        .linear()
+        .unwrap();
+    assert_eq!((f, l, c), (2, 0, 1.5));
+    assert!((d - (-0.25)).abs() < 1e-15, "{d}");
+    let q = [0.9, 0.0, 1.5 * 0.9 - 0.25];
+    assert!(equality(Some(0), [0.2, 1.5, 0.0, 0.0, 0.0]).violation(&q) < 1e-15);
+    assert_eq!(equality(Some(0), [0.0, 1.0, 0.4, 0.0, 0.0]).linear(), None);
+    assert_eq!(equality(None, [0.2, 0.0, 0.0, 0.0, 0.0]).linear(), None);
+    let tendon = Coupling::FixedTendon {
+        name: None,
+        terms: vec![(0, 1.0), (1, -1.0)],
+        range: Some([-0.01, 0.01]),
+    };
+    assert_eq!(tendon.linear(), None);
+    // The five-finger fixture's equalities are linear: ff_dip = ff_pip.
+    let hand = HandModel::load(
+        repo().join("fixtures/hands/five_finger.xml"),
+        &HandLoadOptions::default(),
+    )
+    .unwrap();
+    let dof = |name: &str| {
+        hand.joints[hand.joint_index(name).unwrap()]
+            .dof_index
+            .unwrap()
+    };
+    let linear: Vec<_> = hand.couplings.iter().filter_map(Coupling::linear).collect();
+    assert!(
+        linear.contains(&(dof("ff_dip"), dof("ff_pip"), 1.0, 0.0)),
+        "{linear:?}"
+    );
+    assert_eq!(linear.len(), 2);
+}
+
 #[test]
 fn mjcf_body_with_two_joints_gets_an_intermediate_link() {
     let xml = r#"<mujoco><compiler angle="radian"/><worldbody><body name="base">

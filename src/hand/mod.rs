@@ -267,6 +267,34 @@ impl Coupling {
         }
     }
 
+    /// For a coupling that ties its follower linearly to a leader,
+    /// `q[follower] = coeff · q[leader] + offset`: `(follower, leader, coeff, offset)` (offset in
+    /// rad or m). `None` for fixed tendons, equalities without a leader and polynomial
+    /// equalities of degree two or more.
+    pub fn linear(&self) -> Option<(usize, usize, f64, f64)> {
+        match self {
+            Coupling::Mimic {
+                follower,
+                leader,
+                multiplier,
+                offset,
+            } => Some((*follower, *leader, *multiplier, *offset)),
+            Coupling::JointEquality {
+                follower,
+                leader: Some(leader),
+                polycoef,
+                refs,
+                ..
+            } if polycoef[2..].iter().all(|&c| c == 0.0) => Some((
+                *follower,
+                *leader,
+                polycoef[1],
+                refs[0] + polycoef[0] - polycoef[1] * refs[1],
+            )),
+            _ => None,
+        }
+    }
+
     /// How far `q` is from satisfying the coupling (rad or m for joint couplings, m for
     /// tendons; 0 when satisfied).
     pub fn violation(&self, q: &[f64]) -> f64 {

@@ -4,14 +4,16 @@
 //! `six_axis_gravity/v7` (DESIGN.md, "Validation protocol"; defaults in brackets):
 //! 1. Pre-check: the hand's collision shapes may penetrate the object's simulation shape by at
 //!    most `max_penetration_m` [5 mm] at the grasp pose, else `penetration`, not simulated.
-//! 2. World: hand root fixed at the grasp pose, force-based PD motors, object dynamic with
+//! 2. World: hand root fixed at the grasp pose, force-based PD motors, passive joint damping
+//!    `revolute_joint_damping_nms_per_rad` [0.1 N·m·s/rad, Rapier's default, unnamed before v7]
+//!    and `prismatic_joint_damping_ns_per_m` [0], object dynamic with
 //!    mass `object_mass_kg` [0.1 kg], friction `friction` [0.6]; Rapier steps of `dt_s`
 //!    [1/120 s] with `solver_iterations` [8] substeps (1/960 s) of `solver_pgs_iterations` [2]
 //!    solver passes (v6, below), contacts at
 //!    `contact_frequency_hz` [240 Hz], speculative contacts within `prediction_distance_m` [5 mm]
 //!    or, for fast bodies, their motion in a step up to `ccd_prediction_m` [2 cm].
 //! 3. Squeeze: motor targets past the grasp pose (rule on [`ProtocolParams`]; from v7 on the
-//!    ranges of limited fixed tendons, and the tendons held in simulation: "Tendons"), `settle_s`
+//!    ranges of limited fixed tendons, and couplings held in simulation: "Couplings"), `settle_s`
 //!    [0.25 s] with the object held, then `release_s` [0.1 s] with it free, no gravity; the
 //!    first free step starts its contacts cold (v5, below).
 //! 4. Six trials from the squeezed state, gravity `gravity_m_s2` [9.81 m/s²] along ±x, ±y, ±z
@@ -123,20 +125,38 @@
 //! held trials ended 892 at rest, 201 with bounded drift and 6 at the cap (v5: 514 / 561 / 7):
 //! the better-converged contacts leave fewer objects creeping.
 //!
-//! Tendons (v7, `enforce_tendons`). A limited fixed tendon (MJCF `<tendon><fixed>` with a
-//! range: Shadow's four `T_*J1c`, 0.00705·J0 − 0.00805·J1 within ±1 mm, which ties each distal
-//! joint J0 to 1.14·J1 within ±0.14 rad) holds twice from v7. The squeeze targets are projected
-//! onto its range, and in simulation its most distal joint is limited, before every step, to
-//! the interval the tendon leaves it at the other joints' current values (within the joint's own
-//! limits). Rapier's multibody has no constraint across joints, so that limit pushes the distal
-//! joint alone, where a tendon would also load the others. v1–v6 ignored tendons: on the 96
-//! Shadow grasps of the studies the squeeze targets left the range on 99 of 380 finger states
-//! (by up to 1.6 mm past it), and the squeezed joints on 43 of 280 (by up to 0.96 mm). In v7 no
-//! target leaves it and 6 of 288 squeezed states exceed it, by at most 0.01 mm (the limit
-//! constraint's softness). Verdicts: 55 successes against v6's 56 (2 lost, 1 gained); at 32
-//! substeps v6 and v7 give the same 61 successes, grasp for grasp, and v7 disagrees with its 32
-//! substeps on 6 grasps where v6 disagreed with its own on 5. Hands without limited tendons are
-//! simulated exactly as in v6 (the 192 three-finger and Allegro study grasps are bit-identical).
+//! Couplings (v7, `enforce_couplings`). From v7 the hand's couplings hold in simulation, not
+//! only in the motor targets.
+//! - Mimic joints and linear joint equalities (`q_f = c·q_l + d`) are equality constraints
+//!   between the two coordinates (Rapier's multibody DoF coupling, which passes the follower's
+//!   load to the leader); the finger subtrees they tie share one multibody. Both joints keep
+//!   their motors, aimed at consistent targets. v1–v6 left the follower to its own motor: after
+//!   the squeeze of the 96 three-finger study grasps the scissor follower was off its mimic
+//!   value by 0.04 rad (median), 0.14 rad (90th percentile) and 0.23 rad (max); in v7 by at most
+//!   0.00075 rad. Verdicts: 42 successes against v6's 41; against 32 substeps with the
+//!   couplings held (45 successes) v7 disagrees on 5 grasps, v6 on 6. One grasp that slips in
+//!   v6 is `unstable` in the squeeze: the first substep's push out of its 2 mm penetration
+//!   swings one scissor 0.13 rad past its limit (in v6 too), and the coupling passes that to
+//!   the other finger (16 substeps or 4 solver passes simulate it). The shared multibody (8
+//!   DoF instead of two of 4) costs the three-finger hand 10–23 % more CPU per grasp at the
+//!   same steps. In `holdfast bench --count 16` the parallel jaw (mimic) holds 25 of 28 grasps
+//!   (v6: 26) and the five-finger fixture (equalities and tendons) 9 of 34 (v6: 12); these
+//!   flips were not examined grasp by grasp.
+//! - A limited fixed tendon (MJCF `<tendon><fixed>` with a range: Shadow's four `T_*J1c`,
+//!   0.00705·J0 − 0.00805·J1 within ±1 mm, which ties each distal joint J0 to 1.14·J1 within
+//!   ±0.14 rad) holds twice. The squeeze targets are projected onto its range, and in simulation
+//!   its most distal joint is limited, before every step, to the interval the tendon leaves it
+//!   at the other joints' current values (within the joint's own limits). Rapier's DoF couplings
+//!   are equalities, so that limit pushes the distal joint alone, where a tendon would also load
+//!   the others. v1–v6 ignored tendons: on the 96 Shadow study grasps the squeeze targets left
+//!   the range on 99 of 380 finger states (by up to 1.6 mm past it), and the squeezed joints on
+//!   43 of 280 (by up to 0.96 mm). In v7 no target leaves it and 6 of 288 squeezed states exceed
+//!   it, by at most 0.01 mm (the limit constraint's softness). Verdicts: 55 successes against
+//!   v6's 56 (2 lost, 1 gained); at 32 substeps v6 and v7 give the same 61 successes, grasp for
+//!   grasp, and v7 disagrees with its 32 substeps on 6 grasps where v6 disagreed with its own on
+//!   5.
+//! - Hands without couplings are simulated exactly as in v6 (the 96 Allegro study grasps are
+//!   bit-identical).
 //!
 //! Integration resolution: verdicts are not converged in the substep. On the same 288 grasps, with
 //! v2's ends and `dt_s` 1/120 s, the successes were 129 / 139 / 146 / 153 at 4 / 8 / 16 / 32
@@ -152,13 +172,13 @@
 //! `drop/v7` is the same with a single −z trial of `drop_steps` [1000] steps (8.3 s) held while the
 //! vertical drop stays under `max_drop_m` [2 cm], run to its end: neither early end applies to
 //! `drop`, so drop/v4 and drop/v3 give drop/v2's results, drop/v5 those of drop/v2 with the cold
-//! release, drop/v6 those of drop/v5 with two solver passes, drop/v7 those of drop/v6 with tendons
-//! held. On the same 288 grasps (208 trials)
+//! release, drop/v6 those of drop/v5 with two solver passes, drop/v7 those of drop/v6 with
+//! couplings held. On the same 288 grasps (208 trials)
 //! the equilibrium end disagreed with the full trial 4 times: objects at rest within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees;
 //! of 96 stricter settings tried, those without disagreement saved about a third of the steps, on
 //! this one set.
 //!
-//! v6 is v7 without tendons (`enforce_tendons` = false), v5 is v6 with one solver pass per substep (`solver_pgs_iterations` = 1), v4 is v5 with the
+//! v6 is v7 without couplings held (`enforce_couplings` = false), v5 is v6 with one solver pass per substep (`solver_pgs_iterations` = 1), v4 is v5 with the
 //! warm release (`release_cold_start` = false), v3 is v4 without the
 //! bounded-drift end (`drift_window_s` = 0), v2 is v3 without the equilibrium end (`rest_window_s`
 //! = 0). Since v4, links joined by fixed joints are one body in the simulation (before, a fixed
@@ -198,7 +218,7 @@ impl ProtocolKind {
     /// a verdict). v2 differs from v1 only in the integration parameters, v3 from v2 only in
     /// the equilibrium end of trials, v4 from v3 only in the bounded-drift end, v5 from v4
     /// only in the cold release, v6 from v5 only in the solver's two passes per substep, v7 from
-    /// v6 only in holding tendons, see
+    /// v6 only in holding couplings, see
     /// [`ProtocolParams::for_version`].
     pub fn version(self) -> u32 {
         CURRENT_VERSION
@@ -263,8 +283,8 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 /// loses one (the flipped grasps are marginal: 13–16° turns in v1). v2 runs a held Allegro or Shadow grasp in 1.6–2.1× fewer instructions.
 /// v3 adds the equilibrium end of trials (module documentation; `rest_*` fields), v4 the
 /// bounded-drift end (`drift_*` fields), v5 the cold release (`release_cold_start`), v6 two
-/// solver passes per substep (`solver_pgs_iterations`), v7 (current) tendons held
-/// (`enforce_tendons`).
+/// solver passes per substep (`solver_pgs_iterations`), v7 (current) couplings held
+/// (`enforce_couplings`).
 /// The output names the version whose settings the run used (see [`ProtocolParams::version`])
 /// beside every parameter.
 ///
@@ -302,11 +322,12 @@ pub struct ProtocolParams {
     pub squeeze_revolute_rad: f64,
     /// Squeeze offset of prismatic joint targets past the grasp pose (m).
     pub squeeze_prismatic_m: f64,
-    /// Whether limited fixed tendons hold (v7; module documentation, "Tendons"): the squeeze
-    /// targets are projected onto every tendon's length range, and in simulation each
-    /// tendon's most distal joint is limited to the interval the tendon leaves it. v1–v6
-    /// ignore tendons (their joints follow their own targets).
-    pub enforce_tendons: bool,
+    /// Whether the hand's couplings hold in simulation (v7; module documentation,
+    /// "Couplings"): mimic joints and linear joint equalities as constraints between the two
+    /// coordinates, limited fixed tendons as moving limits of their most distal joint, with the
+    /// squeeze targets projected onto the tendons' ranges. v1–v6 leave followers to their own
+    /// motors and ignore tendons.
+    pub enforce_couplings: bool,
     /// Duration of the squeeze phase, object held, without gravity (s).
     pub settle_s: f64,
     /// Duration of the release phase: the object free, no gravity (s).
@@ -389,6 +410,13 @@ pub struct ProtocolParams {
     pub prismatic_max_force_n: f64,
     /// Whether the hand file's effort limits cap the motors (else the defaults above do).
     pub use_file_effort_limits: bool,
+    /// Passive damping of every revolute joint, beside its motor's (N·m·s/rad): Rapier's
+    /// multibody default, which every version has had (unnamed before v7). The hand file's
+    /// joint damping and armature are not used: they belong with its actuator gains, which
+    /// the protocol replaces by its own motors.
+    pub revolute_joint_damping_nms_per_rad: f64,
+    /// Passive damping of every prismatic joint, beside its motor's (N·s/m; Rapier's default).
+    pub prismatic_joint_damping_ns_per_m: f64,
     /// Density of hand links whose file gives no inertial (kg/m³).
     pub link_density_kg_m3: f64,
     /// Mass given to hand links with neither inertial nor collision geometry (kg).
@@ -434,7 +462,7 @@ impl Default for ProtocolParams {
             squeeze_contact_distance_m: 0.01,
             squeeze_revolute_rad: 0.2,
             squeeze_prismatic_m: 0.005,
-            enforce_tendons: true,
+            enforce_couplings: true,
             settle_s: 0.25,
             release_s: 0.1,
             release_cold_start: true,
@@ -465,6 +493,8 @@ impl Default for ProtocolParams {
             prismatic_damping_ns_per_m: 40.0,
             prismatic_max_force_n: 20.0,
             use_file_effort_limits: true,
+            revolute_joint_damping_nms_per_rad: 0.1,
+            prismatic_joint_damping_ns_per_m: 0.0,
             link_density_kg_m3: 1000.0,
             massless_link_mass_kg: 0.005,
             bounds_radius_m: 10.0,
@@ -489,7 +519,7 @@ impl ProtocolParams {
     pub fn for_version(kind: ProtocolKind, version: u32) -> Result<Self> {
         let mut params = Self::for_protocol(kind);
         if version < 7 {
-            params.enforce_tendons = false;
+            params.enforce_couplings = false;
         }
         if version < 6 {
             params.solver_pgs_iterations = 1;
@@ -546,7 +576,7 @@ impl ProtocolParams {
 
     /// The version whose settings these are: 7 when the release starts cold
     /// (`release_cold_start`), a substep runs more than one solver pass
-    /// (`solver_pgs_iterations`) and tendons hold (`enforce_tendons`), 6 when they do not, 5
+    /// (`solver_pgs_iterations`) and couplings hold (`enforce_couplings`), 6 when they do not, 5
     /// when it starts cold with one pass; else 4 when trials end with bounded drift
     /// (`drift_window_s` > 0); else 3 when they end at equilibrium (`rest_window_s` > 0); else 1 when the integration parameters (`dt_s`,
     /// `solver_iterations`, `prediction_distance_m`, `ccd_prediction_m`) are v1's, else 2 (with
@@ -559,7 +589,7 @@ impl ProtocolParams {
             self.ccd_prediction_m,
         );
         if self.release_cold_start && self.solver_pgs_iterations > 1 {
-            if self.enforce_tendons { 7 } else { 6 }
+            if self.enforce_couplings { 7 } else { 6 }
         } else if self.release_cold_start {
             5
         } else if self.drift_window_s > 0.0 {

@@ -314,7 +314,7 @@ pub(crate) struct Scene {
     /// Motor of every configuration entry.
     pub motors: Vec<DofMotor>,
     /// The limited fixed tendons held as moving joint limits (none unless
-    /// `ProtocolParams::enforce_tendons`).
+    /// `ProtocolParams::enforce_couplings`).
     pub tendon_windows: Vec<TendonWindow>,
 }
 
@@ -574,6 +574,15 @@ impl Scene {
             }
         }
 
+        // Linear couplings (mimic, linear joint equality) held as constraints between two
+        // coordinates of one multibody (`enforce_couplings`): the subtrees they tie share one.
+        let exact_couplings: Vec<(usize, usize, f64, f64)> = if params.enforce_couplings {
+            hand.couplings.iter().filter_map(Coupling::linear).collect()
+        } else {
+            Vec::new()
+        };
+        let subtree_groups = SubtreeGroups::new(hand, &hosts, &exact_couplings);
+        let mut group_anchors: Vec<Option<(RigidBodyHandle, usize)>> = vec![None; hand.dof()];
         let mut joint_handles = vec![None; hand.joints.len()];
         for &ji in &hand.topological_order {
             let joint = &hand.joints[ji];
@@ -582,9 +591,26 @@ impl Scene {
             }
             // The joint's frame on the parent side, relative to the body it is attached to.
             let (parent_body, parent_offset) = if hosts[joint.parent] == hand.root {
-                let anchor =
-                    RigidBodyBuilder::fixed().pose(to_parry_pose(&link_poses[joint.parent]));
-                (sets.bodies.insert(anchor), Isometry3::identity())
+                let group = joint.dof_index.and_then(|k| subtree_groups.shared_group(k));
+                match group.and_then(|g| group_anchors[g]) {
+                    Some((anchor, anchor_link)) => {
+                        let offset = if anchor_link == joint.parent {
+                            Isometry3::identity()
+                        } else {
+                            link_poses[anchor_link].inverse() * link_poses[joint.parent]
+                        };
+                        (anchor, offset)
+                    }
+                    None => {
+                        let anchor = RigidBodyBuilder::fixed()
+                            .pose(to_parry_pose(&link_poses[joint.parent]));
+                        let anchor = sets.bodies.insert(anchor);
+                        if let Some(g) = group {
+                            group_anchors[g] = Some((anchor, joint.parent));
+                        }
+                        (anchor, Isometry3::identity())
+                    }
+                }
             } else {
                 (link_bodies[joint.parent], offsets[joint.parent])
             };
@@ -608,6 +634,41 @@ impl Scene {
                 coord: joint_axis(hand.joints[ji].kind).1,
             })
             .collect();
+        for &(follower, leader, coeff, offset) in &exact_couplings {
+            let link = |k: usize| {
+                let child = hand.joints[hand.movable_joints[k]].child;
+                *sets
+                    .multibody_joints
+                    .rigid_body_link(link_bodies[child])
+                    .expect("movable joints' children are multibody links")
+            };
+            let (leader_link, follower_link) = (link(leader), link(follower));
+            assert_eq!(
+                leader_link.multibody, follower_link.multibody,
+                "coupled subtrees share a multibody"
+            );
+            sets.multibody_joints
+                .get_multibody_mut(leader_link.multibody)
+                .expect("the link's multibody exists")
+                .add_dof_coupling(MultibodyDofCoupling {
+                    link1: leader_link.id,
+                    dof1: 0,
+                    axis1: motors[leader].coord,
+                    link2: follower_link.id,
+                    dof2: 0,
+                    axis2: motors[follower].coord,
+                    coeff,
+                    offset,
+                });
+        }
+        for (motor, &ji) in motors.iter().zip(&hand.movable_joints) {
+            set_joint_damping(
+                &mut sets.multibody_joints,
+                motor,
+                hand.joints[ji].kind,
+                params,
+            );
+        }
 
         let link_reach_m = link_bodies
             .iter()
@@ -622,7 +683,7 @@ impl Scene {
             #[cfg(test)]
             link_offsets: offsets,
             motors,
-            tendon_windows: if params.enforce_tendons {
+            tendon_windows: if params.enforce_couplings {
                 tendon_windows(hand)
             } else {
                 Vec::new()
@@ -881,6 +942,82 @@ fn joint_axis(kind: JointKind) -> (JointAxis, usize) {
         JointKind::Prismatic => (JointAxis::LinX, 0),
         _ => (JointAxis::AngX, 3),
     }
+}
+
+/// Which subtrees hanging from the fixed root share a multibody: those whose joints a linear
+/// coupling ties, transitively. Subtrees are named by the configuration index of their first
+/// joint.
+struct SubtreeGroups {
+    /// The subtree of every configuration entry.
+    subtree: Vec<usize>,
+    /// The group of every subtree (a representative subtree; itself when alone).
+    group: Vec<usize>,
+    /// Whether the group of each representative holds more than one subtree.
+    shared: Vec<bool>,
+}
+
+impl SubtreeGroups {
+    fn new(hand: &HandModel, hosts: &[usize], couplings: &[(usize, usize, f64, f64)]) -> Self {
+        let subtree: Vec<usize> = (0..hand.dof())
+            .map(|k| {
+                let child = hand.joints[hand.movable_joints[k]].child;
+                hand.link_chains[child]
+                    .iter()
+                    .copied()
+                    .find(|&c| hosts[hand.dof_joint(c).parent] == hand.root)
+                    .expect("every chain starts at a joint on the root")
+            })
+            .collect();
+        let mut group: Vec<usize> = (0..hand.dof()).collect();
+        fn find(group: &[usize], mut k: usize) -> usize {
+            while group[k] != k {
+                k = group[k];
+            }
+            k
+        }
+        let mut shared = vec![false; hand.dof()];
+        for &(follower, leader, ..) in couplings {
+            let (a, b) = (
+                find(&group, subtree[follower]),
+                find(&group, subtree[leader]),
+            );
+            if a != b {
+                group[a.max(b)] = a.min(b);
+                shared[a.min(b)] = true;
+            }
+        }
+        Self {
+            subtree,
+            group,
+            shared,
+        }
+    }
+
+    /// The group of configuration entry `k`'s subtree when it shares a multibody with others.
+    fn shared_group(&self, k: usize) -> Option<usize> {
+        let mut g = self.subtree[k];
+        while self.group[g] != g {
+            g = self.group[g];
+        }
+        self.shared[g].then_some(g)
+    }
+}
+
+/// Sets the passive damping of one joint's DoF in its multibody from the protocol (Rapier
+/// gives every new DoF its own default, which the protocol names).
+fn set_joint_damping(
+    joints: &mut MultibodyJointSet,
+    motor: &DofMotor,
+    kind: JointKind,
+    params: &ProtocolParams,
+) {
+    let (mb, id) = joints.get_mut(motor.handle).expect("motor joints exist");
+    // One free DoF per hand joint: its generalized index is the link's assembly id.
+    let dof = mb.link(id).expect("motor links exist").assembly_id();
+    mb.damping_mut()[dof] = match kind {
+        JointKind::Prismatic => params.prismatic_joint_damping_ns_per_m,
+        _ => params.revolute_joint_damping_nms_per_rad,
+    };
 }
 
 /// The link's mass, as (mass properties beside its colliders' in the link frame, density of
@@ -1322,6 +1459,122 @@ mod tests {
                 assert!(excess < 2e-5, "{name}: {q:?}, {excess} m past the range");
             } else {
                 assert!(q[j0] < -0.4 && excess > 0.01, "{name}: {q:?}, {excess} m");
+            }
+        }
+    }
+
+    /// Every joint's passive damping is the protocol's: by default Rapier's own (0.1 N·m·s/rad
+    /// for revolute DoFs, 0 for prismatic ones), else as set.
+    #[test]
+    fn joint_damping_is_the_protocols() {
+        let object = fixture_object("box.stl");
+        let root = Isometry3::translation(0.0, 0.0, 0.5);
+        let custom = ProtocolParams {
+            revolute_joint_damping_nms_per_rad: 0.3,
+            prismatic_joint_damping_ns_per_m: 5.0,
+            ..ProtocolParams::default()
+        };
+        for (name, kind) in [
+            ("three_finger.urdf", JointKind::Revolute),
+            ("parallel_jaw.urdf", JointKind::Prismatic),
+        ] {
+            let hand = fixture_hand(name);
+            for (params, expected) in [
+                (
+                    ProtocolParams::default(),
+                    if kind == JointKind::Prismatic {
+                        0.0
+                    } else {
+                        0.1
+                    },
+                ),
+                (
+                    custom.clone(),
+                    if kind == JointKind::Prismatic {
+                        5.0
+                    } else {
+                        0.3
+                    },
+                ),
+            ] {
+                let body = ObjectBody::new(&object, &params).unwrap();
+                let q = hand.canonical_pose();
+                let scene = Scene::build(&hand, &body, &root, &q, &q, &params).unwrap();
+                let mut checked = 0;
+                for (motor, &ji) in scene.motors.iter().zip(&hand.movable_joints) {
+                    if hand.joints[ji].kind != kind {
+                        continue;
+                    }
+                    checked += 1;
+                    let (mb, id) = scene.sets.multibody_joints.get(motor.handle).unwrap();
+                    let dof = mb.link(id).unwrap().assembly_id();
+                    assert_eq!(
+                        mb.damping()[dof],
+                        expected,
+                        "{name}: {}",
+                        hand.joints[ji].name
+                    );
+                }
+                assert!(checked >= 2, "{name}: {checked} joints");
+            }
+        }
+    }
+
+    /// From v7 a mimic coupling is a constraint: the three-finger's scissors (c = −b) share a
+    /// multibody (finger a keeps its own), and with both motors aimed the same way (b and c at
+    /// +0.2 rad, which the mimic forbids) the coupling holds c = −b within 1 mrad; in v6 each
+    /// finger is its own multibody and c follows its own motor to +0.2 rad.
+    #[test]
+    fn a_mimic_coupling_holds_from_v7() {
+        let hand = fixture_hand("three_finger.urdf");
+        let object = fixture_object("box.stl");
+        let dof = |name: &str| {
+            hand.joints[hand.joint_index(name).unwrap()]
+                .dof_index
+                .unwrap()
+        };
+        let (a, b, c) = (
+            dof("finger_a_proximal_joint"),
+            dof("finger_b_scissor"),
+            dof("finger_c_scissor"),
+        );
+        let root = Isometry3::translation(0.0, 0.0, 0.5); // far from the object
+        for (name, held) in [
+            ("six_axis_gravity/v7", true),
+            ("six_axis_gravity/v6", false),
+        ] {
+            let params = ProtocolParams::named(name).unwrap();
+            let body = ObjectBody::new(&object, &params).unwrap();
+            let q = hand.canonical_pose();
+            let mut targets = q.clone();
+            (targets[b], targets[c]) = (0.2, 0.2);
+            let mut scene = Scene::build(&hand, &body, &root, &q, &targets, &params).unwrap();
+            let multibody = |k: usize| {
+                let child = hand.joints[hand.movable_joints[k]].child;
+                scene
+                    .sets
+                    .multibody_joints
+                    .rigid_body_link(scene.link_bodies[child])
+                    .unwrap()
+                    .multibody
+            };
+            assert_eq!(multibody(b) == multibody(c), held, "{name}");
+            assert_ne!(multibody(a), multibody(b), "{name}");
+            let mut pipeline = PhysicsPipeline::new();
+            for _ in 0..120 {
+                assert!(
+                    scene.step(&mut pipeline, Vector3::zeros(), &params),
+                    "{name}"
+                );
+            }
+            let q = scene.joint_values();
+            if held {
+                assert!((q[c] + q[b]).abs() < 1e-3, "{name}: b {} c {}", q[b], q[c]);
+            } else {
+                assert!(
+                    (q[b] - 0.2).abs() < 0.01 && (q[c] - 0.2).abs() < 0.01,
+                    "{name}: {q:?}"
+                );
             }
         }
     }
