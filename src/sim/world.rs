@@ -1378,6 +1378,18 @@ mod tests {
         );
     }
 
+    /// Steps `scene` for 1 s (120 steps) without gravity, each step stable; its joint values.
+    fn run_one_second(scene: &mut Scene, params: &ProtocolParams, name: &str) -> Vec<f64> {
+        let mut pipeline = PhysicsPipeline::new();
+        for _ in 0..120 {
+            assert!(
+                scene.step(&mut pipeline, Vector3::zeros(), params),
+                "{name}"
+            );
+        }
+        scene.joint_values()
+    }
+
     /// A finger whose distal joint j0 a limited tendon ties to the proximal j1:
     /// 0.01·j0 − 0.02·j1 within ±1 mm, so j0 ∈ 2·j1 ± 0.1 rad (j0's own limits ±1 rad).
     const TENDON_FINGER: &str = r#"<mujoco model="tendon_finger"><compiler angle="radian"/>
@@ -1445,14 +1457,7 @@ mod tests {
             (targets[j1], targets[j0]) = (0.5, -0.5);
             let mut scene = Scene::build(&hand, &body, &root, &q, &targets, &params).unwrap();
             assert_eq!(scene.tendon_windows.len(), usize::from(held), "{name}");
-            let mut pipeline = PhysicsPipeline::new();
-            for _ in 0..120 {
-                assert!(
-                    scene.step(&mut pipeline, Vector3::zeros(), &params),
-                    "{name}"
-                );
-            }
-            let q = scene.joint_values();
+            let q = run_one_second(&mut scene, &params, name);
             assert!((q[j1] - 0.5).abs() < 0.05, "{name}: {q:?}");
             let excess = (length(&q).abs() - 0.001).max(0.0);
             if held {
@@ -1560,14 +1565,7 @@ mod tests {
             };
             assert_eq!(multibody(b) == multibody(c), held, "{name}");
             assert_ne!(multibody(a), multibody(b), "{name}");
-            let mut pipeline = PhysicsPipeline::new();
-            for _ in 0..120 {
-                assert!(
-                    scene.step(&mut pipeline, Vector3::zeros(), &params),
-                    "{name}"
-                );
-            }
-            let q = scene.joint_values();
+            let q = run_one_second(&mut scene, &params, name);
             if held {
                 assert!((q[c] + q[b]).abs() < 1e-3, "{name}: b {} c {}", q[b], q[c]);
             } else {
