@@ -1,5 +1,5 @@
 //! Validation throughput, single-threaded: one grasp through `six_axis_gravity` (pre-check,
-//! squeeze, release, six trials of at most 1 s) in the current version (v6, trials ending
+//! squeeze, release, six trials of at most 1 s) in the current version (v7, trials ending
 //! early) and with v2's ends (every trial to its 1 s cap), for the three fixture grasps and, when
 //! `../shared/hands` is present, a synthesized Allegro grasp on the box and a Shadow grasp on
 //! the sphere (the study grasps of `tests/sim_common`). `setup/<object>` is the per-batch
@@ -15,7 +15,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use holdfast::grasp::GraspRecord;
 use holdfast::hand::HandModel;
 use holdfast::mesh::ObjectModel;
-use holdfast::sim::{ProtocolParams, validate_grasps};
+use holdfast::sim::{CURRENT_VERSION, ProtocolParams, validate_grasps};
 use sim_common::*;
 
 fn bench_validation(c: &mut Criterion) {
@@ -90,7 +90,12 @@ fn bench_validation(c: &mut Criterion) {
         drift_window_s: 0.0,
         ..current.clone()
     };
-    for (variant, params) in [("v6", &current), ("v6_full_trials", &full_trials)] {
+    let current_name = format!("v{CURRENT_VERSION}");
+    let full_trials_name = format!("{current_name}_full_trials");
+    for (variant, params) in [
+        (current_name.as_str(), &current),
+        (full_trials_name.as_str(), &full_trials),
+    ] {
         for (name, h, o, g) in &cases {
             let once = || {
                 pool.install(|| {

@@ -110,12 +110,12 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert_eq!(
         v6,
         ProtocolParams {
-            enforce_couplings: false,
+            enforce_tendons: false,
             ..v7.clone()
         }
     );
-    assert_eq!((v7.enforce_couplings, v7.header().version), (true, 7));
-    assert!(!v1.enforce_couplings && !v5.enforce_couplings);
+    assert_eq!((v7.enforce_tendons, v7.header().version), (true, 7));
+    assert!(!v1.enforce_tendons && !v5.enforce_tendons);
     assert_eq!(
         v5,
         ProtocolParams {
@@ -218,7 +218,7 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let v2 = ProtocolParams {
         release_cold_start: true,
         solver_pgs_iterations: 2,
-        enforce_couplings: true,
+        enforce_tendons: true,
         ..ProtocolParams::named("drop/v2").unwrap()
     };
     assert_eq!(
@@ -344,8 +344,8 @@ fn progress_is_reported_and_cancellation_stops_the_batch() {
 /// link stays within 10 cm (their poses follow bounded joint coordinates) and Rapier
 /// quarantines nothing. The link speed check ends it as `unstable_simulation` in the squeeze
 /// (before the check it was reported as `lost_contact`); with the speed limit off the overflow
-/// still ends it there. In v6 (two solver passes) it does not diverge, and slips; in v7, with
-/// the scissors' mimic coupling held, it diverges again.
+/// still ends it there. In v6 and v7 (two solver passes) it does not diverge, and slips; with
+/// the scissors' mimic held as a constraint (`constrain_couplings`) it diverges again.
 #[test]
 fn a_panic_or_a_diverging_squeeze_inside_rapier_is_an_unstable_simulation() {
     let h = hand("three_finger.urdf");
@@ -389,14 +389,18 @@ fn a_panic_or_a_diverging_squeeze_inside_rapier_is_an_unstable_simulation() {
         );
     }
     // v6's second solver pass keeps this squeeze from diverging (the grasp then slips: in the
-    // release or in a trial, depending on the build's rounding)
-    let v6 = ProtocolParams::named("six_axis_gravity/v6").unwrap();
-    let r = &run(&h, &o, &grasps, &v6).results[0];
-    assert_eq!(r.failure_reason, Some(FailureReason::Slipped), "{r:?}");
-    // v7 holds the scissors' mimic coupling: the first substep's push out of the 2 mm
-    // penetration swings finger b's scissor 0.13 rad past its limit (in v6 too), the coupling
-    // passes that to finger c, and the squeeze diverges again
+    // release or in a trial, depending on the build's rounding); so does v7, the same for a
+    // hand without tendons
     let r = &run(&h, &o, &grasps, &ProtocolParams::default()).results[0];
+    assert_eq!(r.failure_reason, Some(FailureReason::Slipped), "{r:?}");
+    // Holding the scissors' mimic as a constraint: the first substep's push out of the 2 mm
+    // penetration swings finger b's scissor 0.13 rad past its limit (uncoupled too), the
+    // coupling passes that to finger c, and the squeeze diverges again
+    let constrained = ProtocolParams {
+        constrain_couplings: true,
+        ..ProtocolParams::default()
+    };
+    let r = &run(&h, &o, &grasps, &constrained).results[0];
     assert_eq!(
         (r.failure_reason, r.failed_trial.as_deref()),
         (Some(FailureReason::UnstableSimulation), Some("squeeze")),

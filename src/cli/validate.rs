@@ -23,7 +23,7 @@ pub struct ValidateArgs {
     /// JSON file with a `grasps` list of grasp records (e.g. `holdfast synthesize` output).
     #[arg(long)]
     pub grasps: PathBuf,
-    /// Protocol: `six_axis_gravity/v7` (joint couplings hold; two solver passes per substep;
+    /// Protocol: `six_axis_gravity/v7` (limited tendons hold; two solver passes per substep;
     /// the release starts cold; trials end once the object rests in the hand or its drift is
     /// bounded) or `drop/v7`; `/v6` to `/v1` reproduce the earlier versions.
     #[arg(long, default_value = "six_axis_gravity/v7")]

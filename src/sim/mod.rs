@@ -11,10 +11,10 @@
 //! 2. World: the object frame is the world frame; links joined by fixed joints form one rigid
 //!    body; the hand's root link (and links welded to it) is fixed at the grasp pose, every
 //!    subtree hanging from it (a finger) is a Rapier multibody on a fixed anchor there, one force-based PD motor per movable joint
-//!    (coupling followers aim at the targets their leaders' targets imply; from v7 mimic and
-//!    linear joint equalities are constraints between the two coordinates, whose subtrees then
-//!    share a multibody, and the most distal joint of each limited fixed tendon is limited,
-//!    every step, to the interval the tendon leaves it, `enforce_couplings`), frictionless
+//!    (coupling followers aim at the targets their leaders' targets imply; from v7 the most
+//!    distal joint of each limited fixed tendon is limited, every step, to the interval the
+//!    tendon leaves it, `enforce_tendons`; on request, `constrain_couplings`, mimic and linear
+//!    joint equalities are constraints between the two coordinates), frictionless
 //!    contacts between non-adjacent hand links apart at the grasp pose; the object is one
 //!    dynamic body (compound of its convex hulls), sleeping disabled everywhere, Coulomb
 //!    friction per contact point. Integration: [`ProtocolParams::dt_s`] steps of

@@ -13,7 +13,7 @@
 //!    `contact_frequency_hz` [240 Hz], speculative contacts within `prediction_distance_m` [5 mm]
 //!    or, for fast bodies, their motion in a step up to `ccd_prediction_m` [2 cm].
 //! 3. Squeeze: motor targets past the grasp pose (rule on [`ProtocolParams`]; from v7 on the
-//!    ranges of limited fixed tendons, and couplings held in simulation: "Couplings"), `settle_s`
+//!    ranges of limited fixed tendons, which also hold in simulation: "Couplings"), `settle_s`
 //!    [0.25 s] with the object held, then `release_s` [0.1 s] with it free, no gravity; the
 //!    first free step starts its contacts cold (v5, below).
 //! 4. Six trials from the squeezed state, gravity `gravity_m_s2` [9.81 m/s²] along ±x, ±y, ±z
@@ -125,38 +125,38 @@
 //! held trials ended 892 at rest, 201 with bounded drift and 6 at the cap (v5: 514 / 561 / 7):
 //! the better-converged contacts leave fewer objects creeping.
 //!
-//! Couplings (v7, `enforce_couplings`). From v7 the hand's couplings hold in simulation, not
-//! only in the motor targets.
-//! - Mimic joints and linear joint equalities (`q_f = c·q_l + d`) are equality constraints
-//!   between the two coordinates (Rapier's multibody DoF coupling, which passes the follower's
-//!   load to the leader); the finger subtrees they tie share one multibody. Both joints keep
-//!   their motors, aimed at consistent targets. v1–v6 left the follower to its own motor: after
-//!   the squeeze of the 96 three-finger study grasps the scissor follower was off its mimic
-//!   value by 0.04 rad (median), 0.14 rad (90th percentile) and 0.23 rad (max); in v7 by at most
-//!   0.00075 rad. Verdicts: 42 successes against v6's 41; against 32 substeps with the
-//!   couplings held (45 successes) v7 disagrees on 5 grasps, v6 on 6. One grasp that slips in
-//!   v6 is `unstable` in the squeeze: the first substep's push out of its 2 mm penetration
-//!   swings one scissor 0.13 rad past its limit (in v6 too), and the coupling passes that to
-//!   the other finger (16 substeps or 4 solver passes simulate it). The shared multibody (8
-//!   DoF instead of two of 4) costs the three-finger hand 10–23 % more CPU per grasp at the
-//!   same steps. In `holdfast bench --count 16` the parallel jaw (mimic) holds 25 of 28 grasps
-//!   (v6: 26) and the five-finger fixture (equalities and tendons) 9 of 34 (v6: 12); these
-//!   flips were not examined grasp by grasp.
+//! Couplings. Mimic and joint-equality followers aim at the targets their leaders' targets
+//! imply, each joint with its own motor, in every version; limited fixed tendons hold from v7.
 //! - A limited fixed tendon (MJCF `<tendon><fixed>` with a range: Shadow's four `T_*J1c`,
 //!   0.00705·J0 − 0.00805·J1 within ±1 mm, which ties each distal joint J0 to 1.14·J1 within
-//!   ±0.14 rad) holds twice. The squeeze targets are projected onto its range, and in simulation
-//!   its most distal joint is limited, before every step, to the interval the tendon leaves it
-//!   at the other joints' current values (within the joint's own limits). Rapier's DoF couplings
-//!   are equalities, so that limit pushes the distal joint alone, where a tendon would also load
-//!   the others. v1–v6 ignored tendons: on the 96 Shadow study grasps the squeeze targets left
-//!   the range on 99 of 380 finger states (by up to 1.6 mm past it), and the squeezed joints on
-//!   43 of 280 (by up to 0.96 mm). In v7 no target leaves it and 6 of 288 squeezed states exceed
-//!   it, by at most 0.01 mm (the limit constraint's softness). Verdicts: 55 successes against
-//!   v6's 56 (2 lost, 1 gained); at 32 substeps v6 and v7 give the same 61 successes, grasp for
-//!   grasp, and v7 disagrees with its 32 substeps on 6 grasps where v6 disagreed with its own on
-//!   5.
-//! - Hands without couplings are simulated exactly as in v6 (the 96 Allegro study grasps are
-//!   bit-identical).
+//!   ±0.14 rad) holds twice from v7 (`enforce_tendons`). The squeeze targets are projected onto
+//!   its range, and in simulation its most distal joint is limited, before every step, to the
+//!   interval the tendon leaves it at the other joints' current values (within the joint's own
+//!   limits). Rapier's multibody couplings are equalities, so that limit pushes the distal
+//!   joint alone, where a tendon would also load the others. v1–v6 ignored tendons: on the 96
+//!   Shadow study grasps the squeeze targets left the range on 99 of 380 finger states (by up
+//!   to 1.6 mm past it), and the squeezed joints on 43 of 280 (by up to 0.96 mm). In v7 no
+//!   target leaves it and 6 of 288 squeezed states exceed it, by at most 0.01 mm (the limit
+//!   constraint's softness). Verdicts: 55 successes against v6's 56 (2 lost, 1 gained); at 32
+//!   substeps v6 and v7 give the same 61 successes, grasp for grasp, and v7 disagrees with its
+//!   32 substeps on 6 grasps where v6 disagreed with its own on 5. Hands without limited
+//!   tendons are simulated exactly as in v6 (the 192 three-finger and Allegro study grasps
+//!   are bit-identical).
+//! - Under load a follower's motor yields: after the squeeze of the 96 three-finger study
+//!   grasps the scissor follower was off its mimic value by 0.04 rad (median), 0.14 rad (90th
+//!   percentile) and 0.23 rad (max). `constrain_couplings` (off in every version) makes mimic
+//!   joints and first-order equalities equality constraints between the two coordinates
+//!   (Rapier's multibody DoF coupling, which passes the follower's load to the leader; the
+//!   fingers they tie share a multibody): at most 0.00075 rad off, 42 successes against 41, 5
+//!   disagreements with 32 substeps of the same physics against 6. It is not a default because
+//!   the coupled loop (finger, object, finger, coupling) needs more solver passes: at two, the
+//!   parallel jaw's held box creeps 0.6–1.2 mm in four trials (0.02 mm uncoupled, 0.1 mm at
+//!   8 passes) and the five-finger sphere trials end by bounded drift after 453 steps instead
+//!   of at rest after 204 (4 passes: 198); one three-finger grasp that slips uncoupled
+//!   diverges in the squeeze; the coupled fingers' shared multibody costs the three-finger
+//!   hand 10–23 % more CPU. With it, use `solver_pgs_iterations` ≥ 4: on the three-finger
+//!   study that gives 43 successes, 4 disagreements with 32 substeps, no divergence and 201
+//!   steps per grasp (two passes: 215).
 //!
 //! Integration resolution: verdicts are not converged in the substep. On the same 288 grasps, with
 //! v2's ends and `dt_s` 1/120 s, the successes were 129 / 139 / 146 / 153 at 4 / 8 / 16 / 32
@@ -173,12 +173,12 @@
 //! vertical drop stays under `max_drop_m` [2 cm], run to its end: neither early end applies to
 //! `drop`, so drop/v4 and drop/v3 give drop/v2's results, drop/v5 those of drop/v2 with the cold
 //! release, drop/v6 those of drop/v5 with two solver passes, drop/v7 those of drop/v6 with
-//! couplings held. On the same 288 grasps (208 trials)
+//! tendons held. On the same 288 grasps (208 trials)
 //! the equilibrium end disagreed with the full trial 4 times: objects at rest within 0.4–1.5 s slipped 2.7–7.2 s later, which no creep bound foresees;
 //! of 96 stricter settings tried, those without disagreement saved about a third of the steps, on
 //! this one set.
 //!
-//! v6 is v7 without couplings held (`enforce_couplings` = false), v5 is v6 with one solver pass per substep (`solver_pgs_iterations` = 1), v4 is v5 with the
+//! v6 is v7 without tendons held (`enforce_tendons` = false), v5 is v6 with one solver pass per substep (`solver_pgs_iterations` = 1), v4 is v5 with the
 //! warm release (`release_cold_start` = false), v3 is v4 without the
 //! bounded-drift end (`drift_window_s` = 0), v2 is v3 without the equilibrium end (`rest_window_s`
 //! = 0). Since v4, links joined by fixed joints are one body in the simulation (before, a fixed
@@ -218,7 +218,7 @@ impl ProtocolKind {
     /// a verdict). v2 differs from v1 only in the integration parameters, v3 from v2 only in
     /// the equilibrium end of trials, v4 from v3 only in the bounded-drift end, v5 from v4
     /// only in the cold release, v6 from v5 only in the solver's two passes per substep, v7 from
-    /// v6 only in holding couplings, see
+    /// v6 only in holding tendons, see
     /// [`ProtocolParams::for_version`].
     pub fn version(self) -> u32 {
         CURRENT_VERSION
@@ -283,8 +283,8 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 /// loses one (the flipped grasps are marginal: 13–16° turns in v1). v2 runs a held Allegro or Shadow grasp in 1.6–2.1× fewer instructions.
 /// v3 adds the equilibrium end of trials (module documentation; `rest_*` fields), v4 the
 /// bounded-drift end (`drift_*` fields), v5 the cold release (`release_cold_start`), v6 two
-/// solver passes per substep (`solver_pgs_iterations`), v7 (current) couplings held
-/// (`enforce_couplings`).
+/// solver passes per substep (`solver_pgs_iterations`), v7 (current) tendons held
+/// (`enforce_tendons`).
 /// The output names the version whose settings the run used (see [`ProtocolParams::version`])
 /// beside every parameter.
 ///
@@ -322,12 +322,17 @@ pub struct ProtocolParams {
     pub squeeze_revolute_rad: f64,
     /// Squeeze offset of prismatic joint targets past the grasp pose (m).
     pub squeeze_prismatic_m: f64,
-    /// Whether the hand's couplings hold in simulation (v7; module documentation,
-    /// "Couplings"): mimic joints and linear joint equalities as constraints between the two
-    /// coordinates, limited fixed tendons as moving limits of their most distal joint, with the
-    /// squeeze targets projected onto the tendons' ranges. v1–v6 leave followers to their own
-    /// motors and ignore tendons.
-    pub enforce_couplings: bool,
+    /// Whether limited fixed tendons hold (v7; module documentation, "Couplings"): the squeeze
+    /// targets are projected onto every tendon's length range, and in simulation each
+    /// tendon's most distal joint is limited to the interval the tendon leaves it. v1–v6
+    /// ignore tendons (their joints follow their own targets).
+    pub enforce_tendons: bool,
+    /// Whether mimic joints and first-order joint equalities are held as constraints between
+    /// the two coordinates (the fingers they tie then share a multibody) instead of by the
+    /// follower's motor alone. Off in every version (module documentation, "Couplings"): at
+    /// the default two solver passes the coupled loop converges poorly; set it together with
+    /// `solver_pgs_iterations` ≥ 4.
+    pub constrain_couplings: bool,
     /// Duration of the squeeze phase, object held, without gravity (s).
     pub settle_s: f64,
     /// Duration of the release phase: the object free, no gravity (s).
@@ -462,7 +467,8 @@ impl Default for ProtocolParams {
             squeeze_contact_distance_m: 0.01,
             squeeze_revolute_rad: 0.2,
             squeeze_prismatic_m: 0.005,
-            enforce_couplings: true,
+            enforce_tendons: true,
+            constrain_couplings: false,
             settle_s: 0.25,
             release_s: 0.1,
             release_cold_start: true,
@@ -519,7 +525,7 @@ impl ProtocolParams {
     pub fn for_version(kind: ProtocolKind, version: u32) -> Result<Self> {
         let mut params = Self::for_protocol(kind);
         if version < 7 {
-            params.enforce_couplings = false;
+            params.enforce_tendons = false;
         }
         if version < 6 {
             params.solver_pgs_iterations = 1;
@@ -576,7 +582,7 @@ impl ProtocolParams {
 
     /// The version whose settings these are: 7 when the release starts cold
     /// (`release_cold_start`), a substep runs more than one solver pass
-    /// (`solver_pgs_iterations`) and couplings hold (`enforce_couplings`), 6 when they do not, 5
+    /// (`solver_pgs_iterations`) and tendons hold (`enforce_tendons`), 6 when they do not, 5
     /// when it starts cold with one pass; else 4 when trials end with bounded drift
     /// (`drift_window_s` > 0); else 3 when they end at equilibrium (`rest_window_s` > 0); else 1 when the integration parameters (`dt_s`,
     /// `solver_iterations`, `prediction_distance_m`, `ccd_prediction_m`) are v1's, else 2 (with
@@ -589,7 +595,7 @@ impl ProtocolParams {
             self.ccd_prediction_m,
         );
         if self.release_cold_start && self.solver_pgs_iterations > 1 {
-            if self.enforce_couplings { 7 } else { 6 }
+            if self.enforce_tendons { 7 } else { 6 }
         } else if self.release_cold_start {
             5
         } else if self.drift_window_s > 0.0 {

@@ -124,7 +124,7 @@ pub(crate) fn squeeze_targets(
             q[k] + offset * cosines[k].clamp(-1.0, 1.0)
         })
         .collect();
-    if params.enforce_couplings {
+    if params.enforce_tendons {
         JointSpace::new(hand).project(&mut targets);
     } else {
         hand.apply_couplings(&mut targets);

@@ -314,7 +314,7 @@ pub(crate) struct Scene {
     /// Motor of every configuration entry.
     pub motors: Vec<DofMotor>,
     /// The limited fixed tendons held as moving joint limits (none unless
-    /// `ProtocolParams::enforce_couplings`).
+    /// `ProtocolParams::enforce_tendons`).
     pub tendon_windows: Vec<TendonWindow>,
 }
 
@@ -575,8 +575,8 @@ impl Scene {
         }
 
         // Linear couplings (mimic, linear joint equality) held as constraints between two
-        // coordinates of one multibody (`enforce_couplings`): the subtrees they tie share one.
-        let exact_couplings: Vec<(usize, usize, f64, f64)> = if params.enforce_couplings {
+        // coordinates of one multibody (`constrain_couplings`): the subtrees they tie share one.
+        let exact_couplings: Vec<(usize, usize, f64, f64)> = if params.constrain_couplings {
             hand.couplings.iter().filter_map(Coupling::linear).collect()
         } else {
             Vec::new()
@@ -683,7 +683,7 @@ impl Scene {
             #[cfg(test)]
             link_offsets: offsets,
             motors,
-            tendon_windows: if params.enforce_couplings {
+            tendon_windows: if params.enforce_tendons {
                 tendon_windows(hand)
             } else {
                 Vec::new()
@@ -1525,12 +1525,12 @@ mod tests {
         }
     }
 
-    /// From v7 a mimic coupling is a constraint: the three-finger's scissors (c = −b) share a
-    /// multibody (finger a keeps its own), and with both motors aimed the same way (b and c at
-    /// +0.2 rad, which the mimic forbids) the coupling holds c = −b within 1 mrad; in v6 each
-    /// finger is its own multibody and c follows its own motor to +0.2 rad.
+    /// With `constrain_couplings` a mimic coupling is a constraint: the three-finger's scissors
+    /// (c = −b) share a multibody (finger a keeps its own), and with both motors aimed the same
+    /// way (b and c at +0.2 rad, which the mimic forbids) the coupling holds c = −b within
+    /// 1 mrad; by default each finger is its own multibody and c follows its own motor.
     #[test]
-    fn a_mimic_coupling_holds_from_v7() {
+    fn a_mimic_coupling_holds_as_a_constraint_on_request() {
         let hand = fixture_hand("three_finger.urdf");
         let object = fixture_object("box.stl");
         let dof = |name: &str| {
@@ -1544,11 +1544,11 @@ mod tests {
             dof("finger_c_scissor"),
         );
         let root = Isometry3::translation(0.0, 0.0, 0.5); // far from the object
-        for (name, held) in [
-            ("six_axis_gravity/v7", true),
-            ("six_axis_gravity/v6", false),
-        ] {
-            let params = ProtocolParams::named(name).unwrap();
+        for (name, held) in [("constrained", true), ("default", false)] {
+            let params = ProtocolParams {
+                constrain_couplings: held,
+                ..ProtocolParams::default()
+            };
             let body = ObjectBody::new(&object, &params).unwrap();
             let q = hand.canonical_pose();
             let mut targets = q.clone();
