@@ -217,12 +217,9 @@ impl Coupling {
     /// The follower this coupling determines and its value from `q`, if it determines one.
     pub fn follower_value(&self, q: &[f64]) -> Option<(usize, f64)> {
         match self {
-            Coupling::Mimic {
-                follower,
-                leader,
-                multiplier,
-                offset,
-            } => Some((*follower, multiplier * q[*leader] + offset)),
+            Coupling::Mimic { .. } => self
+                .linear()
+                .map(|(follower, leader, coeff, offset)| (follower, coeff * q[leader] + offset)),
             Coupling::JointEquality {
                 follower,
                 leader,
@@ -243,12 +240,9 @@ impl Coupling {
     /// slope is then 0). `None` for fixed tendons.
     pub fn follower_slope(&self, q: &[f64]) -> Option<(usize, Option<usize>, f64)> {
         match self {
-            Coupling::Mimic {
-                follower,
-                leader,
-                multiplier,
-                ..
-            } => Some((*follower, Some(*leader), *multiplier)),
+            Coupling::Mimic { .. } => self
+                .linear()
+                .map(|(follower, leader, coeff, _)| (follower, Some(leader), coeff)),
             Coupling::JointEquality {
                 follower,
                 leader,

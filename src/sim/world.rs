@@ -320,9 +320,9 @@ pub(crate) struct Scene {
 
 /// A limited fixed tendon `Σ aᵢ·qᵢ ∈ [lo, hi]` held in simulation by its most distal joint:
 /// before every step that joint's limits become the interval the tendon leaves it at the other
-/// joints' current values, within its own limits. Rapier's multibody has no constraint across
-/// joints, so the limit's impulse acts on that joint alone (a tendon's would also act on the
-/// others, in proportion to their coefficients).
+/// joints' current values, within its own limits. Rapier's couplings between multibody
+/// coordinates are equalities, so a range takes this moving limit, whose impulse acts on that
+/// joint alone (a tendon's would also act on the others, in proportion to their coefficients).
 #[derive(Clone, Debug)]
 pub(crate) struct TendonWindow {
     /// Configuration index of the limited joint.
@@ -581,7 +581,7 @@ impl Scene {
         } else {
             Vec::new()
         };
-        let subtree_groups = SubtreeGroups::new(hand, &hosts, &exact_couplings);
+        let shared_groups = shared_subtree_groups(hand, &hosts, &exact_couplings);
         let mut group_anchors: Vec<Option<(RigidBodyHandle, usize)>> = vec![None; hand.dof()];
         let mut joint_handles = vec![None; hand.joints.len()];
         for &ji in &hand.topological_order {
@@ -591,7 +591,7 @@ impl Scene {
             }
             // The joint's frame on the parent side, relative to the body it is attached to.
             let (parent_body, parent_offset) = if hosts[joint.parent] == hand.root {
-                let group = joint.dof_index.and_then(|k| subtree_groups.shared_group(k));
+                let group = joint.dof_index.and_then(|k| shared_groups[k]);
                 match group.and_then(|g| group_anchors[g]) {
                     Some((anchor, anchor_link)) => {
                         let offset = if anchor_link == joint.parent {
@@ -944,63 +944,46 @@ fn joint_axis(kind: JointKind) -> (JointAxis, usize) {
     }
 }
 
-/// Which subtrees hanging from the fixed root share a multibody: those whose joints a linear
-/// coupling ties, transitively. Subtrees are named by the configuration index of their first
-/// joint.
-struct SubtreeGroups {
-    /// The subtree of every configuration entry.
-    subtree: Vec<usize>,
-    /// The group of every subtree (a representative subtree; itself when alone).
-    group: Vec<usize>,
-    /// Whether the group of each representative holds more than one subtree.
-    shared: Vec<bool>,
-}
-
-impl SubtreeGroups {
-    fn new(hand: &HandModel, hosts: &[usize], couplings: &[(usize, usize, f64, f64)]) -> Self {
-        let subtree: Vec<usize> = (0..hand.dof())
-            .map(|k| {
-                let child = hand.joints[hand.movable_joints[k]].child;
-                hand.link_chains[child]
-                    .iter()
-                    .copied()
-                    .find(|&c| hosts[hand.dof_joint(c).parent] == hand.root)
-                    .expect("every chain starts at a joint on the root")
-            })
-            .collect();
-        let mut group: Vec<usize> = (0..hand.dof()).collect();
-        fn find(group: &[usize], mut k: usize) -> usize {
-            while group[k] != k {
-                k = group[k];
-            }
-            k
+/// The multibody group of every configuration entry's subtree (the subtrees hanging from the
+/// fixed root, named by the configuration index of their first joint) when linear couplings
+/// tie it, transitively, to other subtrees: they then share a multibody. `None` for a subtree
+/// that keeps one of its own.
+fn shared_subtree_groups(
+    hand: &HandModel,
+    hosts: &[usize],
+    couplings: &[(usize, usize, f64, f64)],
+) -> Vec<Option<usize>> {
+    let subtree: Vec<usize> = (0..hand.dof())
+        .map(|k| {
+            let child = hand.joints[hand.movable_joints[k]].child;
+            hand.link_chains[child]
+                .iter()
+                .copied()
+                .find(|&c| hosts[hand.dof_joint(c).parent] == hand.root)
+                .expect("every chain starts at a joint on the root")
+        })
+        .collect();
+    // Union–find over subtrees, each set named by its smallest member.
+    let mut parent: Vec<usize> = (0..hand.dof()).collect();
+    let find = |parent: &[usize], mut k: usize| {
+        while parent[k] != k {
+            k = parent[k];
         }
-        let mut shared = vec![false; hand.dof()];
-        for &(follower, leader, ..) in couplings {
-            let (a, b) = (
-                find(&group, subtree[follower]),
-                find(&group, subtree[leader]),
-            );
-            if a != b {
-                group[a.max(b)] = a.min(b);
-                shared[a.min(b)] = true;
-            }
-        }
-        Self {
-            subtree,
-            group,
-            shared,
+        k
+    };
+    let mut shared = vec![false; hand.dof()];
+    for &(follower, leader, ..) in couplings {
+        let a = find(&parent, subtree[follower]);
+        let b = find(&parent, subtree[leader]);
+        if a != b {
+            parent[a.max(b)] = a.min(b);
+            shared[a.min(b)] = true;
         }
     }
-
-    /// The group of configuration entry `k`'s subtree when it shares a multibody with others.
-    fn shared_group(&self, k: usize) -> Option<usize> {
-        let mut g = self.subtree[k];
-        while self.group[g] != g {
-            g = self.group[g];
-        }
-        self.shared[g].then_some(g)
-    }
+    subtree
+        .iter()
+        .map(|&t| Some(find(&parent, t)).filter(|&g| shared[g]))
+        .collect()
 }
 
 /// Sets the passive damping of one joint's DoF in its multibody from the protocol (Rapier
