@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use holdfast::sim::ProtocolParams;
 use serde_json::Value;
 
 fn repo() -> PathBuf {
@@ -572,6 +573,45 @@ fn bench_reports_synthesis_and_validation_of_each_case() {
         }
     }
     assert_eq!(report["settings"]["steps"], 150);
+}
+
+#[test]
+fn bench_counts_the_simulation_steps_of_the_validated_grasps() {
+    let hand = repo().join("fixtures/hands/parallel_jaw.urdf");
+    let report = json_ok(&[
+        "bench",
+        "--count",
+        "4",
+        "--hands",
+        hand.to_str().unwrap(),
+        "--objects",
+        "box",
+    ]);
+    let validation = &report["cases"][0]["validation"];
+    let succeeded = validation["succeeded"].as_u64().unwrap();
+    assert!(succeeded > 0, "{report}");
+    // A success runs the squeeze, the release and six trials of at least `rest_min_s`; no
+    // grasp runs more than the squeeze, the release and six trials to their cap.
+    let protocol = ProtocolParams::default();
+    let phases = (protocol.settle_steps() + protocol.release_steps()) as u64;
+    let min_trial = (protocol.rest_min_s / protocol.dt_s).round() as u64;
+    let max_trial = protocol.trial_steps() as u64;
+    let steps = validation["steps"].as_u64().unwrap();
+    let validated = validation["validated"].as_u64().unwrap();
+    assert!(
+        steps >= succeeded * (phases + 6 * min_trial),
+        "{validation}"
+    );
+    assert!(
+        steps <= validated * (phases + 6 * max_trial),
+        "{validation}"
+    );
+    let seconds = validation["seconds"].as_f64().unwrap();
+    let rate = validation["steps_per_second"].as_f64().unwrap();
+    assert!(
+        (rate * seconds - steps as f64).abs() <= 1e-9 * steps as f64,
+        "{validation}"
+    );
 }
 
 #[test]

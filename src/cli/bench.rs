@@ -168,6 +168,10 @@ fn run_case(
             "per_direction_hold_rate": validation.summary.per_direction_hold_rate,
             "seconds": seconds,
             "grasps_per_second": passing.len() as f64 / seconds.max(1e-9),
+            // Simulation steps are the machine-comparable unit of validation work: a grasp's
+            // count depends on how early its trials end, a step's cost on hand and contacts.
+            "steps": validation.summary.total_steps,
+            "steps_per_second": validation.summary.total_steps as f64 / seconds.max(1e-9),
         });
     }
     Ok(case)
