@@ -526,20 +526,17 @@ fn synthesize_writes_grasp_records_that_validate_reads() {
     assert_eq!(validation["summary"]["count"], 2);
 }
 
+/// `holdfast bench` of the parallel-jaw fixture with `args` added.
+fn jaw_bench(args: &[&str]) -> Value {
+    let hand = repo().join("fixtures/hands/parallel_jaw.urdf");
+    let mut full = vec!["bench", "--hands", hand.to_str().unwrap()];
+    full.extend_from_slice(args);
+    json_ok(&full)
+}
+
 #[test]
 fn bench_reports_synthesis_and_validation_of_each_case() {
-    let hand = repo().join("fixtures/hands/parallel_jaw.urdf");
-    let report = json_ok(&[
-        "bench",
-        "--count",
-        "3",
-        "--steps",
-        "150",
-        "--hands",
-        hand.to_str().unwrap(),
-        "--objects",
-        "box,sphere",
-    ]);
+    let report = jaw_bench(&["--count", "3", "--steps", "150", "--objects", "box,sphere"]);
     let cases = report["cases"].as_array().expect("cases");
     assert_eq!(cases.len(), 2, "{report}");
     for (case, object) in cases.iter().zip(["box", "sphere"]) {
@@ -577,16 +574,7 @@ fn bench_reports_synthesis_and_validation_of_each_case() {
 
 #[test]
 fn bench_counts_the_simulation_steps_of_the_validated_grasps() {
-    let hand = repo().join("fixtures/hands/parallel_jaw.urdf");
-    let report = json_ok(&[
-        "bench",
-        "--count",
-        "4",
-        "--hands",
-        hand.to_str().unwrap(),
-        "--objects",
-        "box",
-    ]);
+    let report = jaw_bench(&["--count", "4", "--objects", "box"]);
     let validation = &report["cases"][0]["validation"];
     let succeeded = validation["succeeded"].as_u64().unwrap();
     assert!(succeeded > 0, "{report}");
@@ -594,7 +582,7 @@ fn bench_counts_the_simulation_steps_of_the_validated_grasps() {
     // grasp runs more than the squeeze, the release and six trials to their cap.
     let protocol = ProtocolParams::default();
     let phases = (protocol.settle_steps() + protocol.release_steps()) as u64;
-    let min_trial = (protocol.rest_min_s / protocol.dt_s).round() as u64;
+    let min_trial = protocol.rest_min_steps() as u64;
     let max_trial = protocol.trial_steps() as u64;
     let steps = validation["steps"].as_u64().unwrap();
     let validated = validation["validated"].as_u64().unwrap();

@@ -160,6 +160,7 @@ fn run_case(
         let started = Instant::now();
         let validation = validate_grasps(&hand, &object, &passing, protocol, &|_, _| {}, &cancel)?;
         let seconds = started.elapsed().as_secs_f64();
+        let per_second = |count: usize| count as f64 / seconds.max(1e-9);
         case["validation"] = json!({
             "validated": passing.len(),
             "success_rate": validation.summary.success_rate,
@@ -167,11 +168,11 @@ fn run_case(
             "failure_reasons": validation.summary.failure_reasons,
             "per_direction_hold_rate": validation.summary.per_direction_hold_rate,
             "seconds": seconds,
-            "grasps_per_second": passing.len() as f64 / seconds.max(1e-9),
+            "grasps_per_second": per_second(passing.len()),
             // Simulation steps are the machine-comparable unit of validation work: a grasp's
             // count depends on how early its trials end, a step's cost on hand and contacts.
             "steps": validation.summary.total_steps,
-            "steps_per_second": validation.summary.total_steps as f64 / seconds.max(1e-9),
+            "steps_per_second": per_second(validation.summary.total_steps),
         });
     }
     Ok(case)

@@ -749,6 +749,11 @@ impl ProtocolParams {
         }
     }
 
+    /// The earliest step at which a trial may end early (`rest_min_s`).
+    pub fn rest_min_steps(&self) -> usize {
+        (self.rest_min_s / self.dt_s).round() as usize
+    }
+
     /// Steps of the equilibrium end's window W (0: no equilibrium end; else at least one).
     pub fn rest_window_steps(&self) -> usize {
         if self.rest_window_s > 0.0 {

@@ -398,7 +398,7 @@ impl EarlyEnd {
             drift_safety: params.drift_safety_factor,
             max_displacement: params.max_displacement_m,
             max_rotation: params.max_rotation_deg.to_radians(),
-            min_steps: (params.rest_min_s / params.dt_s).round() as usize,
+            min_steps: params.rest_min_steps(),
             total_steps,
             dt: params.dt_s,
             max_speed: params.rest_linear_speed_m_s,
