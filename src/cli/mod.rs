@@ -131,6 +131,21 @@ pub fn load_hand(path: &std::path::Path, root_link: Option<&str>) -> Result<Hand
     )
 }
 
+/// Loads the hand of a command that only simulates it: without the surface samples only
+/// synthesis uses (contact candidates, penetration keypoints), a twentieth of the work of
+/// validating one Allegro grasp.
+pub fn load_hand_to_simulate(path: &std::path::Path, root_link: Option<&str>) -> Result<HandModel> {
+    HandModel::load(
+        path,
+        &HandLoadOptions {
+            root_link: root_link.map(str::to_owned),
+            candidates_per_link: 0,
+            keypoints_per_link: 0,
+            ..HandLoadOptions::default()
+        },
+    )
+}
+
 /// The built-in fixtures: the crate's own when built from a checkout, else `fixtures` beside
 /// the binary, else `../share/holdfast/fixtures` relative to it.
 pub(crate) fn default_fixtures_dir() -> PathBuf {

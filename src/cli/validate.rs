@@ -65,7 +65,7 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
         Some(path) if e.kind == ErrorKind::Parse => e.in_file(path),
         _ => e,
     })?;
-    let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
+    let hand = super::load_hand_to_simulate(&args.hand, args.root_link.as_deref())?;
     let object = ObjectModel::load(&args.object)?;
     let text =
         std::fs::read_to_string(&args.grasps).map_err(|e| HoldfastError::io(&args.grasps, &e))?;

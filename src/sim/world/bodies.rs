@@ -8,18 +8,39 @@ use crate::hand::{HandModel, JointKind};
 use crate::math::{to_parry_pose, to_parry_vector};
 use crate::sim::protocol::ProtocolParams;
 
-use super::Sets;
+use super::{SelfContactFilter, Sets};
 
-/// Hand colliders touch the object and other hand links (which links: [`SelfContactFilter`]).
-pub(super) const HAND_GROUPS: InteractionGroups = InteractionGroups::new(
-    Group::GROUP_1,
-    Group::GROUP_1.union(Group::GROUP_2),
+/// The object's collision group; hand links use the other 31.
+const OBJECT_GROUP: Group = Group::GROUP_1;
+
+/// The object touches only the hand.
+pub(super) const OBJECT_GROUPS: InteractionGroups = InteractionGroups::new(
+    OBJECT_GROUP,
+    OBJECT_GROUP.complement(),
     InteractionTestMode::And,
 );
 
-/// The object touches only the hand.
-pub(super) const OBJECT_GROUPS: InteractionGroups =
-    InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, InteractionTestMode::And);
+/// The collision groups of every hand link (index as in `HandModel::links`): each touches the
+/// object and the links the self-contact filter allows it to touch. Link `l` is a member of
+/// hand group `l mod 31` and accepts the groups of its allowed partners, so every allowed pair
+/// passes (the filter hook still decides, and is exact); with at most 31 links no other pair
+/// does. Rapier's broad phase drops a pair whose groups do not match before it becomes a
+/// narrow-phase pair, while a pair only the hook refuses is revisited every step (Allegro:
+/// 193 of 210 hand–hand pairs, most of them refused).
+pub(super) fn hand_link_groups(
+    links: usize,
+    self_contacts: &SelfContactFilter,
+) -> Vec<InteractionGroups> {
+    let member = |l: usize| Group::from_bits_truncate(1 << (1 + l % 31));
+    (0..links)
+        .map(|a| {
+            let partners = (0..links)
+                .filter(|&b| self_contacts.allows(a, b))
+                .fold(OBJECT_GROUP, |groups, b| groups | member(b));
+            InteractionGroups::new(member(a), partners, InteractionTestMode::And)
+        })
+        .collect()
+}
 
 /// The weld host of every link (index as in `HandModel::links`): the nearest link up its
 /// chain reached through fixed joints only; itself when the joint to its parent moves (or it
@@ -151,6 +172,7 @@ pub(super) fn insert_hand_bodies(
             *host = Some(host.map_or(mass, |m| m + mass));
         }
     }
+    let link_groups = hand_link_groups(hand.links.len(), &sets.self_contacts);
     let mut host_bodies = vec![None; hand.links.len()];
     for index in (0..hand.links.len()).filter(|&l| hosts[l] == l) {
         let builder = if index == hand.root || static_hand {
@@ -178,7 +200,7 @@ pub(super) fn insert_hand_bodies(
                 .position(to_parry_pose(&(offsets[index] * pose)))
                 .density(collider_densities[index])
                 .friction(params.contacts.friction)
-                .collision_groups(HAND_GROUPS)
+                .collision_groups(link_groups[index])
                 .active_hooks(
                     ActiveHooks::FILTER_CONTACT_PAIRS | ActiveHooks::MODIFY_SOLVER_CONTACTS,
                 )
