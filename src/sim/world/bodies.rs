@@ -215,3 +215,45 @@ pub(super) fn insert_hand_bodies(
         link_bodies,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::test_support::fixture_hand;
+    use super::*;
+
+    /// The groups let through exactly the pairs the self-contact filter allows (the five-finger
+    /// fixture has fewer than 32 links), and every link meets the object.
+    #[test]
+    fn collision_groups_pass_exactly_the_allowed_pairs() {
+        let hand = fixture_hand("five_finger.xml");
+        let links = hand.links.len();
+        assert!(links <= 31, "{links} links");
+        let mut q = hand.canonical_pose();
+        // Close every joint halfway to its upper limit, so that fingers are near each other.
+        for (k, v) in q.iter_mut().enumerate() {
+            let j = hand.dof_joint(k);
+            *v = 0.5 * (j.lower + j.upper);
+        }
+        let mut state = hand.new_state();
+        hand.update_state(&Isometry3::identity(), &q, &mut state)
+            .unwrap();
+        let filter = SelfContactFilter::new(&hand, &state.link_poses);
+        let groups = hand_link_groups(links, &filter);
+        let mut allowed = 0;
+        for a in 0..links {
+            assert!(groups[a].test(OBJECT_GROUPS), "link {a} meets the object");
+            for b in (0..links).filter(|&b| b != a) {
+                assert_eq!(
+                    groups[a].test(groups[b]),
+                    filter.allows(a, b),
+                    "links {a}, {b}"
+                );
+                allowed += usize::from(filter.allows(a, b));
+            }
+        }
+        assert!(
+            allowed > 0 && allowed < links * (links - 1),
+            "{allowed} allowed pairs"
+        );
+    }
+}
