@@ -219,6 +219,35 @@ pub fn force_closure_margin(contacts: &[Contact], mu: f64, scaling: &WrenchScali
     margin::margin_of(&ContactSet::new(contacts, scaling)?, mu)
 }
 
+/// Contact forces that balance (G f = 0) with the best friction margin: the optimum of the
+/// margin programme behind [`force_closure_margin`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct MarginForces {
+    /// s* (N per N of mean normal force).
+    pub margin: f64,
+    /// The force on the object at each contact (N), mean normal force 1 N.
+    pub forces: Vec<Vector3<f64>>,
+}
+
+/// The forces at which the margin programme reaches s* at friction `mu`; `None` when no
+/// equilibrium with positive normal force exists (s* = −∞).
+pub fn margin_forces(
+    contacts: &[Contact],
+    mu: f64,
+    scaling: &WrenchScaling,
+) -> Result<Option<MarginForces>> {
+    check_friction(mu)?;
+    let solution = margin::margin_forces(&ContactSet::new(contacts, scaling)?, mu)?;
+    Ok(solution.map(|(margin, f)| MarginForces {
+        margin,
+        forces: f
+            .as_slice()
+            .chunks_exact(3)
+            .map(Vector3::from_column_slice)
+            .collect(),
+    }))
+}
+
 /// The minimum friction coefficient μ* (dimensionless) for force closure: the infimum of the μ
 /// at which [`evaluate_contacts`] reports `force_closure` (rank G = 6 and s*(μ) >
 /// [`MARGIN_TOLERANCE`]; the verdict is monotone in μ, s* is not where negative), found by a
