@@ -57,6 +57,45 @@ pub fn tangent_basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
     (t1, t2)
 }
 
+/// Indices of `k` entries of `pool` (at most its length) spread by greedy farthest-point
+/// sampling of their positions `point` (m): first the one farthest from the centroid, then
+/// each time the one farthest from those chosen.
+pub fn farthest_point_sampling<T>(
+    pool: &[T],
+    point: impl Fn(&T) -> Point3<f64>,
+    k: usize,
+) -> Vec<usize> {
+    if pool.is_empty() || k == 0 {
+        return Vec::new();
+    }
+    let points: Vec<Point3<f64>> = pool.iter().map(point).collect();
+    let centroid = points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / points.len() as f64;
+    let first = argmax(points.iter().map(|p| (p.coords - centroid).norm_squared()));
+    let mut chosen = vec![first];
+    let mut nearest: Vec<f64> = points
+        .iter()
+        .map(|p| (p - points[first]).norm_squared())
+        .collect();
+    while chosen.len() < k.min(points.len()) {
+        let next = argmax(nearest.iter().copied());
+        chosen.push(next);
+        for (d, p) in nearest.iter_mut().zip(&points) {
+            *d = d.min((p - points[next]).norm_squared());
+        }
+    }
+    chosen
+}
+
+/// Index of the first largest value (0 when empty).
+fn argmax(values: impl Iterator<Item = f64>) -> usize {
+    values
+        .enumerate()
+        .fold((0, f64::NEG_INFINITY), |best, (i, v)| {
+            if v > best.1 { (i, v) } else { best }
+        })
+        .0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

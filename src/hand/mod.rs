@@ -400,6 +400,12 @@ impl HandModel {
         mjcf::load(text, base_dir.as_ref(), None, opts)
     }
 
+    /// The rigid body of every link (index as in `links`): links joined by fixed joints form
+    /// one, named by its link nearest the root.
+    pub fn rigid_groups(&self) -> Vec<usize> {
+        assemble::rigid_groups(&self.links, &self.joints)
+    }
+
     /// Number of movable joints (length of the configuration vector).
     pub fn dof(&self) -> usize {
         self.movable_joints.len()

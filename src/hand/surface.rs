@@ -14,6 +14,7 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 use super::HandModel;
 use super::assemble::rigid_groups;
 use super::geometry::pick_weighted;
+use crate::math::farthest_point_sampling;
 
 /// A point on a link's collision surface with its outward unit normal, both in the link frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -203,7 +204,7 @@ pub(crate) fn automatic_candidates(
     let mut out = Vec::new();
     for link in 0..model.links.len() {
         let pool = model.surface_samples_in(groups, link, pool_size(per_link), seed);
-        let chosen = farthest_point_sampling(&pool, per_link);
+        let chosen = farthest_point_sampling(&pool, |s| s.point, per_link);
         out.extend(chosen.iter().map(|&i| pool[i]));
     }
     out
@@ -219,7 +220,7 @@ pub(crate) fn penetration_keypoints(
     let mut out = Vec::new();
     for link in 0..model.links.len() {
         let pool = model.surface_samples_in(groups, link, pool_size(per_link), seed ^ 0x5EED);
-        let chosen = farthest_point_sampling(&pool, per_link);
+        let chosen = farthest_point_sampling(&pool, |s| s.point, per_link);
         let radius = pool
             .iter()
             .map(|s| {
@@ -244,40 +245,6 @@ fn pool_size(per_link: usize) -> usize {
     } else {
         (per_link * POOL_PER_POINT).max(MIN_POOL)
     }
-}
-
-/// Indices of `k` points of `pool` spread by greedy farthest-point sampling.
-fn farthest_point_sampling(pool: &[SurfacePoint], k: usize) -> Vec<usize> {
-    if pool.is_empty() || k == 0 {
-        return Vec::new();
-    }
-    let centroid = pool.iter().map(|s| s.point.coords).sum::<Vector3<f64>>() / pool.len() as f64;
-    let first = argmax(
-        pool.iter()
-            .map(|s| (s.point.coords - centroid).norm_squared()),
-    );
-    let mut chosen = vec![first];
-    let mut nearest: Vec<f64> = pool
-        .iter()
-        .map(|s| (s.point - pool[first].point).norm_squared())
-        .collect();
-    while chosen.len() < k.min(pool.len()) {
-        let next = argmax(nearest.iter().copied());
-        chosen.push(next);
-        for (d, s) in nearest.iter_mut().zip(pool) {
-            *d = d.min((s.point - pool[next].point).norm_squared());
-        }
-    }
-    chosen
-}
-
-fn argmax(values: impl Iterator<Item = f64>) -> usize {
-    values
-        .enumerate()
-        .fold((0, f64::NEG_INFINITY), |best, (i, v)| {
-            if v > best.1 { (i, v) } else { best }
-        })
-        .0
 }
 
 /// Parses a link → points JSON map (DexGraspNet's `contact_points.json` and
