@@ -15,13 +15,17 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use super::config::HandConfig;
 use super::energy::{EnergyModel, EnergyTerms, pair_depth};
 use super::sampler::ChainResult;
+use super::squeeze::{SqueezeParams, balanced_squeeze};
 use crate::grasp::{GraspContact, GraspRecord};
+use crate::math::farthest_point_sampling;
+use crate::mesh::SurfaceQuery;
+use crate::quality::{Contact, WrenchScaling, force_closure_margin};
 
 /// Thresholds of the acceptance filter.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -37,6 +41,9 @@ pub struct FilterParams {
     pub max_self_penetration: f64,
     /// Largest joint-limit plus tendon violation (rad or m).
     pub max_joint_violation: f64,
+    /// Smallest force-closure margin of the contacts the squeeze presses
+    /// ([`GraspMetrics::squeeze_margin`], N/N); `None`: not checked.
+    pub min_squeeze_margin: Option<f64>,
 }
 
 impl Default for FilterParams {
@@ -47,6 +54,7 @@ impl Default for FilterParams {
             max_penetration: 0.002,
             max_self_penetration: 0.002,
             max_joint_violation: 0.01,
+            min_squeeze_margin: Some(0.1),
         }
     }
 }
@@ -70,6 +78,11 @@ pub struct GraspMetrics {
     pub acceptance: f64,
     /// Annealing-plus-refinement runs the grasp took (1 + restarts after failing the filter).
     pub runs: usize,
+    /// Force-closure margin s* of the contacts the squeeze presses (one per rigid body within
+    /// the squeeze's contact distance) at its friction, N per N of mean normal force; `None`
+    /// when they have no equilibrium (or no contact at all).
+    #[serde(default)]
+    pub squeeze_margin: Option<f64>,
 }
 
 impl FilterParams {
@@ -80,7 +93,37 @@ impl FilterParams {
             && m.max_penetration <= self.max_penetration
             && m.max_self_penetration <= self.max_self_penetration
             && m.joint_violation <= self.max_joint_violation
+            && self
+                .min_squeeze_margin
+                .is_none_or(|min| m.squeeze_margin.is_some_and(|s| s >= min))
     }
+}
+
+/// s* of the contacts the squeeze would press at link poses `poses` (see
+/// [`GraspMetrics::squeeze_margin`]).
+pub(crate) fn squeeze_margin(
+    model: &EnergyModel<'_>,
+    dense: &[Vec<Point3<f64>>],
+    poses: &[Isometry3<f64>],
+    squeeze: &SqueezeParams,
+) -> Option<f64> {
+    let touching = touching_contacts(model, dense, poses, squeeze.contact_distance_m);
+    let contacts: Vec<Contact> = touching
+        .iter()
+        .map(|c| {
+            let outward = Vector3::from(c.normal);
+            Contact {
+                point: Point3::from(c.point) - outward * c.distance,
+                normal: -outward,
+            }
+        })
+        .collect();
+    if contacts.is_empty() {
+        return None;
+    }
+    force_closure_margin(&contacts, squeeze.friction, &WrenchScaling::default())
+        .ok()
+        .filter(|s| s.is_finite())
 }
 
 /// Dense hand surface samples per link used to measure penetration into the object.
@@ -108,7 +151,7 @@ pub(crate) fn dense_hand_samples(model: &EnergyModel<'_>) -> Vec<Vec<Point3<f64>
 pub(crate) fn passes(
     model: &EnergyModel<'_>,
     dense: &[Vec<Point3<f64>>],
-    filter: &FilterParams,
+    (filter, squeeze): (&FilterParams, &SqueezeParams),
     config: &HandConfig,
     contacts: &[usize],
     energy: &EnergyTerms,
@@ -127,14 +170,14 @@ pub(crate) fn passes(
     {
         return false;
     }
-    let (max_penetration, max_self) = penetration_depths(model, dense, &poses);
-    filter.passes(&metrics_of(
-        &contacts,
-        max_penetration,
-        max_self,
-        energy,
-        0.0,
-    ))
+    let depths = penetration_depths(model, dense, &poses);
+    if depths.0 > filter.max_penetration || depths.1 > filter.max_self_penetration {
+        return false;
+    }
+    let margin = filter
+        .min_squeeze_margin
+        .and_then(|_| squeeze_margin(model, dense, &poses, squeeze));
+    filter.passes(&metrics_of(&contacts, depths, margin, energy, 0.0))
 }
 
 /// The filter's measurements of a grasp (and its contacts as recorded): dense penetration,
@@ -143,6 +186,7 @@ pub(crate) fn passes(
 fn measure(
     model: &EnergyModel<'_>,
     dense: &[Vec<Point3<f64>>],
+    squeeze: &SqueezeParams,
     config: &HandConfig,
     contact_indices: &[usize],
     energy: &EnergyTerms,
@@ -150,8 +194,9 @@ fn measure(
 ) -> (GraspMetrics, Vec<GraspContact>) {
     let poses = link_poses(model, config);
     let contacts = contact_records(model, &poses, contact_indices);
-    let (max_penetration, max_self) = penetration_depths(model, dense, &poses);
-    let metrics = metrics_of(&contacts, max_penetration, max_self, energy, acceptance);
+    let depths = penetration_depths(model, dense, &poses);
+    let margin = squeeze_margin(model, dense, &poses, squeeze);
+    let metrics = metrics_of(&contacts, depths, margin, energy, acceptance);
     (metrics, contacts)
 }
 
@@ -163,6 +208,66 @@ fn link_poses(model: &EnergyModel<'_>, config: &HandConfig) -> Vec<Isometry3<f64
         .forward_kinematics(&config.root_pose(), &config.q, &mut poses)
         .expect("configuration has the hand's dof");
     poses
+}
+
+/// Samples of one rigid body's contact patch within this depth (m) of its closest one.
+const PATCH_DEPTH_M: f64 = 0.001;
+
+/// Points per rigid body's contact patch: enough for a flat pad to resist a moment.
+const PATCH_POINTS: usize = 4;
+
+/// Where the hand touches the object at link poses `poses`: for every rigid body (links
+/// welded together) with dense surface samples within `max_distance` of the surface, its
+/// contact patch (the samples within [`PATCH_DEPTH_M`] of its closest one), as up to
+/// [`PATCH_POINTS`] record contacts spread over it. These are the patches a simulator
+/// presses, whichever candidates the energy used.
+pub(crate) fn touching_contacts(
+    model: &EnergyModel<'_>,
+    dense: &[Vec<Point3<f64>>],
+    poses: &[Isometry3<f64>],
+    max_distance: f64,
+) -> Vec<GraspContact> {
+    let hand = model.hand;
+    let groups = hand.rigid_groups();
+    let mut near: Vec<Vec<(usize, Point3<f64>, SurfaceQuery)>> = vec![Vec::new(); hand.links.len()];
+    for (link, pose) in poses.iter().enumerate() {
+        if !model.geometry.has_shapes(link) {
+            continue;
+        }
+        let center = pose * model.geometry.sphere_center[link];
+        if model.object.signed_distance(&center) > model.geometry.sphere_radius[link] + max_distance
+        {
+            continue;
+        }
+        for p in &dense[link] {
+            let x = pose * p;
+            let query = model.object.query(&x);
+            if query.signed_distance <= max_distance {
+                near[groups[link]].push((link, x, query));
+            }
+        }
+    }
+    let mut contacts = Vec::new();
+    for samples in near.iter().filter(|s| !s.is_empty()) {
+        let closest = samples
+            .iter()
+            .map(|(_, _, q)| q.signed_distance)
+            .fold(f64::INFINITY, f64::min);
+        let patch: Vec<_> = samples
+            .iter()
+            .filter(|(_, _, q)| q.signed_distance <= closest + PATCH_DEPTH_M)
+            .collect();
+        for i in farthest_point_sampling(&patch, |(_, x, _)| *x, PATCH_POINTS) {
+            let (link, x, q) = patch[i];
+            contacts.push(GraspContact {
+                link: hand.links[*link].name.clone(),
+                point: [x.x, x.y, x.z],
+                normal: [q.normal.x, q.normal.y, q.normal.z],
+                distance: q.signed_distance,
+            });
+        }
+    }
+    contacts
 }
 
 /// The contacts at candidate indices `contact_indices` as recorded: link, point, the object's
@@ -244,8 +349,8 @@ fn penetration_depths(
 /// The grasp metrics from its recorded contacts, penetration depths (m) and energy terms.
 fn metrics_of(
     contacts: &[GraspContact],
-    max_penetration: f64,
-    max_self_penetration: f64,
+    (max_penetration, max_self_penetration): (f64, f64),
+    squeeze_margin: Option<f64>,
     energy: &EnergyTerms,
     acceptance: f64,
 ) -> GraspMetrics {
@@ -259,6 +364,7 @@ fn metrics_of(
         joint_violation: energy.joints,
         acceptance,
         runs: 1,
+        squeeze_margin,
     }
 }
 
@@ -267,12 +373,14 @@ pub(crate) fn finish(
     model: &EnergyModel<'_>,
     dense: &[Vec<Point3<f64>>],
     filter: &FilterParams,
+    squeeze: &SqueezeParams,
     chain: &ChainResult,
 ) -> (GraspRecord, GraspMetrics) {
     let hand = model.hand;
     let (mut metrics, contacts) = measure(
         model,
         dense,
+        squeeze,
         &chain.config,
         &chain.contacts,
         &chain.energy,
@@ -286,14 +394,34 @@ pub(crate) fn finish(
         .map(|(k, v)| (k.to_string(), *v))
         .collect();
     let joints = hand.joint_map(&chain.config.q).into_iter().collect();
+    let balanced = squeeze.enabled.then(|| {
+        let mut state = hand.new_state();
+        hand.update_state(&chain.config.root_pose(), &chain.config.q, &mut state)
+            .ok()?;
+        let touching =
+            touching_contacts(model, dense, &state.link_poses, squeeze.contact_distance_m);
+        balanced_squeeze(
+            hand,
+            &model.space,
+            &state,
+            &chain.config.q,
+            &touching,
+            squeeze,
+        )
+    });
+    let as_map = |q: &[f64]| hand.joint_map(q).into_iter().collect();
+    let (pregrasp_joints, squeeze_joints) = match balanced.flatten() {
+        Some(b) => (Some(as_map(&b.pregrasp)), Some(as_map(&b.squeeze))),
+        None => (None, None),
+    };
     let record = GraspRecord {
         root: chain.config.root_record(),
         joints,
         contacts,
         energy,
         passed_filter: Some(filter.passes(&metrics)),
-        pregrasp_joints: None,
-        squeeze_joints: None,
+        pregrasp_joints,
+        squeeze_joints,
     };
     (record, metrics)
 }

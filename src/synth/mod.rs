@@ -16,6 +16,7 @@ pub mod filter;
 mod geometry;
 pub mod init;
 pub mod sampler;
+pub mod squeeze;
 pub mod summary;
 
 use std::collections::HashSet;
@@ -35,6 +36,7 @@ pub use energy::{
 pub use filter::{FilterParams, GraspMetrics};
 pub use init::{Approach, InitParams};
 pub use sampler::{ChainResult, ChainStart, SamplerParams};
+pub use squeeze::{BalancedSqueeze, SqueezeParams, balanced_squeeze};
 pub use summary::{Diversity, FilterFailures, RunSummary, summarize_run};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
@@ -73,6 +75,8 @@ pub struct SynthParams {
     pub init: InitParams,
     /// Acceptance filter thresholds.
     pub filter: FilterParams,
+    /// The balanced squeeze (and pregrasp) each record carries.
+    pub squeeze: SqueezeParams,
 }
 
 impl Default for SynthParams {
@@ -87,6 +91,7 @@ impl Default for SynthParams {
             energy: EnergyParams::default(),
             init: InitParams::default(),
             filter: FilterParams::default(),
+            squeeze: SqueezeParams::default(),
         }
     }
 }
@@ -174,7 +179,14 @@ pub fn synthesize(
                 sampler::ChainStart { config, contacts }
             };
             let passes = |config: &HandConfig, contacts: &[usize], energy: &EnergyTerms| {
-                filter::passes(&model, &dense, &params.filter, config, contacts, energy)
+                filter::passes(
+                    &model,
+                    &dense,
+                    (&params.filter, &params.squeeze),
+                    config,
+                    contacts,
+                    energy,
+                )
             };
             let chain = sampler::run_chain(
                 &model,
@@ -186,7 +198,7 @@ pub fn synthesize(
                 &passes,
                 &cancelled,
             )?;
-            let out = filter::finish(&model, &dense, &params.filter, &chain);
+            let out = filter::finish(&model, &dense, &params.filter, &params.squeeze, &chain);
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, params.count);
             Some(out)
         })

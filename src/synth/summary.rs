@@ -20,6 +20,8 @@ pub struct FilterFailures {
     pub self_penetration: usize,
     /// Joint-limit or tendon violation above its threshold.
     pub joints: usize,
+    /// Force-closure margin of the contacts the squeeze presses below its minimum (or none).
+    pub squeeze_margin: usize,
 }
 
 /// Spread of the filter-passing grasps: different chains must not collapse to one grasp.
@@ -82,6 +84,11 @@ pub fn summarize_run(hand: &HandModel, filter: &FilterParams, output: &SynthOutp
         penetration: exceeding(&|m| m.max_penetration > filter.max_penetration),
         self_penetration: exceeding(&|m| m.max_self_penetration > filter.max_self_penetration),
         joints: exceeding(&|m| m.joint_violation > filter.max_joint_violation),
+        squeeze_margin: exceeding(&|m| {
+            filter
+                .min_squeeze_margin
+                .is_some_and(|min| m.squeeze_margin.is_none_or(|s| s < min))
+        }),
     };
     let seconds = output.stats.seconds.max(1e-9);
     RunSummary {
