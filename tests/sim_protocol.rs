@@ -9,7 +9,7 @@ use holdfast::ErrorKind;
 use holdfast::sim::{
     BodyParams, CURRENT_VERSION, ContactParams, Direction, EarlyEndParams, FailureReason,
     IntegrationParams, MotorParams, Phase, ProtocolKind, ProtocolParams, SqueezeParams,
-    StabilityParams, StandIn, TrialEnd, validate_grasps,
+    SqueezeSource, StabilityParams, StandIn, TrialEnd, validate_grasps,
 };
 use sim_common::*;
 
@@ -107,9 +107,22 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v6 = ProtocolParams::named("six_axis_gravity/v6").unwrap();
     let v7 = ProtocolParams::named("six_axis_gravity/v7").unwrap();
     let v8 = ProtocolParams::named("six_axis_gravity/v8").unwrap();
-    assert_eq!(CURRENT_VERSION, 8);
-    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v8);
-    assert_eq!(v8, ProtocolParams::default());
+    let v9 = ProtocolParams::named("six_axis_gravity/v9").unwrap();
+    assert_eq!(CURRENT_VERSION, 9);
+    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v9);
+    assert_eq!(v9, ProtocolParams::default());
+    assert_eq!(
+        v8,
+        ProtocolParams {
+            squeeze: SqueezeParams {
+                record_squeeze: false,
+                ..v9.squeeze.clone()
+            },
+            ..v9.clone()
+        }
+    );
+    assert!(v9.squeeze.record_squeeze && v9.header().version == 9);
+    assert!(!v8.squeeze.record_squeeze && v8.header().version == 8);
     assert_eq!(
         v7,
         ProtocolParams {
@@ -225,7 +238,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert_eq!(drop_v1.protocol, ProtocolKind::Drop);
     assert_eq!(drop_v1.header().version, 1);
     for bad in [
-        "six_axis_gravity/v9",
+        "six_axis_gravity/v10",
         "six_axis_gravity/v0",
         "six_axis_gravity/",
         "drop/2",
@@ -234,7 +247,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
         let err = ProtocolParams::named(bad).unwrap_err();
         assert!(err.message.contains(bad), "{bad}: {}", err.message);
     }
-    assert!(ProtocolParams::for_version(ProtocolKind::Drop, 9).is_err());
+    assert!(ProtocolParams::for_version(ProtocolKind::Drop, 10).is_err());
 
     let h = hand("parallel_jaw.urdf");
     let o = object("box.stl");
@@ -258,6 +271,30 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert!(moved(&out1) < 2e-3 && moved(&out2) < 2e-3);
 }
 
+/// From v9 `six_axis_gravity` squeezes to a record's `squeeze_joints` and says so; without
+/// them, and in v8 with them, its rule gives the squeeze.
+#[test]
+fn a_record_with_a_squeeze_is_validated_with_it() {
+    let jaw = hand("parallel_jaw.urdf");
+    let boxed = object("box.stl");
+    let plain = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
+    let mut recorded = plain.clone();
+    recorded.squeeze_joints = Some([("left_finger_joint".to_string(), 0.016)].into());
+    let v9 = ProtocolParams::named("six_axis_gravity/v9").unwrap();
+    let v8 = ProtocolParams::named("six_axis_gravity/v8").unwrap();
+    let out = run(&jaw, &boxed, &[recorded.clone(), plain.clone()], &v9);
+    let (own, rule) = (&out.results[0], &out.results[1]);
+    assert_holds(own, "jaw/box with the record's squeeze");
+    assert_eq!(own.squeeze_targets, [0.016, 0.016]);
+    assert_eq!(own.squeeze_source, Some(SqueezeSource::Record));
+    assert_holds(rule, "jaw/box by the rule");
+    assert_eq!(rule.squeeze_source, Some(SqueezeSource::Rule));
+    assert_ne!(rule.squeeze_targets, own.squeeze_targets);
+    let old = &run(&jaw, &boxed, &[recorded], &v8).results[0];
+    assert_eq!(old.squeeze_source, Some(SqueezeSource::Rule));
+    assert_eq!(old.squeeze_targets, rule.squeeze_targets);
+}
+
 /// `drop` runs the held box for all 1000 steps, in v8 as in v2 (neither the equilibrium nor the
 /// bounded-drift end applies to it), and drops the heavy box at its first violation.
 #[test]
@@ -266,7 +303,7 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let o = object("box.stl");
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
     let params = ProtocolParams::for_protocol(ProtocolKind::Drop);
-    assert_eq!(params, ProtocolParams::named("drop/v8").unwrap());
+    assert_eq!(params, ProtocolParams::named("drop/v9").unwrap());
     let out = run(&h, &o, std::slice::from_ref(&g), &params);
     let r = &out.results[0];
     assert!(r.success, "{r:?}");
@@ -617,4 +654,30 @@ fn anchor_protocols_hold_a_known_grasp_and_fail_a_hand_that_misses() {
     );
     let limit = 0.3 * boxed.characteristic_length();
     assert!(missed.trials[0].displacement_m >= limit && missed.trials[0].steps < 1000);
+}
+
+/// Synthesis writes its squeeze for the validator's motors, friction and object mass: the
+/// defaults of both agree, so the forces it computes are the ones the protocol's motors press.
+#[test]
+fn the_synthesized_squeeze_is_written_for_the_protocols_motors() {
+    let squeeze = holdfast::synth::SqueezeParams::default();
+    let protocol = ProtocolParams::default();
+    let motors = &protocol.motors;
+    assert_eq!(
+        (
+            squeeze.revolute_stiffness_nm_per_rad,
+            squeeze.prismatic_stiffness_n_per_m,
+            squeeze.revolute_max_torque_nm,
+            squeeze.prismatic_max_force_n,
+        ),
+        (
+            motors.revolute_stiffness_nm_per_rad,
+            motors.prismatic_stiffness_n_per_m,
+            motors.revolute_max_torque_nm,
+            motors.prismatic_max_force_n,
+        )
+    );
+    assert!(motors.use_file_effort_limits);
+    assert_eq!(squeeze.friction, protocol.contacts.friction);
+    assert_eq!(squeeze.object_mass_kg, protocol.bodies.object_mass_kg);
 }

@@ -172,6 +172,19 @@ pub struct GraspResult {
     /// there (the anchors' protocols; empty otherwise).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub stand_ins: Vec<StandIn>,
+    /// Where the squeeze targets came from (absent when the protocol does not squeeze).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub squeeze_source: Option<SqueezeSource>,
+}
+
+/// Where a result's squeeze targets came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SqueezeSource {
+    /// The grasp record's `squeeze_joints` (synthesis writes a balanced squeeze there).
+    Record,
+    /// The protocol's squeeze rule from the grasp pose.
+    Rule,
 }
 
 /// A rule that stands in for an input the protocol expects from the grasp record.

@@ -140,6 +140,9 @@ pub struct SqueezeParams {
     /// cannot yield accumulates thousands of newtons against a fixed body, which warm-starting
     /// would fire into the free one).
     pub release_cold_start: bool,
+    /// Whether `six_axis_gravity` and `drop` squeeze to the record's `squeeze_joints` where it
+    /// has them (the rule above otherwise); the anchors' protocols always do.
+    pub record_squeeze: bool,
     /// Approach (`dexgraspbench`): waypoints of each leg, pregrasp → grasp and grasp → squeeze,
     /// the targets moved linearly, the first one already a waypoint's share of the way (at most
     /// `MAX_APPROACH_WAYPOINTS`, and both legs together at most `MAX_APPROACH_S` long).

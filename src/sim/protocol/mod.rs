@@ -199,7 +199,7 @@ pub const MAX_APPROACH_WAYPOINTS: usize = 1000;
 pub const MAX_APPROACH_S: f64 = 10.0;
 
 /// The version [`ProtocolParams::default`] follows: `six_axis_gravity`'s newest.
-pub const CURRENT_VERSION: u32 = 8;
+pub const CURRENT_VERSION: u32 = 9;
 
 /// Every parameter of a validation run. `Default` is the current version of
 /// `six_axis_gravity`. In JSON the groups are flattened into one object (`{"friction": 0.6,

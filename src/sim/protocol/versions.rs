@@ -269,6 +269,12 @@ const GRAVITY_VERSIONS: &[Version] = &[
         },
         marks: |p| p.contacts.torsional_friction_m > 0.0,
     },
+    Version {
+        number: 9,
+        change: "the squeeze is the record's squeeze_joints where it has them (synthesis writes a balanced squeeze)",
+        apply: |p| p.squeeze.record_squeeze = true,
+        marks: |p| p.squeeze.record_squeeze,
+    },
 ];
 
 /// Every parameter of `six_axis_gravity/v1` (or `drop/v1`).
@@ -318,6 +324,7 @@ fn gravity_v1(kind: ProtocolKind) -> ProtocolParams {
             settle_s: 0.25,
             release_s: 0.1,
             release_cold_start: false,
+            record_squeeze: false,
             approach_waypoints: 10,
             approach_waypoint_s: 0.04,
         },

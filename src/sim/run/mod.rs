@@ -20,7 +20,7 @@ use crate::hand::{HandModel, KinematicState};
 
 use super::protocol::{ProtocolParams, Sequence};
 use super::world::{ObjectBody, Scene, SelfContactFilter};
-use super::{FailureReason, GraspResult, StandIn};
+use super::{FailureReason, GraspResult, SqueezeSource, StandIn};
 
 use evidence::{contact_metrics, sim_contact};
 use phase::Failure;
@@ -102,16 +102,25 @@ pub(crate) fn validate_one(
         metrics: None,
         steps: 0,
         stand_ins: Vec::new(),
+        squeeze_source: None,
     };
-    // The anchors' protocols squeeze to the record's squeeze where it has one (our own
-    // protocol's rule stays the squeeze of `six_axis_gravity` and `drop`).
+    // The anchors' protocols squeeze to the record's squeeze where it has one (the rule
+    // stands in otherwise); `six_axis_gravity` and `drop` do from v9 on.
     let sequence = params.protocol.shape().sequence;
-    let takes_record_squeeze = matches!(sequence, Sequence::Approach | Sequence::StartSqueezed);
+    let anchor_squeeze = matches!(sequence, Sequence::Approach | Sequence::StartSqueezed);
+    let takes_record_squeeze =
+        anchor_squeeze || (sequence == Sequence::SqueezeRelease && params.squeeze.record_squeeze);
     let squeeze = match record_squeeze {
-        Some(targets) if takes_record_squeeze => targets,
+        Some(targets) if takes_record_squeeze => {
+            result.squeeze_source = Some(SqueezeSource::Record);
+            targets
+        }
         _ => {
-            if takes_record_squeeze {
+            if anchor_squeeze {
                 result.stand_ins.push(StandIn::SqueezeRule);
+            }
+            if sequence != Sequence::StaticHand {
+                result.squeeze_source = Some(SqueezeSource::Rule);
             }
             squeeze_targets(hand, &state, &q, &near, params)
         }
