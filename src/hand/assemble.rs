@@ -12,7 +12,7 @@ use crate::error::Result;
 
 use super::{
     CollisionShape, Coupling, HandFormat, HandLoadOptions, HandModel, Inertial, Joint, JointKind,
-    Link, invalid, surface,
+    Link, invalid, rigid_groups, surface,
 };
 
 /// A link as a loader reads it.
@@ -539,18 +539,6 @@ fn leader_of(c: &Coupling) -> Option<usize> {
         Coupling::JointEquality { leader, .. } => *leader,
         Coupling::FixedTendon { .. } => None,
     }
-}
-
-/// Group id per link: links joined by fixed joints form one rigid body.
-pub(crate) fn rigid_groups(links: &[Link], joints: &[Joint]) -> Vec<usize> {
-    // Joints are topologically ordered, so a welded child inherits its parent's group.
-    let mut group: Vec<usize> = (0..links.len()).collect();
-    for j in joints {
-        if j.kind == JointKind::Fixed {
-            group[j.child] = group[j.parent];
-        }
-    }
-    group
 }
 
 /// Pairs of links with collision geometry that may collide: not in the same rigid body, not

@@ -19,6 +19,7 @@
 
 mod assemble;
 mod geometry;
+mod joint_space;
 mod kinematics;
 mod mjcf;
 mod report;
@@ -33,6 +34,7 @@ use serde::Serialize;
 use crate::error::{ErrorKind, HoldfastError, Result};
 
 pub use geometry::{CollisionShape, ShapeKind};
+pub use joint_space::JointSpace;
 pub use kinematics::KinematicState;
 pub use report::{HandReport, JointReport, LinkReport};
 pub use surface::{Keypoint, SurfacePoint, load_contact_points_json, parse_contact_points_json};
@@ -403,7 +405,20 @@ impl HandModel {
     /// The rigid body of every link (index as in `links`): links joined by fixed joints form
     /// one, named by its link nearest the root.
     pub fn rigid_groups(&self) -> Vec<usize> {
-        assemble::rigid_groups(&self.links, &self.joints)
+        rigid_groups(&self.links, &self.joints)
+    }
+
+    /// The limited fixed tendons with a non-zero coefficient: their `(configuration index,
+    /// coefficient)` terms and length range `[lo, hi]` (m).
+    pub fn limited_tendons(&self) -> impl Iterator<Item = (&[(usize, f64)], [f64; 2])> {
+        self.couplings.iter().filter_map(|c| match c {
+            Coupling::FixedTendon {
+                terms,
+                range: Some(range),
+                ..
+            } if terms.iter().any(|(_, a)| *a != 0.0) => Some((terms.as_slice(), *range)),
+            _ => None,
+        })
     }
 
     /// Number of movable joints (length of the configuration vector).
@@ -480,4 +495,16 @@ fn unit_axis(v: Vector3<f64>, joint: &str) -> Result<Unit<Vector3<f64>>> {
         )));
     }
     Ok(Unit::new_unchecked(v / norm))
+}
+
+/// Group id per link: links joined by fixed joints form one rigid body, named by its link
+/// nearest the root. `joints` must be in topological order (as a [`HandModel`]'s are).
+pub(crate) fn rigid_groups(links: &[Link], joints: &[Joint]) -> Vec<usize> {
+    let mut group: Vec<usize> = (0..links.len()).collect();
+    for j in joints {
+        if j.kind == JointKind::Fixed {
+            group[j.child] = group[j.parent];
+        }
+    }
+    group
 }

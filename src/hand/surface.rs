@@ -12,8 +12,8 @@ use rand_chacha::ChaCha8Rng;
 use crate::error::{ErrorKind, HoldfastError, Result};
 
 use super::HandModel;
-use super::assemble::rigid_groups;
 use super::geometry::pick_weighted;
+use super::rigid_groups;
 use crate::math::farthest_point_sampling;
 
 /// A point on a link's collision surface with its outward unit normal, both in the link frame.

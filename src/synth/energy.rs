@@ -26,13 +26,13 @@
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
-use super::config::{HandConfig, JointSpace};
+use super::config::HandConfig;
 use super::geometry::{
     HandGeometry, NearestGrid, PointGrid, Segment, SegmentNeighbourhood,
     object_distance_with_normal_jacobian,
 };
 use crate::error::{ErrorKind, HoldfastError, Result};
-use crate::hand::{HandModel, KinematicState};
+use crate::hand::{HandModel, JointSpace, KinematicState};
 use crate::mesh::ObjectModel;
 use crate::quality::{FcEstimateParams, FcVariant, WrenchScaling, fc_estimate};
 

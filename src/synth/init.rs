@@ -17,9 +17,9 @@ use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use super::config::{HandConfig, JointSpace};
+use super::config::HandConfig;
 use crate::error::{ErrorKind, HoldfastError, Result};
-use crate::hand::HandModel;
+use crate::hand::{HandModel, JointSpace};
 use crate::math::from_parry_point;
 use crate::mesh::{ObjectModel, RawMesh};
 

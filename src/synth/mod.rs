@@ -29,7 +29,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-pub use config::{HandConfig, JointSpace};
+pub use config::HandConfig;
 pub use energy::{
     ConfigurationTerms, EnergyModel, EnergyParams, EnergyScratch, EnergyTerms, EnergyWeights,
 };

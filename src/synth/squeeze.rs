@@ -17,10 +17,8 @@ use nalgebra::{DMatrix, DVector, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::grasp::GraspContact;
-use crate::hand::{HandModel, JointKind, KinematicState};
+use crate::hand::{HandModel, JointKind, JointSpace, KinematicState};
 use crate::quality::{Contact, WrenchScaling, margin_forces};
-
-use super::JointSpace;
 
 /// Standard gravity (m/s²), for the object's weight.
 const GRAVITY_M_S2: f64 = 9.81;

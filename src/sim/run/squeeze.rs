@@ -4,9 +4,8 @@
 use nalgebra::Vector3;
 use rapier3d_f64::prelude::PhysicsPipeline;
 
-use crate::hand::{HandModel, JointKind, KinematicState};
+use crate::hand::{HandModel, JointKind, JointSpace, KinematicState};
 use crate::sim::protocol::{ProtocolParams, SqueezeRule};
-use crate::synth::JointSpace;
 
 use super::phase::{Failure, Phase};
 use super::precheck::LinkProximity;

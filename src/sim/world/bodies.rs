@@ -4,7 +4,7 @@
 use nalgebra::Isometry3;
 use rapier3d_f64::prelude::*;
 
-use crate::hand::{HandModel, JointKind};
+use crate::hand::HandModel;
 use crate::math::{to_parry_pose, to_parry_vector};
 use crate::sim::protocol::ProtocolParams;
 
@@ -40,20 +40,6 @@ pub(super) fn hand_link_groups(
             InteractionGroups::new(member(a), partners, InteractionTestMode::And)
         })
         .collect()
-}
-
-/// The weld host of every link (index as in `HandModel::links`): the nearest link up its
-/// chain reached through fixed joints only; itself when the joint to its parent moves (or it
-/// is the root).
-pub(super) fn weld_hosts(hand: &HandModel) -> Vec<usize> {
-    let mut hosts: Vec<usize> = (0..hand.links.len()).collect();
-    for &ji in &hand.topological_order {
-        let joint = &hand.joints[ji];
-        if joint.kind == JointKind::Fixed {
-            hosts[joint.child] = hosts[joint.parent];
-        }
-    }
-    hosts
 }
 
 /// The farthest distance from `body`'s centre of mass to a point of its colliders' bounding
@@ -152,7 +138,8 @@ pub(super) fn insert_hand_bodies(
     // independent, so this is the same mechanics as one multibody for the whole hand, but
     // Rapier's dense mass matrix and its factorisation (per substep, cubic in the DoFs)
     // then cost per finger instead of per hand.
-    let hosts = weld_hosts(hand);
+    // A link's weld host is its rigid body's link nearest the root.
+    let hosts = hand.rigid_groups();
     // (exactly the identity for hosts, which moves nothing, not even in the last bit:
     // grasps near the edge of holding flip on such changes)
     let offsets: Vec<Isometry3<f64>> = (0..hand.links.len())

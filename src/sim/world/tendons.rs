@@ -2,7 +2,7 @@
 
 use rapier3d_f64::prelude::*;
 
-use crate::hand::{Coupling, HandModel};
+use crate::hand::HandModel;
 
 use super::*;
 
@@ -49,17 +49,8 @@ pub(crate) fn tendon_windows(hand: &HandModel) -> Vec<TendonWindow> {
         let ji = hand.movable_joints[k];
         hand.topological_order.iter().position(|&j| j == ji)
     };
-    hand.couplings
-        .iter()
-        .filter_map(|c| {
-            let Coupling::FixedTendon {
-                terms,
-                range: Some(range),
-                ..
-            } = c
-            else {
-                return None;
-            };
+    hand.limited_tendons()
+        .filter_map(|(terms, range)| {
             let (chosen, &(joint, coef)) = terms
                 .iter()
                 .enumerate()
@@ -76,7 +67,7 @@ pub(crate) fn tendon_windows(hand: &HandModel) -> Vec<TendonWindow> {
                     .filter(|&(i, _)| i != chosen)
                     .map(|(_, &term)| term)
                     .collect(),
-                range: *range,
+                range,
                 own: [limited.lower, limited.upper],
             })
         })
