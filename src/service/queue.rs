@@ -27,10 +27,11 @@ pub struct Progress {
 }
 
 impl Progress {
-    /// Sets `done` of `total` units.
+    /// Sets `done` of `total` units. `done` never goes back: worker threads that finish in one
+    /// order may report in another.
     pub fn set(&self, done: u64, total: u64) {
         self.total.store(total, Ordering::Relaxed);
-        self.done.store(done, Ordering::Relaxed);
+        self.done.fetch_max(done, Ordering::Relaxed);
         if let Some(c) = &self.changes {
             c.bump();
         }
