@@ -682,3 +682,55 @@ fn bench_refuses_an_unknown_object_name() {
         "{error}"
     );
 }
+
+/// `synthesize --validate --target held` returns `--count` grasps that held, each with its
+/// contact set, and the same bytes with one thread as with two.
+#[test]
+fn synthesize_until_held_returns_count_held_grasps_at_any_thread_count() {
+    let run = |threads: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_holdfast"))
+            .env("RAYON_NUM_THREADS", threads)
+            .args([
+                "synthesize",
+                "--hand",
+                repo()
+                    .join("fixtures/hands/parallel_jaw.urdf")
+                    .to_str()
+                    .unwrap(),
+                "--object",
+                repo().join("fixtures/objects/box.stl").to_str().unwrap(),
+                "--count",
+                "3",
+                "--steps",
+                "300",
+                "--validate",
+                "--target",
+                "held",
+            ])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out.stdout
+    };
+    let one = run("1");
+    assert_eq!(one, run("2"), "1 and 2 threads differ");
+    let doc: Value = serde_json::from_slice(&one).unwrap();
+    assert_eq!(doc["held"], 3, "{doc}");
+    assert_eq!(doc["grasps"].as_array().unwrap().len(), 3);
+    let sets = doc["contact_sets"].as_array().unwrap();
+    assert_eq!(sets.len(), 3);
+    assert!(sets.iter().all(|s| s["success"] == true));
+    let rounds = doc["rounds"].as_array().unwrap();
+    let attempts: u64 = rounds.iter().map(|r| r["attempts"].as_u64().unwrap()).sum();
+    assert_eq!(doc["attempts"].as_u64(), Some(attempts));
+    assert!(attempts <= 30, "at most 10 attempts per grasp: {attempts}");
+    // Every returned grasp passed the filter and carries its balanced squeeze.
+    for g in doc["grasps"].as_array().unwrap() {
+        assert_eq!(g["passed_filter"], true);
+        assert!(g["squeeze_joints"].is_object(), "{g}");
+    }
+}

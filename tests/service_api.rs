@@ -443,6 +443,29 @@ fn bad_input_gets_problem_documents_and_the_server_keeps_serving() {
             .unwrap()
             .contains("approach_waypoints")
     );
+    // A held target is for synthesize_and_validate, and its attempts are bounded.
+    let mut held_synth = tiny_job("synthesize", "parallel_jaw", "box");
+    held_synth["target"] = json!("held");
+    assert!(
+        server.post_json("/v1/jobs", &held_synth).problem(422)["detail"]
+            .as_str()
+            .unwrap()
+            .contains("synthesize_and_validate")
+    );
+    let mut few = tiny_job("synthesize_and_validate", "parallel_jaw", "box");
+    few["target"] = json!("held");
+    few["max_attempts"] = json!(1);
+    assert!(
+        server.post_json("/v1/jobs", &few).problem(422)["detail"]
+            .as_str()
+            .unwrap()
+            .contains("max_attempts")
+    );
+    few["max_attempts"] = json!(1_000_000_000u64);
+    assert_eq!(
+        server.post_json("/v1/jobs", &few).problem(422)["limit"],
+        "max_grasps_per_job"
+    );
     let mut bad_links = tiny_job("synthesize", "three_finger", "sphere");
     bad_links["contact_links"] = json!(["tentacle"]);
     assert!(
@@ -558,4 +581,34 @@ fn hand_upload_with_mesh_parts_resolves_package_paths() {
         .problem(422);
     assert!(p["detail"].as_str().unwrap().contains(".."), "{p}");
     assert!(!dir.path().join("escape.stl").exists());
+}
+
+/// `target: "held"`: the job synthesizes and validates in rounds until `count` grasps held,
+/// and its progress counts held grasps.
+#[test]
+fn a_held_target_job_returns_count_held_grasps() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let mut job = tiny_job("synthesize_and_validate", "parallel_jaw", "box");
+    job["target"] = json!("held");
+    (job["seed"], job["steps"]) = (json!(0), json!(300));
+    let id = server.submit(&job);
+    let events = server.events(&id);
+    let (_, last) = events.last().expect("the end event");
+    assert_eq!(last["status"], "succeeded", "{last}");
+    assert_eq!(last["progress"]["done"], 2, "{last}");
+    assert_eq!(last["progress"]["total"], 2, "{last}");
+    let result = server.get(&format!("/v1/jobs/{id}/result")).json();
+    assert_eq!(result["target"], "held");
+    assert_eq!(result["held"], 2, "{result}");
+    assert_eq!(result["grasps"].as_array().unwrap().len(), 2);
+    assert!(result["attempts"].as_u64().unwrap() <= result["max_attempts"].as_u64().unwrap());
+    assert!(
+        result["contact_sets"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|c| c["success"] == true && !c["contacts"].as_array().unwrap().is_empty())
+    );
+    assert_eq!(result["hand"], "parallel_jaw");
 }

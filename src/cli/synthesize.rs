@@ -8,7 +8,10 @@ use serde_json::Value;
 
 use crate::error::Result;
 use crate::mesh::ObjectModel;
-use crate::service::commands::{SynthOptions, run_synthesis};
+use crate::service::commands::{
+    HeldTarget, SynthOptions, ValidateOptions, run_synthesis, synthesize_and_validate,
+    synthesize_until_held,
+};
 use crate::synth::SynthParams;
 
 /// Arguments of `holdfast synthesize`.
@@ -41,7 +44,32 @@ pub struct SynthesizeArgs {
     /// Write the result here instead of stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also validate the grasps that pass the filter (the service's `synthesize_and_validate`).
+    #[arg(long)]
+    pub validate: bool,
+    /// With `--validate`: `grasps` synthesizes `--count` grasps; `held` keeps synthesizing and
+    /// validating in rounds until `--count` grasps have held or `--max-attempts` were tried.
+    #[arg(long, value_enum, default_value_t = Target::Grasps, requires = "validate")]
+    pub target: Target,
+    /// With `--target held`: most grasps synthesized over all rounds [default: 10 × count].
+    #[arg(long, requires = "validate")]
+    pub max_attempts: Option<usize>,
+    /// With `--validate`: the validation protocol (as `holdfast validate --protocol`).
+    #[arg(long, requires = "validate")]
+    pub protocol: Option<String>,
 }
+
+/// What `--count` counts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Target {
+    /// Synthesized grasps.
+    Grasps,
+    /// Grasps that held in validation.
+    Held,
+}
+
+/// The attempts of `--target held` when `--max-attempts` is not given, per grasp asked for.
+pub const DEFAULT_ATTEMPTS_PER_HELD: usize = 10;
 
 /// Runs synthesis; the document holds the hand and object files, the seed, the grasps (with
 /// their energy terms, contacts and filter verdicts), per-grasp metrics, warnings and stats.
@@ -67,14 +95,63 @@ pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
         }
     };
     let cancel = AtomicBool::new(false);
-    let (doc, _) = run_synthesis(
-        &args.hand.to_string_lossy(),
-        &args.object.to_string_lossy(),
-        &hand,
-        &object,
-        &params,
-        &progress,
-        &cancel,
-    )?;
-    Ok(doc)
+    let (hand_label, object_label) = (args.hand.to_string_lossy(), args.object.to_string_lossy());
+    if !args.validate {
+        let (doc, _) = run_synthesis(
+            &hand_label,
+            &object_label,
+            &hand,
+            &object,
+            &params,
+            &progress,
+            &cancel,
+        )?;
+        return Ok(doc);
+    }
+    let protocol = ValidateOptions {
+        protocol: args.protocol.clone(),
+        ..ValidateOptions::default()
+    }
+    .apply(None)?;
+    let phase_progress = |phase: &str, done: usize, total: usize| {
+        if show_progress {
+            let mut err = std::io::stderr().lock();
+            let _ = write!(err, "\r{phase}: {done}/{total}");
+            if done == total {
+                let _ = writeln!(err);
+            }
+        }
+    };
+    match args.target {
+        Target::Grasps => synthesize_and_validate(
+            &hand_label,
+            &object_label,
+            &hand,
+            &object,
+            &params,
+            &protocol,
+            &phase_progress,
+            &cancel,
+        ),
+        Target::Held => {
+            let target = HeldTarget {
+                count: args.count,
+                max_attempts: args
+                    .max_attempts
+                    .unwrap_or(DEFAULT_ATTEMPTS_PER_HELD * args.count),
+            };
+            let mut doc = synthesize_until_held(
+                &hand,
+                &object,
+                &params,
+                &protocol,
+                target,
+                &phase_progress,
+                &cancel,
+            )?;
+            doc["hand"] = Value::from(hand_label.as_ref());
+            doc["object"] = Value::from(object_label.as_ref());
+            Ok(doc)
+        }
+    }
 }

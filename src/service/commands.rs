@@ -221,6 +221,116 @@ pub fn synthesize_and_validate(
     }))
 }
 
+/// What a `synthesize_and_validate` run stops at: `count` grasps that held, or
+/// `max_attempts` synthesized grasps (chains), whichever comes first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HeldTarget {
+    /// Grasps that must hold.
+    pub count: usize,
+    /// Most grasps synthesized over all rounds.
+    pub max_attempts: usize,
+}
+
+/// Seed of round `round` of [`synthesize_until_held`]: the request's seed for the first, then
+/// one stream apart per round.
+fn round_seed(seed: u64, round: usize) -> u64 {
+    seed.wrapping_add((round as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
+/// Synthesizes and validates in rounds until `target.count` grasps held or `target.max_attempts`
+/// were synthesized. Round r synthesizes with [`round_seed`]`(seed, r)` as many chains as the
+/// held grasps still missing need at the rate held so far (at least the number missing, at
+/// most the attempts left) and validates the ones that pass the filter; every outcome is
+/// deterministic, so the rounds and the result are the same at any thread count. The document
+/// is `{"target": "held", "count", "max_attempts", "attempts", "passed_filter", "validated",
+/// "succeeded" (all that held, also past `count`), "held" (those returned),
+/// "held_per_attempt", "success_rate" (succeeded over validated), "rounds": [{"seed",
+/// "attempts", "passed_filter", "held"}], "grasps": [the first `count` held records, in
+/// round and chain order], "contact_sets": [{"grasp", "success", "contacts"}], "protocol"}`.
+/// `progress("held", held, count)` after every round.
+#[allow(clippy::too_many_arguments)]
+pub fn synthesize_until_held(
+    hand: &HandModel,
+    object: &ObjectModel,
+    synth: &SynthParams,
+    protocol: &ProtocolParams,
+    target: HeldTarget,
+    progress: &(dyn Fn(&'static str, usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<Value> {
+    let mut held: Vec<(GraspRecord, ContactSet)> = Vec::new();
+    let (mut attempts, mut passed, mut validated, mut succeeded) = (0, 0, 0, 0);
+    let mut rounds = Vec::new();
+    progress("held", 0, target.count);
+    while held.len() < target.count && attempts < target.max_attempts {
+        let missing = target.count - held.len();
+        // The rate held so far, floored so that one bad round cannot ask for a huge one.
+        let rate = if attempts == 0 {
+            1.0
+        } else {
+            (held.len() as f64 / attempts as f64).max(0.05)
+        };
+        let batch = ((missing as f64 / rate).ceil() as usize)
+            .max(missing)
+            .min(target.max_attempts - attempts);
+        let params = SynthParams {
+            count: batch,
+            seed: round_seed(synth.seed, rounds.len()),
+            ..synth.clone()
+        };
+        let output = synthesize(hand, object, &params, &|_, _| {}, cancel)?;
+        if output.stats.cancelled {
+            return Err(cancelled());
+        }
+        let passing: Vec<GraspRecord> = output
+            .grasps
+            .into_iter()
+            .filter(|g| g.passed_filter == Some(true))
+            .collect();
+        let validation = validate_grasps(hand, object, &passing, protocol, &|_, _| {}, cancel)?;
+        let before = held.len();
+        for (grasp, result) in passing.iter().zip(&validation.results) {
+            if result.success && held.len() < target.count {
+                let set = ContactSet {
+                    grasp: held.len(),
+                    success: true,
+                    contacts: result.contacts.clone(),
+                };
+                held.push((grasp.clone(), set));
+            }
+        }
+        attempts += batch;
+        passed += passing.len();
+        validated += validation.results.len();
+        succeeded += validation.results.iter().filter(|r| r.success).count();
+        rounds.push(json!({
+            "seed": params.seed,
+            "attempts": batch,
+            "passed_filter": passing.len(),
+            "held": held.len() - before,
+        }));
+        progress("held", held.len(), target.count);
+    }
+    let (grasps, contact_sets): (Vec<GraspRecord>, Vec<ContactSet>) = held.into_iter().unzip();
+    let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    Ok(json!({
+        "target": "held",
+        "count": target.count,
+        "max_attempts": target.max_attempts,
+        "attempts": attempts,
+        "passed_filter": passed,
+        "validated": validated,
+        "succeeded": succeeded,
+        "held": grasps.len(),
+        "held_per_attempt": ratio(grasps.len(), attempts),
+        "success_rate": ratio(succeeded, validated),
+        "rounds": rounds,
+        "protocol": protocol.header(),
+        "grasps": grasps,
+        "contact_sets": contact_sets,
+    }))
+}
+
 /// Exact metrics of a contact set as `holdfast quality` computes them: L from the input, else
 /// the object's characteristic length, else 1 m; torques about the object's centre of mass,
 /// else the origin; friction `mu` (dimensionless) and `edges` friction-cone edges.

@@ -17,7 +17,8 @@ use crate::synth::SynthParams;
 use super::Limits;
 use super::catalog::Catalog;
 use super::commands::{
-    SynthOptions, ValidateOptions, run_synthesis, synthesize_and_validate, validation_document,
+    HeldTarget, SynthOptions, ValidateOptions, run_synthesis, synthesize_and_validate,
+    synthesize_until_held, validation_document,
 };
 use super::metrics::Metrics;
 use super::problem::Problem;
@@ -35,6 +36,21 @@ pub enum JobKind {
     /// Synthesize, then validate the grasps that passed the filter.
     SynthesizeAndValidate,
 }
+
+/// What `count` counts in a `synthesize_and_validate` job.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum JobTarget {
+    /// Synthesized grasps (one round).
+    Grasps,
+    /// Grasps that held: rounds of synthesis and validation until `count` have held or
+    /// `max_attempts` were synthesized.
+    Held,
+}
+
+/// `max_attempts` of a `target: "held"` job when not given, per grasp asked for (at most
+/// `max_grasps_per_job` in all).
+pub const DEFAULT_ATTEMPTS_PER_HELD: usize = 10;
 
 impl JobKind {
     /// The kind's name as stored and shown.
@@ -93,6 +109,13 @@ pub struct JobRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub synth_params: Option<SynthParams>,
+    /// What `count` counts (kind `synthesize_and_validate`): `grasps` (default) or `held`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<JobTarget>,
+    /// With `target: "held"`: most grasps synthesized over all rounds (default 10 × count;
+    /// at most `max_grasps_per_job`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_attempts: Option<usize>,
     /// Any validation protocol parameter (`ProtocolParams` fields as JSON); the fields not
     /// given take the defaults of `protocol`'s version.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -131,8 +154,10 @@ pub struct Plan {
     pub protocol: Option<ProtocolParams>,
     /// Grasps to validate (kind `validate`).
     pub grasps: Vec<GraspRecord>,
-    /// Progress units known up front (chains, or grasps to validate).
+    /// Progress units known up front (chains, grasps to validate, or grasps to hold).
     pub total: u64,
+    /// Rounds until this many grasps held (`target: "held"`).
+    pub held: Option<HeldTarget>,
 }
 
 fn invalid(message: impl Into<String>) -> Rejection {
@@ -219,13 +244,65 @@ impl JobRequest {
             Some(list) => parse_grasps(&serde_json::json!({ "grasps": list }).to_string())?,
             None => Vec::new(),
         };
-        let total = synth.as_ref().map_or(grasps.len(), |p| p.count) as u64;
+        let held = self.held_target(synth.as_ref(), limits)?;
+        let total = match (&held, &synth) {
+            (Some(target), _) => target.count,
+            (None, Some(p)) => p.count,
+            (None, None) => grasps.len(),
+        } as u64;
         Ok(Plan {
             synth,
             protocol,
             grasps,
             total,
+            held,
         })
+    }
+
+    /// The held target of a `target: "held"` request, its attempts bounded by
+    /// `max_grasps_per_job`; `None` for `target: "grasps"` (or none).
+    fn held_target(
+        &self,
+        synth: Option<&SynthParams>,
+        limits: &Limits,
+    ) -> std::result::Result<Option<HeldTarget>, Rejection> {
+        let held = self.target == Some(JobTarget::Held);
+        if (self.target.is_some() || self.max_attempts.is_some())
+            && self.kind != JobKind::SynthesizeAndValidate
+        {
+            return Err(invalid(
+                "'target' and 'max_attempts' are for kind synthesize_and_validate",
+            ));
+        }
+        if self.max_attempts.is_some() && !held {
+            return Err(invalid("'max_attempts' needs target \"held\""));
+        }
+        let (Some(synth), true) = (synth, held) else {
+            return Ok(None);
+        };
+        let limit = limits.max_grasps_per_job;
+        let max_attempts = self
+            .max_attempts
+            .unwrap_or((DEFAULT_ATTEMPTS_PER_HELD * synth.count).min(limit));
+        if max_attempts < synth.count {
+            return Err(invalid(format!(
+                "max_attempts {max_attempts} is below count {}: fewer attempts cannot hold that many",
+                synth.count
+            )));
+        }
+        if max_attempts > limit {
+            return Err(Rejection::Limit {
+                name: "max_grasps_per_job",
+                value: limit as u64,
+                detail: format!(
+                    "max_attempts {max_attempts} exceeds the limit of {limit} grasps per job"
+                ),
+            });
+        }
+        Ok(Some(HeldTarget {
+            count: synth.count,
+            max_attempts,
+        }))
     }
 }
 
@@ -340,6 +417,28 @@ impl JobRunner for Runner {
                     output.results.iter().filter(|r| r.success).count(),
                 );
                 validation_document(&output)
+            }
+            JobKind::SynthesizeAndValidate if plan.held.is_some() => {
+                let target = plan.held.expect("a held target");
+                let mut doc = synthesize_until_held(
+                    &hand,
+                    &object,
+                    plan.synth.as_ref().expect("synthesis plan"),
+                    plan.protocol.as_ref().expect("validation plan"),
+                    target,
+                    &|phase, done, total| {
+                        progress.phase(phase);
+                        progress.set(done as u64, total as u64);
+                    },
+                    cancel,
+                )?;
+                doc["hand"] = Value::from(request.hand.as_str());
+                doc["object"] = Value::from(request.object.as_str());
+                let count = |key: &str| doc[key].as_u64().unwrap_or(0) as usize;
+                self.metrics.grasps_synthesized(count("attempts"));
+                self.metrics
+                    .grasps_validated(count("validated"), count("succeeded"));
+                doc
             }
             JobKind::SynthesizeAndValidate => {
                 let synth = plan.synth.as_ref().expect("synthesis plan");
