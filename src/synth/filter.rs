@@ -83,6 +83,10 @@ pub struct GraspMetrics {
     /// when they have no equilibrium (or no contact at all).
     #[serde(default)]
     pub squeeze_margin: Option<f64>,
+    /// Total normal force of the record's balanced squeeze (N): the requested grip, or less
+    /// where effort limits bind; `None` without one.
+    #[serde(default)]
+    pub squeeze_grip_n: Option<f64>,
 }
 
 impl FilterParams {
@@ -365,6 +369,7 @@ fn metrics_of(
         acceptance,
         runs: 1,
         squeeze_margin,
+        squeeze_grip_n: None,
     }
 }
 
@@ -411,7 +416,10 @@ pub(crate) fn finish(
     });
     let as_map = |q: &[f64]| hand.joint_map(q).into_iter().collect();
     let (pregrasp_joints, squeeze_joints) = match balanced.flatten() {
-        Some(b) => (Some(as_map(&b.pregrasp)), Some(as_map(&b.squeeze))),
+        Some(b) => {
+            metrics.squeeze_grip_n = Some(b.grip_n);
+            (Some(as_map(&b.pregrasp)), Some(as_map(&b.squeeze)))
+        }
         None => (None, None),
     };
     let record = GraspRecord {
