@@ -224,13 +224,23 @@ fn balanced_forces(set: &ContactSet) -> Option<BalancedForces> {
 /// is kept and updated in place ([`with_margin_solver`]): this skips Clarabel's set-up (symbolic
 /// factorisation, allocations), about a sixth of a solve, in optimiser loops and μ* searches.
 pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
-    Ok(margin_forces(set, mu)?.map_or(f64::NEG_INFINITY, |(margin, _)| margin))
+    Ok(margin_programme(set, mu, false)?.map_or(f64::NEG_INFINITY, |(margin, _)| margin))
 }
 
 /// The margin programme's optimum: s* and the forces that reach it (3n entries, contact i's
 /// force at 3i..3i+3, mean normal force 1 N); `None` when no equilibrium with positive total
 /// normal force exists (s* = −∞).
 pub(crate) fn margin_forces(set: &ContactSet, mu: f64) -> Result<Option<(f64, DVector<f64>)>> {
+    Ok(margin_programme(set, mu, true)?
+        .map(|(margin, forces)| (margin, forces.expect("forces were asked for"))))
+}
+
+/// s* and, when `want_forces`, the forces at the optimum (see [`margin_of`]).
+fn margin_programme(
+    set: &ContactSet,
+    mu: f64,
+    want_forces: bool,
+) -> Result<Option<(f64, Option<DVector<f64>>)>> {
     let Some(balanced) = balanced_forces(set) else {
         return Ok(None);
     };
@@ -269,26 +279,36 @@ pub(crate) fn margin_forces(set: &ContactSet, mu: f64) -> Result<Option<(f64, DV
         (solution.status, solution.x.clone())
     })?;
     let (status, x) = x;
-    let z = DVector::from_column_slice(&x[..free]);
-    let forces = &balanced.particular + &balanced.null_space * z;
+    // Only the force readers pay for the forces (μ* searches call this dozens of times).
+    let forces = || {
+        let z = DVector::from_column_slice(&x[..free]);
+        &balanced.particular + &balanced.null_space * z
+    };
     match status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Some((x[free], forces))),
+        SolverStatus::Solved | SolverStatus::AlmostSolved => {
+            Ok(Some((x[free], want_forces.then(forces))))
+        }
         // Only the cone constraints remain, and (z, s) = (0, −large) satisfies them: the
         // programme is always feasible, so an infeasibility verdict is a numerical failure.
         // Stalls can happen on degenerate sets whose optimum sits on every cone's boundary:
         // the iterate's forces balance by construction, so their worst cone slack is a
         // certified lower bound on s* and is reported instead of failing. Unbounded cannot
         // happen (s* ≤ μ).
-        other => certified_slack(set, mu, forces.as_slice())
-            .map(|s| (s, forces))
-            .inspect(|(s, _)| tracing::debug!(?other, s, "margin programme stalled; lower bound"))
-            .ok_or_else(|| {
-                HoldfastError::new(
-                    ErrorKind::InvalidArgument,
-                    format!("force-closure margin programme failed: solver status {other:?}"),
-                )
-            })
-            .map(Some),
+        other => {
+            let forces = forces();
+            certified_slack(set, mu, forces.as_slice())
+                .map(|s| (s, want_forces.then_some(forces)))
+                .inspect(|(s, _)| {
+                    tracing::debug!(?other, s, "margin programme stalled; lower bound")
+                })
+                .ok_or_else(|| {
+                    HoldfastError::new(
+                        ErrorKind::InvalidArgument,
+                        format!("force-closure margin programme failed: solver status {other:?}"),
+                    )
+                })
+                .map(Some)
+        }
     }
 }
 
