@@ -15,17 +15,17 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3};
 use serde::{Deserialize, Serialize};
 
 use super::config::HandConfig;
 use super::energy::{EnergyModel, EnergyTerms, pair_depth};
 use super::sampler::ChainResult;
-use super::squeeze::{SqueezeParams, balanced_squeeze};
+use super::squeeze::{SqueezeParams, balanced_squeeze, surface_contacts};
 use crate::grasp::{GraspContact, GraspRecord};
 use crate::math::farthest_point_sampling;
 use crate::mesh::SurfaceQuery;
-use crate::quality::{Contact, WrenchScaling, force_closure_margin};
+use crate::quality::{WrenchScaling, force_closure_margin};
 
 /// Thresholds of the acceptance filter.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -92,40 +92,27 @@ pub struct GraspMetrics {
 impl FilterParams {
     /// Whether `metrics` pass.
     pub fn passes(&self, m: &GraspMetrics) -> bool {
+        self.passes_geometry(m)
+            && self
+                .min_squeeze_margin
+                .is_none_or(|min| m.squeeze_margin.is_some_and(|s| s >= min))
+    }
+
+    /// Whether `metrics` pass every threshold but the squeeze margin's.
+    fn passes_geometry(&self, m: &GraspMetrics) -> bool {
         m.force_closure <= self.max_force_closure
             && m.max_contact_distance <= self.max_contact_distance
             && m.max_penetration <= self.max_penetration
             && m.max_self_penetration <= self.max_self_penetration
             && m.joint_violation <= self.max_joint_violation
-            && self
-                .min_squeeze_margin
-                .is_none_or(|min| m.squeeze_margin.is_some_and(|s| s >= min))
     }
 }
 
-/// s* of the contacts the squeeze would press at link poses `poses` (see
-/// [`GraspMetrics::squeeze_margin`]).
-pub(crate) fn squeeze_margin(
-    model: &EnergyModel<'_>,
-    dense: &[Vec<Point3<f64>>],
-    poses: &[Isometry3<f64>],
-    squeeze: &SqueezeParams,
-) -> Option<f64> {
-    let touching = touching_contacts(model, dense, poses, squeeze.contact_distance_m);
-    let contacts: Vec<Contact> = touching
-        .iter()
-        .map(|c| {
-            let outward = Vector3::from(c.normal);
-            Contact {
-                point: Point3::from(c.point) - outward * c.distance,
-                normal: -outward,
-            }
-        })
-        .collect();
-    if contacts.is_empty() {
-        return None;
-    }
-    force_closure_margin(&contacts, squeeze.friction, &WrenchScaling::default())
+/// s* of the contacts the squeeze presses, `touching` (see [`GraspMetrics::squeeze_margin`]),
+/// at friction `mu`.
+fn squeeze_margin(touching: &[GraspContact], mu: f64) -> Option<f64> {
+    let contacts = surface_contacts(touching).filter(|c| !c.is_empty())?;
+    force_closure_margin(&contacts, mu, &WrenchScaling::default())
         .ok()
         .filter(|s| s.is_finite())
 }
@@ -175,13 +162,13 @@ pub(crate) fn passes(
         return false;
     }
     let depths = penetration_depths(model, dense, &poses);
-    if depths.0 > filter.max_penetration || depths.1 > filter.max_self_penetration {
-        return false;
+    let mut metrics = metrics_of(&contacts, depths, energy, 0.0);
+    // The squeeze's contacts only when everything else passes.
+    if filter.min_squeeze_margin.is_some() && filter.passes_geometry(&metrics) {
+        let touching = touching_contacts(model, dense, &poses, squeeze.contact_distance_m);
+        metrics.squeeze_margin = squeeze_margin(&touching, squeeze.friction);
     }
-    let margin = filter
-        .min_squeeze_margin
-        .and_then(|_| squeeze_margin(model, dense, &poses, squeeze));
-    filter.passes(&metrics_of(&contacts, depths, margin, energy, 0.0))
+    filter.passes(&metrics)
 }
 
 /// The filter's measurements of a grasp (and its contacts as recorded): dense penetration,
@@ -190,17 +177,14 @@ pub(crate) fn passes(
 fn measure(
     model: &EnergyModel<'_>,
     dense: &[Vec<Point3<f64>>],
-    squeeze: &SqueezeParams,
-    config: &HandConfig,
+    poses: &[Isometry3<f64>],
     contact_indices: &[usize],
     energy: &EnergyTerms,
     acceptance: f64,
 ) -> (GraspMetrics, Vec<GraspContact>) {
-    let poses = link_poses(model, config);
-    let contacts = contact_records(model, &poses, contact_indices);
-    let depths = penetration_depths(model, dense, &poses);
-    let margin = squeeze_margin(model, dense, &poses, squeeze);
-    let metrics = metrics_of(&contacts, depths, margin, energy, acceptance);
+    let contacts = contact_records(model, poses, contact_indices);
+    let depths = penetration_depths(model, dense, poses);
+    let metrics = metrics_of(&contacts, depths, energy, acceptance);
     (metrics, contacts)
 }
 
@@ -354,7 +338,6 @@ fn penetration_depths(
 fn metrics_of(
     contacts: &[GraspContact],
     (max_penetration, max_self_penetration): (f64, f64),
-    squeeze_margin: Option<f64>,
     energy: &EnergyTerms,
     acceptance: f64,
 ) -> GraspMetrics {
@@ -368,7 +351,7 @@ fn metrics_of(
         joint_violation: energy.joints,
         acceptance,
         runs: 1,
-        squeeze_margin,
+        squeeze_margin: None,
         squeeze_grip_n: None,
     }
 }
@@ -382,16 +365,21 @@ pub(crate) fn finish(
     chain: &ChainResult,
 ) -> (GraspRecord, GraspMetrics) {
     let hand = model.hand;
+    let mut state = hand.new_state();
+    hand.update_state(&chain.config.root_pose(), &chain.config.q, &mut state)
+        .expect("configuration has the hand's dof");
+    let poses = &state.link_poses;
     let (mut metrics, contacts) = measure(
         model,
         dense,
-        squeeze,
-        &chain.config,
+        poses,
         &chain.contacts,
         &chain.energy,
         chain.acceptance,
     );
     metrics.runs = chain.runs;
+    let touching = touching_contacts(model, dense, poses, squeeze.contact_distance_m);
+    metrics.squeeze_margin = squeeze_margin(&touching, squeeze.friction);
     let energy: BTreeMap<String, f64> = chain
         .energy
         .named()
@@ -400,11 +388,6 @@ pub(crate) fn finish(
         .collect();
     let joints = hand.joint_map(&chain.config.q).into_iter().collect();
     let balanced = squeeze.enabled.then(|| {
-        let mut state = hand.new_state();
-        hand.update_state(&chain.config.root_pose(), &chain.config.q, &mut state)
-            .ok()?;
-        let touching =
-            touching_contacts(model, dense, &state.link_poses, squeeze.contact_distance_m);
         balanced_squeeze(
             hand,
             &model.space,

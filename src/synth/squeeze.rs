@@ -16,6 +16,7 @@
 use nalgebra::{DMatrix, DVector, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
+use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspContact;
 use crate::hand::{HandModel, JointKind, JointSpace, KinematicState};
 use crate::quality::{Contact, WrenchScaling, margin_forces};
@@ -75,6 +76,78 @@ impl Default for SqueezeParams {
     }
 }
 
+/// Largest `pregrasp_clearance_m` and `contact_distance_m` (m): a hand's width, far beyond
+/// any patch or opening.
+pub const MAX_SQUEEZE_DISTANCE_M: f64 = 0.1;
+
+impl SqueezeParams {
+    /// Checks every setting, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        let invalid = |m: String| Err(HoldfastError::new(ErrorKind::InvalidArgument, m));
+        let positive = [
+            ("squeeze.grip_weights", self.grip_weights),
+            ("squeeze.object_mass_kg", self.object_mass_kg),
+            (
+                "squeeze.revolute_stiffness_nm_per_rad",
+                self.revolute_stiffness_nm_per_rad,
+            ),
+            (
+                "squeeze.prismatic_stiffness_n_per_m",
+                self.prismatic_stiffness_n_per_m,
+            ),
+            (
+                "squeeze.revolute_max_torque_nm",
+                self.revolute_max_torque_nm,
+            ),
+            ("squeeze.prismatic_max_force_n", self.prismatic_max_force_n),
+        ];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return invalid(format!("{name} must be finite and positive, got {v}"));
+            }
+        }
+        if !(self.friction.is_finite() && self.friction >= 0.0) {
+            return invalid(format!(
+                "squeeze.friction must be finite and ≥ 0, got {}",
+                self.friction
+            ));
+        }
+        if !(self.effort_fraction > 0.0 && self.effort_fraction <= 1.0) {
+            return invalid(format!(
+                "squeeze.effort_fraction must be in (0, 1], got {}",
+                self.effort_fraction
+            ));
+        }
+        for (name, v) in [
+            ("squeeze.pregrasp_clearance_m", self.pregrasp_clearance_m),
+            ("squeeze.contact_distance_m", self.contact_distance_m),
+        ] {
+            if !(0.0..=MAX_SQUEEZE_DISTANCE_M).contains(&v) {
+                return invalid(format!(
+                    "{name} must be in [0, {MAX_SQUEEZE_DISTANCE_M}] m, got {v}"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The record contacts' points on the object's surface (the hand point moved by its signed
+/// distance along the normal) with inward normals, as the margin programme takes them; `None`
+/// for a zero normal.
+pub(crate) fn surface_contacts(contacts: &[GraspContact]) -> Option<Vec<Contact>> {
+    contacts
+        .iter()
+        .map(|c| {
+            let outward = Vector3::from(c.normal).try_normalize(1e-12)?;
+            Some(Contact {
+                point: Point3::from(c.point) - outward * c.distance,
+                normal: -outward,
+            })
+        })
+        .collect()
+}
+
 /// A record's squeeze and pregrasp, with what they were computed from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BalancedSqueeze {
@@ -100,7 +173,7 @@ struct SqueezeContact {
 }
 
 /// The balanced squeeze of a grasp at joint values `q` (`state` its kinematics) with the
-/// record's `contacts` (world frame = object frame). `None` when the contacts have no
+/// record contacts `records` (world frame = object frame). `None` when the contacts have no
 /// balanced forces strictly inside their friction cones (s* ≤ 0), name an unknown link, or
 /// no joint moves them: the validator then squeezes by its own rule.
 pub fn balanced_squeeze(
@@ -108,31 +181,25 @@ pub fn balanced_squeeze(
     space: &JointSpace,
     state: &KinematicState,
     q: &[f64],
-    contacts: &[GraspContact],
+    records: &[GraspContact],
     params: &SqueezeParams,
 ) -> Option<BalancedSqueeze> {
-    let contacts: Vec<SqueezeContact> = contacts
+    if records.is_empty() {
+        return None;
+    }
+    let on_surface = surface_contacts(records)?;
+    let contacts: Vec<SqueezeContact> = records
         .iter()
-        .map(|c| {
-            let outward = Vector3::from(c.normal).try_normalize(1e-12)?;
+        .zip(&on_surface)
+        .map(|(c, s)| {
             Some(SqueezeContact {
                 link: hand.link_index(&c.link)?,
                 hand_point: Point3::from(c.point),
-                inward: -outward,
+                inward: s.normal,
                 distance: c.distance,
             })
         })
         .collect::<Option<_>>()?;
-    if contacts.is_empty() {
-        return None;
-    }
-    let on_surface: Vec<Contact> = contacts
-        .iter()
-        .map(|c| Contact {
-            point: c.hand_point + c.inward * c.distance,
-            normal: c.inward,
-        })
-        .collect();
     let solution =
         margin_forces(&on_surface, params.friction, &WrenchScaling::default()).ok()??;
     if solution.margin <= 0.0 {
@@ -272,12 +339,20 @@ mod tests {
     use crate::hand::HandLoadOptions;
     use nalgebra::Isometry3;
 
-    fn jaw() -> HandModel {
+    /// The jaw fixture with both fingers `opening` m from the centre plane: the hand, its
+    /// joint space, its kinematics and its joint values.
+    fn jaw_at(opening: f64) -> (HandModel, JointSpace, KinematicState, Vec<f64>) {
         let path = concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/fixtures/hands/parallel_jaw.urdf"
         );
-        HandModel::load(path, &HandLoadOptions::default()).unwrap()
+        let hand = HandModel::load(path, &HandLoadOptions::default()).unwrap();
+        let space = JointSpace::new(&hand);
+        let q = vec![opening, opening];
+        let mut state = hand.new_state();
+        hand.update_state(&Isometry3::identity(), &q, &mut state)
+            .unwrap();
+        (hand, space, state, q)
     }
 
     fn contact(link: &str, y: f64, outward_y: f64, distance: f64) -> GraspContact {
@@ -295,12 +370,7 @@ mod tests {
     /// (damped: 2c / (2 + λ)).
     #[test]
     fn a_parallel_jaw_squeezes_in_closed_form() {
-        let hand = jaw();
-        let space = JointSpace::new(&hand);
-        let q = vec![0.02, 0.02];
-        let mut state = hand.new_state();
-        hand.update_state(&Isometry3::identity(), &q, &mut state)
-            .unwrap();
+        let (hand, space, state, q) = jaw_at(0.02);
         let contacts = [
             contact("left_finger", 0.02, 1.0, 0.0),
             contact("right_finger", -0.02, -1.0, 0.0),
@@ -340,12 +410,7 @@ mod tests {
     /// below the grip's share lowers the grip to what the motors may give, still balanced.
     #[test]
     fn the_squeeze_closes_gaps_and_honours_effort_limits() {
-        let mut hand = jaw();
-        let space = JointSpace::new(&hand);
-        let q = vec![0.022, 0.022];
-        let mut state = hand.new_state();
-        hand.update_state(&Isometry3::identity(), &q, &mut state)
-            .unwrap();
+        let (mut hand, space, state, q) = jaw_at(0.022);
         let contacts = [
             contact("left_finger", 0.022, 1.0, 0.002),
             contact("right_finger", -0.022, -1.0, 0.002),
@@ -376,12 +441,7 @@ mod tests {
     /// One finger alone cannot balance: no squeeze (the validator's rule stands in).
     #[test]
     fn an_unbalanced_contact_set_has_no_squeeze() {
-        let hand = jaw();
-        let space = JointSpace::new(&hand);
-        let q = vec![0.02, 0.02];
-        let mut state = hand.new_state();
-        hand.update_state(&Isometry3::identity(), &q, &mut state)
-            .unwrap();
+        let (hand, space, state, q) = jaw_at(0.02);
         let contacts = [contact("left_finger", 0.02, 1.0, 0.0)];
         assert!(
             balanced_squeeze(
