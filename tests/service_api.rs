@@ -443,6 +443,20 @@ fn bad_input_gets_problem_documents_and_the_server_keeps_serving() {
             .unwrap()
             .contains("approach_waypoints")
     );
+    // The squeeze's settings are bounded at submission, by name.
+    for (squeeze, name) in [
+        (json!({"grip_weights": -1.0}), "squeeze.grip_weights"),
+        (
+            json!({"contact_distance_m": 1e9}),
+            "squeeze.contact_distance_m",
+        ),
+        (json!({"effort_fraction": 2.0}), "squeeze.effort_fraction"),
+    ] {
+        let mut job = tiny_job("synthesize_and_validate", "parallel_jaw", "box");
+        job["synth_params"] = json!({ "squeeze": squeeze });
+        let detail = server.post_json("/v1/jobs", &job).problem(422)["detail"].clone();
+        assert!(detail.as_str().unwrap().contains(name), "{detail}");
+    }
     // A held target is for synthesize_and_validate, and its attempts are bounded.
     let mut held_synth = tiny_job("synthesize", "parallel_jaw", "box");
     held_synth["target"] = json!("held");

@@ -17,7 +17,7 @@ use crate::synth::SynthParams;
 use super::Limits;
 use super::catalog::Catalog;
 use super::commands::{
-    HeldTarget, SynthOptions, ValidateOptions, run_synthesis, synthesize_and_validate,
+    HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis, synthesize_and_validate,
     synthesize_until_held, validation_document,
 };
 use super::metrics::Metrics;
@@ -36,21 +36,6 @@ pub enum JobKind {
     /// Synthesize, then validate the grasps that passed the filter.
     SynthesizeAndValidate,
 }
-
-/// What `count` counts in a `synthesize_and_validate` job.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum JobTarget {
-    /// Synthesized grasps (one round).
-    Grasps,
-    /// Grasps that held: rounds of synthesis and validation until `count` have held or
-    /// `max_attempts` were synthesized.
-    Held,
-}
-
-/// `max_attempts` of a `target: "held"` job when not given, per grasp asked for (at most
-/// `max_grasps_per_job` in all).
-pub const DEFAULT_ATTEMPTS_PER_HELD: usize = 10;
 
 impl JobKind {
     /// The kind's name as stored and shown.
@@ -111,7 +96,7 @@ pub struct JobRequest {
     pub synth_params: Option<SynthParams>,
     /// What `count` counts (kind `synthesize_and_validate`): `grasps` (default) or `held`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub target: Option<JobTarget>,
+    pub target: Option<Target>,
     /// With `target: "held"`: most grasps synthesized over all rounds (default 10 × count;
     /// at most `max_grasps_per_job`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -266,7 +251,7 @@ impl JobRequest {
         synth: Option<&SynthParams>,
         limits: &Limits,
     ) -> std::result::Result<Option<HeldTarget>, Rejection> {
-        let held = self.target == Some(JobTarget::Held);
+        let held = self.target == Some(Target::Held);
         if (self.target.is_some() || self.max_attempts.is_some())
             && self.kind != JobKind::SynthesizeAndValidate
         {
@@ -281,9 +266,8 @@ impl JobRequest {
             return Ok(None);
         };
         let limit = limits.max_grasps_per_job;
-        let max_attempts = self
-            .max_attempts
-            .unwrap_or((DEFAULT_ATTEMPTS_PER_HELD * synth.count).min(limit));
+        let target = HeldTarget::new(synth.count, self.max_attempts, limit);
+        let max_attempts = target.max_attempts;
         if max_attempts < synth.count {
             return Err(invalid(format!(
                 "max_attempts {max_attempts} is below count {}: fewer attempts cannot hold that many",
@@ -299,10 +283,7 @@ impl JobRequest {
                 ),
             });
         }
-        Ok(Some(HeldTarget {
-            count: synth.count,
-            max_attempts,
-        }))
+        Ok(Some(target))
     }
 }
 
@@ -333,6 +314,7 @@ fn check_synth(p: &SynthParams, limits: &Limits) -> std::result::Result<(), Reje
     if p.contacts == 0 {
         return Err(invalid("contacts must be at least 1"));
     }
+    p.validate()?;
     Ok(())
 }
 

@@ -288,6 +288,15 @@ pub fn allowed_candidates(hand: &HandModel, params: &SynthParams) -> Result<Vec<
     Ok(allowed)
 }
 
+impl SynthParams {
+    /// Checks every setting that does not need the hand or the object (count, sampler,
+    /// squeeze, filter, initialisation), naming the first bad one; [`synthesize`] checks them
+    /// again.
+    pub fn validate(&self) -> Result<()> {
+        check_params(self)
+    }
+}
+
 fn check_params(params: &SynthParams) -> Result<()> {
     let invalid = |m: String| Err(HoldfastError::new(ErrorKind::InvalidArgument, m));
     if params.count == 0 {
@@ -341,6 +350,14 @@ fn check_params(params: &SynthParams) -> Result<()> {
         return invalid(format!(
             "sampler.noise must be finite and ≥ 0, got {}",
             s.noise
+        ));
+    }
+    params.squeeze.validate()?;
+    if let Some(min) = params.filter.min_squeeze_margin
+        && !min.is_finite()
+    {
+        return invalid(format!(
+            "filter.min_squeeze_margin must be finite, got {min}"
         ));
     }
     let i = &params.init;
