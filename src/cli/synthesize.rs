@@ -9,7 +9,7 @@ use serde_json::Value;
 use crate::error::Result;
 use crate::mesh::ObjectModel;
 use crate::service::commands::{
-    HeldTarget, SynthOptions, ValidateOptions, run_synthesis, synthesize_and_validate,
+    HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis, synthesize_and_validate,
     synthesize_until_held,
 };
 use crate::synth::SynthParams;
@@ -58,18 +58,6 @@ pub struct SynthesizeArgs {
     #[arg(long, requires = "validate")]
     pub protocol: Option<String>,
 }
-
-/// What `--count` counts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Target {
-    /// Synthesized grasps.
-    Grasps,
-    /// Grasps that held in validation.
-    Held,
-}
-
-/// The attempts of `--target held` when `--max-attempts` is not given, per grasp asked for.
-pub const DEFAULT_ATTEMPTS_PER_HELD: usize = 10;
 
 /// Runs synthesis; the document holds the hand and object files, the seed, the grasps (with
 /// their energy terms, contacts and filter verdicts), per-grasp metrics, warnings and stats.
@@ -134,12 +122,7 @@ pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
             &cancel,
         ),
         Target::Held => {
-            let target = HeldTarget {
-                count: args.count,
-                max_attempts: args
-                    .max_attempts
-                    .unwrap_or(DEFAULT_ATTEMPTS_PER_HELD * args.count),
-            };
+            let target = HeldTarget::new(args.count, args.max_attempts, usize::MAX);
             let mut doc = synthesize_until_held(
                 &hand,
                 &object,

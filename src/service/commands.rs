@@ -4,8 +4,9 @@
 
 use std::sync::atomic::AtomicBool;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
+use utoipa::ToSchema;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;
@@ -221,6 +222,18 @@ pub fn synthesize_and_validate(
     }))
 }
 
+/// What `count` counts in `synthesize_and_validate` (the CLI's `--target`, the job's
+/// `target`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Target {
+    /// Synthesized grasps (one round).
+    Grasps,
+    /// Grasps that held: rounds of synthesis and validation until `count` have held or
+    /// `max_attempts` were synthesized.
+    Held,
+}
+
 /// What a `synthesize_and_validate` run stops at: `count` grasps that held, or
 /// `max_attempts` synthesized grasps (chains), whichever comes first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -229,6 +242,24 @@ pub struct HeldTarget {
     pub count: usize,
     /// Most grasps synthesized over all rounds.
     pub max_attempts: usize,
+}
+
+impl HeldTarget {
+    /// Attempts per grasp asked for when `max_attempts` is not given.
+    pub const DEFAULT_ATTEMPTS_PER_HELD: usize = 10;
+
+    /// `count` held grasps within `max_attempts`, by default
+    /// [`Self::DEFAULT_ATTEMPTS_PER_HELD`] × `count` but at most `cap`.
+    pub fn new(count: usize, max_attempts: Option<usize>, cap: usize) -> Self {
+        Self {
+            count,
+            max_attempts: max_attempts.unwrap_or(
+                Self::DEFAULT_ATTEMPTS_PER_HELD
+                    .saturating_mul(count)
+                    .min(cap),
+            ),
+        }
+    }
 }
 
 /// Seed of round `round` of [`synthesize_until_held`]: the request's seed for the first, then
