@@ -5,9 +5,10 @@ use holdfast::ErrorKind;
 use holdfast::quality::{
     Contact, ContactsInput, MARGIN_TOLERANCE, MAX_FRICTION_SEARCHED, QualityParams, QualityReport,
     WrenchScaling, evaluate_contacts, ferrari_canny, ferrari_canny_in_frames, force_closure_margin,
-    friction_cone_frame, min_friction, simplex_force_closure, wrench_hull_metrics,
+    force_closure_margin_gradient, friction_cone_frame, min_friction, simplex_force_closure,
+    wrench_hull_metrics,
 };
-use nalgebra::{Point3, Rotation3, Vector3, Vector6};
+use nalgebra::{Matrix3, Point3, Rotation3, Vector3, Vector6};
 use proptest::prelude::*;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -655,5 +656,140 @@ fn json_input_and_report_keys() {
     );
     assert!(
         serde_json::from_str::<ContactsInput>(r#"{"contacts": [{"point": [0,0,0]}]}"#).is_err()
+    );
+}
+
+/// The unit sphere's inward normal field at `p` and its Jacobian ∂n/∂p = −(I − n̂n̂ᵀ)/|p|.
+fn sphere_normal_field(p: &Point3<f64>) -> (Vector3<f64>, Matrix3<f64>) {
+    let radius = p.coords.norm();
+    let outward = p.coords / radius;
+    (
+        -outward,
+        -(Matrix3::identity() - outward * outward.transpose()) / radius,
+    )
+}
+
+/// s*(θ) = μ − tan θ for the latitude triple, so moving all three contacts up the sphere (with
+/// their normals) changes s* at −sec²θ per radian: the dual gradient, summed along the
+/// latitude tangents, must give it.
+#[test]
+fn margin_gradient_matches_the_latitude_closed_form() {
+    for degrees in [10.0_f64, 25.0, 40.0] {
+        let theta = degrees.to_radians();
+        let contacts = latitude_triple(theta);
+        let jacobians: Vec<Matrix3<f64>> = contacts
+            .iter()
+            .map(|c| sphere_normal_field(&c.point).1)
+            .collect();
+        let mut gradient = vec![Vector3::zeros(); 3];
+        let mu = 0.8;
+        let s = force_closure_margin_gradient(
+            &contacts,
+            Some(&jacobians),
+            mu,
+            &unit_scaling(),
+            &mut gradient,
+        )
+        .unwrap();
+        assert!((s - (mu - theta.tan())).abs() < 1e-6);
+        let rate: f64 = contacts
+            .iter()
+            .zip(&gradient)
+            .map(|(c, g)| {
+                let p = c.point.coords;
+                // d p / dθ at fixed longitude on the unit sphere.
+                let up = Vector3::new(
+                    -theta.sin() * p.x / theta.cos(),
+                    -theta.sin() * p.y / theta.cos(),
+                    theta.cos(),
+                );
+                g.dot(&up)
+            })
+            .sum();
+        let expected = -1.0 / theta.cos().powi(2);
+        assert!(
+            (rate - expected).abs() < 1e-5,
+            "θ = {degrees}°: ds*/dθ = {rate}, expected {expected}"
+        );
+    }
+}
+
+/// Central differences of s* agree with the dual gradient on random four-contact grasps,
+/// with fixed normals (points' share alone) and with normals following the sphere (the
+/// normals' share through their Jacobians), torques scaled about an off-centre origin.
+#[test]
+fn margin_gradient_matches_finite_differences() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let scaling = WrenchScaling {
+        torque_origin: Point3::new(0.004, -0.003, 0.002),
+        characteristic_length: 0.05,
+    };
+    let mu = 0.6;
+    let margin = |contacts: &[Contact]| force_closure_margin(contacts, mu, &scaling).unwrap();
+    let h = 1e-6;
+    let mut checked = 0;
+    while checked < 12 {
+        let contacts = random_sphere_contacts(&mut rng, 4);
+        if margin(&contacts) < 0.05 {
+            continue;
+        }
+        checked += 1;
+        for follow_sphere in [false, true] {
+            let on_sphere = |contacts: &mut [Contact]| {
+                if follow_sphere {
+                    for c in contacts.iter_mut() {
+                        // The sphere of radius 0.05 the points lie on: same field, scaled.
+                        let (n, _) = sphere_normal_field(&Point3::from(c.point.coords / 0.05));
+                        c.normal = n;
+                    }
+                }
+            };
+            let mut base = contacts.clone();
+            on_sphere(&mut base);
+            let jacobians: Vec<Matrix3<f64>> = base
+                .iter()
+                .map(|c| sphere_normal_field(&Point3::from(c.point.coords / 0.05)).1 / 0.05)
+                .collect();
+            let mut gradient = vec![Vector3::zeros(); 4];
+            force_closure_margin_gradient(
+                &base,
+                follow_sphere.then_some(&jacobians[..]),
+                mu,
+                &scaling,
+                &mut gradient,
+            )
+            .unwrap();
+            for (i, dual) in gradient.iter().enumerate() {
+                for (axis, &dual) in dual.iter().enumerate() {
+                    let shifted = |sign: f64| {
+                        let mut moved = base.clone();
+                        moved[i].point[axis] += sign * h;
+                        on_sphere(&mut moved);
+                        margin(&moved)
+                    };
+                    let numeric = (shifted(1.0) - shifted(-1.0)) / (2.0 * h);
+                    assert!(
+                        (numeric - dual).abs() < 1e-3 * (1.0 + numeric.abs()),
+                        "set {checked}, sphere normals {follow_sphere}, contact {i}, axis {axis}: \
+                         numeric {numeric}, dual {dual}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// No equilibrium (one contact): s* = −∞ and the gradient is zero, not garbage.
+#[test]
+fn margin_gradient_of_an_infeasible_set_is_zero() {
+    let contacts = &latitude_triple(0.3)[..1];
+    let mut gradient = vec![Vector3::new(1.0, 1.0, 1.0)];
+    let s =
+        force_closure_margin_gradient(contacts, None, 0.6, &unit_scaling(), &mut gradient).unwrap();
+    assert_eq!(s, f64::NEG_INFINITY);
+    assert_eq!(gradient[0], Vector3::zeros());
+    let mut short = vec![];
+    assert!(
+        force_closure_margin_gradient(contacts, None, 0.6, &unit_scaling(), &mut short).is_err()
     );
 }

@@ -224,23 +224,108 @@ fn balanced_forces(set: &ContactSet) -> Option<BalancedForces> {
 /// is kept and updated in place ([`with_margin_solver`]): this skips Clarabel's set-up (symbolic
 /// factorisation, allocations), about a sixth of a solve, in optimiser loops and μ* searches.
 pub(crate) fn margin_of(set: &ContactSet, mu: f64) -> Result<f64> {
-    Ok(margin_programme(set, mu, false)?.map_or(f64::NEG_INFINITY, |(margin, _)| margin))
+    Ok(margin_programme(set, mu, Read::Margin)?.map_or(f64::NEG_INFINITY, |o| o.margin))
 }
 
 /// The margin programme's optimum: s* and the forces that reach it (3n entries, contact i's
 /// force at 3i..3i+3, mean normal force 1 N); `None` when no equilibrium with positive total
 /// normal force exists (s* = −∞).
 pub(crate) fn margin_forces(set: &ContactSet, mu: f64) -> Result<Option<(f64, DVector<f64>)>> {
-    Ok(margin_programme(set, mu, true)?
-        .map(|(margin, forces)| (margin, forces.expect("forces were asked for"))))
+    Ok(margin_programme(set, mu, Read::Forces)?
+        .map(|o| (o.margin, o.forces.expect("forces were asked for"))))
 }
 
-/// s* and, when `want_forces`, the forces at the optimum (see [`margin_of`]).
-fn margin_programme(
-    set: &ContactSet,
-    mu: f64,
-    want_forces: bool,
-) -> Result<Option<(f64, Option<DVector<f64>>)>> {
+/// s* and its gradient with respect to every contact's point (m⁻¹: N/N per m) and unit
+/// normal (N/N per unit of normal, tangent to the unit sphere), from the optimal dual
+/// variables, with no finite differences. By the envelope theorem, ds*/dθ = ∂L/∂θ at the
+/// optimum of the Lagrangian
+///
+/// ```text
+/// L = s + Σᵢ yᵢ·(μ nᵢ·fᵢ − s, t1ᵢ·fᵢ, t2ᵢ·fᵢ) + π·(E f − b),   E = [G; nᵀ], b = (0, n)
+/// ```
+///
+/// with yᵢ the cone duals (Clarabel's z) and π from stationarity in f: Dᵀy + Eᵀπ = 0. So
+/// ∂s*/∂pᵢ = (fᵢ × π_τ)/L (G's torque rows) and, as the tangents turn with the normal
+/// (δtₖ = −(tₖ·δn) n; turning them about n changes nothing), ∂s*/∂nᵢ = (μ yᵢ₀ + π₇) fᵢ −
+/// (nᵢ·fᵢ)(yᵢ₁ t1ᵢ + yᵢ₂ t2ᵢ), projected onto the tangent plane of nᵢ. Where the optimum is not
+/// unique this is one subgradient. `None` when s* = −∞, and a zero gradient when the solver
+/// stalled (s* is then only a certified lower bound).
+pub(crate) fn margin_gradient(set: &ContactSet, mu: f64) -> Result<Option<MarginGradient>> {
+    let Some(optimum) = margin_programme(set, mu, Read::ForcesAndDuals)? else {
+        return Ok(None);
+    };
+    let n = set.len();
+    let mut gradient = MarginGradient {
+        margin: optimum.margin,
+        points: vec![Vector3::zeros(); n],
+        normals: vec![Vector3::zeros(); n],
+    };
+    let (Some(forces), Some(duals)) = (optimum.forces, optimum.cone_duals) else {
+        return Ok(Some(gradient));
+    };
+    // c = Dᵀ y: each contact's cone rows (μ nᵢ, t1ᵢ, t2ᵢ) weighted by its duals.
+    let mut c = DVector::zeros(3 * n);
+    for (i, (normal, (t1, t2))) in set.normals.iter().zip(&set.frames).enumerate() {
+        let y = &duals[3 * i..3 * i + 3];
+        c.fixed_rows_mut::<3>(3 * i)
+            .copy_from(&(normal * (mu * y[0]) + t1 * y[1] + t2 * y[2]));
+    }
+    let mut e = DMatrix::zeros(7, 3 * n);
+    e.view_mut((0, 0), (6, 3 * n))
+        .copy_from(&grasp_matrix(&set.points, &set.scaling));
+    for (i, normal) in set.normals.iter().enumerate() {
+        e.fixed_view_mut::<1, 3>(6, 3 * i)
+            .copy_from(&normal.transpose());
+    }
+    // Eᵀπ = −c in least squares (E may lose rank on degenerate sets; any solution is a
+    // subgradient there).
+    let pi = -e
+        .transpose()
+        .svd(true, true)
+        .solve(&c, 1e-12)
+        .map_err(|m| HoldfastError::new(ErrorKind::InvalidArgument, m.to_string()))?;
+    let torque_multiplier = Vector3::new(pi[3], pi[4], pi[5]);
+    let inv_l = 1.0 / set.scaling.characteristic_length;
+    for (i, (normal, (t1, t2))) in set.normals.iter().zip(&set.frames).enumerate() {
+        let f = Vector3::new(forces[3 * i], forces[3 * i + 1], forces[3 * i + 2]);
+        let y = &duals[3 * i..3 * i + 3];
+        gradient.points[i] = f.cross(&torque_multiplier) * inv_l;
+        let tangential_dual = t1 * y[1] + t2 * y[2];
+        let along_normal = f * (mu * y[0] + pi[6]) - tangential_dual * normal.dot(&f);
+        gradient.normals[i] = along_normal - normal * normal.dot(&along_normal);
+    }
+    Ok(Some(gradient))
+}
+
+/// s* with its gradient (see [`margin_gradient`]).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct MarginGradient {
+    /// s* (N per N of mean normal force).
+    pub(crate) margin: f64,
+    /// ∂s*/∂pᵢ (1/m).
+    pub(crate) points: Vec<Vector3<f64>>,
+    /// ∂s*/∂nᵢ, tangent to the unit sphere at nᵢ.
+    pub(crate) normals: Vec<Vector3<f64>>,
+}
+
+/// What [`margin_programme`] reads from its optimum besides s*.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Read {
+    Margin,
+    Forces,
+    ForcesAndDuals,
+}
+
+/// The optimum of the margin programme.
+struct MarginOptimum {
+    margin: f64,
+    forces: Option<DVector<f64>>,
+    /// The cone duals y (3n, Clarabel's z) when asked for and the solver converged.
+    cone_duals: Option<Vec<f64>>,
+}
+
+/// s* and what `read` asks for at the optimum (see [`margin_of`]).
+fn margin_programme(set: &ContactSet, mu: f64, read: Read) -> Result<Option<MarginOptimum>> {
     let Some(balanced) = balanced_forces(set) else {
         return Ok(None);
     };
@@ -274,20 +359,23 @@ fn margin_programme(
         }
         a_values.push(1.0);
     }
-    let x = with_margin_solver(contacts, free, a_values, b, |solver| {
+    let (status, x, duals) = with_margin_solver(contacts, free, a_values, b, |solver| {
         let solution = &solver.solution;
-        (solution.status, solution.x.clone())
+        let duals = (read == Read::ForcesAndDuals).then(|| solution.z.clone());
+        (solution.status, solution.x.clone(), duals)
     })?;
-    let (status, x) = x;
     // Only the force readers pay for the forces (μ* searches call this dozens of times).
+    let want_forces = read != Read::Margin;
     let forces = || {
         let z = DVector::from_column_slice(&x[..free]);
         &balanced.particular + &balanced.null_space * z
     };
     match status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => {
-            Ok(Some((x[free], want_forces.then(forces))))
-        }
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Some(MarginOptimum {
+            margin: x[free],
+            forces: want_forces.then(forces),
+            cone_duals: duals,
+        })),
         // Only the cone constraints remain, and (z, s) = (0, −large) satisfies them: the
         // programme is always feasible, so an infeasibility verdict is a numerical failure.
         // Stalls can happen on degenerate sets whose optimum sits on every cone's boundary:
@@ -297,9 +385,17 @@ fn margin_programme(
         other => {
             let forces = forces();
             certified_slack(set, mu, forces.as_slice())
-                .map(|s| (s, want_forces.then_some(forces)))
-                .inspect(|(s, _)| {
-                    tracing::debug!(?other, s, "margin programme stalled; lower bound")
+                .map(|s| MarginOptimum {
+                    margin: s,
+                    forces: want_forces.then_some(forces),
+                    cone_duals: None,
+                })
+                .inspect(|o| {
+                    tracing::debug!(
+                        ?other,
+                        s = o.margin,
+                        "margin programme stalled; lower bound"
+                    )
                 })
                 .ok_or_else(|| {
                     HoldfastError::new(

@@ -24,7 +24,7 @@ pub mod grasp_matrix;
 pub mod margin;
 pub mod q1;
 
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 pub use contact_points::{ContactPointsParams, ContactPointsResult, force_closure_contact_points};
@@ -217,6 +217,43 @@ fn check_edges(edges: usize) -> Result<()> {
 pub fn force_closure_margin(contacts: &[Contact], mu: f64, scaling: &WrenchScaling) -> Result<f64> {
     check_friction(mu)?;
     margin::margin_of(&ContactSet::new(contacts, scaling)?, mu)
+}
+
+/// The force-closure margin s* (N per N of mean normal force) at friction `mu` and its gradient
+/// with respect to the contact points (1/m), written to `gradient` (one entry per contact),
+/// from the margin programme's optimal dual variables (no finite differences). Normals must
+/// be unit; when a normal field depends on the point (`normal_jacobians[i]` = ∂nᵢ/∂pᵢ, as in
+/// [`fc_estimate`]), its share `Jᵢᵀ ∂s*/∂nᵢ` is included. Returns −∞ (and a zero gradient)
+/// when no equilibrium with positive normal force exists, where s* has no gradient.
+pub fn force_closure_margin_gradient(
+    contacts: &[Contact],
+    normal_jacobians: Option<&[Matrix3<f64>]>,
+    mu: f64,
+    scaling: &WrenchScaling,
+    gradient: &mut [Vector3<f64>],
+) -> Result<f64> {
+    check_friction(mu)?;
+    let lengths_match = gradient.len() == contacts.len()
+        && normal_jacobians.is_none_or(|j| j.len() == contacts.len());
+    if !lengths_match {
+        return Err(invalid(format!(
+            "margin gradient: {} contacts, {} gradient entries, {} normal Jacobians",
+            contacts.len(),
+            gradient.len(),
+            normal_jacobians.map_or(0, <[_]>::len)
+        )));
+    }
+    gradient.fill(Vector3::zeros());
+    let Some(solution) = margin::margin_gradient(&ContactSet::new(contacts, scaling)?, mu)? else {
+        return Ok(f64::NEG_INFINITY);
+    };
+    for (i, g) in gradient.iter_mut().enumerate() {
+        *g = solution.points[i];
+        if let Some(jacobians) = normal_jacobians {
+            *g += jacobians[i].transpose() * solution.normals[i];
+        }
+    }
+    Ok(solution.margin)
 }
 
 /// Contact forces that balance (G f = 0) with the best friction margin: the optimum of the
