@@ -7,8 +7,8 @@ use std::path::PathBuf;
 use holdfast::hand::{HandLoadOptions, HandModel};
 use holdfast::mesh::ObjectModel;
 use holdfast::synth::{
-    EnergyModel, EnergyParams, EnergyScratch, EnergyWeights, HandConfig, InitParams, chain_rng,
-    init,
+    EnergyModel, EnergyParams, EnergyScratch, EnergyWeights, HandConfig, InitParams, MarginTerm,
+    chain_rng, init,
 };
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::RngExt;
@@ -178,6 +178,85 @@ fn energy_gradient_matches_finite_differences_for_every_term_and_hand() {
                 hand.name
             );
         }
+    }
+}
+
+/// The margin refinement's shortfall penalty w·(target − s*) has the gradient over H that
+/// central differences give, on every hand: the margin programme's dual gradient chained
+/// through the object's normal field and the hand's point Jacobians (every energy weight 0,
+/// so only the penalty moves; the target above μ keeps it active wherever s* > −1).
+#[test]
+fn margin_shortfall_gradient_matches_finite_differences_on_every_hand() {
+    let object = ObjectModel::load(&root().join("fixtures/objects/sphere.obj")).unwrap();
+    let mut scratch = EnergyScratch::default();
+    let term = MarginTerm {
+        friction: 0.6,
+        target: 1.0,
+        weight: 1.0,
+    };
+    for hand in hands() {
+        let mut model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
+        model.weights = EnergyWeights {
+            force_closure: 0.0,
+            distance: 0.0,
+            penetration: 0.0,
+            self_penetration: 0.0,
+            joints: 0.0,
+            prior: 0.0,
+        };
+        let n = model.coordinates();
+        let configs = configurations(&model, 6);
+        let model = &model;
+        let mut penalty_of = |c: &HandConfig, contacts: &[usize], grad: Option<&mut [f64]>| {
+            let mut zero = vec![0.0; n];
+            model.evaluate(c, contacts, &mut scratch, Some(&mut zero));
+            let mut grad = grad;
+            if let Some(g) = grad.as_deref_mut() {
+                g.copy_from_slice(&zero);
+            }
+            model.margin_shortfall(c, contacts, &term, &mut scratch, grad)
+        };
+        let mut rng = chain_rng(9, 1);
+        let mut active = 0;
+        for (ci, c) in configs.iter().enumerate() {
+            let contacts: Vec<usize> = (0..4)
+                .map(|_| rng.random_range(0..hand.contact_candidates.len()))
+                .collect();
+            let mut grad = vec![0.0; n];
+            let (margin, _) = penalty_of(c, &contacts, Some(&mut grad));
+            if margin.is_nan() || margin <= -0.9 {
+                continue;
+            }
+            active += 1;
+            let h = 1e-6;
+            let mut fd = vec![0.0; n];
+            for (k, slot) in fd.iter_mut().enumerate() {
+                if k >= 6 && !model.space.free[k - 6] {
+                    continue;
+                }
+                let plus = penalty_of(&perturbed(c, model, k, h), &contacts, None).1;
+                let minus = penalty_of(&perturbed(c, model, k, -h), &contacts, None).1;
+                *slot = (plus - minus) / (2.0 * h);
+            }
+            let error: f64 = grad
+                .iter()
+                .zip(&fd)
+                .map(|(a, b)| (a - b).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            let scale: f64 = fd.iter().map(|v| v * v).sum::<f64>().sqrt();
+            assert!(
+                // s* is solved to about 1e-9, so the differences carry ~1e-9/h of noise.
+                error <= 2e-3 * scale + 1e-2,
+                "hand '{}', config {ci}: |analytic − fd| = {error:.3e}, |fd| = {scale:.3e}\nanalytic {grad:?}\nfd {fd:?}",
+                hand.name
+            );
+        }
+        assert!(
+            active >= 2,
+            "hand '{}': only {active} configurations with s* > −1",
+            hand.name
+        );
     }
 }
 

@@ -34,7 +34,9 @@ use super::geometry::{
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{HandModel, JointSpace, KinematicState};
 use crate::mesh::ObjectModel;
-use crate::quality::{FcEstimateParams, FcVariant, WrenchScaling, fc_estimate};
+use crate::quality::{
+    Contact, FcEstimateParams, FcVariant, WrenchScaling, fc_estimate, force_closure_margin_gradient,
+};
 
 /// Weights of the energy terms (dimensionless multipliers; each term's unit is in
 /// [`EnergyTerms`]). Defaults: DexGraspNet's 1 / 100 / 100 / 10 / 1 with penetration
@@ -124,6 +126,20 @@ impl EnergyTerms {
         ]
     }
 }
+
+/// The exact-margin term of the sampler's margin refinement ([`EnergyModel::margin_shortfall`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarginTerm {
+    /// Coulomb friction coefficient μ of the margin programme (dimensionless).
+    pub friction: f64,
+    /// Margin s* (N/N) at and above which the penalty is zero.
+    pub target: f64,
+    /// Penalty per unit of shortfall (dimensionless, as the energy's weights).
+    pub weight: f64,
+}
+
+/// s* below which [`EnergyModel::margin_shortfall`] is flat (N/N).
+const MARGIN_SHORTFALL_FLOOR: f64 = -1.0;
 
 /// Everything the energy needs about one hand and one object, precomputed once per job and
 /// shared (read-only) by all chains.
@@ -476,6 +492,69 @@ impl<'a> EnergyModel<'a> {
                 );
             }
         }
+    }
+
+    /// The exact force-closure margin s* (N/N) of the contacts of the last evaluation with
+    /// `scratch` (which must be of `config` with these `contacts`), at `term.friction`, and
+    /// the shortfall penalty `term.weight · max(0, term.target − max(s*, −1))`; when `grad`
+    /// is given, the penalty's gradient over H is added to it (dual gradient of s* through
+    /// the contact points, their normals' Jacobians and the hand's point Jacobians; couplings
+    /// chained as in [`EnergyModel::evaluate`]). Below s* = −1 (and at −∞, no equilibrium) the
+    /// penalty is flat: the estimate's gradient has to bring the contacts round first.
+    pub fn margin_shortfall(
+        &self,
+        config: &HandConfig,
+        contacts: &[usize],
+        term: &MarginTerm,
+        scratch: &mut EnergyScratch,
+        grad: Option<&mut [f64]>,
+    ) -> (f64, f64) {
+        let on_object: Vec<Contact> = scratch
+            .points
+            .iter()
+            .zip(&scratch.normals)
+            .map(|(point, normal)| Contact {
+                point: *point,
+                normal: *normal,
+            })
+            .collect();
+        scratch.point_gradients.clear();
+        scratch
+            .point_gradients
+            .resize(on_object.len(), Vector3::zeros());
+        let margin = force_closure_margin_gradient(
+            &on_object,
+            Some(&scratch.normal_jacobians),
+            term.friction,
+            &self.scaling,
+            &mut scratch.point_gradients,
+        )
+        .unwrap_or(f64::NEG_INFINITY);
+        let floored = margin.max(MARGIN_SHORTFALL_FLOOR);
+        let penalty = term.weight * (term.target - floored).max(0.0);
+        if let Some(grad) = grad
+            && penalty > 0.0
+            && margin > MARGIN_SHORTFALL_FLOOR
+        {
+            scratch.grad.clear();
+            scratch.grad.resize(self.coordinates(), 0.0);
+            for (i, &c) in contacts.iter().enumerate() {
+                let link = self.hand.contact_candidates[c].link;
+                let force = scratch.point_gradients[i] * -term.weight;
+                self.hand.add_jacobian_transpose(
+                    &scratch.state,
+                    link,
+                    &scratch.points[i],
+                    &force,
+                    &mut scratch.grad,
+                );
+            }
+            self.space.chain_gradient(&config.q, &mut scratch.grad, 6);
+            for (g, extra) in grad.iter_mut().zip(&scratch.grad) {
+                *g += extra;
+            }
+        }
+        (margin, penalty)
     }
 
     /// Object samples inside the hand and hand keypoints inside the object (m).

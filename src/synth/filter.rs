@@ -87,6 +87,10 @@ pub struct GraspMetrics {
     /// where effort limits bind; `None` without one.
     #[serde(default)]
     pub squeeze_grip_n: Option<f64>,
+    /// Whether the grasp is the margin refinement's result (the estimate refinement's
+    /// failed the filter and the exact margin's passed, or every grasp is refined on it).
+    #[serde(default)]
+    pub margin_refined: bool,
 }
 
 impl FilterParams {
@@ -353,6 +357,7 @@ fn metrics_of(
         runs: 1,
         squeeze_margin: None,
         squeeze_grip_n: None,
+        margin_refined: false,
     }
 }
 
@@ -378,6 +383,7 @@ pub(crate) fn finish(
         chain.acceptance,
     );
     metrics.runs = chain.runs;
+    metrics.margin_refined = chain.margin_refined;
     let touching = touching_contacts(model, dense, poses, squeeze.contact_distance_m);
     metrics.squeeze_margin = squeeze_margin(&touching, squeeze.friction);
     let energy: BTreeMap<String, f64> = chain

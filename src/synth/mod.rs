@@ -32,10 +32,13 @@ use serde::{Deserialize, Serialize};
 pub use config::HandConfig;
 pub use energy::{
     ConfigurationTerms, EnergyModel, EnergyParams, EnergyScratch, EnergyTerms, EnergyWeights,
+    MarginTerm,
 };
 pub use filter::{FilterParams, GraspMetrics};
 pub use init::{Approach, InitParams};
-pub use sampler::{ChainResult, ChainStart, SamplerParams};
+pub use sampler::{
+    ChainResult, ChainStart, MarginRefinement, MarginRefinementScope, SamplerParams,
+};
 pub use squeeze::{BalancedSqueeze, SqueezeParams, balanced_squeeze};
 pub use summary::{Diversity, FilterFailures, RunSummary, summarize_run};
 
@@ -350,6 +353,25 @@ fn check_params(params: &SynthParams) -> Result<()> {
         return invalid(format!(
             "sampler.noise must be finite and ≥ 0, got {}",
             s.noise
+        ));
+    }
+    let m = &s.margin_refinement;
+    if !(m.friction.is_finite() && m.friction >= 0.0) {
+        return invalid(format!(
+            "sampler.margin_refinement.friction must be finite and ≥ 0, got {}",
+            m.friction
+        ));
+    }
+    if !m.target.is_finite() {
+        return invalid(format!(
+            "sampler.margin_refinement.target must be finite, got {}",
+            m.target
+        ));
+    }
+    if !(m.weight.is_finite() && m.weight >= 0.0) {
+        return invalid(format!(
+            "sampler.margin_refinement.weight must be finite and ≥ 0, got {}",
+            m.weight
         ));
     }
     params.squeeze.validate()?;

@@ -16,14 +16,19 @@
 //! here the periods scale with `steps`). Refinement: `refine_steps` noise-free RMSProp steps
 //! with contacts fixed and a step decaying linearly to a tenth, returning the lowest-energy
 //! configuration met (a monotone line search stalls within a few steps on this non-smooth
-//! energy: 1000 refinement steps changed nothing over 200).
+//! energy: 1000 refinement steps changed nothing over 200). A grasp that still fails the filter
+//! is then refined on the exact force-closure margin ([`MarginRefinement`]: the energy plus
+//! a shortfall of the margin programme's s*, descended along its dual gradient) before a
+//! restart is spent on it; on the benchmark (24 per case, seed 0) this rescued 4 of the
+//! grasps three-finger, Allegro and Shadow failed, and refining every grasp on it moved no
+//! hand's hold rate beyond noise (±3 of 256).
 
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::config::HandConfig;
-use super::energy::{EnergyModel, EnergyScratch, EnergyTerms};
+use super::energy::{EnergyModel, EnergyScratch, EnergyTerms, MarginTerm};
 use super::init::standard_normal;
 
 /// Settings of the annealed sampler and the refinement.
@@ -85,6 +90,51 @@ pub struct SamplerParams {
     /// Whether a guided switch skips candidates on links another contact already uses (the
     /// uniform draw does not, so requests restricted to few links still work).
     pub distinct_contact_links: bool,
+    /// The refinement on the exact force-closure margin that follows the estimate's.
+    pub margin_refinement: MarginRefinement,
+}
+
+/// Settings of the refinement on the exact margin: after the estimate's refinement, descent on
+/// the energy plus `weight · max(0, target − s*)`, with s* the margin programme's optimum at the
+/// contacts and its dual gradient (a bilevel step: the lower level finds the best balanced
+/// forces, the upper level moves the hand along ∂s*/∂H). Contacts stay fixed; its result is
+/// kept only if it passes the filter.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MarginRefinement {
+    /// Descent steps at most (0 disables the stage).
+    pub steps: usize,
+    /// Which grasps it refines.
+    pub grasps: MarginRefinementScope,
+    /// Friction coefficient μ of the margin programme (dimensionless).
+    pub friction: f64,
+    /// Margin s* (N/N) at which the penalty vanishes; the stage stops early once its best
+    /// configuration reaches it and passes the filter.
+    pub target: f64,
+    /// Weight of the shortfall (dimensionless, as the energy's weights).
+    pub weight: f64,
+}
+
+/// Which grasps [`MarginRefinement`] refines.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MarginRefinementScope {
+    /// Only those whose estimate refinement fails the filter (a rescue before a restart).
+    Failing,
+    /// Every grasp (passing ones keep the refined pose only if it still passes).
+    All,
+}
+
+impl Default for MarginRefinement {
+    fn default() -> Self {
+        Self {
+            steps: 200,
+            grasps: MarginRefinementScope::Failing,
+            friction: crate::quality::DEFAULT_FRICTION,
+            target: 0.3,
+            weight: 2.0,
+        }
+    }
 }
 
 impl Default for SamplerParams {
@@ -111,6 +161,7 @@ impl Default for SamplerParams {
             guided_switch_scale: 0.005,
             guided_switch_cancellation: 1.0,
             distinct_contact_links: true,
+            margin_refinement: MarginRefinement::default(),
         }
     }
 }
@@ -128,6 +179,8 @@ pub struct ChainResult {
     pub acceptance: f64,
     /// Annealing-plus-refinement runs it took (1 + the restarts used).
     pub runs: usize,
+    /// Whether the result is the margin refinement's (else the estimate refinement's).
+    pub margin_refined: bool,
 }
 
 /// Where a chain starts.
@@ -157,12 +210,11 @@ pub fn run_chain(
 ) -> Option<ChainResult> {
     let mut lowest: Option<ChainResult> = None;
     for run in 1..=1 + params.restarts {
-        let (mut result, stopped_passing) = run_once(
+        let (mut result, passed) = run_once(
             model, params, allowed, start, rng, scratch, passes, cancelled,
         )?;
         result.runs = run;
-        // A refinement that stopped early has just measured its result passing.
-        if stopped_passing || passes(&result.config, &result.contacts, &result.energy) {
+        if passed {
             return Some(result);
         }
         if lowest
@@ -178,8 +230,7 @@ pub fn run_chain(
     })
 }
 
-/// One annealing-plus-refinement run of [`run_chain`], and whether refinement stopped early
-/// on a configuration that `passes` (then the result is that configuration).
+/// One annealing-plus-refinement run of [`run_chain`], and whether its result `passes`.
 #[allow(clippy::too_many_arguments)]
 fn run_once(
     model: &EnergyModel<'_>,
@@ -254,7 +305,32 @@ fn run_once(
             best = (config.clone(), energy);
         }
     }
-    let (config, energy) = best;
+    let (mut config, mut energy) = best;
+    // A refinement that stopped early has just measured its result passing.
+    let mut passed = stopped_passing || passes(&config, &contacts, &energy);
+    let mut margin_refined = false;
+    let stage = &params.margin_refinement;
+    let wanted = match stage.grasps {
+        MarginRefinementScope::Failing => !passed,
+        MarginRefinementScope::All => true,
+    };
+    if stage.steps > 0
+        && wanted
+        && let Some(refined) = refine_on_margin(
+            model,
+            stage,
+            params.rmsprop_decay,
+            (&config, &contacts),
+            (ema, start_step),
+            scratch,
+            passes,
+            cancelled,
+        )?
+    {
+        (config, energy) = refined;
+        passed = true;
+        margin_refined = true;
+    }
     Some((
         ChainResult {
             config,
@@ -266,9 +342,79 @@ fn run_once(
                 0.0
             },
             runs: 1,
+            margin_refined,
         },
-        stopped_passing,
+        passed,
     ))
+}
+
+/// The margin refinement ([`MarginRefinement`]) from `config`: noise-free RMSProp descent
+/// (continuing the statistics `ema`, step decaying linearly from `start_step` to a tenth) on
+/// the energy plus the margin shortfall, keeping the lowest objective met. Every
+/// `MARGIN_CHECK_PERIOD` steps, a new best that reaches the target is offered to `passes`,
+/// and the first that passes is returned; at the end the best is offered if it is new.
+/// `Some(None)` when nothing it found passes; `None` when cancelled.
+#[allow(clippy::too_many_arguments)]
+fn refine_on_margin(
+    model: &EnergyModel<'_>,
+    stage: &MarginRefinement,
+    rmsprop_decay: f64,
+    (config, contacts): (&HandConfig, &[usize]),
+    (mut ema, start_step): (Vec<f64>, f64),
+    scratch: &mut EnergyScratch,
+    passes: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> bool,
+    cancelled: &dyn Fn() -> bool,
+) -> Option<Option<(HandConfig, EnergyTerms)>> {
+    const MARGIN_CHECK_PERIOD: usize = 25;
+    let term = MarginTerm {
+        friction: stage.friction,
+        target: stage.target,
+        weight: stage.weight,
+    };
+    let n = model.coordinates();
+    let free: Vec<bool> = (0..n).map(|k| k < 6 || model.space.free[k - 6]).collect();
+    let mut config = config.clone();
+    let mut grad = vec![0.0; n];
+    let mut delta = vec![0.0; n];
+    let mut evaluate = |config: &HandConfig, grad: &mut [f64]| {
+        let energy = model.evaluate(config, contacts, scratch, Some(&mut *grad));
+        let (margin, penalty) =
+            model.margin_shortfall(config, contacts, &term, scratch, Some(grad));
+        (energy, margin, energy.total + penalty)
+    };
+    let (energy, margin, objective) = evaluate(&config, &mut grad);
+    // (configuration, energy, margin, objective) of the best met, and whether `passes` has
+    // judged it (the start is the estimate refinement's result, already judged).
+    let mut best = (config.clone(), energy, margin, objective);
+    let mut judged = true;
+    for t in 0..stage.steps {
+        if t % 64 == 0 && cancelled() {
+            return None;
+        }
+        if t > 0 && t % MARGIN_CHECK_PERIOD == 0 && !judged && best.2 >= stage.target {
+            judged = true;
+            if passes(&best.0, contacts, &best.1) {
+                return Some(Some((best.0, best.1)));
+            }
+        }
+        let step = start_step * (1.0 - 0.9 * t as f64 / stage.steps as f64);
+        for k in 0..n {
+            ema[k] = rmsprop_decay * ema[k] + (1.0 - rmsprop_decay) * grad[k] * grad[k];
+            delta[k] = if free[k] {
+                -step * grad[k] / (ema[k].sqrt() + 1e-12)
+            } else {
+                0.0
+            };
+        }
+        config.step(&delta);
+        model.space.project(&mut config.q);
+        let (energy, margin, objective) = evaluate(&config, &mut grad);
+        if objective < best.3 {
+            best = (config.clone(), energy, margin, objective);
+            judged = false;
+        }
+    }
+    Some((!judged && passes(&best.0, contacts, &best.1)).then_some((best.0, best.1)))
 }
 
 /// An annealing run's end state, with the RMSProp statistics refinement continues from.

@@ -54,6 +54,13 @@ pub struct RunSummary {
     /// Annealing-plus-refinement runs over all grasps (more than `finished` when failing
     /// grasps were restarted).
     pub runs: usize,
+    /// Passing grasps that needed more than one annealing run (rescued by a restart).
+    #[serde(default)]
+    pub passed_after_restart: usize,
+    /// Passing grasps that are the margin refinement's result (rescued by it, when it
+    /// refines failing grasps only).
+    #[serde(default)]
+    pub passed_by_margin_refinement: usize,
     /// Filter-passing grasps per second of wall-clock time (1/s).
     pub passing_grasps_per_second: f64,
     /// Median over all grasps of the deepest hand–object penetration (m).
@@ -90,6 +97,13 @@ pub fn summarize_run(hand: &HandModel, filter: &FilterParams, output: &SynthOutp
                 .is_some_and(|min| m.squeeze_margin.is_none_or(|s| s < min))
         }),
     };
+    let passing = |which: &dyn Fn(&GraspMetrics) -> bool| {
+        metrics
+            .iter()
+            .zip(&output.grasps)
+            .filter(|(m, g)| g.passed_filter == Some(true) && which(m))
+            .count()
+    };
     let seconds = output.stats.seconds.max(1e-9);
     RunSummary {
         requested: output.stats.requested,
@@ -99,6 +113,8 @@ pub fn summarize_run(hand: &HandModel, filter: &FilterParams, output: &SynthOutp
         seconds: output.stats.seconds,
         chains_per_second: output.grasps.len() as f64 / seconds,
         runs: metrics.iter().map(|m| m.runs).sum(),
+        passed_after_restart: passing(&|m| m.runs > 1),
+        passed_by_margin_refinement: passing(&|m| m.margin_refined),
         passing_grasps_per_second: output.stats.passed_filter as f64 / seconds,
         median_max_penetration_m: median_of(|m| m.max_penetration),
         median_mean_contact_distance_m: median_of(|m| m.mean_contact_distance),
