@@ -11,6 +11,7 @@ use std::path::PathBuf;
 use holdfast::mesh::primitives::{self, object_fixtures};
 use holdfast::mesh::{ObjectModel, check_and_repair, read_mesh_file, write_object_fixtures};
 use nalgebra::Point3;
+use rand::{RngExt, SeedableRng};
 
 fn fixture_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/objects")
@@ -23,7 +24,7 @@ fn checked_in_fixtures_equal_regenerated_bytes() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let written = write_object_fixtures(tmp.path()).unwrap();
-    assert_eq!(written.len(), 6);
+    assert_eq!(written.len(), 10);
     for path in written {
         let name = path.file_name().unwrap();
         let fresh = std::fs::read(&path).unwrap();
@@ -125,4 +126,51 @@ fn mug_is_one_closed_genus_one_surface() {
     // The cup's cavity makes it far from its convex hull: less than half the hull's volume.
     let outer = PI * 0.04f64.powi(2) * 0.095;
     assert!(r.volume > 0.0 && r.volume < 0.5 * outer, "{}", r.volume);
+}
+
+/// The held-out multi-part objects are 6–9 cm across, non-convex (the union fills well under
+/// its bounding box, and a point between the parts is outside), and their meshed volume
+/// agrees with the union of parts they are generated from: a Monte Carlo estimate from
+/// `Part`-free geometry (the mesh's own signed distance) within 3 % of the mesh volume.
+#[test]
+fn multi_part_fixtures_are_hand_sized_non_convex_unions() {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    for (name, outside_seam) in [
+        ("jack.obj", Point3::new(0.02, 0.02, 0.02)),
+        ("bracket.stl", Point3::new(0.04, 0.04, 0.0)),
+        ("hammer.ply", Point3::new(0.03, -0.04, 0.0)),
+        ("peanut.obj", Point3::new(0.0, 0.0, 0.0219)),
+    ] {
+        let object = ObjectModel::load(&fixture_dir().join(name)).unwrap();
+        let bbox = object.bounding_box();
+        let extent = bbox.max - bbox.min;
+        let longest = extent.max();
+        assert!(
+            (0.06..=0.09).contains(&longest),
+            "{name}: {longest} m across"
+        );
+        assert!(
+            object.signed_distance(&outside_seam) > 0.0,
+            "{name}: {outside_seam} between the parts should be outside"
+        );
+        let samples = 40_000;
+        let inside = (0..samples)
+            .filter(|_| {
+                let p = Point3::from(bbox.min.coords + extent.map(|e| e * rng.random::<f64>()));
+                object.signed_distance(&p) < 0.0
+            })
+            .count();
+        let box_volume = extent.x * extent.y * extent.z;
+        let estimate = box_volume * inside as f64 / samples as f64;
+        let volume = object.report().volume;
+        assert!(
+            (estimate / volume - 1.0).abs() < 0.03,
+            "{name}: Monte Carlo {estimate} m³ vs mesh {volume} m³"
+        );
+        assert!(
+            volume < 0.6 * box_volume,
+            "{name}: fills {} of its box",
+            volume / box_volume
+        );
+    }
 }

@@ -9,6 +9,13 @@
 //! | `mug.obj`      | hollow cup with bottom and handle       | OBJ               |
 //! | `torus.stl`    | R 0.05 m, r 0.015 m                     | ascii STL         |
 //! | `blob.ply`     | deterministically perturbed sphere      | ascii PLY (f32)   |
+//! | `jack.obj`     | three crossed capsules, 8 cm            | OBJ               |
+//! | `bracket.stl`  | L bracket of two bars, 8 × 7 cm         | binary STL        |
+//! | `hammer.ply`   | handle under an off-centre head, 8 cm   | binary PLY (f32)  |
+//! | `peanut.obj`   | two unequal fused ellipsoids, 8.4 cm    | OBJ               |
+//!
+//! The last four are the held-out multi-part set: unions of two or three convex parts (one
+//! surface with concave seams, 6–9 cm across) that no tuning looked at.
 //!
 //! Every generated surface is closed, manifold and oriented outwards by construction (the
 //! fixture tests check that `check_and_repair` has nothing to repair). Text formats store f32
@@ -416,6 +423,118 @@ pub fn blob() -> RawMesh {
     mesh
 }
 
+/// A convex part of a [`star_union`] object (m).
+#[derive(Debug, Clone, Copy)]
+pub enum Part {
+    /// Axis-aligned box between two corners.
+    Cuboid([f64; 3], [f64; 3]),
+    /// Ellipsoid: centre and semi-axes along x, y, z.
+    Ellipsoid([f64; 3], [f64; 3]),
+    /// Capsule: segment end points and radius.
+    Capsule([f64; 3], [f64; 3], f64),
+}
+
+impl Part {
+    fn contains(&self, p: &Point3<f64>) -> bool {
+        match *self {
+            Part::Cuboid(lo, hi) => (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]),
+            Part::Ellipsoid(c, r) => {
+                (0..3).map(|a| ((p[a] - c[a]) / r[a]).powi(2)).sum::<f64>() <= 1.0
+            }
+            Part::Capsule(a, b, r) => {
+                let (a, b) = (Point3::from(a), Point3::from(b));
+                let ab = b - a;
+                let t = ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0);
+                (p - (a + ab * t)).norm() <= r
+            }
+        }
+    }
+}
+
+/// The surface of a union of convex parts that each contain the origin, so the union is
+/// star-shaped about it: a subdivided icosphere whose every vertex is moved along its
+/// direction to where the ray from the origin leaves the union (bisection to 1e-7 m; for
+/// convex parts containing the origin that is the largest of the parts' exit distances). The
+/// result is one closed, outward-oriented surface with the parts' concave seams, which the
+/// vertex spacing rounds off.
+pub fn star_union(parts: &[Part], subdivisions: u32) -> RawMesh {
+    let mut mesh = icosphere(1.0, subdivisions);
+    for v in &mut mesh.vertices {
+        let direction = v.coords;
+        let exit = parts
+            .iter()
+            .map(|part| {
+                debug_assert!(
+                    part.contains(&Point3::origin()),
+                    "{part:?} misses the origin"
+                );
+                let (mut inside, mut outside) = (0.0, 1.0);
+                while outside - inside > 1e-7 {
+                    let mid = 0.5 * (inside + outside);
+                    if part.contains(&Point3::from(direction * mid)) {
+                        inside = mid;
+                    } else {
+                        outside = mid;
+                    }
+                }
+                inside
+            })
+            .fold(0.0, f64::max);
+        *v = Point3::from(direction * exit);
+    }
+    mesh
+}
+
+/// Icosphere subdivisions of the multi-part fixtures (5120 faces, vertices about 2 mm apart).
+const MULTI_PART_SUBDIVISIONS: u32 = 4;
+
+/// A jack: three orthogonal capsules of radius 11 mm, 8 cm tip to tip, offset from each other
+/// so that no two share an axis line (thin, non-convex, no flat face).
+pub fn jack() -> RawMesh {
+    star_union(
+        &[
+            Part::Capsule([-0.029, 0.004, 0.0], [0.029, 0.004, 0.0], 0.011),
+            Part::Capsule([0.0, -0.029, -0.004], [0.0, 0.029, -0.004], 0.011),
+            Part::Capsule([0.004, 0.0, -0.024], [0.004, 0.0, 0.024], 0.011),
+        ],
+        MULTI_PART_SUBDIVISIONS,
+    )
+}
+
+/// An L bracket: two 25 × 24 mm bars, 8 and 7 cm long, meeting at a right angle.
+pub fn bracket() -> RawMesh {
+    star_union(
+        &[
+            Part::Cuboid([-0.012, -0.012, -0.012], [0.068, 0.013, 0.012]),
+            Part::Cuboid([-0.012, -0.012, -0.012], [0.013, 0.058, 0.012]),
+        ],
+        MULTI_PART_SUBDIVISIONS,
+    )
+}
+
+/// A hammer-like tool: a handle (capsule r 12 mm, 7.1 cm) under a head (box 8 × 2.6 × 2.6 cm)
+/// set off-centre on it.
+pub fn hammer() -> RawMesh {
+    star_union(
+        &[
+            Part::Capsule([0.0, -0.056, 0.0], [0.0, 0.003, 0.0], 0.012),
+            Part::Cuboid([-0.05, -0.006, -0.013], [0.03, 0.02, 0.013]),
+        ],
+        MULTI_PART_SUBDIVISIONS,
+    )
+}
+
+/// A peanut: two unequal overlapping ellipsoids (8.4 cm long) with a waist between them.
+pub fn peanut() -> RawMesh {
+    star_union(
+        &[
+            Part::Ellipsoid([-0.02, 0.0, 0.0], [0.025, 0.024, 0.022]),
+            Part::Ellipsoid([0.018, 0.002, 0.0], [0.021, 0.02, 0.019]),
+        ],
+        MULTI_PART_SUBDIVISIONS,
+    )
+}
+
 /// One fixture: its file name and generated mesh.
 pub struct ObjectFixture {
     /// File name under the fixture directory (its extension picks the reader).
@@ -451,6 +570,22 @@ pub fn object_fixtures() -> Vec<ObjectFixture> {
             file_name: "blob.ply",
             mesh: blob(),
         },
+        ObjectFixture {
+            file_name: "jack.obj",
+            mesh: jack(),
+        },
+        ObjectFixture {
+            file_name: "bracket.stl",
+            mesh: bracket(),
+        },
+        ObjectFixture {
+            file_name: "hammer.ply",
+            mesh: hammer(),
+        },
+        ObjectFixture {
+            file_name: "peanut.obj",
+            mesh: peanut(),
+        },
     ]
 }
 
@@ -458,7 +593,8 @@ pub fn object_fixtures() -> Vec<ObjectFixture> {
 pub fn fixture_bytes(fixture: &ObjectFixture) -> Result<Vec<u8>> {
     let m = &fixture.mesh;
     Ok(match fixture.file_name {
-        "box.stl" => binary_stl(m)?,
+        "box.stl" | "bracket.stl" => binary_stl(m)?,
+        "hammer.ply" => ply(m, Encoding::BinaryLittleEndian, ScalarType::Float)?,
         "torus.stl" => ascii_stl(m, "torus").into_bytes(),
         "cylinder.ply" => ply(m, Encoding::BinaryLittleEndian, ScalarType::Double)?,
         "blob.ply" => ply(m, Encoding::Ascii, ScalarType::Float)?,

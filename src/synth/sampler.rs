@@ -653,6 +653,113 @@ mod tests {
     use crate::mesh::ObjectModel;
     use crate::synth::{EnergyParams, InitParams, chain_rng, init};
 
+    /// The margin refinement climbs the exact margin: from annealed three-finger grasps on the
+    /// sphere whose candidate contacts have s* below the target, the best configuration it
+    /// reaches has a higher s* with the shortfall weighted than the same descent with weight 0
+    /// (the energy alone also moves s*, so only the difference shows the dual gradient at
+    /// work; with its sign flipped the difference turns negative).
+    #[test]
+    fn margin_refinement_raises_the_exact_margin() {
+        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let hand = HandModel::load(
+            root.join("fixtures/hands/three_finger.urdf"),
+            &HandLoadOptions::default(),
+        )
+        .unwrap();
+        let object = ObjectModel::load(&root.join("fixtures/objects/sphere.obj")).unwrap();
+        let model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
+        let allowed: Vec<usize> = (0..hand.contact_candidates.len()).collect();
+        let approach = init::approach(&hand, &model.space, &allowed).unwrap();
+        let hull = init::hull_points(&object, 8, 3).unwrap();
+        let params = SamplerParams {
+            steps: 300,
+            ..SamplerParams::default()
+        };
+        let weighted = MarginRefinement {
+            target: 0.6,
+            weight: 5.0,
+            ..MarginRefinement::default()
+        };
+        let mut scratch = EnergyScratch::default();
+        let mut gains = Vec::new();
+        for (i, hull_point) in hull.iter().enumerate() {
+            let mut rng = chain_rng(21, i);
+            let config = init::initial_config(
+                &hand,
+                &object,
+                &model.space,
+                &approach,
+                hull_point,
+                &InitParams::default(),
+                &mut rng,
+            );
+            let contacts: Vec<usize> = allowed[..3].iter().map(|c| c + 7 * i % 5).collect();
+            let start = ChainStart { config, contacts };
+            let annealed = anneal(
+                &model,
+                &params,
+                &allowed,
+                start,
+                &mut rng,
+                &mut scratch,
+                &|| false,
+            )
+            .unwrap();
+            let margin_of = |config: &HandConfig| {
+                let mut own = EnergyScratch::default();
+                let term = MarginTerm {
+                    friction: weighted.friction,
+                    target: weighted.target,
+                    weight: 1.0,
+                };
+                model.evaluate(config, &annealed.contacts, &mut own, None);
+                model
+                    .margin_shortfall(config, &annealed.contacts, &term, &mut own, None)
+                    .0
+            };
+            let before = margin_of(&annealed.config);
+            if !(before > -0.9 && before < weighted.target - 0.1) {
+                continue;
+            }
+            // `passes` refuses everything, so the stage ends on its best configuration and
+            // offers it: `seen` is that configuration's s*.
+            let best_margin = |stage: &MarginRefinement| {
+                let seen = std::cell::Cell::new(f64::NAN);
+                let passes = |config: &HandConfig, _: &[usize], _: &EnergyTerms| {
+                    seen.set(margin_of(config));
+                    false
+                };
+                let refined = refine_on_margin(
+                    &model,
+                    stage,
+                    params.rmsprop_decay,
+                    (&annealed.config, &annealed.contacts),
+                    (annealed.ema.clone(), params.step_size * 0.1),
+                    &mut EnergyScratch::default(),
+                    &passes,
+                    &|| false,
+                );
+                assert_eq!(refined, Some(None));
+                seen.get()
+            };
+            let unweighted = MarginRefinement {
+                weight: 0.0,
+                ..weighted
+            };
+            gains.push(best_margin(&weighted) - best_margin(&unweighted));
+        }
+        assert!(
+            gains.len() >= 3,
+            "only {} grasps below the target",
+            gains.len()
+        );
+        let mean = gains.iter().sum::<f64>() / gains.len() as f64;
+        assert!(
+            mean > 0.01 && gains.iter().all(|&g| g > -0.005),
+            "s* gained {mean} on average over the energy alone: {gains:?}"
+        );
+    }
+
     /// Guided switches return unused allowed candidates that face the surface, and are much
     /// nearer to it than uniformly drawn ones.
     #[test]
