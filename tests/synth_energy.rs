@@ -123,6 +123,34 @@ fn perturbed(c: &HandConfig, model: &EnergyModel<'_>, k: usize, h: f64) -> HandC
     c
 }
 
+/// Central differences (step `h`) of `value` over the free coordinates of H at `c`, and
+/// `(|grad − fd|, |fd|, fd)`.
+fn against_central_differences(
+    model: &EnergyModel<'_>,
+    c: &HandConfig,
+    h: f64,
+    grad: &[f64],
+    mut value: impl FnMut(&HandConfig) -> f64,
+) -> (f64, f64, Vec<f64>) {
+    let mut fd = vec![0.0; model.coordinates()];
+    for (k, slot) in fd.iter_mut().enumerate() {
+        if k >= 6 && !model.space.free[k - 6] {
+            continue;
+        }
+        let plus = value(&perturbed(c, model, k, h));
+        let minus = value(&perturbed(c, model, k, -h));
+        *slot = (plus - minus) / (2.0 * h);
+    }
+    let error = grad
+        .iter()
+        .zip(&fd)
+        .map(|(a, b)| (a - b).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let scale = fd.iter().map(|v| v * v).sum::<f64>().sqrt();
+    (error, scale, fd)
+}
+
 #[test]
 fn energy_gradient_matches_finite_differences_for_every_term_and_hand() {
     let object = ObjectModel::load(&root().join("fixtures/objects/sphere.obj")).unwrap();
@@ -147,24 +175,9 @@ fn energy_gradient_matches_finite_differences_for_every_term_and_hand() {
                 // Small enough that few of the energy's kinks (relu at the surface, medial planes of
                 // boxes, the deepest of several links) fall within ±h of a sample.
                 let h = 1e-7;
-                let mut fd = vec![0.0; n];
-                for (k, slot) in fd.iter_mut().enumerate() {
-                    if k >= 6 && !model.space.free[k - 6] {
-                        continue;
-                    }
-                    let plus =
-                        model.evaluate(&perturbed(c, &model, k, h), &contacts, &mut scratch, None);
-                    let minus =
-                        model.evaluate(&perturbed(c, &model, k, -h), &contacts, &mut scratch, None);
-                    *slot = (plus.total - minus.total) / (2.0 * h);
-                }
-                let error: f64 = grad
-                    .iter()
-                    .zip(&fd)
-                    .map(|(a, b)| (a - b).powi(2))
-                    .sum::<f64>()
-                    .sqrt();
-                let scale: f64 = fd.iter().map(|v| v * v).sum::<f64>().sqrt();
+                let (error, scale, fd) = against_central_differences(&model, c, h, &grad, |c| {
+                    model.evaluate(c, &contacts, &mut scratch, None).total
+                });
                 assert!(
                     // 1e-8: the central difference's round-off floor (ε·|E|/h) for |E| ≲ 100.
                     error <= 1e-4 * scale + 1e-8,
@@ -229,22 +242,9 @@ fn margin_shortfall_gradient_matches_finite_differences_on_every_hand() {
             }
             active += 1;
             let h = 1e-6;
-            let mut fd = vec![0.0; n];
-            for (k, slot) in fd.iter_mut().enumerate() {
-                if k >= 6 && !model.space.free[k - 6] {
-                    continue;
-                }
-                let plus = penalty_of(&perturbed(c, model, k, h), &contacts, None).1;
-                let minus = penalty_of(&perturbed(c, model, k, -h), &contacts, None).1;
-                *slot = (plus - minus) / (2.0 * h);
-            }
-            let error: f64 = grad
-                .iter()
-                .zip(&fd)
-                .map(|(a, b)| (a - b).powi(2))
-                .sum::<f64>()
-                .sqrt();
-            let scale: f64 = fd.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let (error, scale, fd) = against_central_differences(model, c, h, &grad, |c| {
+                penalty_of(c, &contacts, None).1
+            });
             assert!(
                 // s* is solved to about 1e-9, so the differences carry ~1e-9/h of noise.
                 error <= 2e-3 * scale + 1e-2,

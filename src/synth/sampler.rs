@@ -289,17 +289,8 @@ fn run_once(
             }
         }
         let step = start_step * (1.0 - 0.9 * t as f64 / params.refine_steps as f64);
-        for k in 0..n {
-            ema[k] =
-                params.rmsprop_decay * ema[k] + (1.0 - params.rmsprop_decay) * grad[k] * grad[k];
-            delta[k] = if free[k] {
-                -step * grad[k] / (ema[k].sqrt() + 1e-12)
-            } else {
-                0.0
-            };
-        }
-        config.step(&delta);
-        model.space.project(&mut config.q);
+        let moment = (&mut ema[..], params.rmsprop_decay);
+        descend(model, &mut config, &grad, moment, (&free, step), &mut delta);
         energy = model.evaluate(&config, &contacts, scratch, Some(&mut grad));
         if energy.total < best.1.total {
             best = (config.clone(), energy);
@@ -398,16 +389,8 @@ fn refine_on_margin(
             }
         }
         let step = start_step * (1.0 - 0.9 * t as f64 / stage.steps as f64);
-        for k in 0..n {
-            ema[k] = rmsprop_decay * ema[k] + (1.0 - rmsprop_decay) * grad[k] * grad[k];
-            delta[k] = if free[k] {
-                -step * grad[k] / (ema[k].sqrt() + 1e-12)
-            } else {
-                0.0
-            };
-        }
-        config.step(&delta);
-        model.space.project(&mut config.q);
+        let moment = (&mut ema[..], rmsprop_decay);
+        descend(model, &mut config, &grad, moment, (&free, step), &mut delta);
         let (energy, margin, objective) = evaluate(&config, &mut grad);
         if objective < best.3 {
             best = (config.clone(), energy, margin, objective);
@@ -415,6 +398,29 @@ fn refine_on_margin(
         }
     }
     Some((!judged && passes(&best.0, contacts, &best.1)).then_some((best.0, best.1)))
+}
+
+/// One noise-free RMSProp step of the refinements: `ema` (the running mean of squared
+/// gradients, decay `decay`) takes in `grad`, the `free` coordinates move by
+/// −step·g/√ema, and the joints are projected back into the hand's joint space.
+fn descend(
+    model: &EnergyModel<'_>,
+    config: &mut HandConfig,
+    grad: &[f64],
+    (ema, decay): (&mut [f64], f64),
+    (free, step): (&[bool], f64),
+    delta: &mut [f64],
+) {
+    for k in 0..grad.len() {
+        ema[k] = decay * ema[k] + (1.0 - decay) * grad[k] * grad[k];
+        delta[k] = if free[k] {
+            -step * grad[k] / (ema[k].sqrt() + 1e-12)
+        } else {
+            0.0
+        };
+    }
+    config.step(delta);
+    model.space.project(&mut config.q);
 }
 
 /// An annealing run's end state, with the RMSProp statistics refinement continues from.
@@ -653,13 +659,8 @@ mod tests {
     use crate::mesh::ObjectModel;
     use crate::synth::{EnergyParams, InitParams, chain_rng, init};
 
-    /// The margin refinement climbs the exact margin: from annealed three-finger grasps on the
-    /// sphere whose candidate contacts have s* below the target, the best configuration it
-    /// reaches has a higher s* with the shortfall weighted than the same descent with weight 0
-    /// (the energy alone also moves s*, so only the difference shows the dual gradient at
-    /// work; with its sign flipped the difference turns negative).
-    #[test]
-    fn margin_refinement_raises_the_exact_margin() {
+    /// The three-finger fixture hand and the fixture sphere.
+    fn three_finger_and_sphere() -> (HandModel, ObjectModel) {
         let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
         let hand = HandModel::load(
             root.join("fixtures/hands/three_finger.urdf"),
@@ -667,6 +668,17 @@ mod tests {
         )
         .unwrap();
         let object = ObjectModel::load(&root.join("fixtures/objects/sphere.obj")).unwrap();
+        (hand, object)
+    }
+
+    /// The margin refinement climbs the exact margin: from annealed three-finger grasps on the
+    /// sphere whose candidate contacts have s* below the target, the best configuration it
+    /// reaches has a higher s* with the shortfall weighted than the same descent with weight 0
+    /// (the energy alone also moves s*, so only the difference shows the dual gradient at
+    /// work; with its sign flipped the difference turns negative).
+    #[test]
+    fn margin_refinement_raises_the_exact_margin() {
+        let (hand, object) = three_finger_and_sphere();
         let model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
         let allowed: Vec<usize> = (0..hand.contact_candidates.len()).collect();
         let approach = init::approach(&hand, &model.space, &allowed).unwrap();
@@ -764,13 +776,7 @@ mod tests {
     /// nearer to it than uniformly drawn ones.
     #[test]
     fn guided_switch_prefers_candidates_near_and_facing_the_surface() {
-        let root = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        let hand = HandModel::load(
-            root.join("fixtures/hands/three_finger.urdf"),
-            &HandLoadOptions::default(),
-        )
-        .unwrap();
-        let object = ObjectModel::load(&root.join("fixtures/objects/sphere.obj")).unwrap();
+        let (hand, object) = three_finger_and_sphere();
         let model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
         let params = SamplerParams::default();
         let allowed: Vec<usize> = (0..hand.contact_candidates.len()).collect();
