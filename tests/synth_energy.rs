@@ -53,15 +53,20 @@ const TERMS: [&str; 6] = [
     "prior",
 ];
 
-fn one_hot(term: &str) -> EnergyWeights {
-    let mut w = EnergyWeights {
+/// Every energy weight 0.
+fn no_weights() -> EnergyWeights {
+    EnergyWeights {
         force_closure: 0.0,
         distance: 0.0,
         penetration: 0.0,
         self_penetration: 0.0,
         joints: 0.0,
         prior: 0.0,
-    };
+    }
+}
+
+fn one_hot(term: &str) -> EnergyWeights {
+    let mut w = no_weights();
     match term {
         "force_closure" => w.force_closure = 1.0,
         "distance" => w.distance = 1.0,
@@ -209,14 +214,7 @@ fn margin_shortfall_gradient_matches_finite_differences_on_every_hand() {
     };
     for hand in hands() {
         let mut model = EnergyModel::new(&hand, &object, &EnergyParams::default()).unwrap();
-        model.weights = EnergyWeights {
-            force_closure: 0.0,
-            distance: 0.0,
-            penetration: 0.0,
-            self_penetration: 0.0,
-            joints: 0.0,
-            prior: 0.0,
-        };
+        model.weights = no_weights();
         let n = model.coordinates();
         let configs = configurations(&model, 6);
         let model = &model;
