@@ -734,3 +734,59 @@ fn synthesize_until_held_returns_count_held_grasps_at_any_thread_count() {
         assert!(g["squeeze_joints"].is_object(), "{g}");
     }
 }
+
+/// `synthesize --params` applies a job's `synth_params` from a file: a filter no grasp can pass
+/// fails every grasp the defaults let through, and a bad or unknown setting is an error naming
+/// the file and the field.
+#[test]
+fn synthesize_reads_synthesis_settings_from_a_params_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |settings: &str| {
+        let path = dir.path().join("synth.json");
+        std::fs::write(&path, settings).unwrap();
+        let args = [
+            "synthesize",
+            "--hand",
+            "fixtures/hands/three_finger.urdf",
+            "--object",
+            "fixtures/objects/sphere.obj",
+            "--count",
+            "3",
+            "--steps",
+            "300",
+            "--params",
+            path.to_str().unwrap(),
+        ];
+        let passed = |doc: &Value| {
+            doc["grasps"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|g| g["passed_filter"] == true)
+                .count()
+        };
+        (args.map(String::from), passed)
+    };
+    let (args, passed) = run(r#"{"filter": {"max_penetration": 0.002}}"#);
+    let lenient = json_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(passed(&lenient) > 0, "no grasp passed the default filter");
+    let (args, passed) = run(r#"{"filter": {"max_contact_distance": 0.0}}"#);
+    let strict = json_ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(passed(&strict), 0);
+    assert_eq!(strict["grasps"].as_array().unwrap().len(), 3);
+    for (settings, named) in [
+        (r#"{"sampler": {"step_size": -1.0}}"#, "sampler.step_size"),
+        (r#"{"samplr": {}}"#, "samplr"),
+    ] {
+        let (args, _) = run(settings);
+        let error = json_err(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(
+            error["message"].as_str().unwrap().contains(named),
+            "{error}"
+        );
+        assert!(
+            error["file"].as_str().unwrap().ends_with("synth.json"),
+            "{error}"
+        );
+    }
+}

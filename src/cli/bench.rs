@@ -12,6 +12,7 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;
 use crate::mesh::ObjectModel;
 use crate::service::catalog::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
+use crate::service::commands::SynthOptions;
 use crate::sim::{ProtocolParams, validate_grasps};
 use crate::synth::{SynthParams, summarize_run, synthesize};
 
@@ -30,9 +31,13 @@ pub struct BenchArgs {
     /// Grasps (chains) synthesized per hand and object.
     #[arg(long, default_value_t = 16)]
     pub count: usize,
-    /// Sampler steps per chain (default: the sampler's).
+    /// Sampler steps per chain (default: the sampler's, or the `--params` file's).
     #[arg(long)]
     pub steps: Option<usize>,
+    /// JSON file with any synthesis settings (as `holdfast synthesize --params`); `--count`,
+    /// `--seed` and `--steps` override it.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
     /// Job seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -105,14 +110,13 @@ pub fn bench(args: &BenchArgs) -> Result<Value> {
             .in_file(&objects_dir)),
         })
         .collect::<Result<_>>()?;
-    let mut params = SynthParams {
-        count: args.count,
-        seed: args.seed,
-        ..SynthParams::default()
-    };
-    if let Some(steps) = args.steps {
-        params.sampler.steps = steps;
+    let params = SynthOptions {
+        count: Some(args.count),
+        seed: Some(args.seed),
+        steps: args.steps,
+        ..SynthOptions::default()
     }
+    .apply(super::synth_params_file(args.params.as_deref())?);
     let started = Instant::now();
     let mut cases = Vec::new();
     for (hand_name, hand_file) in &hands {

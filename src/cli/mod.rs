@@ -224,6 +224,17 @@ fn exit_code(outcome: Result<()>) -> i32 {
 }
 
 /// Prints `doc` on stdout, or writes it to `out`.
+/// The synthesis settings of a `--params` file (checked as a job's `synth_params` is), or the
+/// defaults without one.
+fn synth_params_file(path: Option<&std::path::Path>) -> Result<crate::synth::SynthParams> {
+    let Some(path) = path else {
+        return Ok(crate::synth::SynthParams::default());
+    };
+    let params: crate::synth::SynthParams = read_json(path, "synthesis parameters")?;
+    params.validate().map_err(|e| e.in_file(path))?;
+    Ok(params)
+}
+
 /// A JSON document of type `T` from `path`; an unreadable file or a document that does not
 /// parse (unknown or ill-typed field) is an error naming the file and `what` it should hold.
 fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path, what: &str) -> Result<T> {

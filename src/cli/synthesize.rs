@@ -12,7 +12,6 @@ use crate::service::commands::{
     HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis, synthesize_and_validate,
     synthesize_until_held,
 };
-use crate::synth::SynthParams;
 
 /// Arguments of `holdfast synthesize`.
 #[derive(Debug, clap::Args)]
@@ -38,6 +37,11 @@ pub struct SynthesizeArgs {
     /// Only these links may carry contacts (comma-separated), e.g. for a pinch.
     #[arg(long, value_delimiter = ',')]
     pub contact_links: Option<Vec<String>>,
+    /// JSON file with any synthesis settings (the service's `synth_params`: sampler, margin
+    /// refinement, energy, initialisation, filter, squeeze; missing fields take their defaults;
+    /// `--count`, `--seed`, `--contacts`, `--steps` and `--contact-links` override it).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
     /// Cut the hand out of a larger description at this link.
     #[arg(long)]
     pub root_link: Option<String>,
@@ -71,7 +75,7 @@ pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
         steps: args.steps,
         contact_links: args.contact_links.clone(),
     }
-    .apply(SynthParams::default());
+    .apply(super::synth_params_file(args.params.as_deref())?);
     let show_progress = std::io::stderr().is_terminal();
     let progress = |done: usize, total: usize| {
         if show_progress {
