@@ -613,8 +613,10 @@ fn bad_inputs_name_the_contact() {
         let p = QualityParams { mu, ..params };
         expect_error(&good, &p, "friction coefficient");
     }
-    let p = QualityParams { edges: 2, ..params };
-    expect_error(&good, &p, "at least 3 edges");
+    for edges in [2, 257, 20_000_000_000] {
+        let p = QualityParams { edges, ..params };
+        expect_error(&good, &p, "need 3 to 256 edges");
+    }
     let p = QualityParams {
         scaling: WrenchScaling {
             characteristic_length: 0.0,

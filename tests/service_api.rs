@@ -514,6 +514,31 @@ fn bad_input_gets_problem_documents_and_the_server_keeps_serving() {
     server
         .post_json("/v1/quality", &json!({"contacts": [], "object": "nothing"}))
         .problem(422);
+    // Sizes that once aborted the process on a terabyte allocation are refused up front.
+    let four = json!([
+        {"point": [0.04, 0, 0], "normal": [-1, 0, 0]},
+        {"point": [-0.04, 0, 0], "normal": [1, 0, 0]},
+        {"point": [0, 0.04, 0], "normal": [0, -1, 0]},
+        {"point": [0, -0.04, 0], "normal": [0, 1, 0]}
+    ]);
+    let p = server
+        .post_json(
+            "/v1/quality",
+            &json!({"contacts": four, "edges": 20_000_000_000u64}),
+        )
+        .problem(422);
+    assert!(p["detail"].as_str().unwrap().contains("edges"), "{p}");
+    let mut samples = tiny_job("synthesize", "three_finger", "sphere");
+    samples["synth_params"] = json!({"energy": {"object_samples": 4_000_000_000u64}});
+    let p = server.post_json("/v1/jobs", &samples).problem(422);
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("energy.object_samples"),
+        "{p}"
+    );
+    assert_eq!(server.get("/healthz").status, 200, "the service survived");
 
     // Unknown ids and routes.
     server.get("/v1/jobs/nope").problem(404);

@@ -200,14 +200,18 @@ fn check_friction(mu: f64) -> Result<()> {
     }
 }
 
+/// Most edges of a polyhedral friction cone ([`QualityParams::edges`]): far finer than any
+/// grasp metric needs (8 is the default), and it bounds the wrench hull's input (contacts ×
+/// edges points) before any allocation.
+pub const MAX_CONE_EDGES: usize = 256;
+
 fn check_edges(edges: usize) -> Result<()> {
-    if edges >= 3 {
-        Ok(())
-    } else {
-        Err(invalid(format!(
-            "friction cones need at least 3 edges, got {edges}"
-        )))
+    if !(3..=MAX_CONE_EDGES).contains(&edges) {
+        return Err(invalid(format!(
+            "friction cones need 3 to {MAX_CONE_EDGES} edges, got {edges}"
+        )));
     }
+    Ok(())
 }
 
 /// The force-closure margin s* (N per N of mean normal force) at friction `mu`; see the
@@ -367,8 +371,9 @@ fn ferrari_canny_of(
 
 /// Every metric of `contacts` at `params`: force closure, s*, μ*, Q1, hull volume, the estimate
 /// and the rank. Errors (kind `InvalidArgument`, naming the contact) on no contacts, zero or
-/// non-finite normals, non-finite points, μ < 0 or non-finite, edges < 3, L ≤ 0; degenerate but
-/// valid sets (coincident contacts, too few contacts) give `force_closure: false`.
+/// non-finite normals, non-finite points, μ < 0 or non-finite, edges outside
+/// 3..=[`MAX_CONE_EDGES`], L ≤ 0; degenerate but valid sets (coincident contacts, too few
+/// contacts) give `force_closure: false`.
 pub fn evaluate_contacts(contacts: &[Contact], params: &QualityParams) -> Result<QualityReport> {
     check_friction(params.mu)?;
     check_edges(params.edges)?;

@@ -230,16 +230,20 @@ impl EnergyScratch {
 
 impl<'a> EnergyModel<'a> {
     /// Precomputes samples, grid, bounding spheres and keypoints. Errors if the hand has no
-    /// collision geometry or `object_samples` is 0.
+    /// collision geometry or `object_samples` is 0 or above [`super::MAX_OBJECT_SAMPLES`].
     pub fn new(
         hand: &'a HandModel,
         object: &'a ObjectModel,
         params: &EnergyParams,
     ) -> Result<Self> {
-        if params.object_samples == 0 {
+        if !(1..=super::MAX_OBJECT_SAMPLES).contains(&params.object_samples) {
             return Err(HoldfastError::new(
                 ErrorKind::InvalidArgument,
-                "object_samples must be at least 1",
+                format!(
+                    "object_samples must be 1 to {}, got {}",
+                    super::MAX_OBJECT_SAMPLES,
+                    params.object_samples
+                ),
             ));
         }
         let geometry = HandGeometry::new(hand);

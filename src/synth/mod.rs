@@ -227,6 +227,10 @@ pub fn synthesize(
     })
 }
 
+/// Most object surface samples of the penetration term (`energy.object_samples`; DexGraspNet
+/// uses 2 000): bounds the samples' memory and the farthest-point sampling before any work.
+pub const MAX_OBJECT_SAMPLES: usize = 100_000;
+
 /// Upper bound on `sampler.restarts`: beyond it a hopeless request would only burn time.
 pub const MAX_RESTARTS: usize = 16;
 
@@ -372,6 +376,12 @@ fn check_params(params: &SynthParams) -> Result<()> {
         return invalid(format!(
             "sampler.margin_refinement.weight must be finite and ≥ 0, got {}",
             m.weight
+        ));
+    }
+    let samples = params.energy.object_samples;
+    if !(1..=MAX_OBJECT_SAMPLES).contains(&samples) {
+        return invalid(format!(
+            "energy.object_samples must be 1 to {MAX_OBJECT_SAMPLES}, got {samples}"
         ));
     }
     params.squeeze.validate()?;
