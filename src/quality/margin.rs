@@ -134,6 +134,19 @@ struct BalancedForces {
     null_space: DMatrix<f64>,
 }
 
+/// E = [G; nᵀ] (7 × 3n): the grasp matrix over the normalisation row Σ nᵢ·fᵢ.
+fn balance_matrix(set: &ContactSet) -> DMatrix<f64> {
+    let dim = 3 * set.len();
+    let mut e = DMatrix::zeros(7, dim);
+    e.view_mut((0, 0), (6, dim))
+        .copy_from(&grasp_matrix(&set.points, &set.scaling));
+    for (i, normal) in set.normals.iter().enumerate() {
+        e.fixed_view_mut::<1, 3>(6, 3 * i)
+            .copy_from(&normal.transpose());
+    }
+    e
+}
+
 /// Eigenvalues of E Eᵀ below this fraction of the largest count as zero (E = [G; nᵀ]).
 const NULL_SPACE_RELATIVE_TOLERANCE: f64 = 1e-12;
 
@@ -145,13 +158,7 @@ const NULL_SPACE_RELATIVE_TOLERANCE: f64 = 1e-12;
 fn balanced_forces(set: &ContactSet) -> Option<BalancedForces> {
     let n = set.len();
     let dim = 3 * n;
-    let mut e = DMatrix::zeros(7, dim);
-    e.view_mut((0, 0), (6, dim))
-        .copy_from(&grasp_matrix(&set.points, &set.scaling));
-    for (i, normal) in set.normals.iter().enumerate() {
-        e.fixed_view_mut::<1, 3>(6, 3 * i)
-            .copy_from(&normal.transpose());
-    }
+    let e = balance_matrix(set);
     let mut b = DVector::zeros(7);
     b[6] = n as f64;
     let eigen = (&e * e.transpose()).symmetric_eigen();
@@ -270,13 +277,7 @@ pub(crate) fn margin_gradient(set: &ContactSet, mu: f64) -> Result<Option<Margin
         c.fixed_rows_mut::<3>(3 * i)
             .copy_from(&(normal * (mu * y[0]) + t1 * y[1] + t2 * y[2]));
     }
-    let mut e = DMatrix::zeros(7, 3 * n);
-    e.view_mut((0, 0), (6, 3 * n))
-        .copy_from(&grasp_matrix(&set.points, &set.scaling));
-    for (i, normal) in set.normals.iter().enumerate() {
-        e.fixed_view_mut::<1, 3>(6, 3 * i)
-            .copy_from(&normal.transpose());
-    }
+    let e = balance_matrix(set);
     // Eᵀπ = −c in least squares (E may lose rank on degenerate sets; any solution is a
     // subgradient there).
     let pi = -e

@@ -324,17 +324,14 @@ fn check_params(params: &SynthParams) -> Result<()> {
         ("sampler.temperature_period", s.temperature_period),
         ("sampler.step_period", s.step_period),
     ];
-    for (name, v) in positive {
-        if !(v.is_finite() && v > 0.0) {
-            return invalid(format!("{name} must be finite and positive, got {v}"));
-        }
-    }
-    if !(s.refine_tolerance.is_finite() && s.refine_tolerance >= 0.0) {
-        return invalid(format!(
-            "sampler.refine_tolerance must be finite and ≥ 0, got {}",
-            s.refine_tolerance
-        ));
-    }
+    require_positive(&positive)?;
+    let m = &s.margin_refinement;
+    require_non_negative(&[
+        ("sampler.refine_tolerance", s.refine_tolerance),
+        ("sampler.noise", s.noise),
+        ("sampler.margin_refinement.friction", m.friction),
+        ("sampler.margin_refinement.weight", m.weight),
+    ])?;
     if s.attempts == 0 {
         return invalid("sampler.attempts must be at least 1".into());
     }
@@ -353,29 +350,10 @@ fn check_params(params: &SynthParams) -> Result<()> {
             return invalid(format!("{name} must be in [0, 1], got {v}"));
         }
     }
-    if !(s.noise.is_finite() && s.noise >= 0.0) {
-        return invalid(format!(
-            "sampler.noise must be finite and ≥ 0, got {}",
-            s.noise
-        ));
-    }
-    let m = &s.margin_refinement;
-    if !(m.friction.is_finite() && m.friction >= 0.0) {
-        return invalid(format!(
-            "sampler.margin_refinement.friction must be finite and ≥ 0, got {}",
-            m.friction
-        ));
-    }
     if !m.target.is_finite() {
         return invalid(format!(
             "sampler.margin_refinement.target must be finite, got {}",
             m.target
-        ));
-    }
-    if !(m.weight.is_finite() && m.weight >= 0.0) {
-        return invalid(format!(
-            "sampler.margin_refinement.weight must be finite and ≥ 0, got {}",
-            m.weight
         ));
     }
     let samples = params.energy.object_samples;
@@ -400,6 +378,28 @@ fn check_params(params: &SynthParams) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+/// Checks that every named setting is finite and positive, naming the first that is not.
+pub(crate) fn require_positive(settings: &[(&str, f64)]) -> Result<()> {
+    match settings.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        Some((name, v)) => Err(HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!("{name} must be finite and positive, got {v}"),
+        )),
+        None => Ok(()),
+    }
+}
+
+/// Checks that every named setting is finite and ≥ 0, naming the first that is not.
+pub(crate) fn require_non_negative(settings: &[(&str, f64)]) -> Result<()> {
+    match settings.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+        Some((name, v)) => Err(HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!("{name} must be finite and ≥ 0, got {v}"),
+        )),
+        None => Ok(()),
+    }
 }
 
 /// Refuses an object more than 50× smaller or larger than the hand (a unit mistake such as a

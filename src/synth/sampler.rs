@@ -125,6 +125,17 @@ pub enum MarginRefinementScope {
     All,
 }
 
+impl MarginRefinement {
+    /// The energy's shortfall term these settings descend on.
+    pub fn term(&self) -> MarginTerm {
+        MarginTerm {
+            friction: self.friction,
+            target: self.target,
+            weight: self.weight,
+        }
+    }
+}
+
 impl Default for MarginRefinement {
     fn default() -> Self {
         Self {
@@ -262,7 +273,7 @@ fn run_once(
         accepted,
     } = best.expect("at least one attempt");
     let n = model.coordinates();
-    let free: Vec<bool> = (0..n).map(|k| k < 6 || model.space.free[k - 6]).collect();
+    let free = free_coordinates(model);
     let mut delta = vec![0.0; n];
     let step_period = ((params.step_period * params.steps as f64).round() as usize).max(1);
 
@@ -357,13 +368,9 @@ fn refine_on_margin(
     cancelled: &dyn Fn() -> bool,
 ) -> Option<Option<(HandConfig, EnergyTerms)>> {
     const MARGIN_CHECK_PERIOD: usize = 25;
-    let term = MarginTerm {
-        friction: stage.friction,
-        target: stage.target,
-        weight: stage.weight,
-    };
+    let term = stage.term();
     let n = model.coordinates();
-    let free: Vec<bool> = (0..n).map(|k| k < 6 || model.space.free[k - 6]).collect();
+    let free = free_coordinates(model);
     let mut config = config.clone();
     let mut grad = vec![0.0; n];
     let mut delta = vec![0.0; n];
@@ -398,6 +405,14 @@ fn refine_on_margin(
         }
     }
     Some((!judged && passes(&best.0, contacts, &best.1)).then_some((best.0, best.1)))
+}
+
+/// Which of the energy's coordinates move: the root's six and the free joints (coupling
+/// followers move with their leaders).
+fn free_coordinates(model: &EnergyModel<'_>) -> Vec<bool> {
+    (0..model.coordinates())
+        .map(|k| k < 6 || model.space.free[k - 6])
+        .collect()
 }
 
 /// One noise-free RMSProp step of the refinements: `ema` (the running mean of squared
@@ -448,7 +463,7 @@ fn anneal(
         mut contacts,
     } = start;
     let n = model.coordinates();
-    let free: Vec<bool> = (0..n).map(|k| k < 6 || model.space.free[k - 6]).collect();
+    let free = free_coordinates(model);
     let mut grad = vec![0.0; n];
     let mut energy = model.evaluate(&config, &contacts, scratch, Some(&mut grad));
     // The current configuration's contact-independent terms: a contact switch keeps the
@@ -719,11 +734,7 @@ mod tests {
             .unwrap();
             let margin_of = |config: &HandConfig| {
                 let mut own = EnergyScratch::default();
-                let term = MarginTerm {
-                    friction: weighted.friction,
-                    target: weighted.target,
-                    weight: 1.0,
-                };
+                let term = weighted.term();
                 model.evaluate(config, &annealed.contacts, &mut own, None);
                 model
                     .margin_shortfall(config, &annealed.contacts, &term, &mut own, None)

@@ -101,17 +101,8 @@ impl SqueezeParams {
             ),
             ("squeeze.prismatic_max_force_n", self.prismatic_max_force_n),
         ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return invalid(format!("{name} must be finite and positive, got {v}"));
-            }
-        }
-        if !(self.friction.is_finite() && self.friction >= 0.0) {
-            return invalid(format!(
-                "squeeze.friction must be finite and ≥ 0, got {}",
-                self.friction
-            ));
-        }
+        super::require_positive(&positive)?;
+        super::require_non_negative(&[("squeeze.friction", self.friction)])?;
         if !(self.effort_fraction > 0.0 && self.effort_fraction <= 1.0) {
             return invalid(format!(
                 "squeeze.effort_fraction must be in (0, 1], got {}",
