@@ -538,6 +538,18 @@ fn bad_input_gets_problem_documents_and_the_server_keeps_serving() {
             .contains("energy.object_samples"),
         "{p}"
     );
+    let mut margin_steps = tiny_job("synthesize", "three_finger", "sphere");
+    margin_steps["synth_params"] =
+        json!({"sampler": {"margin_refinement": {"steps": 1_000_000_000_000u64}}});
+    let p = server.post_json("/v1/jobs", &margin_steps).problem(422);
+    assert_eq!(p["limit"], "max_sampler_steps");
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("sampler.margin_refinement.steps"),
+        "{p}"
+    );
     assert_eq!(server.get("/healthz").status, 200, "the service survived");
 
     // Unknown ids and routes.

@@ -49,7 +49,7 @@ pub struct ServeArgs {
     /// Most grasps one job synthesizes or validates.
     #[arg(long, default_value_t = Limits::default().max_grasps_per_job)]
     pub max_grasps_per_job: usize,
-    /// Most sampler steps per chain.
+    /// Most steps of each descent per chain (annealing, both refinements).
     #[arg(long, default_value_t = Limits::default().max_sampler_steps)]
     pub max_sampler_steps: usize,
     /// Most jobs waiting to run.

@@ -54,7 +54,8 @@ pub struct Limits {
     pub max_triangles: usize,
     /// Most grasps a job synthesizes or validates: 422 `max_grasps_per_job`.
     pub max_grasps_per_job: usize,
-    /// Most sampler steps per chain: 422 `max_sampler_steps`.
+    /// Most steps of each descent per chain (annealing, the estimate refinement, the margin
+    /// refinement): 422 `max_sampler_steps`.
     pub max_sampler_steps: usize,
     /// Most jobs waiting to run: 429 `max_queued_jobs`.
     pub max_queued_jobs: usize,

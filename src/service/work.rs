@@ -301,15 +301,27 @@ fn check_synth(p: &SynthParams, limits: &Limits) -> std::result::Result<(), Reje
             ),
         });
     }
-    if p.sampler.steps > limits.max_sampler_steps {
-        return Err(Rejection::Limit {
-            name: "max_sampler_steps",
-            value: limits.max_sampler_steps as u64,
-            detail: format!(
-                "steps {} exceed the limit of {} sampler steps per chain",
-                p.sampler.steps, limits.max_sampler_steps
-            ),
-        });
+    // Every descent the request sizes: annealing, the estimate refinement and the margin
+    // refinement, each per chain and run.
+    let descents = [
+        ("steps", p.sampler.steps),
+        ("sampler.refine_steps", p.sampler.refine_steps),
+        (
+            "sampler.margin_refinement.steps",
+            p.sampler.margin_refinement.steps,
+        ),
+    ];
+    for (name, steps) in descents {
+        if steps > limits.max_sampler_steps {
+            return Err(Rejection::Limit {
+                name: "max_sampler_steps",
+                value: limits.max_sampler_steps as u64,
+                detail: format!(
+                    "{name} {steps} exceed the limit of {} sampler steps per chain",
+                    limits.max_sampler_steps
+                ),
+            });
+        }
     }
     if p.contacts == 0 {
         return Err(invalid("contacts must be at least 1"));
