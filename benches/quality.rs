@@ -1,5 +1,6 @@
 //! Grasp-quality timings: the force-closure estimate with its gradient (target ≤ 1 µs for 4–5
-//! contacts), the margin cone programme (target ≤ 100 µs for 4 contacts), μ* and Q1.
+//! contacts), the margin cone programme (target ≤ 100 µs for 4 contacts; also up to the 64 of
+//! a squeeze's patches), μ* and Q1.
 //!
 //! Run: `cargo bench --bench quality -- --warm-up-time 1 --measurement-time 3`.
 
@@ -117,6 +118,13 @@ fn exact(c: &mut Criterion) {
         });
         group.bench_function(BenchmarkId::new("ferrari_canny_q1", count), |b| {
             b.iter(|| ferrari_canny(black_box(&contacts), 0.6, 8, &scaling).unwrap())
+        });
+    }
+    // The patches a squeeze presses: up to four points on each of 16 rigid bodies.
+    for count in [8, 16, 32, 64] {
+        let contacts = spread_contacts(count);
+        group.bench_function(BenchmarkId::new("margin_socp", count), |b| {
+            b.iter(|| force_closure_margin(black_box(&contacts), 0.6, &scaling).unwrap())
         });
     }
     group.finish();

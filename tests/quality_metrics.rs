@@ -716,7 +716,8 @@ fn margin_gradient_matches_the_latitude_closed_form() {
     }
 }
 
-/// Central differences of s* agree with the dual gradient on random four-contact grasps,
+/// Central differences of s* agree with the dual gradient on random grasps of four contacts
+/// (the null-space form of the programme) and nine (the sparse form),
 /// with fixed normals (points' share alone) and with normals following the sphere (the
 /// normals' share through their Jacobians), torques scaled about an off-centre origin.
 #[test]
@@ -731,7 +732,10 @@ fn margin_gradient_matches_finite_differences() {
     let h = 1e-6;
     let mut checked = 0;
     while checked < 12 {
-        let contacts = random_sphere_contacts(&mut rng, 4);
+        // Four contacts, as synthesis uses, and nine, which the sparse form of the
+        // programme solves (a squeeze's patches).
+        let count = if checked % 2 == 0 { 4 } else { 9 };
+        let contacts = random_sphere_contacts(&mut rng, count);
         if margin(&contacts) < 0.05 {
             continue;
         }
@@ -752,7 +756,7 @@ fn margin_gradient_matches_finite_differences() {
                 .iter()
                 .map(|c| sphere_normal_field(&Point3::from(c.point.coords / 0.05)).1 / 0.05)
                 .collect();
-            let mut gradient = vec![Vector3::zeros(); 4];
+            let mut gradient = vec![Vector3::zeros(); count];
             force_closure_margin_gradient(
                 &base,
                 follow_sphere.then_some(&jacobians[..]),

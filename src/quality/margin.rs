@@ -325,8 +325,111 @@ struct MarginOptimum {
     cone_duals: Option<Vec<f64>>,
 }
 
+/// From this many contacts on, the margin programme keeps its equalities
+/// ([`margin_programme_with_equalities`]) instead of eliminating them: the null-space form's
+/// constraint matrix is dense (3n × (3n − 7)), so its KKT factorisation grows as n³ (16
+/// contacts 2.2 ms, 64 contacts 121 ms), while the sparse form's grows about linearly (the
+/// seven equality rows are its only dense part).
+pub(crate) const SPARSE_MARGIN_MIN_CONTACTS: usize = 8;
+
 /// s* and what `read` asks for at the optimum (see [`margin_of`]).
 fn margin_programme(set: &ContactSet, mu: f64, read: Read) -> Result<Option<MarginOptimum>> {
+    if set.len() >= SPARSE_MARGIN_MIN_CONTACTS {
+        margin_programme_with_equalities(set, mu, read)
+    } else {
+        margin_programme_null_space(set, mu, read)
+    }
+}
+
+/// The margin programme over (f, s) with its equalities E f = b (E = [G; nᵀ], b = (0, n)) as
+/// a zero cone: sparse, for large contact sets (see [`SPARSE_MARGIN_MIN_CONTACTS`]). The same
+/// optimum, forces and cone duals as [`margin_programme_null_space`].
+fn margin_programme_with_equalities(
+    set: &ContactSet,
+    mu: f64,
+    read: Read,
+) -> Result<Option<MarginOptimum>> {
+    let n = set.len();
+    let forces_len = 3 * n;
+    let mut triplets = (Vec::new(), Vec::new(), Vec::new());
+    push_grasp_rows(set, 0, &mut triplets);
+    for (i, normal) in set.normals.iter().enumerate() {
+        for a in 0..3 {
+            push(&mut triplets, 6, 3 * i + a, normal[a]);
+        }
+    }
+    let mut cones = vec![SupportedConeT::ZeroConeT(7)];
+    cones.extend(push_cone_rows(set, mu, 7, Some(forces_len), &mut triplets));
+    let rows = 7 + forces_len;
+    let mut b = vec![0.0; rows];
+    b[6] = n as f64;
+    let mut q = vec![0.0; forces_len + 1];
+    q[forces_len] = -1.0;
+    let p = CscMatrix::zeros((forces_len + 1, forces_len + 1));
+    let a = CscMatrix::new_from_triplets(rows, forces_len + 1, triplets.0, triplets.1, triplets.2);
+    let mut solver =
+        DefaultSolver::new(&p, &q, &a, &b, &cones, solver_settings()).map_err(|e| {
+            HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!("cannot set up the cone programme: {e}"),
+            )
+        })?;
+    solver.solve();
+    #[cfg(test)]
+    tests::SOLVES.with(|count| count.set(count.get() + 1));
+    let solution = &solver.solution;
+    let forces = DVector::from_column_slice(&solution.x[..forces_len]);
+    match solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Some(MarginOptimum {
+            margin: solution.x[forces_len],
+            forces: (read != Read::Margin).then_some(forces),
+            cone_duals: (read == Read::ForcesAndDuals).then(|| solution.z[7..].to_vec()),
+        })),
+        // With the equalities solvable the programme is feasible (s unbounded below), so
+        // infeasibility means no balanced forces with positive normal force exist.
+        SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Ok(None),
+        other => stalled_optimum(set, mu, other, forces, read != Read::Margin),
+    }
+}
+
+/// A stalled solve's certified lower bound on s*: the worst cone slack of its last forces, if
+/// they balance (see [`margin_programme_null_space`]).
+fn stalled_optimum(
+    set: &ContactSet,
+    mu: f64,
+    status: SolverStatus,
+    forces: DVector<f64>,
+    want_forces: bool,
+) -> Result<Option<MarginOptimum>> {
+    certified_slack(set, mu, forces.as_slice())
+        .map(|s| MarginOptimum {
+            margin: s,
+            forces: want_forces.then_some(forces),
+            cone_duals: None,
+        })
+        .inspect(|o| {
+            tracing::debug!(
+                ?status,
+                s = o.margin,
+                "margin programme stalled; lower bound"
+            )
+        })
+        .ok_or_else(|| {
+            HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!("force-closure margin programme failed: solver status {status:?}"),
+            )
+        })
+        .map(Some)
+}
+
+/// The margin programme with its equalities eliminated (f = f₀ + N z): small and fast for a
+/// few contacts (see [`margin_of`]).
+fn margin_programme_null_space(
+    set: &ContactSet,
+    mu: f64,
+    read: Read,
+) -> Result<Option<MarginOptimum>> {
     let Some(balanced) = balanced_forces(set) else {
         return Ok(None);
     };
@@ -383,29 +486,7 @@ fn margin_programme(set: &ContactSet, mu: f64, read: Read) -> Result<Option<Marg
         // the iterate's forces balance by construction, so their worst cone slack is a
         // certified lower bound on s* and is reported instead of failing. Unbounded cannot
         // happen (s* ≤ μ).
-        other => {
-            let forces = forces();
-            certified_slack(set, mu, forces.as_slice())
-                .map(|s| MarginOptimum {
-                    margin: s,
-                    forces: want_forces.then_some(forces),
-                    cone_duals: None,
-                })
-                .inspect(|o| {
-                    tracing::debug!(
-                        ?other,
-                        s = o.margin,
-                        "margin programme stalled; lower bound"
-                    )
-                })
-                .ok_or_else(|| {
-                    HoldfastError::new(
-                        ErrorKind::InvalidArgument,
-                        format!("force-closure margin programme failed: solver status {other:?}"),
-                    )
-                })
-                .map(Some)
-        }
+        other => stalled_optimum(set, mu, other, forces(), want_forces),
     }
 }
 
@@ -810,5 +891,91 @@ mod tests {
                     .closes()
             );
         }
+    }
+
+    /// [`tilted_sphere_contacts`] as a set, torques about an off-centre origin.
+    fn tilted_sphere_set(count: usize, seed: u64) -> ContactSet {
+        ContactSet::new(&tilted_sphere_contacts(count, seed), &off_centre_scaling()).unwrap()
+    }
+
+    fn off_centre_scaling() -> WrenchScaling {
+        WrenchScaling {
+            torque_origin: Point3::new(0.004, -0.003, 0.002),
+            characteristic_length: 0.05,
+        }
+    }
+
+    /// `count` contacts on a sphere of radius 0.05 m with inward normals tilted by up to
+    /// ~0.3, from `seed` (a deterministic xorshift, so the sets are fixed).
+    fn tilted_sphere_contacts(count: usize, seed: u64) -> Vec<Contact> {
+        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        (0..count)
+            .map(|_| {
+                let p = Vector3::new(uniform(), uniform(), uniform()).normalize();
+                let tilt = Vector3::new(uniform(), uniform(), uniform()) * 0.3;
+                Contact {
+                    point: Point3::from(p * 0.05),
+                    normal: (-p + tilt).normalize(),
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn sparse_and_null_space_forms_have_the_same_optimum() {
+        let mut feasible = 0;
+        for (k, count) in [8, 9, 12, 16, 32, 64]
+            .into_iter()
+            .cycle()
+            .take(36)
+            .enumerate()
+        {
+            let set = tilted_sphere_set(count, k as u64 + 1);
+            for mu in [0.2, 0.6] {
+                let sparse = margin_programme_with_equalities(&set, mu, Read::Forces).unwrap();
+                let dense = margin_programme_null_space(&set, mu, Read::Margin).unwrap();
+                let (Some(sparse), Some(dense)) = (sparse, dense) else {
+                    panic!("{count} contacts, μ {mu}: an equilibrium exists for both forms");
+                };
+                assert!(
+                    (sparse.margin - dense.margin).abs() < 1e-7,
+                    "{count} contacts, μ {mu}: s* {} against {}",
+                    sparse.margin,
+                    dense.margin
+                );
+                // The sparse form's forces balance and reach its s*.
+                let forces = sparse.forces.unwrap();
+                let slack = certified_slack(&set, mu, forces.as_slice()).unwrap();
+                assert!(
+                    (slack - sparse.margin).abs() < 1e-6,
+                    "{slack} against {}",
+                    sparse.margin
+                );
+                feasible += usize::from(sparse.margin > 0.0);
+            }
+        }
+        assert!(feasible >= 12, "only {feasible} sets in force closure");
+        // No equilibrium at all: every normal along +z, so Σ nᵢ·fᵢ > 0 cannot balance.
+        let mut contacts = tilted_sphere_contacts(12, 99);
+        for contact in &mut contacts {
+            contact.normal = Vector3::z();
+        }
+        let set = ContactSet::new(&contacts, &off_centre_scaling()).unwrap();
+        assert!(
+            margin_programme_with_equalities(&set, 0.6, Read::Margin)
+                .unwrap()
+                .is_none()
+        );
+        assert!(
+            margin_programme_null_space(&set, 0.6, Read::Margin)
+                .unwrap()
+                .is_none()
+        );
     }
 }
