@@ -13,7 +13,7 @@ use crate::grasp::GraspRecord;
 use crate::mesh::ObjectModel;
 use crate::service::catalog::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
 use crate::service::commands::SynthOptions;
-use crate::sim::{ProtocolParams, validate_grasps};
+use crate::sim::{ProtocolParams, validate_grasps, while_preparing_object};
 use crate::synth::{SynthParams, summarize_run, synthesize};
 
 /// Reference hands looked for under `--shared-hands`: (name, file inside it).
@@ -167,7 +167,9 @@ fn run_case(
     let hand = super::load_hand(hand_file, None)?;
     let object = ObjectModel::load(object_file)?;
     let cancel = AtomicBool::new(false);
-    let output = synthesize(&hand, &object, params, &|_, _| {}, &cancel)?;
+    let output = while_preparing_object(&object, || {
+        synthesize(&hand, &object, params, &|_, _| {}, &cancel)
+    })?;
     let summary = summarize_run(&hand, &params.filter, &output);
     let mut case = json!({"synthesis": summary, "warnings": output.warnings});
     let passing: Vec<GraspRecord> = output

@@ -13,7 +13,7 @@ use crate::grasp::GraspRecord;
 use crate::hand::HandModel;
 use crate::mesh::ObjectModel;
 use crate::quality::{ContactsInput, QualityParams, WrenchScaling, evaluate_contacts};
-use crate::sim::{ProtocolParams, ValidationOutput, validate_grasps};
+use crate::sim::{ProtocolParams, ValidationOutput, validate_grasps, while_preparing_object};
 use crate::synth::{SynthOutput, SynthParams, synthesize};
 
 /// The synthesis options the CLI takes (`--count`, `--seed`, `--contacts`, `--steps`,
@@ -178,15 +178,17 @@ pub fn synthesize_and_validate(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<Value> {
-    let (synthesis, output) = run_synthesis(
-        hand_label,
-        object_label,
-        hand,
-        object,
-        synth,
-        &|done, total| progress("synthesize", done, total),
-        cancel,
-    )?;
+    let (synthesis, output) = while_preparing_object(object, || {
+        run_synthesis(
+            hand_label,
+            object_label,
+            hand,
+            object,
+            synth,
+            &|done, total| progress("synthesize", done, total),
+            cancel,
+        )
+    })?;
     let (indices, grasps): (Vec<usize>, Vec<GraspRecord>) = output
         .grasps
         .iter()
@@ -309,7 +311,9 @@ pub fn synthesize_until_held(
             seed: round_seed(synth.seed, rounds.len()),
             ..synth.clone()
         };
-        let output = synthesize(hand, object, &params, &|_, _| {}, cancel)?;
+        let output = while_preparing_object(object, || {
+            synthesize(hand, object, &params, &|_, _| {}, cancel)
+        })?;
         if output.stats.cancelled {
             return Err(cancelled());
         }

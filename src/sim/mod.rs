@@ -239,6 +239,15 @@ pub struct ValidationOutput {
     pub results: Vec<GraspResult>,
 }
 
+/// Runs `work` (typically the synthesis of the grasps about to be validated) while the
+/// object's convex decomposition, which [`validate_grasps`] needs for a non-convex object and
+/// `object` caches, is computed beside it on the rayon pool: the decomposition runs on one
+/// core, so on its own it leaves the others idle, and beside parallel work it costs little
+/// wall time. `work`'s result does not depend on it.
+pub fn while_preparing_object<R: Send>(object: &ObjectModel, work: impl FnOnce() -> R + Send) -> R {
+    rayon::join(work, || world::prepare_decomposition(object)).0
+}
+
 /// Validates `grasps` of `hand` on `object` with `protocol`, in parallel on the current rayon
 /// pool (install a pool to choose the thread count; results do not depend on it).
 /// `progress(done, total)` is called after each grasp; setting `cancel` stops the batch with

@@ -24,7 +24,7 @@ use bodies::*;
 pub(crate) use contacts::{RawContact, merge_contacts};
 use joints::*;
 use object::insert_object;
-pub(crate) use object::{ObjectBody, object_compound};
+pub(crate) use object::{ObjectBody, object_compound, prepare_decomposition};
 pub(crate) use self_contact::SelfContactFilter;
 pub(crate) use sets::Sets;
 use sets::integration_parameters;

@@ -51,15 +51,11 @@ pub(crate) fn object_compound(
     object: &ObjectModel,
     max_hull_vertices: usize,
 ) -> Result<SharedShape> {
-    let hull = SharedShape::convex_hull(object.trimesh().vertices());
-    if let Some(hull) = hull {
-        let hull_volume = hull.mass_properties(1.0).mass();
-        if hull_volume <= 1.01 * object.report().volume {
-            return Ok(SharedShape::compound(vec![(
-                Pose::IDENTITY,
-                limit_hull_vertices(hull, max_hull_vertices),
-            )]));
-        }
+    if let Some(hull) = convex_hull_if_convex(object) {
+        return Ok(SharedShape::compound(vec![(
+            Pose::IDENTITY,
+            limit_hull_vertices(hull, max_hull_vertices),
+        )]));
     }
     let parts: Vec<(Pose, SharedShape)> = object
         .convex_decomposition()
@@ -77,6 +73,22 @@ pub(crate) fn object_compound(
         ));
     }
     Ok(SharedShape::compound(parts))
+}
+
+/// The object's convex hull when the object is convex (hull volume within 1 % of the mesh
+/// volume), else `None`: then [`object_compound`] needs its convex decomposition.
+fn convex_hull_if_convex(object: &ObjectModel) -> Option<SharedShape> {
+    SharedShape::convex_hull(object.trimesh().vertices())
+        .filter(|hull| hull.mass_properties(1.0).mass() <= 1.01 * object.report().volume)
+}
+
+/// Computes (and caches on `object`) the convex decomposition [`object_compound`] will need,
+/// if any: the slow, single-threaded part of building a simulation world for a non-convex
+/// object (about 0.7 s for the mug fixture).
+pub(crate) fn prepare_decomposition(object: &ObjectModel) {
+    if convex_hull_if_convex(object).is_none() {
+        object.convex_decomposition();
+    }
 }
 
 /// `hull` with at most `max_vertices` vertices (0: unchanged): the hull of a farthest-point
