@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 
 use super::config::HandConfig;
 use super::energy::{EnergyModel, EnergyTerms, pair_depth};
-use super::sampler::ChainResult;
+use super::sampler::{ChainResult, Verdict};
 use super::squeeze::{SqueezeParams, balanced_squeeze, surface_contacts};
 use crate::grasp::{GraspContact, GraspRecord};
 use crate::math::farthest_point_sampling;
@@ -97,15 +97,16 @@ impl FilterParams {
     /// Whether `metrics` pass.
     pub fn passes(&self, m: &GraspMetrics) -> bool {
         self.passes_geometry(m)
+            && m.force_closure <= self.max_force_closure
             && self
                 .min_squeeze_margin
                 .is_none_or(|min| m.squeeze_margin.is_some_and(|s| s >= min))
     }
 
-    /// Whether `metrics` pass every threshold but the squeeze margin's.
+    /// Whether `metrics` pass every threshold but force closure's (the estimate and the
+    /// squeeze margin).
     fn passes_geometry(&self, m: &GraspMetrics) -> bool {
-        m.force_closure <= self.max_force_closure
-            && m.max_contact_distance <= self.max_contact_distance
+        m.max_contact_distance <= self.max_contact_distance
             && m.max_penetration <= self.max_penetration
             && m.max_self_penetration <= self.max_self_penetration
             && m.joint_violation <= self.max_joint_violation
@@ -138,24 +139,25 @@ pub(crate) fn dense_hand_samples(model: &EnergyModel<'_>) -> Vec<Vec<Point3<f64>
         .collect()
 }
 
-/// Whether the grasp `config` with contacts at candidate indices `contacts` and energy terms
-/// `energy` passes `filter`: cheap necessary conditions on the energy terms first (force
-/// closure, joints, Σ|d| ≤ contacts × the largest allowed |d|), then the measurements
-/// [`finish`] records, the contacts' distances (four mesh queries, the commonest failure)
-/// before the dense penetration.
-pub(crate) fn passes(
+/// The filter's verdict on the grasp `config` with contacts at candidate indices `contacts`
+/// and energy terms `energy`: cheap necessary conditions on the energy terms first (joints,
+/// Σ|d| ≤ contacts × the largest allowed |d|), then the measurements [`finish`] records, the
+/// contacts' distances (four mesh queries, the commonest failure) before the dense
+/// penetration, and last force closure (the estimate, then the squeeze's margin, a cone
+/// programme). A grasp that fails only on force closure is
+/// [`Verdict::FailsOnClosure`], the case the margin refinement is for.
+pub(crate) fn verdict(
     model: &EnergyModel<'_>,
     dense: &[Vec<Point3<f64>>],
     (filter, squeeze): (&FilterParams, &SqueezeParams),
     config: &HandConfig,
     contacts: &[usize],
     energy: &EnergyTerms,
-) -> bool {
-    if !(energy.force_closure <= filter.max_force_closure
-        && energy.joints <= filter.max_joint_violation
+) -> Verdict {
+    if !(energy.joints <= filter.max_joint_violation
         && energy.distance <= contacts.len() as f64 * filter.max_contact_distance)
     {
-        return false;
+        return Verdict::FailsOnGeometry;
     }
     let poses = link_poses(model, config);
     let contacts = contact_records(model, &poses, contacts);
@@ -163,16 +165,24 @@ pub(crate) fn passes(
         .iter()
         .any(|c| c.distance.abs() > filter.max_contact_distance)
     {
-        return false;
+        return Verdict::FailsOnGeometry;
     }
     let depths = penetration_depths(model, dense, &poses);
-    let mut metrics = metrics_of(&contacts, depths, energy, 0.0);
-    // The squeeze's contacts only when everything else passes.
-    if filter.min_squeeze_margin.is_some() && filter.passes_geometry(&metrics) {
-        let touching = touching_contacts(model, dense, &poses, squeeze.contact_distance_m);
-        metrics.squeeze_margin = squeeze_margin(&touching, squeeze.friction);
+    let metrics = metrics_of(&contacts, depths, energy, 0.0);
+    if !filter.passes_geometry(&metrics) {
+        return Verdict::FailsOnGeometry;
     }
-    filter.passes(&metrics)
+    if metrics.force_closure > filter.max_force_closure {
+        return Verdict::FailsOnClosure;
+    }
+    // The squeeze's contacts only when everything else passes.
+    if let Some(min) = filter.min_squeeze_margin {
+        let touching = touching_contacts(model, dense, &poses, squeeze.contact_distance_m);
+        if squeeze_margin(&touching, squeeze.friction).is_none_or(|s| s < min) {
+            return Verdict::FailsOnClosure;
+        }
+    }
+    Verdict::Passes
 }
 
 /// The filter's measurements of a grasp (and its contacts as recorded): dense penetration,

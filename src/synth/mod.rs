@@ -181,8 +181,8 @@ pub fn synthesize(
                 let contacts: Vec<usize> = allowed.sample(rng, params.contacts).copied().collect();
                 sampler::ChainStart { config, contacts }
             };
-            let passes = |config: &HandConfig, contacts: &[usize], energy: &EnergyTerms| {
-                filter::passes(
+            let judge = |config: &HandConfig, contacts: &[usize], energy: &EnergyTerms| {
+                filter::verdict(
                     &model,
                     &dense,
                     (&params.filter, &params.squeeze),
@@ -198,7 +198,7 @@ pub fn synthesize(
                 &mut start,
                 &mut rng,
                 scratch,
-                &passes,
+                &judge,
                 &cancelled,
             )?;
             let out = filter::finish(&model, &dense, &params.filter, &params.squeeze, &chain);

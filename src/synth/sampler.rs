@@ -17,7 +17,7 @@
 //! with contacts fixed and a step decaying linearly to a tenth, returning the lowest-energy
 //! configuration met (a monotone line search stalls within a few steps on this non-smooth
 //! energy: 1000 refinement steps changed nothing over 200). A grasp that still fails the filter
-//! is then refined on the exact force-closure margin ([`MarginRefinement`]: the energy plus
+//! on force closure alone is then refined on the exact force-closure margin ([`MarginRefinement`]: the energy plus
 //! a shortfall of the margin programme's s*, descended along its dual gradient) before a
 //! restart is spent on it; on the benchmark (24 per case, seed 0) this rescued 4 of the
 //! grasps three-finger, Allegro and Shadow failed, and refining every grasp on it moved no
@@ -119,7 +119,11 @@ pub struct MarginRefinement {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MarginRefinementScope {
-    /// Only those whose estimate refinement fails the filter (a rescue before a restart).
+    /// Only those whose estimate refinement fails the filter on force closure alone (the
+    /// estimate or the squeeze's margin; a rescue before a restart): one failing on contact
+    /// distance or penetration is not what the margin's gradient mends, and refining those
+    /// too cost 12–25 % more synthesis CPU for one more passing grasp in 192 (Allegro and
+    /// Shadow, four fixtures, 24 each).
     Failing,
     /// Every grasp (passing ones keep the refined pose only if it still passes).
     All,
@@ -177,6 +181,18 @@ impl Default for SamplerParams {
     }
 }
 
+/// The acceptance filter's verdict on a configuration, as the sampler acts on it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Every threshold is met.
+    Passes,
+    /// Everything but force closure (the estimate or the squeeze's margin) is met: the
+    /// margin refinement's case ([`MarginRefinementScope::Failing`]).
+    FailsOnClosure,
+    /// A geometric threshold fails (contact distance, penetration, joints): restart.
+    FailsOnGeometry,
+}
+
 /// What one chain ends with.
 #[derive(Debug, Clone)]
 pub struct ChainResult {
@@ -205,9 +221,10 @@ pub struct ChainStart {
 
 /// Runs one chain: `params.attempts` annealing runs from starts drawn by `start`, switching
 /// contacts among `allowed` candidate indices, then the refinement of the lowest-energy one,
-/// which stops early when it stalls on a configuration `passes` (the acceptance filter:
-/// configuration, contacts, energy terms); all again from a new start, up to
-/// `params.restarts` times, while the result fails `passes`. `None` if `cancelled` turns true.
+/// which stops early when it stalls on a configuration `judge` passes (the acceptance
+/// filter's [`Verdict`] on configuration, contacts, energy terms), and the margin refinement
+/// of a result that fails on force closure alone; all again from a new start, up to
+/// `params.restarts` times, while the result fails. `None` if `cancelled` turns true.
 #[allow(clippy::too_many_arguments)]
 pub fn run_chain(
     model: &EnergyModel<'_>,
@@ -216,13 +233,13 @@ pub fn run_chain(
     start: &mut dyn FnMut(&mut ChaCha8Rng) -> ChainStart,
     rng: &mut ChaCha8Rng,
     scratch: &mut EnergyScratch,
-    passes: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> bool,
+    judge: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> Verdict,
     cancelled: &dyn Fn() -> bool,
 ) -> Option<ChainResult> {
     let mut lowest: Option<ChainResult> = None;
     for run in 1..=1 + params.restarts {
         let (mut result, passed) = run_once(
-            model, params, allowed, start, rng, scratch, passes, cancelled,
+            model, params, allowed, start, rng, scratch, judge, cancelled,
         )?;
         result.runs = run;
         if passed {
@@ -241,7 +258,7 @@ pub fn run_chain(
     })
 }
 
-/// One annealing-plus-refinement run of [`run_chain`], and whether its result `passes`.
+/// One annealing-plus-refinement run of [`run_chain`], and whether its result passes.
 #[allow(clippy::too_many_arguments)]
 fn run_once(
     model: &EnergyModel<'_>,
@@ -250,7 +267,7 @@ fn run_once(
     start: &mut dyn FnMut(&mut ChaCha8Rng) -> ChainStart,
     rng: &mut ChaCha8Rng,
     scratch: &mut EnergyScratch,
-    passes: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> bool,
+    judge: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> Verdict,
     cancelled: &dyn Fn() -> bool,
 ) -> Option<(ChainResult, bool)> {
     let mut best: Option<Annealed> = None;
@@ -294,7 +311,7 @@ fn run_once(
             let stalled =
                 best.1.total > checked_total - params.refine_tolerance * checked_total.abs();
             checked_total = best.1.total;
-            if stalled && passes(&best.0, &contacts, &best.1) {
+            if stalled && judge(&best.0, &contacts, &best.1) == Verdict::Passes {
                 stopped_passing = true;
                 break;
             }
@@ -309,11 +326,16 @@ fn run_once(
     }
     let (mut config, mut energy) = best;
     // A refinement that stopped early has just measured its result passing.
-    let mut passed = stopped_passing || passes(&config, &contacts, &energy);
+    let verdict = if stopped_passing {
+        Verdict::Passes
+    } else {
+        judge(&config, &contacts, &energy)
+    };
+    let mut passed = verdict == Verdict::Passes;
     let mut margin_refined = false;
     let stage = &params.margin_refinement;
     let wanted = match stage.grasps {
-        MarginRefinementScope::Failing => !passed,
+        MarginRefinementScope::Failing => verdict == Verdict::FailsOnClosure,
         MarginRefinementScope::All => true,
     };
     if stage.steps > 0
@@ -325,7 +347,7 @@ fn run_once(
             (&config, &contacts),
             (ema, start_step),
             scratch,
-            passes,
+            judge,
             cancelled,
         )?
     {
@@ -353,7 +375,7 @@ fn run_once(
 /// The margin refinement ([`MarginRefinement`]) from `config`: noise-free RMSProp descent
 /// (continuing the statistics `ema`, step decaying linearly from `start_step` to a tenth) on
 /// the energy plus the margin shortfall, keeping the lowest objective met. Every
-/// `MARGIN_CHECK_PERIOD` steps, a new best that reaches the target is offered to `passes`,
+/// `MARGIN_CHECK_PERIOD` steps, a new best that reaches the target is offered to `judge`,
 /// and the first that passes is returned; at the end the best is offered if it is new.
 /// `Some(None)` when nothing it found passes; `None` when cancelled.
 #[allow(clippy::too_many_arguments)]
@@ -364,7 +386,7 @@ fn refine_on_margin(
     (config, contacts): (&HandConfig, &[usize]),
     (mut ema, start_step): (Vec<f64>, f64),
     scratch: &mut EnergyScratch,
-    passes: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> bool,
+    judge: &dyn Fn(&HandConfig, &[usize], &EnergyTerms) -> Verdict,
     cancelled: &dyn Fn() -> bool,
 ) -> Option<Option<(HandConfig, EnergyTerms)>> {
     const MARGIN_CHECK_PERIOD: usize = 25;
@@ -381,7 +403,7 @@ fn refine_on_margin(
         (energy, margin, energy.total + penalty)
     };
     let (energy, margin, objective) = evaluate(&config, &mut grad);
-    // (configuration, energy, margin, objective) of the best met, and whether `passes` has
+    // (configuration, energy, margin, objective) of the best met, and whether `judge` has
     // judged it (the start is the estimate refinement's result, already judged).
     let mut best = (config.clone(), energy, margin, objective);
     let mut judged = true;
@@ -391,7 +413,7 @@ fn refine_on_margin(
         }
         if t > 0 && t % MARGIN_CHECK_PERIOD == 0 && !judged && best.2 >= stage.target {
             judged = true;
-            if passes(&best.0, contacts, &best.1) {
+            if judge(&best.0, contacts, &best.1) == Verdict::Passes {
                 return Some(Some((best.0, best.1)));
             }
         }
@@ -404,7 +426,10 @@ fn refine_on_margin(
             judged = false;
         }
     }
-    Some((!judged && passes(&best.0, contacts, &best.1)).then_some((best.0, best.1)))
+    Some(
+        (!judged && judge(&best.0, contacts, &best.1) == Verdict::Passes)
+            .then_some((best.0, best.1)),
+    )
 }
 
 /// Which of the energy's coordinates move: the root's six and the free joints (coupling
@@ -744,13 +769,13 @@ mod tests {
             if !(before > -0.9 && before < weighted.target - 0.1) {
                 continue;
             }
-            // `passes` refuses everything, so the stage ends on its best configuration and
+            // `judge` refuses everything, so the stage ends on its best configuration and
             // offers it: `seen` is that configuration's s*.
             let best_margin = |stage: &MarginRefinement| {
                 let seen = std::cell::Cell::new(f64::NAN);
-                let passes = |config: &HandConfig, _: &[usize], _: &EnergyTerms| {
+                let judge = |config: &HandConfig, _: &[usize], _: &EnergyTerms| {
                     seen.set(margin_of(config));
-                    false
+                    Verdict::FailsOnClosure
                 };
                 let refined = refine_on_margin(
                     &model,
@@ -759,7 +784,7 @@ mod tests {
                     (&annealed.config, &annealed.contacts),
                     (annealed.ema.clone(), params.step_size * 0.1),
                     &mut EnergyScratch::default(),
-                    &passes,
+                    &judge,
                     &|| false,
                 );
                 assert_eq!(refined, Some(None));
