@@ -20,6 +20,7 @@ use crate::math::from_parry_pose;
 
 use super::assemble::{JointSpec, RawCoupling, RawHand, RawJoint, RawLink, assemble};
 use super::geometry::{CollisionShape, ShapeKind, ellipsoid_points, load_mesh_hull};
+use super::source::{FileAccess, check_mjcf};
 use super::{HandFormat, HandLoadOptions, HandModel, Inertial, JointKind, invalid, unit_axis};
 
 /// Loads an MJCF document; `<include>`s and meshes resolve against `base_dir`.
@@ -35,6 +36,8 @@ pub(super) fn load(
             "the MJCF is empty",
         ));
     }
+    let access = FileAccess::new(opts.confinement.as_ref());
+    check_mjcf(text, base_dir, &access)?;
     let model = Model::from_str(text, base_dir).map_err(|e| parse_error(e, text))?;
     let tendon_ranges = tendon_ranges(text, model.compiler.autolimits);
     let mut warnings = Vec::new();
@@ -197,7 +200,7 @@ pub(super) fn load(
             };
             if g.contype == 0 && g.conaffinity == 0 {
                 if g.type_ == GeomType::Mesh
-                    && let Some(Err(path)) = mesh_file(&model, g, base_dir, opts)
+                    && let Some(Err(path)) = mesh_file(&model, g, base_dir, opts, &access)?
                 {
                     warnings.push(format!(
                         "{what}: visual mesh file {} not found; visual geometry skipped",
@@ -207,7 +210,7 @@ pub(super) fn load(
                 continue;
             }
             if let Some((kind, pose)) =
-                collision_geom(&model, g, base_dir, opts, &what, &mut warnings)?
+                collision_geom(&model, g, (base_dir, &access), opts, &what, &mut warnings)?
             {
                 shapes.push(CollisionShape::new(kind, pose, g.name.clone(), &what)?);
             }
@@ -323,7 +326,7 @@ pub(super) fn load(
 fn collision_geom(
     model: &Model,
     g: &mjcf_rs::body::Geom,
-    base_dir: &Path,
+    (base_dir, access): (&Path, &FileAccess<'_>),
     opts: &HandLoadOptions,
     what: &str,
     warnings: &mut Vec<String>,
@@ -400,7 +403,7 @@ fn collision_geom(
                     .collect();
                 ShapeKind::convex_hull(&points, None, what)?
             } else {
-                match mesh_file(model, g, base_dir, opts) {
+                match mesh_file(model, g, base_dir, opts, access)? {
                     Some(Ok(path)) => load_mesh_hull(&path, &scale, what)?,
                     Some(Err(path)) => {
                         return Err(HoldfastError::new(
@@ -429,26 +432,35 @@ fn collision_geom(
 }
 
 /// The file of a mesh geom's asset: `Ok(existing path)`, `Err(path tried)`, or `None` when
-/// the asset has no file (inline or unknown).
+/// the asset has no file (inline or unknown). Only files `access` lets in count as existing;
+/// one over its byte caps is an error.
 fn mesh_file(
     model: &Model,
     g: &mjcf_rs::body::Geom,
     base_dir: &Path,
     opts: &HandLoadOptions,
-) -> Option<std::result::Result<PathBuf, PathBuf>> {
-    let asset = model.assets.mesh(g.mesh.as_deref()?)?;
-    let resolved = model.resolve_mesh_file(asset, base_dir)?;
-    if resolved.is_file() {
-        return Some(Ok(resolved));
-    }
-    if let (Some(dir), Some(file)) = (&opts.mesh_dir, &asset.file) {
-        for candidate in [dir.join(file), dir.join(Path::new(file).file_name()?)] {
-            if candidate.is_file() {
-                return Some(Ok(candidate));
-            }
-        }
-    }
-    Some(Err(resolved))
+    access: &FileAccess<'_>,
+) -> Result<Option<std::result::Result<PathBuf, PathBuf>>> {
+    let Some(asset) = g.mesh.as_deref().and_then(|m| model.assets.mesh(m)) else {
+        return Ok(None);
+    };
+    let Some(resolved) = model.resolve_mesh_file(asset, base_dir) else {
+        return Ok(None);
+    };
+    let readable = |path: &Path| access.inside(path) && path.is_file();
+    let found = if readable(&resolved) {
+        Some(resolved.clone())
+    } else if let (Some(dir), Some(file)) = (&opts.mesh_dir, &asset.file) {
+        let mut candidates = vec![dir.join(file)];
+        candidates.extend(Path::new(file).file_name().map(|name| dir.join(name)));
+        candidates.into_iter().find(|candidate| readable(candidate))
+    } else {
+        None
+    };
+    Ok(Some(match found {
+        Some(path) => Ok(access.admit(asset.file.as_deref().unwrap_or_default(), &path)?),
+        None => Err(resolved),
+    }))
 }
 
 fn inertial(i: &mjcf_rs::body::Inertial) -> Inertial {

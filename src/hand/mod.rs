@@ -23,6 +23,7 @@ mod joint_space;
 mod kinematics;
 mod mjcf;
 mod report;
+mod source;
 mod surface;
 mod urdf;
 
@@ -37,6 +38,7 @@ pub use geometry::{CollisionShape, ShapeKind};
 pub use joint_space::JointSpace;
 pub use kinematics::KinematicState;
 pub use report::{HandReport, JointReport, LinkReport};
+pub use source::{FileConfinement, MAX_INCLUDES, MAX_XML_DEPTH};
 pub use surface::{Keypoint, SurfacePoint, load_contact_points_json, parse_contact_points_json};
 
 /// The file format a hand was loaded from.
@@ -64,6 +66,9 @@ pub struct HandLoadOptions {
     pub keypoints_per_link: usize,
     /// Seed for surface sampling (candidates, keypoints): same seed ⇒ same points.
     pub seed: u64,
+    /// Confine every file the description names to one directory, with byte caps (a
+    /// client's upload); `None`: read local files freely (the command line).
+    pub confinement: Option<FileConfinement>,
 }
 
 impl Default for HandLoadOptions {
@@ -74,6 +79,7 @@ impl Default for HandLoadOptions {
             candidates_per_link: 16,
             keypoints_per_link: 4,
             seed: 0,
+            confinement: None,
         }
     }
 }

@@ -8,6 +8,7 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 
 use super::assemble::{JointSpec, RawCoupling, RawHand, RawJoint, RawLink, assemble};
 use super::geometry::{CollisionShape, ShapeKind, load_mesh_hull};
+use super::source::FileAccess;
 use super::{
     HandFormat, HandLoadOptions, HandModel, Inertial, JointKind, finite, invalid, unit_axis,
 };
@@ -25,6 +26,9 @@ pub(super) fn load(
             "the URDF is empty",
         ));
     }
+    // Depth first: the XML reader recurses per level.
+    super::source::scan(text)?;
+    let access = FileAccess::new(opts.confinement.as_ref());
     let robot = urdf_rs::read_from_string(text).map_err(|e| {
         HoldfastError::new(ErrorKind::Parse, format!("the URDF does not parse: {e}"))
     })?;
@@ -32,6 +36,7 @@ pub(super) fn load(
     let resolver = MeshResolver {
         base_dir,
         mesh_dir: opts.mesh_dir.as_deref(),
+        access: &access,
     };
 
     let mut links = Vec::with_capacity(robot.links.len());
@@ -53,7 +58,7 @@ pub(super) fn load(
         }
         for v in &link.visual {
             if let urdf_rs::Geometry::Mesh { filename, .. } = &v.geometry
-                && resolver.find(filename).is_err()
+                && resolver.find(filename)?.is_err()
             {
                 warnings.push(format!(
                     "link '{}': visual mesh '{filename}' not found; visual geometry skipped",
@@ -206,7 +211,7 @@ fn geometry(
             half_length: length / 2.0,
         },
         urdf_rs::Geometry::Mesh { filename, scale } => {
-            let path = resolver.find(filename).map_err(|tried| {
+            let path = resolver.find(filename)?.map_err(|tried| {
                 HoldfastError::new(
                     ErrorKind::MissingFile,
                     format!(
@@ -235,17 +240,27 @@ fn geometry(
 struct MeshResolver<'a> {
     base_dir: &'a Path,
     mesh_dir: Option<&'a Path>,
+    access: &'a FileAccess<'a>,
 }
 
 impl MeshResolver<'_> {
-    /// The existing file `filename` refers to, or every path tried.
-    fn find(&self, filename: &str) -> std::result::Result<PathBuf, Vec<PathBuf>> {
-        let candidates = self.candidates(filename);
-        candidates
-            .iter()
-            .find(|p| p.is_file())
-            .cloned()
-            .ok_or(candidates)
+    /// The existing file `filename` refers to, or every path tried. Confined, only paths
+    /// inside the upload are tried (none: an error that says nothing of what lies outside),
+    /// and the file found must pass the byte caps.
+    fn find(&self, filename: &str) -> Result<std::result::Result<PathBuf, Vec<PathBuf>>> {
+        let candidates: Vec<PathBuf> = self
+            .candidates(filename)
+            .into_iter()
+            .filter(|p| self.access.inside(p))
+            .collect();
+        if candidates.is_empty() {
+            // Unconfined there is always a candidate, so this is an escape.
+            self.access.check_named(filename, Path::new("/"))?;
+        }
+        Ok(match candidates.iter().find(|p| p.is_file()) {
+            Some(path) => Ok(self.access.admit(filename, path)?),
+            None => Err(candidates),
+        })
     }
 
     fn candidates(&self, filename: &str) -> Vec<PathBuf> {
@@ -267,7 +282,9 @@ impl MeshResolver<'_> {
         } else {
             let path = Path::new(filename.strip_prefix("file://").unwrap_or(filename));
             if path.is_absolute() {
-                out.push(path.to_path_buf());
+                if !self.access.confined() {
+                    out.push(path.to_path_buf());
+                }
             } else {
                 out.extend(roots.iter().map(|r| r.join(path)));
             }

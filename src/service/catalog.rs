@@ -12,7 +12,7 @@ use serde_json::Value;
 use utoipa::ToSchema;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
-use crate::hand::{HandLoadOptions, HandModel};
+use crate::hand::{FileConfinement, HandLoadOptions, HandModel};
 use crate::mesh::{MeshFormat, ObjectModel, RawMesh, check_and_repair, read_mesh_bytes};
 
 use super::store::{AssetKind, AssetRow, Store, now};
@@ -279,11 +279,17 @@ impl Catalog {
         let source = self
             .source(AssetKind::Hand, id)?
             .ok_or_else(|| Self::not_found(AssetKind::Hand, id))?;
+        let upload_dir = source.path.parent().map(Path::to_path_buf);
         let model = Arc::new(HandModel::load(
             &source.path,
             &HandLoadOptions {
                 root_link: source.root_link,
-                mesh_dir: source.path.parent().map(Path::to_path_buf),
+                // A client's upload reads only its own files; the built-ins are ours.
+                confinement: upload_dir
+                    .as_ref()
+                    .filter(|_| !source.asset.builtin)
+                    .map(FileConfinement::new),
+                mesh_dir: upload_dir,
                 ..HandLoadOptions::default()
             },
         )?);
@@ -391,6 +397,7 @@ impl Catalog {
                 &HandLoadOptions {
                     root_link: root_link.clone(),
                     mesh_dir: Some(dir.clone()),
+                    confinement: Some(FileConfinement::new(&dir)),
                     ..HandLoadOptions::default()
                 },
             )?;

@@ -1,0 +1,177 @@
+//! Attacks on the real `holdfast serve` binary through hand uploads: nesting that overflowed
+//! the parser's stack, includes of devices and secrets, mesh paths out of the upload. After
+//! each the answer is a 4xx problem that names the problem and reveals nothing of the
+//! server's files, and the server still answers.
+
+mod service_common;
+
+use service_common::{Server, fixture_bytes};
+
+/// An MJCF hand of one sphere-geom body holding `inner` (which may be empty).
+fn mjcf_hand(before: &str, inner: &str) -> String {
+    format!(
+        "<mujoco model=\"h\">{before}<worldbody><body name=\"palm\"><geom type=\"sphere\" \
+         size=\"0.01\"/><body name=\"f\"><joint name=\"j\" type=\"hinge\" range=\"0 1\"/>\
+         <geom type=\"capsule\" size=\"0.005 0.02\"/>{inner}</body></body></worldbody></mujoco>"
+    )
+}
+
+fn detail(problem: &serde_json::Value) -> String {
+    problem["detail"].as_str().unwrap_or_default().to_string()
+}
+
+#[test]
+fn deep_nesting_is_refused_before_any_parser_recurses() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let levels = 20_000;
+    let deep = mjcf_hand(
+        "",
+        &format!("{}{}", "<body>".repeat(levels), "</body>".repeat(levels)),
+    );
+    let p = server
+        .post(
+            "/v1/hands?name=deep.xml",
+            "application/xml",
+            deep.as_bytes(),
+        )
+        .problem(422);
+    assert!(detail(&p).contains("deeper than 256"), "{p}");
+    server.assert_healthy();
+    // The same in a URDF, whose reader recurses too.
+    let urdf = format!(
+        "<robot name=\"r\"><link name=\"a\">{}{}</link></robot>",
+        "<x>".repeat(levels),
+        "</x>".repeat(levels)
+    );
+    let p = server
+        .post(
+            "/v1/hands?name=deep.urdf",
+            "application/xml",
+            urdf.as_bytes(),
+        )
+        .problem(422);
+    assert!(detail(&p).contains("deeper than 256"), "{p}");
+    server.assert_healthy();
+}
+
+#[test]
+fn includes_and_mesh_files_stay_inside_the_upload() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    // A device, a secret and a path that does not exist get one and the same answer.
+    let mut answers = Vec::new();
+    for target in ["/dev/zero", "/etc/shadow", "/etc/passwd", "/nope/none.xml"] {
+        let hand = mjcf_hand(&format!("<include file=\"{target}\"/>"), "");
+        let p = server
+            .post("/v1/hands?name=h.xml", "application/xml", hand.as_bytes())
+            .problem(422);
+        let message = detail(&p);
+        assert!(message.contains("outside its upload"), "{target}: {p}");
+        answers.push(message.replace(target, "TARGET"));
+        server.assert_healthy();
+    }
+    assert!(answers.windows(2).all(|w| w[0] == w[1]), "{answers:?}");
+    // Mesh files and directories by absolute path or `..`, visual or collision.
+    for (before, geom) in [
+        (
+            "<asset><mesh name=\"m\" file=\"/etc/passwd\"/></asset>",
+            "<geom type=\"mesh\" mesh=\"m\"/>",
+        ),
+        (
+            "<asset><mesh name=\"m\" file=\"../../objects/x.stl\"/></asset>",
+            "<geom type=\"mesh\" mesh=\"m\" contype=\"0\" conaffinity=\"0\"/>",
+        ),
+        (
+            "<compiler meshdir=\"/etc\"/><asset><mesh name=\"m\" file=\"passwd\"/></asset>",
+            "<geom type=\"mesh\" mesh=\"m\"/>",
+        ),
+    ] {
+        let hand = mjcf_hand(before, geom);
+        let p = server
+            .post("/v1/hands?name=h.xml", "application/xml", hand.as_bytes())
+            .problem(422);
+        assert!(detail(&p).contains("outside its upload"), "{before}: {p}");
+    }
+    // URDF: another client's upload through `package://` and `..`, and visual meshes at
+    // existing and missing absolute paths, all answered alike.
+    let object = server.post(
+        "/v1/objects?name=box.stl",
+        "model/stl",
+        &fixture_bytes("objects/box.stl"),
+    );
+    assert_eq!(object.status, 201, "{}", object.body);
+    let id = object.json()["id"].as_str().unwrap().to_string();
+    let stored: Vec<_> = walk(dir.path())
+        .into_iter()
+        .filter(|p| p.to_string_lossy().contains(&id))
+        .collect();
+    assert!(
+        !stored.is_empty(),
+        "the object's file is somewhere in the data dir"
+    );
+    let mut answers = Vec::new();
+    for mesh in [
+        format!("package://p/../../objects/{id}.stl"),
+        format!("../../objects/{id}.stl"),
+        "file:///etc/passwd".to_string(),
+        "/etc/passwd".to_string(),
+        "/etc/nope".to_string(),
+    ] {
+        for element in ["collision", "visual"] {
+            let urdf = format!(
+                "<robot name=\"r\"><link name=\"a\"><{element}><geometry><mesh \
+                 filename=\"{mesh}\"/></geometry></{element}><collision><geometry><box \
+                 size=\"0.01 0.01 0.01\"/></geometry></collision></link></robot>"
+            );
+            let p = server
+                .post("/v1/hands?name=r.urdf", "application/xml", urdf.as_bytes())
+                .problem(422);
+            let message = detail(&p);
+            assert!(message.contains("outside its upload"), "{mesh}: {p}");
+            answers.push(message.replace(&mesh, "MESH"));
+        }
+    }
+    assert!(answers.windows(2).all(|w| w[0] == w[1]), "{answers:?}");
+    server.assert_healthy();
+}
+
+#[test]
+fn includes_inside_the_upload_still_load() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let hand = mjcf_hand(
+        "<include file=\"parts/assets.xml\"/>",
+        "<geom type=\"mesh\" mesh=\"m\"/>",
+    );
+    let assets = b"<mujoco><asset><mesh name=\"m\" file=\"meshes/block.stl\"/></asset></mujoco>";
+    let block = fixture_bytes("objects/box.stl");
+    let r = server.post_multipart(
+        "/v1/hands",
+        &[
+            ("description", "hand.xml", hand.as_bytes()),
+            ("meshes", "parts/assets.xml", assets),
+            ("meshes", "meshes/block.stl", &block),
+        ],
+    );
+    assert_eq!(r.status, 201, "{}", r.body);
+    let report = &r.json()["report"];
+    assert_eq!(report["dof"], 1, "{report}");
+}
+
+/// Every file under `dir`.
+fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut files = Vec::new();
+    let mut pending = vec![dir.to_path_buf()];
+    while let Some(d) = pending.pop() {
+        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                pending.push(path);
+            } else {
+                files.push(path);
+            }
+        }
+    }
+    files
+}
