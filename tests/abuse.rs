@@ -1,10 +1,11 @@
-//! Attacks on the real `holdfast serve` binary through hand uploads: nesting that overflowed
-//! the parser's stack, includes of devices and secrets, mesh paths out of the upload. After
-//! each the answer is a 4xx problem that names the problem and reveals nothing of the
-//! server's files, and the server still answers.
+//! Attacks on the real `holdfast serve` binary: hand uploads with nesting that overflowed the
+//! parser's stack, includes of devices and secrets, mesh paths out of the upload; protocols
+//! that would simulate for days. After each the answer is a 4xx problem that names the
+//! problem and reveals nothing of the server's files, and the server still answers.
 
 mod service_common;
 
+use serde_json::json;
 use service_common::{Server, fixture_bytes};
 
 /// An MJCF hand of one sphere-geom body holding `inner` (which may be empty).
@@ -174,4 +175,40 @@ fn walk(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
         }
     }
     files
+}
+
+#[test]
+fn protocols_that_would_simulate_for_days_are_refused_at_submission() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    for (fields, named) in [
+        (json!({"settle_s": 1e7}), "settle_s"),
+        (json!({"trial_s": 86400.0}), "trial_s"),
+        (json!({"release_s": 1e300}), "release_s"),
+        (json!({"dt_s": 1e-9}), "dt_s"),
+        (
+            json!({"solver_iterations": 1_000_000u64}),
+            "solver_iterations",
+        ),
+        (
+            json!({"solver_pgs_iterations": 1_000_000u64}),
+            "solver_pgs_iterations",
+        ),
+        // Each within its own bound, together over the per-grasp budget.
+        (
+            json!({"trial_s": 30.0, "dt_s": 1e-4, "solver_iterations": 64}),
+            "substeps per grasp",
+        ),
+    ] {
+        let job = json!({"kind": "synthesize_and_validate", "hand": "three_finger",
+            "object": "sphere", "count": 2, "seed": 3, "steps": 100, "protocol_params": fields});
+        let p = server.post_json("/v1/jobs", &job).problem(422);
+        assert!(detail(&p).contains(named), "{fields}: {p}");
+    }
+    let drop = json!({"kind": "synthesize_and_validate", "hand": "three_finger",
+        "object": "sphere", "count": 2, "protocol": "drop/v5",
+        "protocol_params": {"drop_steps": 1_000_000_000u64}});
+    let p = server.post_json("/v1/jobs", &drop).problem(422);
+    assert!(detail(&p).contains("drop_steps"), "{p}");
+    server.assert_healthy();
 }

@@ -48,6 +48,10 @@ pub use protocol::{
     ProtocolHeader, ProtocolKind, ProtocolParams, ReportParams, SqueezeParams, StabilityParams,
     TrialParams, known_protocols, version_history,
 };
+pub use protocol::{
+    DT_RANGE_S, MAX_APPROACH_S, MAX_APPROACH_WAYPOINTS, MAX_DROP_STEPS, MAX_PHASE_S,
+    MAX_SOLVER_ITERATIONS, MAX_SUBSTEPS_PER_GRASP,
+};
 pub use run::{Direction, Phase};
 
 /// Why a grasp failed.

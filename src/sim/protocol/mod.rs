@@ -198,6 +198,24 @@ pub const MAX_APPROACH_WAYPOINTS: usize = 1000;
 /// approach run for hours.
 pub const MAX_APPROACH_S: f64 = 10.0;
 
+/// Longest squeeze (`settle_s`), release (`release_s`) or trial (`trial_s`) a protocol may
+/// ask for (s of simulated time; the defaults are 0.1–1 s).
+pub const MAX_PHASE_S: f64 = 30.0;
+
+/// Smallest and largest time step (`dt_s`, s).
+pub const DT_RANGE_S: [f64; 2] = [1e-4, 0.05];
+
+/// Most substeps (`solver_iterations`) and solver passes (`solver_pgs_iterations`) per step.
+pub const MAX_SOLVER_ITERATIONS: usize = 64;
+
+/// Most steps of a drop trial (`drop_steps`).
+pub const MAX_DROP_STEPS: usize = 100_000;
+
+/// Most solver substeps one grasp's protocol may take, all phases and trials run to their
+/// ends (the current six_axis_gravity takes 4 310, dexgraspbench/v1 13 152): the work a
+/// protocol's settings can ask for per grasp, bounded before any simulation.
+pub const MAX_SUBSTEPS_PER_GRASP: usize = 1_000_000;
+
 /// The version [`ProtocolParams::default`] follows: `six_axis_gravity`'s newest.
 pub const CURRENT_VERSION: u32 = 9;
 
@@ -466,18 +484,62 @@ impl ProtocolParams {
                  {approach_s} s (both legs); at most {MAX_APPROACH_S} s"
             )));
         }
-        if i.solver_pgs_iterations == 0 {
-            return Err(invalid(
-                "protocol parameter solver_pgs_iterations must be ≥ 1",
-            ));
+        for (name, value) in [
+            ("solver_iterations", i.solver_iterations),
+            ("solver_pgs_iterations", i.solver_pgs_iterations),
+        ] {
+            if !(1..=MAX_SOLVER_ITERATIONS).contains(&value) {
+                return Err(invalid(format!(
+                    "protocol parameter {name} = {value} must be within 1..={MAX_SOLVER_ITERATIONS}"
+                )));
+            }
         }
-        if i.solver_iterations == 0 {
-            return Err(invalid("protocol parameter solver_iterations must be ≥ 1"));
+        if !self.protocol.shape().six_directions && !(1..=MAX_DROP_STEPS).contains(&t.drop_steps) {
+            return Err(invalid(format!(
+                "protocol parameter drop_steps = {} must be within 1..={MAX_DROP_STEPS}",
+                t.drop_steps
+            )));
         }
-        if !self.protocol.shape().six_directions && t.drop_steps == 0 {
-            return Err(invalid("protocol parameter drop_steps must be ≥ 1"));
+        for (name, value) in [
+            ("settle_s", s.settle_s),
+            ("release_s", s.release_s),
+            ("trial_s", t.trial_s),
+        ] {
+            if value > MAX_PHASE_S {
+                return Err(invalid(format!(
+                    "protocol parameter {name} = {value} s is more than the {MAX_PHASE_S} s a \
+                     phase may last"
+                )));
+            }
+        }
+        let [dt_min, dt_max] = DT_RANGE_S;
+        if !(dt_min..=dt_max).contains(&i.dt_s) {
+            return Err(invalid(format!(
+                "protocol parameter dt_s = {} must be within {dt_min}..={dt_max} s",
+                i.dt_s
+            )));
+        }
+        let substeps = self.substeps_per_grasp();
+        if substeps > MAX_SUBSTEPS_PER_GRASP {
+            return Err(invalid(format!(
+                "the protocol takes {substeps} solver substeps per grasp (phases × steps × \
+                 solver_iterations); at most {MAX_SUBSTEPS_PER_GRASP}"
+            )));
         }
         Ok(())
+    }
+
+    /// Solver substeps of one grasp's protocol at most: every phase and trial run to its end.
+    pub fn substeps_per_grasp(&self) -> usize {
+        let directions = if self.protocol.shape().six_directions {
+            6
+        } else {
+            1
+        };
+        let approach = 2 * self.squeeze.approach_waypoints * self.waypoint_steps();
+        let steps =
+            approach + self.settle_steps() + self.release_steps() + directions * self.trial_steps();
+        steps.saturating_mul(self.integration.solver_iterations)
     }
 
     /// Steps of `seconds` at `dt_s`, rounded.
@@ -617,4 +679,31 @@ fn unknown_protocol(text: &str) -> HoldfastError {
 
 fn invalid(message: impl Into<String>) -> HoldfastError {
     HoldfastError::new(ErrorKind::InvalidArgument, message)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bounds refuse absurd requests, not the protocols themselves: every version of every
+    /// protocol validates and takes under a fiftieth of the per-grasp substep budget.
+    #[test]
+    fn every_version_is_within_the_bounds() {
+        for protocol in PROTOCOLS {
+            for version in protocol.versions {
+                let name = format!("{}/v{}", protocol.kind.name(), version.number);
+                let params = ProtocolParams::named(&name).unwrap();
+                params
+                    .validate()
+                    .unwrap_or_else(|e| panic!("{name}: {}", e.message));
+                let substeps = params.substeps_per_grasp();
+                assert!(
+                    substeps <= MAX_SUBSTEPS_PER_GRASP / 50,
+                    "{name}: {substeps}"
+                );
+            }
+        }
+        let current = ProtocolParams::default().substeps_per_grasp();
+        assert!((2_000..8_000).contains(&current), "{current}");
+    }
 }
