@@ -212,3 +212,43 @@ fn protocols_that_would_simulate_for_days_are_refused_at_submission() {
     assert!(detail(&p).contains("drop_steps"), "{p}");
     server.assert_healthy();
 }
+
+/// A job deep in a long trial stops at its next step check when cancelled: the protocol's
+/// step loops look at the flag, not only the gaps between trials.
+#[test]
+fn a_cancelled_job_stops_inside_a_long_trial() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    // One grasp's validation: six trials of 30 s at 1 ms steps with no early end (900 000
+    // substeps), minutes of work without the checks inside the trials.
+    let job = json!({"kind": "synthesize_and_validate", "hand": "parallel_jaw", "object": "box",
+        "count": 4, "seed": 0,
+        "protocol_params": {"trial_s": 30.0, "dt_s": 0.001, "solver_iterations": 5,
+            "rest_window_s": 0.0, "drift_window_s": 0.0}});
+    let id = server.submit(&job);
+    let started = std::time::Instant::now();
+    loop {
+        let status = server.get(&format!("/v1/jobs/{id}")).json();
+        if status["progress"]["phase"] == "validate" {
+            break;
+        }
+        assert!(
+            status["status"] == "queued" || status["status"] == "running",
+            "{status}"
+        );
+        assert!(
+            started.elapsed().as_secs() < 60,
+            "never reached validation: {status}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // Well inside the first grasp's trials.
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    let cancelled_at = std::time::Instant::now();
+    server.delete(&format!("/v1/jobs/{id}"));
+    let job = server.wait_for(&id, &["cancelled"], std::time::Duration::from_secs(20));
+    assert_eq!(job["status"], "cancelled", "{job}");
+    let took = cancelled_at.elapsed().as_secs_f64();
+    assert!(took < 10.0, "cancellation took {took} s");
+    server.assert_healthy();
+}

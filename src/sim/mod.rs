@@ -271,6 +271,7 @@ pub fn validate_grasps(
         object: world::ObjectBody::new(object, protocol)?,
         characteristic_length: object.characteristic_length(),
         params: protocol,
+        cancel,
     };
     let done = AtomicUsize::new(0);
     let results: Vec<GraspResult> = grasps
@@ -280,7 +281,7 @@ pub fn validate_grasps(
             if cancel.load(Ordering::Relaxed) {
                 return Err(cancelled());
             }
-            let result = run::validate_one(&ctx, grasp, cancel).map_err(|e| {
+            let result = run::validate_one(&ctx, grasp).map_err(|e| {
                 if e.kind == ErrorKind::Cancelled {
                     e
                 } else {

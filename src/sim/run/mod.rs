@@ -9,7 +9,7 @@ mod precheck;
 mod squeeze;
 mod trial;
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion};
 use rapier3d_f64::prelude::PhysicsPipeline;
@@ -37,6 +37,8 @@ pub(crate) struct Context<'a> {
     pub object: ObjectBody,
     pub characteristic_length: f64,
     pub params: &'a ProtocolParams,
+    /// Set when the batch is cancelled; every step loop looks at it.
+    pub cancel: &'a AtomicBool,
 }
 
 /// The trial directions of a protocol: six (±x, ±y, ±z) or −z alone.
@@ -70,11 +72,7 @@ struct Start {
 type Reached = Result<std::result::Result<Start, Failure>>;
 
 /// Runs the protocol on one grasp. `Err` only for bad input (unknown joints) or cancellation.
-pub(crate) fn validate_one(
-    ctx: &Context,
-    grasp: &GraspRecord,
-    cancel: &AtomicBool,
-) -> Result<GraspResult> {
+pub(crate) fn validate_one(ctx: &Context, grasp: &GraspRecord) -> Result<GraspResult> {
     let (hand, params) = (ctx.hand, ctx.params);
     let (root, q) = grasp.configuration(hand)?;
     let Approach {
@@ -145,7 +143,7 @@ pub(crate) fn validate_one(
     if let Err(failure) = record_start(ctx, &start.scene, &posed, &mut result) {
         return Ok(failed(result, failure));
     }
-    run_trials(ctx, &start, &mut result, cancel)?;
+    run_trials(ctx, &start, &mut result)?;
     result.success = result.failure_reason.is_none();
     Ok(result)
 }
@@ -171,7 +169,7 @@ fn squeeze_and_release(
         &posed.squeeze,
         params,
     )?;
-    if let Err(failure) = squeeze(&mut scene, pipeline, params, &mut result.steps) {
+    if let Err(failure) = squeeze(&mut scene, pipeline, params, &mut result.steps, ctx.cancel)? {
         return Ok(Err(failure));
     }
     // Evidence if the release fails; replaced by the released contact set otherwise.
@@ -183,7 +181,7 @@ fn squeeze_and_release(
     if result.contacts.is_empty() {
         return Ok(Err(Failure::without_phase(FailureReason::LostContact)));
     }
-    if let Err(failure) = release(&mut scene, pipeline, params, &mut result.steps) {
+    if let Err(failure) = release(&mut scene, pipeline, params, &mut result.steps, ctx.cancel)? {
         return Ok(Err(failure));
     }
     Ok(Ok(Start {
@@ -226,7 +224,14 @@ fn approach_free_object(
     scene.release_object(false);
     let reference = (scene.object_com(), scene.object_rotation());
     let legs = [(&pregrasp, &posed.q), (&posed.q, &posed.squeeze)];
-    if let Err(failure) = approach(&mut scene, pipeline, &legs, params, &mut result.steps) {
+    if let Err(failure) = approach(
+        &mut scene,
+        pipeline,
+        &legs,
+        params,
+        &mut result.steps,
+        ctx.cancel,
+    )? {
         return Ok(Err(failure));
     }
     Ok(Ok(Start {
@@ -290,12 +295,7 @@ fn record_start(
 /// The trials, each from a clone of the start; the first that fails names the failure. The
 /// protocols that start without a squeeze report the contacts that held the object at the end
 /// of its −z trial (under its weight).
-fn run_trials(
-    ctx: &Context,
-    start: &Start,
-    result: &mut GraspResult,
-    cancel: &AtomicBool,
-) -> Result<()> {
+fn run_trials(ctx: &Context, start: &Start, result: &mut GraspResult) -> Result<()> {
     let (hand, params) = (ctx.hand, ctx.params);
     let without_squeeze = matches!(
         params.protocol.shape().sequence,
@@ -309,10 +309,7 @@ fn run_trials(
         },
     };
     for &direction in trial_directions(params) {
-        if cancel.load(Ordering::Relaxed) {
-            return Err(super::cancelled());
-        }
-        let trial = run_trial(&start.scene, direction, params, &frame);
+        let trial = run_trial(&start.scene, direction, params, &frame, ctx.cancel)?;
         result.steps += trial.steps;
         if !trial.result.held && result.failure_reason.is_none() {
             let phase = Phase::Trial(direction);

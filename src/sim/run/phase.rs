@@ -1,5 +1,7 @@
 //! The phases of a protocol run, as results name them, and how a phase fails.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use std::fmt;
 
 use serde::{Deserialize, Serialize};
@@ -154,4 +156,17 @@ impl Failure {
             phase: None,
         }
     }
+}
+
+/// How often (in steps) the protocol's step loops look at the cancellation flag: a step is
+/// tens of microseconds, so a cancelled job stops within milliseconds.
+const CANCEL_CHECK_STEPS: usize = 32;
+
+/// `Err(cancelled)` when `cancel` is set, looked at on every [`CANCEL_CHECK_STEPS`]-th `step`
+/// of a phase's loop.
+pub(crate) fn check_cancel(cancel: &AtomicBool, step: usize) -> crate::error::Result<()> {
+    if step.is_multiple_of(CANCEL_CHECK_STEPS) && cancel.load(Ordering::Relaxed) {
+        return Err(crate::sim::cancelled());
+    }
+    Ok(())
 }

@@ -1,13 +1,15 @@
 //! The squeeze and the release: the motors press past the grasp pose on the object held
 //! fixed, then the object is freed and settles into the grasp, without load.
 
+use std::sync::atomic::AtomicBool;
+
 use nalgebra::Vector3;
 use rapier3d_f64::prelude::PhysicsPipeline;
 
 use crate::hand::{HandModel, JointKind, JointSpace, KinematicState};
 use crate::sim::protocol::{ProtocolParams, SqueezeRule};
 
-use super::phase::{Failure, Phase};
+use super::phase::{Failure, Phase, check_cancel};
 use super::precheck::LinkProximity;
 use crate::sim::world::Scene;
 
@@ -89,14 +91,16 @@ pub(crate) fn squeeze(
     pipeline: &mut PhysicsPipeline,
     params: &ProtocolParams,
     steps: &mut usize,
-) -> Result<(), Failure> {
-    for _ in 0..params.settle_steps() {
+    cancel: &AtomicBool,
+) -> crate::error::Result<Result<(), Failure>> {
+    for step in 0..params.settle_steps() {
+        check_cancel(cancel, step)?;
         *steps += 1;
         if !scene.step(pipeline, Vector3::zeros(), params) {
-            return Err(Failure::unstable(Phase::Squeeze));
+            return Ok(Err(Failure::unstable(Phase::Squeeze)));
         }
     }
-    Ok(())
+    Ok(Ok(()))
 }
 
 /// The release: the object becomes dynamic and settles into the grasp for `release_steps`,
@@ -107,23 +111,25 @@ pub(crate) fn release(
     pipeline: &mut PhysicsPipeline,
     params: &ProtocolParams,
     steps: &mut usize,
-) -> Result<(), Failure> {
+    cancel: &AtomicBool,
+) -> crate::error::Result<Result<(), Failure>> {
     scene.release_object(params.squeeze.release_cold_start);
     let com0 = scene.object_com();
     let rot0 = scene.object_rotation();
-    for _ in 0..params.release_steps() {
+    for step in 0..params.release_steps() {
+        check_cancel(cancel, step)?;
         *steps += 1;
         if !scene.step(pipeline, Vector3::zeros(), params) {
-            return Err(Failure::unstable(Phase::Release));
+            return Ok(Err(Failure::unstable(Phase::Release)));
         }
         if (scene.object_com() - com0).norm() >= params.trials.max_displacement_m
             || rot0.angle_to(&scene.object_rotation())
                 >= params.trials.max_rotation_deg.to_radians()
         {
-            return Err(Failure::slipped(Phase::Release));
+            return Ok(Err(Failure::slipped(Phase::Release)));
         }
     }
-    Ok(())
+    Ok(Ok(()))
 }
 
 /// The stand-in pregrasp of a record without one: the grasp opened by the squeeze's offsets,
@@ -149,7 +155,8 @@ pub(crate) fn approach(
     legs: &[(&Vec<f64>, &Vec<f64>)],
     params: &ProtocolParams,
     steps: &mut usize,
-) -> Result<(), Failure> {
+    cancel: &AtomicBool,
+) -> crate::error::Result<Result<(), Failure>> {
     let waypoints = params.squeeze.approach_waypoints;
     for (from, to) in legs {
         for w in 1..=waypoints {
@@ -160,13 +167,14 @@ pub(crate) fn approach(
                 .map(|(a, b)| a + (b - a) * share)
                 .collect();
             scene.set_motor_targets(&targets);
-            for _ in 0..params.waypoint_steps() {
+            for step in 0..params.waypoint_steps() {
+                check_cancel(cancel, step)?;
                 *steps += 1;
                 if !scene.step(pipeline, Vector3::zeros(), params) {
-                    return Err(Failure::unstable(Phase::Approach));
+                    return Ok(Err(Failure::unstable(Phase::Approach)));
                 }
             }
         }
     }
-    Ok(())
+    Ok(Ok(()))
 }

@@ -2,6 +2,7 @@
 //! violation of the hold limits, or an early end.
 
 use std::collections::VecDeque;
+use std::sync::atomic::AtomicBool;
 
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use rapier3d_f64::prelude::PhysicsPipeline;
@@ -11,7 +12,7 @@ use crate::sim::world::Scene;
 use crate::sim::{TrialEnd, TrialResult};
 
 use super::early_end::EarlyEnd;
-use super::phase::Direction;
+use super::phase::{Direction, check_cancel};
 
 pub(crate) struct TrialRun {
     pub result: TrialResult,
@@ -40,7 +41,8 @@ pub(crate) fn run_trial(
     direction: Direction,
     params: &ProtocolParams,
     frame: &TrialFrame,
-) -> TrialRun {
+    cancel: &AtomicBool,
+) -> crate::error::Result<TrialRun> {
     let shape = params.protocol.shape();
     let dir = Vector3::from(direction.vector());
     let mut scene = squeezed.clone();
@@ -72,6 +74,7 @@ pub(crate) fn run_trial(
     let mut ended = TrialEnd::FullTime;
     let (mut displacement, mut rotation) = (0.0, 0.0);
     for step in 0..total_steps {
+        check_cancel(cancel, step)?;
         steps += 1;
         if !scene.step(&mut pipeline, gravity, params) {
             ended = TrialEnd::Unstable;
@@ -124,7 +127,7 @@ pub(crate) fn run_trial(
         ended,
         TrialEnd::AtRest | TrialEnd::DriftBounded | TrialEnd::FullTime
     );
-    TrialRun {
+    Ok(TrialRun {
         result: TrialResult {
             direction,
             displacement_m: displacement,
@@ -137,5 +140,5 @@ pub(crate) fn run_trial(
         steps,
         unstable: ended == TrialEnd::Unstable,
         end: scene,
-    }
+    })
 }
