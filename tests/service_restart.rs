@@ -78,3 +78,33 @@ fn sigterm_interrupts_the_running_job_and_the_next_start_completes_it() {
     );
     server.wait_for(&after, &["succeeded"], Duration::from_secs(60));
 }
+
+/// A job that takes the server down on every run (here: killed twice while it runs) is run
+/// again after the first crash and stored `failed`, naming why, after the second: it cannot
+/// keep the service down.
+#[test]
+fn a_job_running_at_two_crashes_is_failed_instead_of_run_a_third_time() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let id = server.submit(&running_job(2));
+    server.wait_for(&id, &["running"], Duration::from_secs(30));
+    server.kill();
+    let server = Server::start(dir.path(), &[]);
+    server.wait_for(&id, &["running"], Duration::from_secs(30));
+    server.kill();
+    let server = Server::start(dir.path(), &[]);
+    let job = server.get(&format!("/v1/jobs/{id}")).json();
+    assert_eq!(job["status"], "failed", "{job}");
+    assert_eq!(
+        (job["attempts"].as_u64(), job["interruptions"].as_u64()),
+        (Some(2), Some(2)),
+        "{job}"
+    );
+    assert!(
+        job["error"].to_string().contains("not run a third time"),
+        "{job}"
+    );
+    // Other work goes on.
+    let next = server.submit(&small_job(2));
+    server.wait_for(&next, &["succeeded"], Duration::from_secs(60));
+}

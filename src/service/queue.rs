@@ -4,7 +4,8 @@
 //!
 //! Statuses: `queued` → `running` → `succeeded` | `failed` | `cancelled`; a run stopped by a
 //! shutdown (or found `running` after a crash) becomes `interrupted` and is run again at the
-//! next start, `attempts` counting the starts.
+//! next start, `attempts` counting the starts; one found `running` after its second crash is
+//! stored `failed` instead.
 
 use std::collections::{HashMap, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
@@ -155,7 +156,16 @@ impl JobQueue {
         workers: usize,
         max_queued: usize,
     ) -> Result<JobQueue> {
-        let pending: VecDeque<String> = store.recover()?.into();
+        let crashed_twice = runner.problem_json(&HoldfastError::new(
+            ErrorKind::Io,
+            "the server stopped without shutting down (a crash, an abort or a kill) twice while \
+             this job ran; it is not run a third time",
+        ));
+        let (pending, failed) = store.recover(&crashed_twice)?;
+        if failed > 0 {
+            tracing::warn!(jobs = failed, "jobs running at a second crash are failed");
+        }
+        let pending: VecDeque<String> = pending.into();
         if !pending.is_empty() {
             tracing::info!(jobs = pending.len(), "re-queued jobs from the previous run");
         }

@@ -47,6 +47,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     progress_total INTEGER NOT NULL DEFAULT 0,
     attempts INTEGER NOT NULL DEFAULT 0,
     interruptions INTEGER NOT NULL DEFAULT 0,
+    crashes INTEGER NOT NULL DEFAULT 0,
     created_at REAL NOT NULL,
     started_at REAL,
     finished_at REAL,
@@ -247,6 +248,15 @@ impl Store {
         )
         .map_err(db_error)?;
         conn.execute_batch(SCHEMA).map_err(db_error)?;
+        // Stores made before the crash count have no column for it.
+        let has_crashes = conn
+            .prepare("SELECT 1 FROM pragma_table_info('jobs') WHERE name = 'crashes'")
+            .and_then(|mut s| s.exists([]))
+            .map_err(db_error)?;
+        if !has_crashes {
+            conn.execute_batch("ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0")
+                .map_err(db_error)?;
+        }
         Ok(Store {
             conn: Mutex::new(conn),
             data_dir: data_dir.to_path_buf(),
@@ -414,19 +424,31 @@ impl Store {
         .map(|n| n == 1)
     }
 
-    /// At startup: jobs left `running` by a process that died become `interrupted` (one more
-    /// interruption); returns the ids of every job waiting to run (`queued` or `interrupted`),
-    /// in acceptance order.
-    pub fn recover(&self) -> Result<Vec<String>> {
+    /// At startup: jobs left `running` by a process that died (a crash) become `interrupted`
+    /// (one more interruption and crash), unless this is their second crash: then they are
+    /// stored `failed` with `crashed_twice` (a problem document, JSON text), so that a job
+    /// that takes the process down cannot do so on every start. Returns the ids of every job
+    /// waiting to run (`queued` or `interrupted`), in acceptance order, and the number failed.
+    pub fn recover(&self, crashed_twice: &str) -> Result<(Vec<String>, usize)> {
         self.with(|c| {
+            let failed = c.execute(
+                "UPDATE jobs SET status = 'failed', error = ?1, finished_at = ?2, \
+                 interruptions = interruptions + 1, crashes = crashes + 1 \
+                 WHERE status = 'running' AND crashes >= 1",
+                params![crashed_twice, now()],
+            )?;
             c.execute(
-                "UPDATE jobs SET status = 'interrupted', interruptions = interruptions + 1 \
-                 WHERE status = 'running'",
+                "UPDATE jobs SET status = 'interrupted', interruptions = interruptions + 1, \
+                 crashes = crashes + 1 WHERE status = 'running'",
                 [],
             )?;
-            c.prepare("SELECT id FROM jobs WHERE status IN ('queued', 'interrupted') ORDER BY seq")?
+            let pending = c
+                .prepare(
+                    "SELECT id FROM jobs WHERE status IN ('queued', 'interrupted') ORDER BY seq",
+                )?
                 .query_map([], |r| r.get(0))?
-                .collect()
+                .collect::<rusqlite::Result<_>>()?;
+            Ok((pending, failed))
         })
     }
 
@@ -472,7 +494,10 @@ mod tests {
             assert!(!store.cancel_queued("b").unwrap());
         }
         let store = Store::open(dir.path()).unwrap();
-        assert_eq!(store.recover().unwrap(), vec!["a", "c"]);
+        assert_eq!(
+            store.recover("{}").unwrap(),
+            (vec!["a".into(), "c".into()], 0)
+        );
         let a = store.job("a").unwrap().unwrap();
         assert_eq!(
             (a.status.as_str(), a.attempts, a.interruptions),
@@ -491,6 +516,67 @@ mod tests {
                 ("succeeded".into(), 1)
             ]
         );
+    }
+
+    /// A job that crashes the process runs again after the first crash, and is stored failed
+    /// after the second instead of running a third time; a graceful interruption between
+    /// them does not count as a crash.
+    #[test]
+    fn a_job_running_at_two_crashes_is_failed_not_run_a_third_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let crash_and_reopen = |id: &str| {
+            let store = Store::open(dir.path()).unwrap();
+            store.mark_running(id).unwrap();
+            drop(store);
+            Store::open(dir.path())
+                .unwrap()
+                .recover("{\"title\":\"crashed twice\"}")
+                .unwrap()
+        };
+        Store::open(dir.path())
+            .unwrap()
+            .insert_job(&job("a"))
+            .unwrap();
+        assert_eq!(crash_and_reopen("a"), (vec!["a".to_string()], 0));
+        {
+            let store = Store::open(dir.path()).unwrap();
+            store.mark_running("a").unwrap();
+            store.finish_job("a", &JobEnd::Interrupted, 1, 4).unwrap();
+            assert_eq!(store.recover("{}").unwrap(), (vec!["a".to_string()], 0));
+        }
+        assert_eq!(crash_and_reopen("a"), (vec![], 1));
+        let store = Store::open(dir.path()).unwrap();
+        let a = store.job("a").unwrap().unwrap();
+        assert_eq!(
+            (a.status.as_str(), a.attempts, a.interruptions),
+            ("failed", 3, 3)
+        );
+        assert_eq!(a.error.as_deref(), Some("{\"title\":\"crashed twice\"}"));
+        assert!(a.finished_at.is_some());
+    }
+
+    /// A store written before the crash count opens, gains the column, and recovers.
+    #[test]
+    fn a_store_without_the_crash_count_is_migrated() {
+        let dir = tempfile::tempdir().unwrap();
+        {
+            let conn = Connection::open(dir.path().join(DATABASE_FILE)).unwrap();
+            conn.execute_batch(&SCHEMA.replace("    crashes INTEGER NOT NULL DEFAULT 0,\n", ""))
+                .unwrap();
+            let columns: Vec<String> = conn
+                .prepare("SELECT name FROM pragma_table_info('jobs')")
+                .unwrap()
+                .query_map([], |r| r.get(0))
+                .unwrap()
+                .collect::<rusqlite::Result<_>>()
+                .unwrap();
+            assert!(columns.contains(&"attempts".to_string()));
+            assert!(!columns.contains(&"crashes".to_string()));
+        }
+        let store = Store::open(dir.path()).unwrap();
+        store.insert_job(&job("a")).unwrap();
+        store.mark_running("a").unwrap();
+        assert_eq!(store.recover("{}").unwrap(), (vec!["a".to_string()], 0));
     }
 
     #[test]
