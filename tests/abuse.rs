@@ -252,3 +252,43 @@ fn a_cancelled_job_stops_inside_a_long_trial() {
     assert!(took < 10.0, "cancellation took {took} s");
     server.assert_healthy();
 }
+
+#[test]
+fn hands_with_thousands_of_links_or_geoms_are_refused_by_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    // A 20 000-link chain (the kinematic tree is walked link by link).
+    let links = 20_000;
+    let mut urdf = String::from("<robot name=\"r\">");
+    for i in 0..links {
+        urdf += &format!(
+            "<link name=\"l{i}\"><collision><geometry><sphere radius=\"0.01\"/></geometry>\
+             </collision></link>"
+        );
+    }
+    for i in 1..links {
+        urdf += &format!(
+            "<joint name=\"j{i}\" type=\"revolute\"><parent link=\"l{}\"/><child \
+             link=\"l{i}\"/><axis xyz=\"0 0 1\"/><limit lower=\"0\" upper=\"1\" effort=\"1\" \
+             velocity=\"1\"/></joint>",
+            i - 1
+        );
+    }
+    urdf += "</robot>";
+    let p = server
+        .post(
+            "/v1/hands?name=chain.urdf",
+            "application/xml",
+            urdf.as_bytes(),
+        )
+        .problem(422);
+    assert!(detail(&p).contains("20000 links"), "{p}");
+    // One body with 100 000 geoms.
+    let geoms = "<geom type=\"sphere\" size=\"0.01\"/>".repeat(100_000);
+    let hand = mjcf_hand("", &geoms);
+    let p = server
+        .post("/v1/hands?name=g.xml", "application/xml", hand.as_bytes())
+        .problem(422);
+    assert!(detail(&p).contains("collision shapes"), "{p}");
+    server.assert_healthy();
+}

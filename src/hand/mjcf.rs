@@ -60,6 +60,12 @@ pub(super) fn load(
     let mut joints = Vec::new();
     let mut joint_refs = HashMap::new();
     let mut known_joints = std::collections::HashSet::new();
+    // Body 0 is the world.
+    super::check_counts(
+        model.bodies.len().saturating_sub(1),
+        model.bodies.iter().map(|b| b.body.joints.len()).sum(),
+        model.bodies.iter().map(|b| b.body.geoms.len()).sum(),
+    )?;
     for (id, entry) in model.bodies_iter() {
         let body = &entry.body;
         let name = body_name(id);

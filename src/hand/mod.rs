@@ -51,6 +51,33 @@ pub enum HandFormat {
     Mjcf,
 }
 
+/// Most links (URDF links, MJCF bodies) a hand description may have: a hand on an arm has
+/// well under a hundred; the loaders and the self-collision pairs (n²/2) grow with it.
+pub const MAX_LINKS: usize = 512;
+
+/// Most joints a hand description may have.
+pub const MAX_JOINTS: usize = 512;
+
+/// Most collision shapes (geoms, URDF collisions) a hand description may have.
+pub const MAX_COLLISION_SHAPES: usize = 4096;
+
+/// Refuses a description with more than [`MAX_LINKS`] links, [`MAX_JOINTS`] joints or
+/// [`MAX_COLLISION_SHAPES`] geoms, before any per-link work.
+fn check_counts(links: usize, joints: usize, shapes: usize) -> Result<()> {
+    for (what, count, max) in [
+        ("links", links, MAX_LINKS),
+        ("joints", joints, MAX_JOINTS),
+        ("collision shapes", shapes, MAX_COLLISION_SHAPES),
+    ] {
+        if count > max {
+            return Err(invalid(format!(
+                "the description has {count} {what}; a hand may have at most {max}"
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Options for loading a hand.
 #[derive(Debug, Clone)]
 pub struct HandLoadOptions {

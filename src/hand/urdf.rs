@@ -39,6 +39,11 @@ pub(super) fn load(
         access: &access,
     };
 
+    super::check_counts(
+        robot.links.len(),
+        robot.joints.len(),
+        robot.links.iter().map(|l| l.collision.len()).sum(),
+    )?;
     let mut links = Vec::with_capacity(robot.links.len());
     for link in &robot.links {
         let mut shapes = Vec::new();
