@@ -292,3 +292,40 @@ fn hands_with_thousands_of_links_or_geoms_are_refused_by_count() {
     assert!(detail(&p).contains("collision shapes"), "{p}");
     server.assert_healthy();
 }
+
+/// `GET /v1/limits` lists the bounds the server checks, with the values its flags set.
+#[test]
+fn the_limits_route_lists_every_bound_with_its_value() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &["--max-sampler-steps", "1234"]);
+    let limits = server.get("/v1/limits").json();
+    let value = |name: &str| {
+        limits
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|l| l["name"] == name)
+            .unwrap_or_else(|| panic!("{name} missing: {limits}"))
+            .clone()
+    };
+    assert_eq!(value("max_sampler_steps")["value"], 1234.0);
+    assert_eq!(value("max_sampler_steps")["flag"], "--max-sampler-steps");
+    assert_eq!(
+        value("max_xml_depth")["value"],
+        holdfast::hand::MAX_XML_DEPTH as f64
+    );
+    assert!(value("max_xml_depth").get("flag").is_none());
+    assert_eq!(
+        value("max_substeps_per_grasp")["value"],
+        holdfast::sim::MAX_SUBSTEPS_PER_GRASP as f64
+    );
+    // The flag's value is the one enforced.
+    let job = json!({"kind": "synthesize", "hand": "three_finger", "object": "sphere",
+        "count": 1, "steps": 1235});
+    let p = server.post_json("/v1/jobs", &job).problem(422);
+    assert_eq!(p["limit"], "max_sampler_steps", "{p}");
+    for limit in limits.as_array().unwrap() {
+        assert!(limit["value"].as_f64().unwrap() > 0.0, "{limit}");
+        assert!(!limit["bounds"].as_str().unwrap().is_empty(), "{limit}");
+    }
+}

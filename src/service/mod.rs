@@ -199,6 +199,7 @@ impl AppState {
         routes::jobs::result,
         routes::jobs::events,
         routes::quality::quality,
+        routes::limits::get,
         routes::health::healthz,
         routes::health::readyz,
         routes::health::metrics,
@@ -213,13 +214,14 @@ impl AppState {
         routes::jobs::JobProgress,
         routes::quality::QualityRequest,
         routes::health::Health,
+        routes::limits::Limit,
     )),
     tags(
         (name = "objects", description = "Object meshes (OBJ, STL, PLY)"),
         (name = "hands", description = "Hand descriptions (URDF, MJCF)"),
         (name = "jobs", description = "Background synthesis and validation"),
         (name = "quality", description = "Exact force-closure metrics"),
-        (name = "operations", description = "Health, readiness, metrics, this document"),
+        (name = "operations", description = "Health, readiness, metrics, limits, this document"),
     )
 )]
 pub struct ApiDoc;

@@ -4,6 +4,7 @@
 pub mod hands;
 pub mod health;
 pub mod jobs;
+pub mod limits;
 pub mod objects;
 pub mod quality;
 
@@ -32,6 +33,7 @@ pub fn routes() -> Router<SharedState> {
         .route("/v1/jobs/{id}/result", get(jobs::result))
         .route("/v1/jobs/{id}/events", get(jobs::events))
         .route("/v1/quality", post(quality::quality))
+        .route("/v1/limits", get(limits::get))
         .route("/healthz", get(health::healthz))
         .route("/readyz", get(health::readyz))
         .route("/metrics", get(health::metrics))

@@ -1,0 +1,210 @@
+//! `GET /v1/limits`: every bound a request is checked against, with its value, so a client can
+//! stay within them instead of learning them from 4xx answers.
+
+use axum::Json;
+use axum::extract::State;
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use crate::hand::{
+    FileConfinement, MAX_COLLISION_SHAPES, MAX_INCLUDES, MAX_JOINTS, MAX_LINKS, MAX_XML_DEPTH,
+};
+use crate::quality::MAX_CONE_EDGES;
+use crate::service::{Limits, SharedState};
+use crate::sim::{
+    DT_RANGE_S, MAX_APPROACH_S, MAX_APPROACH_WAYPOINTS, MAX_DROP_STEPS, MAX_PHASE_S,
+    MAX_SOLVER_ITERATIONS, MAX_SUBSTEPS_PER_GRASP,
+};
+use crate::synth::MAX_OBJECT_SAMPLES;
+
+/// One bound.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct Limit {
+    /// Its name, as problem documents give it in `limit` where they name one.
+    pub name: &'static str,
+    /// Its value, in `unit`.
+    pub value: f64,
+    /// `bytes`, `count`, `s`, `steps`, `levels` or `files`.
+    pub unit: &'static str,
+    /// What it bounds.
+    pub bounds: &'static str,
+    /// The `holdfast serve` flag that sets it; none for the bounds built into the library.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub flag: Option<&'static str>,
+}
+
+/// Every bound, those `serve` sets first.
+pub fn limits(limits: &Limits) -> Vec<Limit> {
+    let served = |name, value: usize, unit, bounds, flag| Limit {
+        name,
+        value: value as f64,
+        unit,
+        bounds,
+        flag: Some(flag),
+    };
+    let fixed = |name, value: f64, unit, bounds| Limit {
+        name,
+        value,
+        unit,
+        bounds,
+        flag: None,
+    };
+    let confinement = FileConfinement::new("");
+    vec![
+        served(
+            "max_body_bytes",
+            limits.max_body_bytes,
+            "bytes",
+            "a request body (413)",
+            "--max-body-bytes",
+        ),
+        served(
+            "max_triangles",
+            limits.max_triangles,
+            "count",
+            "triangles of an uploaded mesh (413)",
+            "--max-triangles",
+        ),
+        served(
+            "max_grasps_per_job",
+            limits.max_grasps_per_job,
+            "count",
+            "grasps a job synthesizes or validates (422)",
+            "--max-grasps-per-job",
+        ),
+        served(
+            "max_sampler_steps",
+            limits.max_sampler_steps,
+            "steps",
+            "annealing, estimate-refinement and margin-refinement steps of a chain, each (422)",
+            "--max-sampler-steps",
+        ),
+        served(
+            "max_queued_jobs",
+            limits.max_queued_jobs,
+            "count",
+            "jobs waiting to run (429)",
+            "--max-queued-jobs",
+        ),
+        served(
+            "max_quality_contacts",
+            limits.max_quality_contacts,
+            "count",
+            "contacts of a quality request (422)",
+            "--max-quality-contacts",
+        ),
+        fixed(
+            "max_cone_edges",
+            MAX_CONE_EDGES as f64,
+            "count",
+            "friction-cone edges of Q1 (422)",
+        ),
+        fixed(
+            "max_object_samples",
+            MAX_OBJECT_SAMPLES as f64,
+            "count",
+            "energy.object_samples (422)",
+        ),
+        fixed(
+            "max_xml_depth",
+            MAX_XML_DEPTH as f64,
+            "levels",
+            "element nesting of a hand description (422)",
+        ),
+        fixed(
+            "max_includes",
+            MAX_INCLUDES as f64,
+            "files",
+            "MJCF includes of a hand description (422)",
+        ),
+        fixed(
+            "max_links",
+            MAX_LINKS as f64,
+            "count",
+            "links of a hand description (422)",
+        ),
+        fixed(
+            "max_joints",
+            MAX_JOINTS as f64,
+            "count",
+            "joints of a hand description (422)",
+        ),
+        fixed(
+            "max_collision_shapes",
+            MAX_COLLISION_SHAPES as f64,
+            "count",
+            "collision shapes of a hand description (422)",
+        ),
+        fixed(
+            "max_hand_file_bytes",
+            confinement.max_file_bytes as f64,
+            "bytes",
+            "each file an uploaded hand reads (422)",
+        ),
+        fixed(
+            "max_hand_total_bytes",
+            confinement.max_total_bytes as f64,
+            "bytes",
+            "all files an uploaded hand reads (422)",
+        ),
+        fixed(
+            "max_phase_s",
+            MAX_PHASE_S,
+            "s",
+            "settle_s, release_s and trial_s of a protocol, each (422)",
+        ),
+        fixed(
+            "min_dt_s",
+            DT_RANGE_S[0],
+            "s",
+            "the protocol's dt_s, from below (422)",
+        ),
+        fixed(
+            "max_dt_s",
+            DT_RANGE_S[1],
+            "s",
+            "the protocol's dt_s, from above (422)",
+        ),
+        fixed(
+            "max_solver_iterations",
+            MAX_SOLVER_ITERATIONS as f64,
+            "count",
+            "solver_iterations and solver_pgs_iterations, each (422)",
+        ),
+        fixed(
+            "max_drop_steps",
+            MAX_DROP_STEPS as f64,
+            "steps",
+            "drop_steps of the drop protocols (422)",
+        ),
+        fixed(
+            "max_approach_waypoints",
+            MAX_APPROACH_WAYPOINTS as f64,
+            "count",
+            "approach_waypoints per leg (422)",
+        ),
+        fixed(
+            "max_approach_s",
+            MAX_APPROACH_S,
+            "s",
+            "the approach, both legs (422)",
+        ),
+        fixed(
+            "max_substeps_per_grasp",
+            MAX_SUBSTEPS_PER_GRASP as f64,
+            "steps",
+            "solver substeps of one grasp's protocol, all phases (422)",
+        ),
+    ]
+}
+
+/// Every bound a request is checked against, with the `serve` flag that sets it if any.
+#[utoipa::path(
+    get,
+    path = "/v1/limits",
+    tag = "operations",
+    responses((status = 200, description = "The bounds", body = [Limit]))
+)]
+pub async fn get(State(state): State<SharedState>) -> Json<Vec<Limit>> {
+    Json(limits(&state.limits))
+}
