@@ -125,11 +125,39 @@ fn safe_relative(name: &str) -> Result<PathBuf> {
     }
 }
 
+/// Marks the temporary files [`write_file`] writes before renaming them into place.
+const PARTIAL_MARK: &str = ".partial-";
+
+/// Writes `bytes` to `path` durably: into a temporary file beside it, synced, renamed into
+/// place, and the directory synced, so that after a crash the file is either absent or
+/// whole (never a prefix), and present once this returns.
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    if let Some(parent) = path.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| HoldfastError::io(parent, &e))?;
+    use std::io::Write;
+    let parent = path.parent().unwrap_or_else(|| Path::new("."));
+    std::fs::create_dir_all(parent).map_err(|e| HoldfastError::io(parent, &e))?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy())
+        .unwrap_or_default();
+    let temporary = parent.join(format!(".{name}{PARTIAL_MARK}{}", new_id()));
+    let written = std::fs::File::create(&temporary)
+        .and_then(|mut file| {
+            file.write_all(bytes)?;
+            file.sync_all()
+        })
+        .and_then(|()| std::fs::rename(&temporary, path));
+    if let Err(e) = written {
+        let _ = std::fs::remove_file(&temporary);
+        return Err(HoldfastError::io(path, &e));
     }
-    std::fs::write(path, bytes).map_err(|e| HoldfastError::io(path, &e))
+    sync_dir(parent)
+}
+
+/// Makes a directory's entries (a rename, a new subdirectory) durable.
+fn sync_dir(dir: &Path) -> Result<()> {
+    std::fs::File::open(dir)
+        .and_then(|d| d.sync_all())
+        .map_err(|e| HoldfastError::io(dir, &e))
 }
 
 /// The model name of a hand description, else `fallback`.
@@ -145,14 +173,60 @@ impl Catalog {
     /// The catalog over `store`, with built-ins from `fixtures_dir/objects` and
     /// `fixtures_dir/hands` (either may be absent).
     pub fn new(store: Arc<Store>, fixtures_dir: &Path) -> Catalog {
-        Catalog {
+        let catalog = Catalog {
             store,
             builtin_objects: files_by_stem(&fixtures_dir.join("objects"), &OBJECT_EXTENSIONS),
             builtin_hands: files_by_stem(&fixtures_dir.join("hands"), &HAND_EXTENSIONS),
             objects: Mutex::default(),
             hands: Mutex::default(),
             builtin_reports: Mutex::default(),
+        };
+        match catalog.sweep_orphans() {
+            Ok(0) => {}
+            Ok(removed) => tracing::info!(removed, "removed upload files without a stored row"),
+            Err(e) => tracing::warn!(error = %e.message, "could not sweep the upload directories"),
         }
+        catalog
+    }
+
+    /// Removes what an upload interrupted by a crash left: temporary files, and files or
+    /// directories under `objects/` and `hands/` that no stored row names (the row is written
+    /// last, so these were never answered 201). Returns how many entries it removed.
+    fn sweep_orphans(&self) -> Result<usize> {
+        let data_dir = self.store.data_dir();
+        let mut removed = 0;
+        for (kind, dir) in [(AssetKind::Object, "objects"), (AssetKind::Hand, "hands")] {
+            let dir = data_dir.join(dir);
+            let Ok(entries) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            let kept: std::collections::HashSet<PathBuf> = self
+                .store
+                .assets(kind)?
+                .iter()
+                .filter_map(|row| {
+                    // objects/<id>.<ext> is the file; hands/<id>/... the directory.
+                    let file = Path::new(&row.file);
+                    let top = file.components().nth(1)?;
+                    Some(dir.join(top.as_os_str()))
+                })
+                .collect();
+            for entry in entries.flatten() {
+                let path = entry.path();
+                if kept.contains(&path) {
+                    continue;
+                }
+                let gone = if path.is_dir() {
+                    std::fs::remove_dir_all(&path)
+                } else {
+                    std::fs::remove_file(&path)
+                };
+                if gone.is_ok() {
+                    removed += 1;
+                }
+            }
+        }
+        Ok(removed)
     }
 
     /// The store.
@@ -392,6 +466,8 @@ impl Catalog {
             }
             let path = dir.join(&file_name);
             write_file(&path, description)?;
+            // The upload's directory itself is a new entry of hands/.
+            sync_dir(dir.parent().unwrap_or(&dir))?;
             let model = HandModel::load(
                 &path,
                 &HandLoadOptions {
@@ -489,5 +565,50 @@ mod tests {
             "link 'tip': mesh not found, tried meshes/tip.stl, hands/tip.stl"
         );
         assert_eq!(e.file.as_deref(), Some(Path::new("hand.urdf")));
+    }
+
+    /// What a crash mid-upload leaves (temporary files, files and directories without a row)
+    /// is removed at the next start; every stored upload keeps its bytes.
+    #[test]
+    fn orphaned_upload_files_are_swept_at_start() {
+        let data = tempfile::tempdir().unwrap();
+        let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let store = Arc::new(Store::open(data.path()).unwrap());
+        let catalog = Catalog::new(Arc::clone(&store), &fixtures);
+        let stl = std::fs::read(fixtures.join("objects/box.stl")).unwrap();
+        let raw = Catalog::parse_mesh(&stl, MeshFormat::Stl, "box.stl", 1_000_000).unwrap();
+        let object = catalog
+            .add_object("box.stl", MeshFormat::Stl, &stl, &raw)
+            .unwrap();
+        let urdf = std::fs::read(fixtures.join("hands/three_finger.urdf")).unwrap();
+        let hand = catalog
+            .add_hand("three_finger.urdf", &urdf, &[], None)
+            .unwrap();
+        let orphans = [
+            data.path().join("objects/0123.stl"),
+            data.path().join(format!("objects/.x.stl{PARTIAL_MARK}1")),
+            data.path().join("hands/0123/hand.urdf"),
+        ];
+        for orphan in &orphans {
+            std::fs::create_dir_all(orphan.parent().unwrap()).unwrap();
+            std::fs::write(orphan, b"half an upload").unwrap();
+        }
+        drop(catalog);
+        let catalog = Catalog::new(Arc::clone(&store), &fixtures);
+        for orphan in &orphans {
+            assert!(!orphan.exists(), "{} survived", orphan.display());
+        }
+        assert!(!data.path().join("hands/0123").exists());
+        let object_row = store.asset(AssetKind::Object, &object.id).unwrap().unwrap();
+        assert_eq!(
+            std::fs::read(data.path().join(object_row.file)).unwrap(),
+            stl
+        );
+        let hand_row = store.asset(AssetKind::Hand, &hand.id).unwrap().unwrap();
+        assert_eq!(
+            std::fs::read(data.path().join(hand_row.file)).unwrap(),
+            urdf
+        );
+        assert!(catalog.hand(&hand.id).is_ok());
     }
 }
