@@ -329,3 +329,33 @@ fn the_limits_route_lists_every_bound_with_its_value() {
         assert!(!limit["bounds"].as_str().unwrap().is_empty(), "{limit}");
     }
 }
+
+/// Every rejection is a problem document, also those axum would answer in plain text, and a
+/// JSON route takes only JSON (a web page can post `text/plain` cross-site without asking).
+#[test]
+fn rejections_are_problem_documents_and_json_routes_take_only_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let job = json!({"kind": "synthesize", "hand": "three_finger", "object": "sphere", "count": 1})
+        .to_string();
+    for media in ["text/plain", "application/x-www-form-urlencoded", ""] {
+        let p = server.post("/v1/jobs", media, job.as_bytes()).problem(415);
+        assert!(detail(&p).contains("application/json"), "{media}: {p}");
+    }
+    let p = server
+        .post("/v1/quality", "text/plain", b"{\"contacts\": []}")
+        .problem(415);
+    assert!(detail(&p).contains("text/plain"), "{p}");
+    // A query string of the wrong shape, and a method a route does not take.
+    let p = server
+        .post(
+            "/v1/objects?name=a.stl&name=b.stl&x[=",
+            "model/stl",
+            b"solid",
+        )
+        .problem(400);
+    assert!(detail(&p).contains("query"), "{p}");
+    let p = server.delete("/v1/objects").problem(405);
+    assert!(detail(&p).contains("DELETE"), "{p}");
+    server.assert_healthy();
+}

@@ -284,6 +284,7 @@ pub fn router(state: SharedState) -> Router {
     });
     routes::routes()
         .fallback(not_found)
+        .method_not_allowed_fallback(routes::method_not_allowed)
         .route_layer(middleware::from_fn_with_state(
             Arc::clone(&state),
             record_metrics,

@@ -4,7 +4,7 @@
 
 use axum::Json;
 use axum::body::Bytes;
-use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
+use axum::extract::{FromRequest, Multipart, Path, Request, State};
 use axum::http::StatusCode;
 use serde::Deserialize;
 use utoipa::IntoParams;
@@ -14,7 +14,7 @@ use crate::service::catalog::{Asset, UploadedFile};
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::store::AssetKind;
 
-use super::{body_or_problem, is_multipart, multipart_problem};
+use super::{QueryOrProblem, body_or_problem, is_multipart, multipart_problem};
 
 /// Query of a hand upload.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -58,7 +58,7 @@ fn default_name(description: &[u8]) -> String {
 )]
 pub async fn create(
     State(state): State<SharedState>,
-    Query(query): Query<HandQuery>,
+    QueryOrProblem(query): QueryOrProblem<HandQuery>,
     request: Request,
 ) -> ApiResult<(StatusCode, Json<Asset>)> {
     let limit = state.limits.max_body_bytes;

@@ -169,6 +169,7 @@ fn rejection_problem(r: Rejection) -> Problem {
     responses(
         (status = 202, description = "Stored and queued", body = JobStatus),
         (status = 400, description = "Malformed JSON", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 415, description = "Not application/json", body = ProblemDocument, content_type = "application/problem+json"),
         (status = 413, description = "Over max_body_bytes", body = ProblemDocument, content_type = "application/problem+json"),
         (status = 422, description = "Invalid parameters, unknown hand or object, or over max_grasps_per_job / max_sampler_steps", body = ProblemDocument, content_type = "application/problem+json"),
         (status = 429, description = "max_queued_jobs jobs are waiting", body = ProblemDocument, content_type = "application/problem+json"),

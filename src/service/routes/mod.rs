@@ -40,6 +40,38 @@ pub fn routes() -> Router<SharedState> {
         .route("/openapi.json", get(health::openapi))
 }
 
+/// A query string parsed as `T`, or a 400 problem naming what is wrong with it (axum's own
+/// rejection is plain text).
+pub struct QueryOrProblem<T>(pub T);
+
+impl<T: DeserializeOwned, S: Send + Sync> axum::extract::FromRequestParts<S> for QueryOrProblem<T> {
+    type Rejection = Problem;
+
+    async fn from_request_parts(
+        parts: &mut axum::http::request::Parts,
+        state: &S,
+    ) -> std::result::Result<Self, Problem> {
+        axum::extract::Query::<T>::from_request_parts(parts, state)
+            .await
+            .map(|q| Self(q.0))
+            .map_err(|e| Problem::malformed(format!("bad query string: {}", e.body_text())))
+    }
+}
+
+/// The 405 problem of a route that exists without the request's method.
+pub async fn method_not_allowed(request: axum::extract::Request) -> Problem {
+    Problem::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method_not_allowed",
+        "method not allowed",
+        format!(
+            "{} does not take {}",
+            request.uri().path(),
+            request.method()
+        ),
+    )
+}
+
 /// Every object or hand (built-ins first), without reports.
 pub async fn list_assets(state: &SharedState, kind: AssetKind) -> ApiResult<Json<Vec<Asset>>> {
     let list = state.blocking(move |s| Ok(s.catalog.list(kind)?)).await?;
@@ -118,6 +150,24 @@ pub async fn json_body<T: DeserializeOwned>(
     request: axum::extract::Request,
 ) -> ApiResult<T> {
     use axum::extract::FromRequest;
+    // A JSON route takes JSON only: a web page can post `text/plain` to a service on
+    // localhost without asking, but not `application/json`.
+    let media = content_type(request.headers());
+    if media != "application/json" {
+        return Err(Problem::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+            "unsupported media type",
+            format!(
+                "this route takes application/json, not {}",
+                if media.is_empty() {
+                    "a body without a Content-Type"
+                } else {
+                    media.as_str()
+                }
+            ),
+        ));
+    }
     let body = body_or_problem(
         Bytes::from_request(request, state).await,
         state.limits.max_body_bytes,

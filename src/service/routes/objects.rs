@@ -3,7 +3,7 @@
 
 use axum::Json;
 use axum::body::Bytes;
-use axum::extract::{FromRequest, Multipart, Path, Query, Request, State};
+use axum::extract::{FromRequest, Multipart, Path, Request, State};
 use axum::http::StatusCode;
 use serde::Deserialize;
 use utoipa::IntoParams;
@@ -14,7 +14,7 @@ use crate::service::catalog::{Asset, Catalog};
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::store::AssetKind;
 
-use super::{body_or_problem, content_type, is_multipart, multipart_problem};
+use super::{QueryOrProblem, body_or_problem, content_type, is_multipart, multipart_problem};
 
 /// Query of a raw upload.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -143,7 +143,7 @@ async fn read_upload(
 )]
 pub async fn create(
     State(state): State<SharedState>,
-    Query(query): Query<UploadQuery>,
+    QueryOrProblem(query): QueryOrProblem<UploadQuery>,
     request: Request,
 ) -> ApiResult<(StatusCode, Json<Asset>)> {
     let (bytes, name, format) = read_upload(&state, query, request).await?;

@@ -46,6 +46,7 @@ pub struct QualityRequest {
     responses(
         (status = 200, description = "force_closure, margin, min_friction, epsilon_q1, hull_volume, fc_estimate, rank (as `holdfast quality`)", body = Object),
         (status = 400, description = "Malformed JSON", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 415, description = "Not application/json", body = ProblemDocument, content_type = "application/problem+json"),
         (status = 422, description = "Invalid contacts (names the contact) or unknown object", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
