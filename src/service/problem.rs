@@ -172,6 +172,19 @@ impl Problem {
         problem
     }
 
+    /// What a client sees of this problem. A 500's detail and file are the server's own
+    /// (storage paths, database messages): they go to the log, in the request's span (so
+    /// under its `x-request-id`), and the body says only that.
+    pub fn for_client(mut self) -> Self {
+        if self.status != StatusCode::INTERNAL_SERVER_ERROR.as_u16() {
+            return self;
+        }
+        tracing::error!(detail = %self.detail, file = ?self.file, "internal error");
+        self.0.detail = INTERNAL_DETAIL.to_string();
+        self.0.file = None;
+        self
+    }
+
     /// The HTTP status of this problem.
     pub fn status_code(&self) -> StatusCode {
         StatusCode::from_u16(self.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR)
@@ -184,10 +197,15 @@ impl From<HoldfastError> for Problem {
     }
 }
 
+/// The detail of every 500 a client sees ([`Problem::for_client`]).
+pub const INTERNAL_DETAIL: &str = "the service failed on its side; its log has the details under \
+     this response's x-request-id";
+
 impl IntoResponse for Problem {
     fn into_response(self) -> Response {
-        let body = serde_json::to_vec(&*self.0).expect("problems serialise");
-        let mut response = (self.status_code(), body).into_response();
+        let problem = self.for_client();
+        let body = serde_json::to_vec(&*problem.0).expect("problems serialise");
+        let mut response = (problem.status_code(), body).into_response();
         response
             .headers_mut()
             .insert(header::CONTENT_TYPE, HeaderValue::from_static(PROBLEM_JSON));
@@ -218,6 +236,29 @@ mod tests {
         assert_eq!(
             Problem::from_error(&HoldfastError::new(ErrorKind::Io, "disk")).status,
             500
+        );
+    }
+
+    /// A 500 reaches the client without the server's paths or database messages; 4xx
+    /// problems keep their detail and file.
+    #[test]
+    fn internal_details_stay_in_the_log() {
+        let err = HoldfastError::new(ErrorKind::Io, "database: disk I/O error at /srv/data/x.db")
+            .in_file("/srv/data/holdfast.db");
+        let p = Problem::from_error(&err).for_client();
+        assert_eq!(p.status, 500);
+        assert_eq!(p.detail, INTERNAL_DETAIL);
+        assert!(p.file.is_none());
+        let body = serde_json::to_string(&p).unwrap();
+        assert!(
+            !body.contains("/srv") && !body.contains("database"),
+            "{body}"
+        );
+        let invalid = HoldfastError::new(ErrorKind::InvalidMesh, "face 7").in_file("cube.obj");
+        let p = Problem::from_error(&invalid).for_client();
+        assert_eq!(
+            (p.detail.as_str(), p.file.as_deref()),
+            ("face 7", Some("cube.obj"))
         );
     }
 

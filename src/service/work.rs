@@ -471,6 +471,6 @@ impl JobRunner for Runner {
     }
 
     fn problem_json(&self, error: &HoldfastError) -> String {
-        serde_json::to_string(&Problem::from_error(error)).expect("problems serialise")
+        serde_json::to_string(&Problem::from_error(error).for_client()).expect("problems serialise")
     }
 }

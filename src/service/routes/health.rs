@@ -56,7 +56,10 @@ pub async fn readyz(State(state): State<SharedState>) -> ApiResult<Json<Health>>
     state
         .blocking(|s| Ok(s.catalog.store().job_counts()?))
         .await
-        .map_err(|p| Problem::unavailable(format!("the store does not answer: {}", p.detail)))?;
+        .map_err(|p| {
+            tracing::error!(detail = %p.detail, "readiness: the store does not answer");
+            Problem::unavailable("the store does not answer")
+        })?;
     if !state.queue.accepting() {
         return Err(Problem::unavailable("the service is shutting down"));
     }
