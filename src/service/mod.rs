@@ -103,8 +103,8 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// Limits.
     pub limits: Limits,
-    /// Permits for synchronous CPU work (quality).
-    pub cpu_permits: Semaphore,
+    /// Permits for synchronous CPU work (quality), each held by the work itself.
+    pub cpu_permits: Arc<Semaphore>,
     /// Set once shutdown begins: `/readyz` fails, event streams end.
     pub stopping: AtomicBool,
     /// Wakes event streams when shutdown begins.
@@ -144,7 +144,7 @@ impl AppState {
             queue,
             metrics,
             limits: config.limits.clone(),
-            cpu_permits: Semaphore::new(config.quality_concurrency.max(1)),
+            cpu_permits: Arc::new(Semaphore::new(config.quality_concurrency.max(1))),
             stopping: AtomicBool::new(false),
             stop_signal: tokio::sync::watch::channel(false).0,
         }))
@@ -162,18 +162,23 @@ impl AppState {
             .map_err(|e| Problem::internal(format!("a blocking task failed: {e}")))?
     }
 
-    /// Runs CPU-bound `f` on the blocking pool once one of the CPU permits is free.
+    /// Runs CPU-bound `f` on the blocking pool once one of the CPU permits is free. The
+    /// permit moves into the work: a client that disconnects drops this future, not the
+    /// work already running, so the permit is released only when the work ends.
     pub async fn compute<T, F>(self: &Arc<Self>, f: F) -> ApiResult<T>
     where
         T: Send + 'static,
         F: FnOnce(&AppState) -> ApiResult<T> + Send + 'static,
     {
-        let _permit = self
-            .cpu_permits
-            .acquire()
+        let permit = Arc::clone(&self.cpu_permits)
+            .acquire_owned()
             .await
             .map_err(|_| Problem::unavailable("the service is shutting down"))?;
-        self.blocking(f).await
+        self.blocking(move |state| {
+            let _held = permit;
+            f(state)
+        })
+        .await
     }
 }
 
@@ -373,4 +378,49 @@ async fn serve_async(config: &ServiceConfig) -> Result<()> {
     }
     tracing::info!("stopped");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A quality request whose client goes away keeps its CPU permit until its work ends, so
+    /// disconnecting clients cannot start more work than there are permits.
+    #[test]
+    fn a_dropped_request_keeps_its_permit_until_the_work_ends() {
+        let data = tempfile::tempdir().unwrap();
+        let config = ServiceConfig {
+            addr: "127.0.0.1:0".parse().unwrap(),
+            data_dir: data.path().to_path_buf(),
+            fixtures_dir: std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures"),
+            job_workers: 1,
+            quality_concurrency: 1,
+            limits: Limits::default(),
+        };
+        let state = AppState::start(&config).unwrap();
+        let runtime = tokio::runtime::Builder::new_multi_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let (release, wait) = std::sync::mpsc::channel::<()>();
+        let (started, has_started) = std::sync::mpsc::channel::<()>();
+        runtime.block_on(async {
+            let work = state.compute(move |_| {
+                started.send(()).unwrap();
+                wait.recv().unwrap();
+                Ok(())
+            });
+            // The client disconnects once the work runs: its future is dropped.
+            let dropped = tokio::time::timeout(std::time::Duration::from_millis(200), work).await;
+            assert!(dropped.is_err(), "the work cannot have finished");
+        });
+        has_started.recv().unwrap();
+        assert_eq!(state.cpu_permits.available_permits(), 0, "the work still holds it");
+        release.send(()).unwrap();
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while state.cpu_permits.available_permits() == 0 {
+            assert!(std::time::Instant::now() < deadline, "the permit never came back");
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+    }
 }
