@@ -359,3 +359,57 @@ fn rejections_are_problem_documents_and_json_routes_take_only_json() {
     assert!(detail(&p).contains("DELETE"), "{p}");
     server.assert_healthy();
 }
+
+/// Event streams are capped: past `--max-event-streams` a new one is a 429 naming the limit,
+/// and a closed stream frees its slot.
+#[test]
+fn event_streams_are_capped_and_closing_one_frees_its_slot() {
+    use std::io::{Read, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &["--max-event-streams", "2"]);
+    // A job that runs for minutes (as in the cancellation test), so its streams stay open.
+    let job = json!({"kind": "synthesize_and_validate", "hand": "parallel_jaw", "object": "box",
+        "count": 4, "seed": 0,
+        "protocol_params": {"trial_s": 30.0, "dt_s": 0.001, "solver_iterations": 5,
+            "rest_window_s": 0.0, "drift_window_s": 0.0}});
+    let id = server.submit(&job);
+    let authority = server
+        .url("")
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    let open_stream = || {
+        let mut stream = std::net::TcpStream::connect(&authority).unwrap();
+        write!(
+            stream,
+            "GET /v1/jobs/{id}/events HTTP/1.1\r\nHost: {authority}\r\nAccept: text/event-stream\r\n\r\n"
+        )
+        .unwrap();
+        let mut head = [0u8; 64];
+        let n = stream.read(&mut head).unwrap();
+        let status = String::from_utf8_lossy(&head[..n]).to_string();
+        (stream, status)
+    };
+    let (first, status) = open_stream();
+    assert!(status.starts_with("HTTP/1.1 200"), "{status}");
+    let (_second, status) = open_stream();
+    assert!(status.starts_with("HTTP/1.1 200"), "{status}");
+    let p = server.get(&format!("/v1/jobs/{id}/events")).problem(429);
+    assert_eq!(p["limit"], "max_event_streams", "{p}");
+    drop(first);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    loop {
+        let (_third, status) = open_stream();
+        if status.starts_with("HTTP/1.1 200") {
+            break;
+        }
+        assert!(status.contains("429"), "{status}");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the closed stream's slot never freed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
+    server.delete(&format!("/v1/jobs/{id}"));
+    server.assert_healthy();
+}

@@ -58,6 +58,9 @@ pub struct ServeArgs {
     /// Most contacts in a quality request.
     #[arg(long, default_value_t = Limits::default().max_quality_contacts)]
     pub max_quality_contacts: usize,
+    /// Most job event streams (server-sent events) open at once.
+    #[arg(long, default_value_t = Limits::default().max_event_streams)]
+    pub max_event_streams: usize,
 }
 
 fn init_logging(format: LogFormat) {
@@ -93,6 +96,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
             max_sampler_steps: args.max_sampler_steps,
             max_queued_jobs: args.max_queued_jobs,
             max_quality_contacts: args.max_quality_contacts,
+            max_event_streams: args.max_event_streams,
         },
     };
     crate::service::serve(&config)

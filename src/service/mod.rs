@@ -61,6 +61,9 @@ pub struct Limits {
     pub max_queued_jobs: usize,
     /// Most contacts in a quality request: 422 `max_quality_contacts`.
     pub max_quality_contacts: usize,
+    /// Most job event streams open at once: 429 `max_event_streams` (each holds a
+    /// connection and wakes on every progress change).
+    pub max_event_streams: usize,
 }
 
 impl Default for Limits {
@@ -72,6 +75,7 @@ impl Default for Limits {
             max_sampler_steps: 100_000,
             max_queued_jobs: 256,
             max_quality_contacts: 64,
+            max_event_streams: 256,
         }
     }
 }
@@ -107,6 +111,8 @@ pub struct AppState {
     pub cpu_permits: Arc<Semaphore>,
     /// Set once shutdown begins: `/readyz` fails, event streams end.
     pub stopping: AtomicBool,
+    /// Job event streams open now.
+    pub event_streams: Arc<std::sync::atomic::AtomicUsize>,
     /// Wakes event streams when shutdown begins.
     pub stop_signal: tokio::sync::watch::Sender<bool>,
 }
@@ -146,6 +152,7 @@ impl AppState {
             limits: config.limits.clone(),
             cpu_permits: Arc::new(Semaphore::new(config.quality_concurrency.max(1))),
             stopping: AtomicBool::new(false),
+            event_streams: Arc::default(),
             stop_signal: tokio::sync::watch::channel(false).0,
         }))
     }
@@ -415,11 +422,18 @@ mod tests {
             assert!(dropped.is_err(), "the work cannot have finished");
         });
         has_started.recv().unwrap();
-        assert_eq!(state.cpu_permits.available_permits(), 0, "the work still holds it");
+        assert_eq!(
+            state.cpu_permits.available_permits(),
+            0,
+            "the work still holds it"
+        );
         release.send(()).unwrap();
         let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
         while state.cpu_permits.available_permits() == 0 {
-            assert!(std::time::Instant::now() < deadline, "the permit never came back");
+            assert!(
+                std::time::Instant::now() < deadline,
+                "the permit never came back"
+            );
             std::thread::sleep(std::time::Duration::from_millis(5));
         }
     }

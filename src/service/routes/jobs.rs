@@ -2,6 +2,8 @@
 //! events), read its result (the document the CLI writes), cancel it.
 
 use std::convert::Infallible;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use axum::Json;
@@ -347,6 +349,37 @@ fn event_key(s: &JobStatus) -> EventKey {
     )
 }
 
+/// One open event stream, counted in [`crate::service::AppState::event_streams`] until it is
+/// dropped (the stream ends or the client goes away).
+struct StreamSlot(Arc<AtomicUsize>);
+
+impl StreamSlot {
+    /// A slot, or the 429 of `max_event_streams` when every one is taken.
+    fn take(state: &SharedState) -> ApiResult<Self> {
+        let max = state.limits.max_event_streams;
+        let counter = Arc::clone(&state.event_streams);
+        counter
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |open| {
+                (open < max).then_some(open + 1)
+            })
+            .map_err(|_| {
+                Problem::limit_exceeded(
+                    StatusCode::TOO_MANY_REQUESTS,
+                    "max_event_streams",
+                    max as u64,
+                    format!("{max} event streams are open; retry later or poll the job"),
+                )
+            })?;
+        Ok(Self(counter))
+    }
+}
+
+impl Drop for StreamSlot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
 /// Least time between two progress events of one stream.
 const EVENT_INTERVAL: Duration = Duration::from_millis(100);
 
@@ -360,6 +393,7 @@ const EVENT_INTERVAL: Duration = Duration::from_millis(100);
     responses(
         (status = 200, description = "text/event-stream of `status` events (data: JobStatus JSON) and a final `end` event", content_type = "text/event-stream", body = String),
         (status = 404, description = "Unknown id", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 429, description = "max_event_streams streams are open", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
 pub async fn events(
@@ -368,11 +402,12 @@ pub async fn events(
 ) -> ApiResult<Sse<impl Stream<Item = Result<Event, Infallible>>>> {
     let key = id.clone();
     state.blocking(move |s| load_status(s, &key)).await?;
+    let open = StreamSlot::take(&state)?;
     let changes = state.queue.changes().subscribe();
     let stop = state.stop_signal.subscribe();
     let stream = futures_util::stream::unfold(
-        (state, id, changes, stop, None::<EventKey>, false),
-        |(state, id, mut changes, mut stop, last, ended)| async move {
+        (state, id, changes, stop, None::<EventKey>, false, open),
+        |(state, id, mut changes, mut stop, last, ended, open)| async move {
             if ended {
                 return None;
             }
@@ -387,7 +422,7 @@ pub async fn events(
                         .json_data(&status)
                         .ok()?;
                     tokio::time::sleep(if done { Duration::ZERO } else { EVENT_INTERVAL }).await;
-                    return Some((Ok(event), (state, id, changes, stop, Some(key), done)));
+                    return Some((Ok(event), (state, id, changes, stop, Some(key), done, open)));
                 }
                 tokio::select! {
                     changed = changes.changed() => if changed.is_err() { return None; },

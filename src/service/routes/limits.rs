@@ -93,6 +93,13 @@ pub fn limits(limits: &Limits) -> Vec<Limit> {
             "contacts of a quality request (422)",
             "--max-quality-contacts",
         ),
+        served(
+            "max_event_streams",
+            limits.max_event_streams,
+            "count",
+            "job event streams open at once (429)",
+            "--max-event-streams",
+        ),
         fixed(
             "max_cone_edges",
             MAX_CONE_EDGES as f64,
