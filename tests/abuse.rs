@@ -413,3 +413,40 @@ fn event_streams_are_capped_and_closing_one_frees_its_slot() {
     server.delete(&format!("/v1/jobs/{id}"));
     server.assert_healthy();
 }
+
+/// Connections that send nothing hold their slot only until the idle timeout: with every
+/// slot taken by silent clients, a real request waits for them to be closed, then is served,
+/// and the silent ones find their connection closed.
+#[test]
+fn silent_connections_are_closed_and_free_their_slots() {
+    use std::io::Read;
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(
+        dir.path(),
+        &["--max-connections", "4", "--idle-timeout-s", "1"],
+    );
+    let authority = server
+        .url("")
+        .trim_start_matches("http://")
+        .trim_end_matches('/')
+        .to_string();
+    let silent: Vec<std::net::TcpStream> = (0..8)
+        .map(|_| std::net::TcpStream::connect(&authority).unwrap())
+        .collect();
+    let started = std::time::Instant::now();
+    server.assert_healthy();
+    let waited = started.elapsed().as_secs_f64();
+    assert!(waited < 10.0, "healthz waited {waited} s");
+    // The first four were accepted, idled out and closed by the server.
+    for mut stream in silent.into_iter().take(4) {
+        stream
+            .set_read_timeout(Some(std::time::Duration::from_secs(10)))
+            .unwrap();
+        let mut buf = [0u8; 16];
+        match stream.read(&mut buf) {
+            Ok(0) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => {}
+            other => panic!("a silent connection was not closed by the server: {other:?}"),
+        }
+    }
+}

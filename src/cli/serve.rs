@@ -61,6 +61,13 @@ pub struct ServeArgs {
     /// Most job event streams (server-sent events) open at once.
     #[arg(long, default_value_t = Limits::default().max_event_streams)]
     pub max_event_streams: usize,
+    /// Most connections open at once (more wait to be accepted; keep below the process's
+    /// open-file limit).
+    #[arg(long, default_value_t = Limits::default().max_connections)]
+    pub max_connections: usize,
+    /// Seconds without traffic after which a connection is closed.
+    #[arg(long, default_value_t = Limits::default().idle_timeout_s)]
+    pub idle_timeout_s: usize,
 }
 
 fn init_logging(format: LogFormat) {
@@ -97,6 +104,8 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
             max_queued_jobs: args.max_queued_jobs,
             max_quality_contacts: args.max_quality_contacts,
             max_event_streams: args.max_event_streams,
+            max_connections: args.max_connections,
+            idle_timeout_s: args.idle_timeout_s,
         },
     };
     crate::service::serve(&config)

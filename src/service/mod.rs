@@ -10,6 +10,7 @@
 
 pub mod catalog;
 pub mod commands;
+pub mod connections;
 pub mod metrics;
 pub mod problem;
 pub mod queue;
@@ -64,6 +65,10 @@ pub struct Limits {
     /// Most job event streams open at once: 429 `max_event_streams` (each holds a
     /// connection and wakes on every progress change).
     pub max_event_streams: usize,
+    /// Most connections open at once; more wait to be accepted.
+    pub max_connections: usize,
+    /// A connection with no traffic for this long (s) is closed.
+    pub idle_timeout_s: usize,
 }
 
 impl Default for Limits {
@@ -76,6 +81,8 @@ impl Default for Limits {
             max_queued_jobs: 256,
             max_quality_contacts: 64,
             max_event_streams: 256,
+            max_connections: 512,
+            idle_timeout_s: 60,
         }
     }
 }
@@ -361,6 +368,11 @@ async fn serve_async(config: &ServiceConfig) -> Result<()> {
     let local = listener
         .local_addr()
         .map_err(|e| HoldfastError::new(ErrorKind::Io, format!("no local address: {e}")))?;
+    let listener = connections::CappedListener::new(
+        listener,
+        config.limits.max_connections,
+        Duration::from_secs(config.limits.idle_timeout_s as u64),
+    );
     println!("holdfast listening on http://{local}");
     tracing::info!(addr = %local, data_dir = %config.data_dir.display(), "listening");
 

@@ -100,6 +100,20 @@ pub fn limits(limits: &Limits) -> Vec<Limit> {
             "job event streams open at once (429)",
             "--max-event-streams",
         ),
+        served(
+            "max_connections",
+            limits.max_connections,
+            "count",
+            "connections open at once (more wait to be accepted)",
+            "--max-connections",
+        ),
+        served(
+            "idle_timeout_s",
+            limits.idle_timeout_s,
+            "s",
+            "time without traffic after which a connection is closed",
+            "--idle-timeout-s",
+        ),
         fixed(
             "max_cone_edges",
             MAX_CONE_EDGES as f64,
