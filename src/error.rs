@@ -25,6 +25,9 @@ pub enum ErrorKind {
     InvalidArgument,
     /// The caller cancelled a long-running job (validation batch) before it finished.
     Cancelled,
+    /// A job stopped the server (a crash, an abort or a kill) twice while it ran, and is not
+    /// run again.
+    Crashed,
 }
 
 /// An error with its kind, a human-readable message and, where known, the file it concerns.

@@ -160,6 +160,7 @@ impl Problem {
             ErrorKind::MissingFile => (StatusCode::UNPROCESSABLE_ENTITY, "missing file"),
             ErrorKind::InvalidArgument => (StatusCode::UNPROCESSABLE_ENTITY, "invalid argument"),
             ErrorKind::Cancelled => (StatusCode::CONFLICT, "cancelled"),
+            ErrorKind::Crashed => (StatusCode::INTERNAL_SERVER_ERROR, "job crashed the server"),
             ErrorKind::Io => (StatusCode::INTERNAL_SERVER_ERROR, "storage error"),
         };
         let slug = serde_json::to_value(error.kind)
@@ -174,9 +175,12 @@ impl Problem {
 
     /// What a client sees of this problem. A 500's detail and file are the server's own
     /// (storage paths, database messages): they go to the log, in the request's span (so
-    /// under its `x-request-id`), and the body says only that.
+    /// under its `x-request-id`), and the body says only that. A job's crash record is about
+    /// the job and stays as it is.
     pub fn for_client(mut self) -> Self {
-        if self.status != StatusCode::INTERNAL_SERVER_ERROR.as_u16() {
+        if self.status != StatusCode::INTERNAL_SERVER_ERROR.as_u16()
+            || self.kind == Some(ErrorKind::Crashed)
+        {
             return self;
         }
         tracing::error!(detail = %self.detail, file = ?self.file, "internal error");

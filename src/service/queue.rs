@@ -157,7 +157,7 @@ impl JobQueue {
         max_queued: usize,
     ) -> Result<JobQueue> {
         let crashed_twice = runner.problem_json(&HoldfastError::new(
-            ErrorKind::Io,
+            ErrorKind::Crashed,
             "the server stopped without shutting down (a crash, an abort or a kill) twice while \
              this job ran; it is not run a third time",
         ));
