@@ -8,6 +8,15 @@ mod service_common;
 use serde_json::json;
 use service_common::{Server, fixture_bytes};
 
+/// A job whose validation runs for minutes: six trials of 30 s at 1 ms steps with no early
+/// end, 900 000 substeps for each grasp of the parallel jaw that holds the box.
+fn long_validation_job() -> serde_json::Value {
+    json!({"kind": "synthesize_and_validate", "hand": "parallel_jaw", "object": "box",
+        "count": 4, "seed": 0,
+        "protocol_params": {"trial_s": 30.0, "dt_s": 0.001, "solver_iterations": 5,
+            "rest_window_s": 0.0, "drift_window_s": 0.0}})
+}
+
 /// An MJCF hand of one sphere-geom body holding `inner` (which may be empty).
 fn mjcf_hand(before: &str, inner: &str) -> String {
     format!(
@@ -219,12 +228,8 @@ fn protocols_that_would_simulate_for_days_are_refused_at_submission() {
 fn a_cancelled_job_stops_inside_a_long_trial() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &[]);
-    // One grasp's validation: six trials of 30 s at 1 ms steps with no early end (900 000
-    // substeps), minutes of work without the checks inside the trials.
-    let job = json!({"kind": "synthesize_and_validate", "hand": "parallel_jaw", "object": "box",
-        "count": 4, "seed": 0,
-        "protocol_params": {"trial_s": 30.0, "dt_s": 0.001, "solver_iterations": 5,
-            "rest_window_s": 0.0, "drift_window_s": 0.0}});
+    // Minutes of work without the checks inside the trials.
+    let job = long_validation_job();
     let id = server.submit(&job);
     let started = std::time::Instant::now();
     loop {
@@ -367,11 +372,8 @@ fn event_streams_are_capped_and_closing_one_frees_its_slot() {
     use std::io::{Read, Write};
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &["--max-event-streams", "2"]);
-    // A job that runs for minutes (as in the cancellation test), so its streams stay open.
-    let job = json!({"kind": "synthesize_and_validate", "hand": "parallel_jaw", "object": "box",
-        "count": 4, "seed": 0,
-        "protocol_params": {"trial_s": 30.0, "dt_s": 0.001, "solver_iterations": 5,
-            "rest_window_s": 0.0, "drift_window_s": 0.0}});
+    // A job that runs for minutes, so its streams stay open.
+    let job = long_validation_job();
     let id = server.submit(&job);
     let authority = server
         .url("")

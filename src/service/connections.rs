@@ -78,12 +78,25 @@ impl CappedStream {
         self.idle.as_mut().reset(deadline);
     }
 
-    /// While the stream itself is pending: an error once the connection has been idle too long.
-    fn check_idle(&mut self, cx: &mut Context<'_>) -> Poll<io::Error> {
-        self.idle
-            .as_mut()
-            .poll(cx)
-            .map(|()| io::Error::new(io::ErrorKind::TimedOut, "connection idle for too long"))
+    /// The outcome of one poll of the stream: traffic restarts the idle clock; while the
+    /// stream is pending, an error once the connection has been idle too long.
+    fn watched<T>(
+        &mut self,
+        cx: &mut Context<'_>,
+        polled: Poll<io::Result<T>>,
+    ) -> Poll<io::Result<T>> {
+        match polled {
+            Poll::Ready(result) => {
+                self.active();
+                Poll::Ready(result)
+            }
+            Poll::Pending => self.idle.as_mut().poll(cx).map(|()| {
+                Err(io::Error::new(
+                    io::ErrorKind::TimedOut,
+                    "connection idle for too long",
+                ))
+            }),
+        }
     }
 }
 
@@ -94,13 +107,8 @@ impl AsyncRead for CappedStream {
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
         let this = self.get_mut();
-        match Pin::new(&mut this.stream).poll_read(cx, buf) {
-            Poll::Ready(result) => {
-                this.active();
-                Poll::Ready(result)
-            }
-            Poll::Pending => this.check_idle(cx).map(Err),
-        }
+        let polled = Pin::new(&mut this.stream).poll_read(cx, buf);
+        this.watched(cx, polled)
     }
 }
 
@@ -111,13 +119,8 @@ impl AsyncWrite for CappedStream {
         buf: &[u8],
     ) -> Poll<io::Result<usize>> {
         let this = self.get_mut();
-        match Pin::new(&mut this.stream).poll_write(cx, buf) {
-            Poll::Ready(result) => {
-                this.active();
-                Poll::Ready(result)
-            }
-            Poll::Pending => this.check_idle(cx).map(Err),
-        }
+        let polled = Pin::new(&mut this.stream).poll_write(cx, buf);
+        this.watched(cx, polled)
     }
 
     fn poll_flush(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
@@ -134,13 +137,8 @@ impl AsyncWrite for CappedStream {
         bufs: &[io::IoSlice<'_>],
     ) -> Poll<io::Result<usize>> {
         let this = self.get_mut();
-        match Pin::new(&mut this.stream).poll_write_vectored(cx, bufs) {
-            Poll::Ready(result) => {
-                this.active();
-                Poll::Ready(result)
-            }
-            Poll::Pending => this.check_idle(cx).map(Err),
-        }
+        let polled = Pin::new(&mut this.stream).poll_write_vectored(cx, bufs);
+        this.watched(cx, polled)
     }
 
     fn is_write_vectored(&self) -> bool {
