@@ -452,3 +452,51 @@ fn silent_connections_are_closed_and_free_their_slots() {
         }
     }
 }
+
+/// An upload a job still needs cannot be deleted; once the job has ended it can, and its
+/// files go with it. Built-ins cannot be deleted.
+#[test]
+fn uploads_are_deleted_only_when_no_job_needs_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let r = server.post(
+        "/v1/objects?name=box.stl",
+        "model/stl",
+        &fixture_bytes("objects/box.stl"),
+    );
+    assert_eq!(r.status, 201, "{}", r.body);
+    let id = r.json()["id"].as_str().unwrap().to_string();
+    let files = || {
+        walk(dir.path())
+            .into_iter()
+            .filter(|p| p.to_string_lossy().contains(&id))
+            .count()
+    };
+    assert_eq!(files(), 1);
+    let mut job = long_validation_job();
+    job["object"] = json!(id);
+    let job_id = server.submit(&job);
+    let p = server.delete(&format!("/v1/objects/{id}")).problem(409);
+    assert!(detail(&p).contains("1 job"), "{p}");
+    server.delete(&format!("/v1/jobs/{job_id}"));
+    server.wait_for(&job_id, &["cancelled"], std::time::Duration::from_secs(30));
+    assert_eq!(server.delete(&format!("/v1/objects/{id}")).status, 204);
+    assert_eq!(files(), 0, "the upload's file is gone");
+    server.get(&format!("/v1/objects/{id}")).problem(404);
+    server.delete(&format!("/v1/objects/{id}")).problem(404);
+    server.delete("/v1/objects/sphere").problem(409);
+    server.delete("/v1/hands/three_finger").problem(409);
+    // A hand upload's whole directory goes.
+    let urdf = fixture_bytes("hands/three_finger.urdf");
+    let r = server.post("/v1/hands?name=t.urdf", "application/xml", &urdf);
+    assert_eq!(r.status, 201, "{}", r.body);
+    let hand = r.json()["id"].as_str().unwrap().to_string();
+    assert_eq!(server.delete(&format!("/v1/hands/{hand}")).status, 204);
+    assert!(
+        walk(dir.path())
+            .iter()
+            .all(|p| !p.to_string_lossy().contains(&hand)),
+        "the hand's directory is gone"
+    );
+    server.assert_healthy();
+}

@@ -15,7 +15,7 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{FileConfinement, HandLoadOptions, HandModel};
 use crate::mesh::{MeshFormat, ObjectModel, RawMesh, check_and_repair, read_mesh_bytes};
 
-use super::store::{AssetKind, AssetRow, Store, now};
+use super::store::{AssetDeletion, AssetKind, AssetRow, Store, now};
 
 /// Models kept in memory per kind; the cache is emptied when it grows past this.
 const CACHE_CAPACITY: usize = 32;
@@ -55,6 +55,27 @@ pub struct UploadedFile {
     pub name: String,
     /// Contents.
     pub bytes: Vec<u8>,
+}
+
+/// Drops `id`'s model from a cache.
+fn forget<T>(cache: &Mutex<HashMap<String, Arc<T>>>, id: &str) {
+    cache.lock().unwrap_or_else(|p| p.into_inner()).remove(id);
+}
+
+/// Why [`Catalog::delete`] refused.
+#[derive(Debug)]
+pub enum DeleteRefusal {
+    /// No such upload.
+    Unknown,
+    /// A built-in cannot be deleted.
+    Builtin,
+    /// Jobs that have not ended use it.
+    InUse {
+        /// How many.
+        jobs: u64,
+    },
+    /// The store failed.
+    Store(HoldfastError),
 }
 
 /// Objects and hands.
@@ -369,6 +390,45 @@ impl Catalog {
         )?);
         self.remember(&self.hands, id, &model);
         Ok(model)
+    }
+
+    /// Deletes upload `id` and frees its files, unless a job that has not ended uses it
+    /// (409) or it is a built-in (409); 404 for an unknown id.
+    pub fn delete(&self, kind: AssetKind, id: &str) -> Result<(), DeleteRefusal> {
+        if self.builtins(kind).contains_key(id) {
+            return Err(DeleteRefusal::Builtin);
+        }
+        let row = match self
+            .store
+            .delete_asset(kind, id)
+            .map_err(DeleteRefusal::Store)?
+        {
+            AssetDeletion::Unknown => return Err(DeleteRefusal::Unknown),
+            AssetDeletion::InUse { jobs } => return Err(DeleteRefusal::InUse { jobs }),
+            AssetDeletion::Deleted(row) => row,
+        };
+        match kind {
+            AssetKind::Object => forget(&self.objects, id),
+            AssetKind::Hand => forget(&self.hands, id),
+        }
+        // objects/<id>.<ext> is the file, hands/<id>/... the directory (as swept at start).
+        let mut parts = Path::new(&row.file).components();
+        if let (Some(dir), Some(top)) = (parts.next(), parts.next()) {
+            let path = self
+                .store
+                .data_dir()
+                .join(dir.as_os_str())
+                .join(top.as_os_str());
+            let removed = if path.is_dir() {
+                std::fs::remove_dir_all(&path)
+            } else {
+                std::fs::remove_file(&path)
+            };
+            if let Err(e) = removed {
+                tracing::warn!(error = %e, id, "a deleted upload's files stay until the next start");
+            }
+        }
+        Ok(())
     }
 
     fn cached<T>(&self, cache: &Mutex<HashMap<String, Arc<T>>>, id: &str) -> Option<Arc<T>> {

@@ -213,6 +213,20 @@ pub enum AssetKind {
     Hand,
 }
 
+/// What [`Store::delete_asset`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AssetDeletion {
+    /// No upload has the id.
+    Unknown,
+    /// `jobs` jobs that have not ended use it; nothing was deleted.
+    InUse {
+        /// Jobs queued, running or interrupted that name it.
+        jobs: u64,
+    },
+    /// The row is gone; its files are the caller's to remove.
+    Deleted(AssetRow),
+}
+
 impl AssetKind {
     /// `object` or `hand`, as messages name it.
     pub fn noun(self) -> &'static str {
@@ -313,6 +327,37 @@ impl Store {
             kind.table()
         );
         self.with(|c| c.query_row(&sql, [id], asset_row).optional())
+    }
+
+    /// Deletes the row of upload `id` unless a job that has not ended (queued, running or
+    /// interrupted) names it; checked and deleted in one transaction.
+    pub fn delete_asset(&self, kind: AssetKind, id: &str) -> Result<AssetDeletion> {
+        let select = format!(
+            "SELECT id, name, format, file, {}, report, created_at FROM {} WHERE id = ?1",
+            kind.root_link_column(),
+            kind.table()
+        );
+        let uses = format!(
+            "SELECT COUNT(*) FROM jobs WHERE {} = ?1 AND status IN ('queued', 'running', \
+             'interrupted')",
+            kind.noun()
+        );
+        let delete = format!("DELETE FROM {} WHERE id = ?1", kind.table());
+        let mut conn = self.conn.lock().unwrap_or_else(|p| p.into_inner());
+        (|| {
+            let tx = conn.transaction()?;
+            let Some(row) = tx.query_row(&select, [id], asset_row).optional()? else {
+                return Ok(AssetDeletion::Unknown);
+            };
+            let jobs: u64 = tx.query_row(&uses, [id], |r| r.get(0))?;
+            if jobs > 0 {
+                return Ok(AssetDeletion::InUse { jobs });
+            }
+            tx.execute(&delete, [id])?;
+            tx.commit()?;
+            Ok(AssetDeletion::Deleted(row))
+        })()
+        .map_err(db_error)
     }
 
     /// Every uploaded asset of `kind`, oldest first.

@@ -25,9 +25,12 @@ use axum::Json;
 pub fn routes() -> Router<SharedState> {
     Router::new()
         .route("/v1/objects", post(objects::create).get(objects::list))
-        .route("/v1/objects/{id}", get(objects::get))
+        .route(
+            "/v1/objects/{id}",
+            get(objects::get).delete(objects::delete),
+        )
         .route("/v1/hands", post(hands::create).get(hands::list))
-        .route("/v1/hands/{id}", get(hands::get))
+        .route("/v1/hands/{id}", get(hands::get).delete(hands::delete))
         .route("/v1/jobs", post(jobs::create).get(jobs::list))
         .route("/v1/jobs/{id}", get(jobs::get).delete(jobs::cancel))
         .route("/v1/jobs/{id}/result", get(jobs::result))
@@ -88,6 +91,35 @@ pub async fn get_asset(state: &SharedState, kind: AssetKind, id: String) -> ApiR
         })
         .await?;
     Ok(Json(asset))
+}
+
+/// Deletes an uploaded object or hand and its files: 204, 404 for an unknown id, 409 while
+/// a job that has not ended uses it or for a built-in.
+pub async fn delete_asset(
+    state: &SharedState,
+    kind: AssetKind,
+    id: String,
+) -> ApiResult<StatusCode> {
+    use crate::service::catalog::DeleteRefusal;
+    state
+        .blocking(move |s| {
+            s.catalog
+                .delete(kind, &id)
+                .map_err(|refusal| match refusal {
+                    DeleteRefusal::Unknown => Problem::not_found(kind.noun(), &id),
+                    DeleteRefusal::Builtin => {
+                        Problem::conflict(format!("'{id}' is a built-in {}", kind.noun()))
+                    }
+                    DeleteRefusal::InUse { jobs } => Problem::conflict(format!(
+                        "{} '{id}' is used by {jobs} job(s) that have not ended; cancel them or \
+                     wait for them first",
+                        kind.noun()
+                    )),
+                    DeleteRefusal::Store(e) => e.into(),
+                })
+        })
+        .await?;
+    Ok(StatusCode::NO_CONTENT)
 }
 
 /// The 413 problem of a body over `max_body_bytes`.

@@ -194,3 +194,23 @@ pub async fn get(
 ) -> ApiResult<Json<Asset>> {
     super::get_asset(&state, AssetKind::Object, id).await
 }
+
+/// Deletes an uploaded object and frees its files; refused while a job that has not ended
+/// uses it, and for the built-ins.
+#[utoipa::path(
+    delete,
+    path = "/v1/objects/{id}",
+    tag = "objects",
+    params(("id" = String, Path, description = "Object id")),
+    responses(
+        (status = 204, description = "Deleted"),
+        (status = 404, description = "Unknown id", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 409, description = "Used by a job that has not ended, or a built-in", body = ProblemDocument, content_type = "application/problem+json"),
+    )
+)]
+pub async fn delete(
+    State(state): State<SharedState>,
+    Path(id): Path<String>,
+) -> ApiResult<StatusCode> {
+    super::delete_asset(&state, AssetKind::Object, id).await
+}
