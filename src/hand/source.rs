@@ -50,7 +50,8 @@ pub(crate) struct FileAccess<'a> {
     admitted_bytes: Cell<u64>,
 }
 
-fn outside(named: &str) -> HoldfastError {
+/// The refusal of a name that resolves outside the upload.
+pub(crate) fn outside(named: &str) -> HoldfastError {
     // Nothing about the resolved path: whether it exists must not show.
     HoldfastError::new(
         ErrorKind::InvalidHand,

@@ -260,7 +260,7 @@ impl MeshResolver<'_> {
             .collect();
         if candidates.is_empty() {
             // Unconfined there is always a candidate, so this is an escape.
-            self.access.check_named(filename, Path::new("/"))?;
+            return Err(super::source::outside(filename));
         }
         Ok(match candidates.iter().find(|p| p.is_file()) {
             Some(path) => Ok(self.access.admit(filename, path)?),

@@ -57,6 +57,23 @@ pub struct UploadedFile {
     pub bytes: Vec<u8>,
 }
 
+/// The entry of `data_dir` that holds an upload stored as `file` (a row's relative path): the
+/// file `objects/<id>.<ext>` itself, the directory `hands/<id>` of a hand.
+fn upload_entry(data_dir: &Path, file: &str) -> Option<PathBuf> {
+    let mut parts = Path::new(file).components();
+    let (kind_dir, top) = (parts.next()?, parts.next()?);
+    Some(data_dir.join(kind_dir.as_os_str()).join(top.as_os_str()))
+}
+
+/// Removes a file, or a directory with everything in it.
+fn remove_entry(path: &Path) -> std::io::Result<()> {
+    if path.is_dir() {
+        std::fs::remove_dir_all(path)
+    } else {
+        std::fs::remove_file(path)
+    }
+}
+
 /// Drops `id`'s model from a cache.
 fn forget<T>(cache: &Mutex<HashMap<String, Arc<T>>>, id: &str) {
     cache.lock().unwrap_or_else(|p| p.into_inner()).remove(id);
@@ -225,24 +242,14 @@ impl Catalog {
                 .store
                 .assets(kind)?
                 .iter()
-                .filter_map(|row| {
-                    // objects/<id>.<ext> is the file; hands/<id>/... the directory.
-                    let file = Path::new(&row.file);
-                    let top = file.components().nth(1)?;
-                    Some(dir.join(top.as_os_str()))
-                })
+                .filter_map(|row| upload_entry(data_dir, &row.file))
                 .collect();
             for entry in entries.flatten() {
                 let path = entry.path();
                 if kept.contains(&path) {
                     continue;
                 }
-                let gone = if path.is_dir() {
-                    std::fs::remove_dir_all(&path)
-                } else {
-                    std::fs::remove_file(&path)
-                };
-                if gone.is_ok() {
+                if remove_entry(&path).is_ok() {
                     removed += 1;
                 }
             }
@@ -411,22 +418,10 @@ impl Catalog {
             AssetKind::Object => forget(&self.objects, id),
             AssetKind::Hand => forget(&self.hands, id),
         }
-        // objects/<id>.<ext> is the file, hands/<id>/... the directory (as swept at start).
-        let mut parts = Path::new(&row.file).components();
-        if let (Some(dir), Some(top)) = (parts.next(), parts.next()) {
-            let path = self
-                .store
-                .data_dir()
-                .join(dir.as_os_str())
-                .join(top.as_os_str());
-            let removed = if path.is_dir() {
-                std::fs::remove_dir_all(&path)
-            } else {
-                std::fs::remove_file(&path)
-            };
-            if let Err(e) = removed {
-                tracing::warn!(error = %e, id, "a deleted upload's files stay until the next start");
-            }
+        if let Some(entry) = upload_entry(self.store.data_dir(), &row.file)
+            && let Err(e) = remove_entry(&entry)
+        {
+            tracing::warn!(error = %e, id, "a deleted upload's files stay until the next start");
         }
         Ok(())
     }
