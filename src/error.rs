@@ -28,6 +28,8 @@ pub enum ErrorKind {
     /// A job stopped the server (a crash, an abort or a kill) twice while it ran, and is not
     /// run again.
     Crashed,
+    /// A job ran past its deadline and was stopped.
+    DeadlineExceeded,
 }
 
 /// An error with its kind, a human-readable message and, where known, the file it concerns.

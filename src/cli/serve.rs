@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::service::auth::{Access, Tokens};
 use crate::service::{Limits, ServiceConfig};
 
 /// Log line format.
@@ -68,6 +69,37 @@ pub struct ServeArgs {
     /// Seconds without traffic after which a connection is closed.
     #[arg(long, default_value_t = Limits::default().idle_timeout_s)]
     pub idle_timeout_s: usize,
+    /// Seconds a request's headers may take to arrive.
+    #[arg(long, default_value_t = Limits::default().header_timeout_s)]
+    pub header_timeout_s: usize,
+    /// Seconds a request may take until its response starts (408 after).
+    #[arg(long, default_value_t = Limits::default().request_timeout_s)]
+    pub request_timeout_s: usize,
+    /// Seconds one run of a job may take (the default and the cap of a request's
+    /// `deadline_s`).
+    #[arg(long, default_value_t = Limits::default().max_job_seconds)]
+    pub max_job_seconds: usize,
+    /// Bearer tokens: a file of lines 'TENANT SHA256HEX' (the token's SHA-256, e.g. from
+    /// `printf %s TOKEN | sha256sum`). Every route but /healthz and /readyz then needs
+    /// 'Authorization: Bearer TOKEN', and each tenant sees only its own uploads and jobs.
+    #[arg(long, env = "HOLDFAST_AUTH_TOKENS")]
+    pub auth_tokens: Option<PathBuf>,
+    /// Without --auth-tokens, serve a non-loopback address anyway: anyone who reaches it
+    /// can use the service, as one tenant.
+    #[arg(
+        long,
+        env = "HOLDFAST_INSECURE_NO_AUTH",
+        conflicts_with = "auth_tokens"
+    )]
+    pub insecure_no_auth: bool,
+    /// An origin (e.g. https://lab.example) whose web pages may call the service; repeat
+    /// for several. Without it no CORS headers are sent.
+    #[arg(long = "cors-origin", value_name = "ORIGIN")]
+    pub cors_origins: Vec<String>,
+    /// Delete jobs (and their results) that ended longer ago than this, e.g. 30d or 12h
+    /// (default: keep them).
+    #[arg(long, value_parser = humantime::parse_duration)]
+    pub job_retention: Option<Duration>,
 }
 
 fn init_logging(format: LogFormat) {
@@ -106,7 +138,17 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
             max_event_streams: args.max_event_streams,
             max_connections: args.max_connections,
             idle_timeout_s: args.idle_timeout_s,
+            header_timeout_s: args.header_timeout_s,
+            request_timeout_s: args.request_timeout_s,
+            max_job_seconds: args.max_job_seconds,
         },
+        access: match (&args.auth_tokens, args.insecure_no_auth) {
+            (Some(file), _) => Access::Tokens(Tokens::load(file)?),
+            (None, true) => Access::Open,
+            (None, false) => Access::Loopback,
+        },
+        cors_origins: args.cors_origins.clone(),
+        job_retention: args.job_retention,
     };
     crate::service::serve(&config)
 }

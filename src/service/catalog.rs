@@ -15,6 +15,7 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{FileConfinement, HandLoadOptions, HandModel};
 use crate::mesh::{MeshFormat, ObjectModel, RawMesh, check_and_repair, read_mesh_bytes};
 
+use super::auth::Tenant;
 use super::store::{AssetDeletion, AssetKind, AssetRow, Store, now};
 
 /// Models kept in memory per kind; the cache is emptied when it grows past this.
@@ -300,31 +301,63 @@ impl Catalog {
         }))
     }
 
-    /// Whether an object or hand `id` exists.
-    pub fn exists(&self, kind: AssetKind, id: &str) -> Result<bool> {
-        Ok(self.source(kind, id)?.is_some())
+    /// Whether `tenant` sees an object or hand `id`: a built-in, or one of its uploads.
+    pub fn exists(&self, kind: AssetKind, id: &str, tenant: &Tenant) -> Result<bool> {
+        Ok(match self.store.asset(kind, id)? {
+            Some(row) => row.tenant == tenant.name(),
+            None => self.builtins(kind).contains_key(id),
+        })
     }
 
-    /// Every built-in then every upload, without reports.
-    pub fn list(&self, kind: AssetKind) -> Result<Vec<Asset>> {
+    /// At most `limit` assets `tenant` sees, without reports: the built-ins (by name), then
+    /// its uploads (oldest first), resuming after the asset `after`; with whether more
+    /// follow. `None` when `after` is neither a built-in nor one of the tenant's uploads.
+    pub fn list(
+        &self,
+        kind: AssetKind,
+        tenant: &Tenant,
+        after: Option<&str>,
+        limit: usize,
+    ) -> Result<Option<(Vec<Asset>, bool)>> {
+        let builtins = self.builtins(kind);
+        let (builtin_start, upload_after) = match after {
+            None => (Some(None), None),
+            Some(name) if builtins.contains_key(name) => (Some(Some(name)), None),
+            Some(id) => (None, Some(id)),
+        };
         let mut out = Vec::new();
-        for name in self.builtins(kind).keys() {
-            if let Some(source) = self.source(kind, name)? {
-                out.push(source.asset);
+        if let Some(start) = builtin_start {
+            let names = builtins
+                .keys()
+                .filter(|name| start.is_none_or(|after| name.as_str() > after))
+                .take(limit + 1);
+            for name in names {
+                if let Some(source) = self.source(kind, name)? {
+                    out.push(source.asset);
+                }
             }
         }
-        out.extend(
-            self.store
-                .assets(kind)?
-                .iter()
-                .map(|row| asset_of_row(row, None)),
-        );
-        Ok(out)
+        if out.len() <= limit {
+            let wanted = limit + 1 - out.len();
+            let Some(rows) = self
+                .store
+                .tenant_assets(kind, tenant.name(), upload_after, wanted)?
+            else {
+                return Ok(None);
+            };
+            out.extend(rows.iter().map(|row| asset_of_row(row, None)));
+        }
+        let more = out.len() > limit;
+        out.truncate(limit);
+        Ok(Some((out, more)))
     }
 
-    /// The object or hand `id` with its report, or `None`.
-    pub fn get(&self, kind: AssetKind, id: &str) -> Result<Option<Asset>> {
+    /// The object or hand `id` with its report, or `None` (also for another tenant's).
+    pub fn get(&self, kind: AssetKind, id: &str, tenant: &Tenant) -> Result<Option<Asset>> {
         if let Some(row) = self.store.asset(kind, id)? {
+            if row.tenant != tenant.name() {
+                return Ok(None);
+            }
             let report = serde_json::from_str(&row.report).ok();
             return Ok(Some(asset_of_row(&row, report)));
         }
@@ -399,15 +432,15 @@ impl Catalog {
         Ok(model)
     }
 
-    /// Deletes upload `id` and frees its files, unless a job that has not ended uses it
-    /// (409) or it is a built-in (409); 404 for an unknown id.
-    pub fn delete(&self, kind: AssetKind, id: &str) -> Result<(), DeleteRefusal> {
+    /// Deletes `tenant`'s upload `id` and frees its files, unless a job that has not ended
+    /// uses it (409) or it is a built-in (409); 404 for an unknown id or another tenant's.
+    pub fn delete(&self, kind: AssetKind, id: &str, tenant: &Tenant) -> Result<(), DeleteRefusal> {
         if self.builtins(kind).contains_key(id) {
             return Err(DeleteRefusal::Builtin);
         }
         let row = match self
             .store
-            .delete_asset(kind, id)
+            .delete_asset(kind, id, tenant.name())
             .map_err(DeleteRefusal::Store)?
         {
             AssetDeletion::Unknown => return Err(DeleteRefusal::Unknown),
@@ -461,6 +494,7 @@ impl Catalog {
     /// (refusing meshes that enclose no volume), writes the file, records the row.
     pub fn add_object(
         &self,
+        tenant: &Tenant,
         name: &str,
         format: MeshFormat,
         bytes: &[u8],
@@ -479,6 +513,7 @@ impl Catalog {
             root_link: None,
             report: serde_json::to_string(&report).expect("reports serialise"),
             created_at: now(),
+            tenant: tenant.name().to_string(),
         };
         self.store.insert_asset(AssetKind::Object, &row)?;
         self.remember(&self.objects, &id, &Arc::new(model));
@@ -493,6 +528,7 @@ impl Catalog {
     /// the error names files by their upload names.
     pub fn add_hand(
         &self,
+        tenant: &Tenant,
         name: &str,
         description: &[u8],
         meshes: &[UploadedFile],
@@ -550,6 +586,7 @@ impl Catalog {
             root_link,
             report: serde_json::to_string(&report).expect("reports serialise"),
             created_at: now(),
+            tenant: tenant.name().to_string(),
         };
         self.store.insert_asset(AssetKind::Hand, &row)?;
         self.remember(&self.hands, &id, &Arc::new(model));
@@ -633,11 +670,11 @@ mod tests {
         let stl = std::fs::read(fixtures.join("objects/box.stl")).unwrap();
         let raw = Catalog::parse_mesh(&stl, MeshFormat::Stl, "box.stl", 1_000_000).unwrap();
         let object = catalog
-            .add_object("box.stl", MeshFormat::Stl, &stl, &raw)
+            .add_object(&Tenant::anonymous(), "box.stl", MeshFormat::Stl, &stl, &raw)
             .unwrap();
         let urdf = std::fs::read(fixtures.join("hands/three_finger.urdf")).unwrap();
         let hand = catalog
-            .add_hand("three_finger.urdf", &urdf, &[], None)
+            .add_hand(&Tenant::anonymous(), "three_finger.urdf", &urdf, &[], None)
             .unwrap();
         let orphans = [
             data.path().join("objects/0123.stl"),

@@ -8,6 +8,7 @@
 //! requests and store calls on the blocking pool behind a semaphore, so `/healthz` answers
 //! while the machine is busy.
 
+pub mod auth;
 pub mod catalog;
 pub mod commands;
 pub mod connections;
@@ -36,6 +37,7 @@ use utoipa::OpenApi;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 
+use self::auth::Access;
 use self::catalog::Catalog;
 use self::metrics::Metrics;
 use self::problem::{ApiResult, Problem};
@@ -69,6 +71,14 @@ pub struct Limits {
     pub max_connections: usize,
     /// A connection with no traffic for this long (s) is closed.
     pub idle_timeout_s: usize,
+    /// Longest time (s) a request's headers may take to arrive.
+    pub header_timeout_s: usize,
+    /// Longest time (s) a request may take until its response starts (bodies included):
+    /// 408 `request_timeout_s` after it.
+    pub request_timeout_s: usize,
+    /// Longest time (s) one run of a job may take, and the largest `deadline_s` a request may
+    /// set: 422 `max_job_seconds`.
+    pub max_job_seconds: usize,
 }
 
 impl Default for Limits {
@@ -83,6 +93,9 @@ impl Default for Limits {
             max_event_streams: 256,
             max_connections: 512,
             idle_timeout_s: 60,
+            header_timeout_s: 10,
+            request_timeout_s: 300,
+            max_job_seconds: 6 * 3600,
         }
     }
 }
@@ -102,6 +115,12 @@ pub struct ServiceConfig {
     pub quality_concurrency: usize,
     /// Request limits.
     pub limits: Limits,
+    /// Who may use the service (tokens, loopback only, or open).
+    pub access: Access,
+    /// Origins whose web pages may call the service (CORS); none: no CORS headers.
+    pub cors_origins: Vec<String>,
+    /// Jobs that ended longer ago than this are deleted with their results (`None`: kept).
+    pub job_retention: Option<Duration>,
 }
 
 /// Shared state of the handlers.
@@ -114,6 +133,8 @@ pub struct AppState {
     pub metrics: Arc<Metrics>,
     /// Limits.
     pub limits: Limits,
+    /// Who may use the service.
+    pub access: Access,
     /// Permits for synchronous CPU work (quality), each held by the work itself.
     pub cpu_permits: Arc<Semaphore>,
     /// Set once shutdown begins: `/readyz` fails, event streams end.
@@ -157,6 +178,7 @@ impl AppState {
             queue,
             metrics,
             limits: config.limits.clone(),
+            access: config.access.clone(),
             cpu_permits: Arc::new(Semaphore::new(config.quality_concurrency.max(1))),
             stopping: AtomicBool::new(false),
             event_streams: Arc::default(),
@@ -291,9 +313,63 @@ async fn not_found(request: Request) -> Problem {
     )
 }
 
-/// The router with every route and layer (request ids, tracing, metrics, body limit, panics
-/// as 500 problems).
-pub fn router(state: SharedState) -> Router {
+/// A request whose response has not started within `request_timeout_s` (a body trickled in,
+/// or work that outlasts it) is answered 408; work already handed to the CPU pool finishes
+/// under its permit.
+async fn request_deadline(
+    State(state): State<SharedState>,
+    request: Request,
+    next: Next,
+) -> Response {
+    let seconds = state.limits.request_timeout_s;
+    match tokio::time::timeout(Duration::from_secs(seconds as u64), next.run(request)).await {
+        Ok(response) => response,
+        Err(_) => Problem::limit_exceeded(
+            axum::http::StatusCode::REQUEST_TIMEOUT,
+            "request_timeout_s",
+            seconds as u64,
+            format!("the request took longer than {seconds} s"),
+        )
+        .into_response(),
+    }
+}
+
+/// The CORS policy of `origins`: none without them (browsers then refuse cross-origin
+/// reads), else those origins may call every route with a token.
+fn cors(origins: &[String]) -> Result<Option<tower_http::cors::CorsLayer>> {
+    use axum::http::{HeaderName, HeaderValue, Method, header};
+    if origins.is_empty() {
+        return Ok(None);
+    }
+    let allowed = origins
+        .iter()
+        .map(|o| {
+            HeaderValue::from_str(o.trim_end_matches('/')).map_err(|_| {
+                HoldfastError::new(
+                    ErrorKind::InvalidArgument,
+                    format!("--cors-origin '{o}' is not a valid origin"),
+                )
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let request_id = HeaderName::from_static(REQUEST_ID_HEADER);
+    Ok(Some(
+        tower_http::cors::CorsLayer::new()
+            .allow_origin(allowed)
+            .allow_methods([Method::GET, Method::POST, Method::DELETE])
+            .allow_headers([
+                header::AUTHORIZATION,
+                header::CONTENT_TYPE,
+                request_id.clone(),
+            ])
+            .expose_headers([header::LOCATION, header::LINK, request_id])
+            .max_age(Duration::from_secs(600)),
+    ))
+}
+
+/// The router with every route and layer (request ids, tracing, CORS, authentication,
+/// request deadline, metrics, body limit, panics as 500 problems).
+pub fn router(state: SharedState, cors_origins: &[String]) -> Result<Router> {
     let request_id = axum::http::HeaderName::from_static(REQUEST_ID_HEADER);
     let trace = TraceLayer::new_for_http().make_span_with(|request: &Request| {
         let id = request
@@ -303,7 +379,7 @@ pub fn router(state: SharedState) -> Router {
             .unwrap_or("-");
         tracing::info_span!("request", method = %request.method(), path = %request.uri().path(), request_id = %id)
     });
-    routes::routes()
+    let mut app = routes::routes()
         .fallback(not_found)
         .method_not_allowed_fallback(routes::method_not_allowed)
         .route_layer(middleware::from_fn_with_state(
@@ -311,11 +387,24 @@ pub fn router(state: SharedState) -> Router {
             record_metrics,
         ))
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
+        .layer(middleware::from_fn_with_state(
+            Arc::clone(&state),
+            request_deadline,
+        ))
+        .layer(middleware::from_fn_with_state(
+            Arc::clone(&state),
+            auth::authenticate,
+        ));
+    // Outside authentication: a browser's preflight carries no token.
+    if let Some(cors) = cors(cors_origins)? {
+        app = app.layer(cors);
+    }
+    Ok(app
         .layer(CatchPanicLayer::custom(panic_response))
         .layer(trace)
         .layer(PropagateRequestIdLayer::new(request_id.clone()))
         .layer(SetRequestIdLayer::new(request_id, MakeRequestUuid))
-        .with_state(state)
+        .with_state(state))
 }
 
 /// Waits for SIGTERM or Ctrl-C.
@@ -342,13 +431,15 @@ async fn termination() {
     }
 }
 
-/// How long in-flight requests may take to finish after shutdown began.
+/// How long running jobs, then open requests, may take to stop after shutdown began (each).
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Runs the service until SIGTERM or Ctrl-C: binds, prints `holdfast listening on http://ADDR`
-/// on stdout, serves; on the signal stops accepting jobs, interrupts the running ones (stored
-/// `interrupted`, re-run at the next start), drains requests and returns.
+/// on stdout, serves; on the signal stops accepting connections and jobs, interrupts the
+/// running jobs (stored `interrupted`, re-run at the next start) and drains requests, each
+/// for at most [`DRAIN_TIMEOUT`], and returns.
 pub fn serve(config: &ServiceConfig) -> Result<()> {
+    config.access.check_address(config.addr.ip())?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .thread_name("holdfast-http")
@@ -357,8 +448,27 @@ pub fn serve(config: &ServiceConfig) -> Result<()> {
     runtime.block_on(serve_async(config))
 }
 
+/// Deletes, every so often, the jobs that ended more than `retention` ago.
+async fn retain_jobs(state: SharedState, retention: Duration) {
+    let period = (retention / 10).clamp(Duration::from_secs(1), Duration::from_secs(60));
+    loop {
+        tokio::time::sleep(period).await;
+        let cutoff = store::now() - retention.as_secs_f64();
+        match state
+            .blocking(move |s| Ok(s.catalog.store().delete_jobs_ended_before(cutoff)?))
+            .await
+        {
+            Ok(0) => {}
+            Ok(deleted) => tracing::info!(deleted, ?retention, "deleted jobs past their retention"),
+            Err(p) => tracing::warn!(detail = %p.detail, "could not delete old jobs"),
+        }
+    }
+}
+
 async fn serve_async(config: &ServiceConfig) -> Result<()> {
+    use axum::serve::Listener;
     let state = AppState::start(config)?;
+    let app = router(Arc::clone(&state), &config.cors_origins)?;
     let listener = tokio::net::TcpListener::bind(config.addr)
         .await
         .map_err(|e| {
@@ -370,32 +480,54 @@ async fn serve_async(config: &ServiceConfig) -> Result<()> {
     let local = listener
         .local_addr()
         .map_err(|e| HoldfastError::new(ErrorKind::Io, format!("no local address: {e}")))?;
-    let listener = connections::CappedListener::new(
+    let mut listener = connections::CappedListener::new(
         listener,
         config.limits.max_connections,
         Duration::from_secs(config.limits.idle_timeout_s as u64),
     );
     println!("holdfast listening on http://{local}");
-    tracing::info!(addr = %local, data_dir = %config.data_dir.display(), "listening");
+    let access = config.access.describe();
+    if matches!(config.access, Access::Tokens(_)) {
+        tracing::info!(addr = %local, data_dir = %config.data_dir.display(), %access, "listening");
+    } else {
+        tracing::warn!(addr = %local, data_dir = %config.data_dir.display(), %access, "listening");
+    }
+    if let Some(retention) = config.job_retention {
+        tokio::spawn(retain_jobs(Arc::clone(&state), retention));
+    }
 
-    let shutdown_state = Arc::clone(&state);
-    let (drained_tx, drained_rx) = tokio::sync::oneshot::channel::<()>();
-    let shutdown = async move {
-        termination().await;
-        tracing::info!("shutdown: refusing new jobs, interrupting running ones");
-        shutdown_state.stopping.store(true, Ordering::SeqCst);
-        shutdown_state.stop_signal.send_replace(true);
-        let queue_state = Arc::clone(&shutdown_state);
-        let _ = tokio::task::spawn_blocking(move || queue_state.queue.shutdown()).await;
-        let _ = drained_tx.send(());
-    };
-    let server = axum::serve(listener, router(Arc::clone(&state))).with_graceful_shutdown(shutdown);
+    let header_timeout = Duration::from_secs(config.limits.header_timeout_s as u64);
+    let connections = hyper_util::server::graceful::GracefulShutdown::new();
+    let mut stop = std::pin::pin!(termination());
+    loop {
+        tokio::select! {
+            (stream, _) = listener.accept() => {
+                let service = hyper_util::service::TowerToHyperService::new(app.clone());
+                let connection = hyper::server::conn::http1::Builder::new()
+                    .timer(hyper_util::rt::TokioTimer::new())
+                    .header_read_timeout(header_timeout)
+                    .serve_connection(hyper_util::rt::TokioIo::new(stream), service);
+                let connection = connections.watch(connection);
+                tokio::spawn(async move {
+                    if let Err(e) = connection.await {
+                        tracing::debug!(error = %e, "connection ended with an error");
+                    }
+                });
+            }
+            () = &mut stop => break,
+        }
+    }
+    drop(listener);
+    tracing::info!("shutdown: refusing new jobs, interrupting running ones");
+    state.stopping.store(true, Ordering::SeqCst);
+    state.stop_signal.send_replace(true);
+    let queue_state = Arc::clone(&state);
+    let _ = tokio::task::spawn_blocking(move || queue_state.queue.shutdown(DRAIN_TIMEOUT)).await;
     tokio::select! {
-        result = server => result.map_err(|e| HoldfastError::new(ErrorKind::Io, format!("server: {e}")))?,
-        () = async {
-            let _ = drained_rx.await;
-            tokio::time::sleep(DRAIN_TIMEOUT).await;
-        } => tracing::warn!("shutdown: requests still open after {DRAIN_TIMEOUT:?}, closing"),
+        () = connections.shutdown() => {},
+        () = tokio::time::sleep(DRAIN_TIMEOUT) => {
+            tracing::warn!("shutdown: requests still open after {DRAIN_TIMEOUT:?}, closing");
+        }
     }
     tracing::info!("stopped");
     Ok(())
@@ -417,6 +549,9 @@ mod tests {
             job_workers: 1,
             quality_concurrency: 1,
             limits: Limits::default(),
+            access: Access::Loopback,
+            cors_origins: Vec::new(),
+            job_retention: None,
         };
         let state = AppState::start(&config).unwrap();
         let runtime = tokio::runtime::Builder::new_multi_thread()

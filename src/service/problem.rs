@@ -161,6 +161,8 @@ impl Problem {
             ErrorKind::InvalidArgument => (StatusCode::UNPROCESSABLE_ENTITY, "invalid argument"),
             ErrorKind::Cancelled => (StatusCode::CONFLICT, "cancelled"),
             ErrorKind::Crashed => (StatusCode::INTERNAL_SERVER_ERROR, "job crashed the server"),
+            // The work asked for did not fit in the time the request (or the server) allows.
+            ErrorKind::DeadlineExceeded => (StatusCode::UNPROCESSABLE_ENTITY, "deadline exceeded"),
             ErrorKind::Io => (StatusCode::INTERNAL_SERVER_ERROR, "storage error"),
         };
         let slug = serde_json::to_value(error.kind)

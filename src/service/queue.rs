@@ -5,13 +5,18 @@
 //! Statuses: `queued` → `running` → `succeeded` | `failed` | `cancelled`; a run stopped by a
 //! shutdown (or found `running` after a crash) becomes `interrupted` and is run again at the
 //! next start, `attempts` counting the starts; one found `running` after its second crash is
-//! stored `failed` instead.
+//! stored `failed` instead. A run past its time limit ([`JobRunner::time_limit`]) is stopped
+//! like a cancellation and stored `failed` (`deadline_exceeded`) with its progress.
+//!
+//! No store write happens under the queue's lock, and the counts `/healthz` reads are
+//! atomics: a slow disk cannot stall the health probe.
 
 use std::collections::{HashMap, VecDeque};
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Condvar, Mutex, OnceLock};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 
@@ -64,6 +69,11 @@ pub trait JobRunner: Send + Sync + 'static {
 
     /// The problem document (JSON text) stored for a failed job.
     fn problem_json(&self, error: &HoldfastError) -> String;
+
+    /// How long one run of `job` may take before it is stopped and failed (`None`: no limit).
+    fn time_limit(&self, _job: &JobRow) -> Option<Duration> {
+        None
+    }
 }
 
 /// A counter bumped on every status or progress change: waiters (server-sent events) wake on
@@ -87,15 +97,26 @@ impl Changes {
 /// A job being run by a worker.
 #[derive(Debug)]
 struct Running {
+    /// The stored row as the run started (status `running`), for reads that need no store.
+    row: OnceLock<JobRow>,
     progress: Progress,
     cancel: AtomicBool,
     shutdown: AtomicBool,
+    /// When the run must have ended, once it started.
+    deadline: OnceLock<Instant>,
+    /// Set when the deadline stopped it.
+    timed_out: AtomicBool,
+    /// Set when shutdown stopped waiting for it and stored it `interrupted` itself.
+    abandoned: AtomicBool,
 }
 
 #[derive(Debug, Default)]
 struct State {
     pending: VecDeque<String>,
     running: HashMap<String, Arc<Running>>,
+    /// Submissions between their capacity check and their queueing (their row is being
+    /// written outside the lock).
+    reserved: usize,
     stopping: bool,
 }
 
@@ -131,6 +152,10 @@ struct Shared {
     wake: Condvar,
     changes: Arc<Changes>,
     max_queued: usize,
+    /// `state`'s counts, readable without its lock.
+    queued: AtomicUsize,
+    running: AtomicUsize,
+    stopping: AtomicBool,
 }
 
 /// The queue and its workers.
@@ -138,6 +163,9 @@ pub struct JobQueue {
     shared: Arc<Shared>,
     workers: Mutex<Vec<JoinHandle<()>>>,
 }
+
+/// How often the deadline watch looks at the running jobs.
+const DEADLINE_POLL: Duration = Duration::from_millis(100);
 
 impl std::fmt::Debug for JobQueue {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -181,8 +209,21 @@ impl JobQueue {
                 sender: tokio::sync::watch::channel(0).0,
             }),
             max_queued,
+            queued: AtomicUsize::new(0),
+            running: AtomicUsize::new(0),
+            stopping: AtomicBool::new(false),
         });
-        let handles = (0..workers.max(1))
+        shared.publish(&shared.lock());
+        let watch = Arc::clone(&shared);
+        let mut handles = vec![
+            std::thread::Builder::new()
+                .name("holdfast-deadlines".into())
+                .spawn(move || watch_deadlines(&watch))
+                .map_err(|e| {
+                    HoldfastError::new(ErrorKind::Io, format!("cannot start a thread: {e}"))
+                })?,
+        ];
+        let workers = (0..workers.max(1))
             .map(|i| {
                 let shared = Arc::clone(&shared);
                 std::thread::Builder::new()
@@ -193,6 +234,7 @@ impl JobQueue {
                     })
             })
             .collect::<Result<Vec<_>>>()?;
+        handles.extend(workers);
         Ok(JobQueue {
             shared,
             workers: Mutex::new(handles),
@@ -204,42 +246,49 @@ impl JobQueue {
         &self.shared.changes
     }
 
-    /// Stores `row` as `queued` (committed before this returns) and queues it.
+    /// Stores `row` as `queued` (committed before this returns) and queues it. The row is
+    /// written outside the queue's lock, its place reserved while it is.
     pub fn submit(&self, mut row: JobRow) -> std::result::Result<JobRow, SubmitError> {
-        let mut state = self.lock();
-        if state.stopping {
-            return Err(SubmitError::ShuttingDown);
-        }
-        if state.pending.len() >= self.shared.max_queued {
-            return Err(SubmitError::QueueFull {
-                max_queued: self.shared.max_queued,
-            });
+        {
+            let mut state = self.lock();
+            if state.stopping {
+                return Err(SubmitError::ShuttingDown);
+            }
+            if state.pending.len() + state.reserved >= self.shared.max_queued {
+                return Err(SubmitError::QueueFull {
+                    max_queued: self.shared.max_queued,
+                });
+            }
+            state.reserved += 1;
         }
         row.status = "queued".into();
-        self.shared
-            .store
-            .insert_job(&row)
-            .map_err(SubmitError::Store)?;
+        let stored = self.shared.store.insert_job(&row);
+        let mut state = self.lock();
+        state.reserved -= 1;
+        stored.map_err(SubmitError::Store)?;
+        // Queued even if shutdown began meanwhile: the row is stored `queued`, so it runs at
+        // the next start either way.
         state.pending.push_back(row.id.clone());
+        self.shared.publish(&state);
         drop(state);
         self.shared.wake.notify_one();
         self.shared.changes.bump();
         Ok(row)
     }
 
-    /// Number of jobs waiting to run.
+    /// Number of jobs waiting to run (without the queue's lock).
     pub fn queued(&self) -> usize {
-        self.lock().pending.len()
+        self.shared.queued.load(Ordering::Relaxed)
     }
 
-    /// Number of jobs running.
+    /// Number of jobs running (without the queue's lock).
     pub fn running(&self) -> usize {
-        self.lock().running.len()
+        self.shared.running.load(Ordering::Relaxed)
     }
 
     /// Whether the queue accepts jobs (false once shutdown began).
     pub fn accepting(&self) -> bool {
-        !self.lock().stopping
+        !self.shared.stopping.load(Ordering::Relaxed)
     }
 
     /// Live `(done, total, phase)` and whether cancellation was requested, for a running job.
@@ -251,6 +300,13 @@ impl JobQueue {
         ))
     }
 
+    /// The stored row of job `id` as its run started, while it runs (status `running`): its
+    /// status can be answered from memory.
+    pub fn running_row(&self, id: &str) -> Option<JobRow> {
+        let running = self.lock().running.get(id).cloned()?;
+        running.row.get().cloned()
+    }
+
     /// Cancels job `id`: a waiting job ends now, a running one is flagged.
     pub fn cancel(&self, id: &str) -> Result<CancelOutcome> {
         let mut state = self.lock();
@@ -260,6 +316,7 @@ impl JobQueue {
         }
         if let Some(pos) = state.pending.iter().position(|p| p == id) {
             state.pending.remove(pos);
+            self.shared.publish(&state);
             drop(state);
             self.shared.store.cancel_queued(id)?;
             self.shared.changes.bump();
@@ -269,11 +326,14 @@ impl JobQueue {
     }
 
     /// Stops accepting jobs, interrupts the running ones (they are stored `interrupted`, to
-    /// be re-run at the next start; waiting jobs stay `queued`) and joins the workers.
-    pub fn shutdown(&self) {
+    /// be re-run at the next start; waiting jobs stay `queued`) and waits for the workers, at
+    /// most `drain`: a run that has not stopped by then (a step that does not check its flag)
+    /// is stored `interrupted` here and left to end with the process.
+    pub fn shutdown(&self, drain: Duration) {
         {
             let mut state = self.lock();
             state.stopping = true;
+            self.shared.stopping.store(true, Ordering::Relaxed);
             for running in state.running.values() {
                 running.shutdown.store(true, Ordering::Relaxed);
                 running.cancel.store(true, Ordering::Relaxed);
@@ -281,8 +341,34 @@ impl JobQueue {
         }
         self.shared.wake.notify_all();
         let handles = std::mem::take(&mut *self.workers.lock().unwrap_or_else(|p| p.into_inner()));
-        for handle in handles {
+        let until = Instant::now() + drain;
+        while Instant::now() < until && handles.iter().any(|h| !h.is_finished()) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let (finished, stuck): (Vec<_>, Vec<_>) =
+            handles.into_iter().partition(|h| h.is_finished());
+        for handle in finished {
             let _ = handle.join();
+        }
+        if !stuck.is_empty() {
+            let left: Vec<(String, Arc<Running>)> = self
+                .lock()
+                .running
+                .iter()
+                .map(|(id, r)| (id.clone(), Arc::clone(r)))
+                .collect();
+            for (id, running) in left {
+                running.abandoned.store(true, Ordering::Relaxed);
+                let (done, total, _) = running.progress.get();
+                tracing::warn!(job = %id, ?drain, "shutdown: the job did not stop in time");
+                if let Err(e) = self
+                    .shared
+                    .store
+                    .finish_job(&id, &JobEnd::Interrupted, done, total)
+                {
+                    tracing::error!(job = %id, error = %e, "cannot store the interruption");
+                }
+            }
         }
         self.shared.changes.bump();
     }
@@ -296,6 +382,28 @@ impl Shared {
     fn lock(&self) -> std::sync::MutexGuard<'_, State> {
         self.state.lock().unwrap_or_else(|p| p.into_inner())
     }
+
+    /// Copies `state`'s counts to the atomics (called with the lock held, after a change).
+    fn publish(&self, state: &State) {
+        self.queued.store(state.pending.len(), Ordering::Relaxed);
+        self.running.store(state.running.len(), Ordering::Relaxed);
+    }
+}
+
+/// Stops the runs past their deadline (as a cancellation that [`run_one`] stores as a
+/// failure), until the queue stops.
+fn watch_deadlines(shared: &Shared) {
+    while !shared.stopping.load(Ordering::Relaxed) {
+        std::thread::sleep(DEADLINE_POLL);
+        let now = Instant::now();
+        for running in shared.lock().running.values() {
+            if running.deadline.get().is_some_and(|d| now >= *d)
+                && !running.timed_out.swap(true, Ordering::Relaxed)
+            {
+                running.cancel.store(true, Ordering::Relaxed);
+            }
+        }
+    }
 }
 
 /// Takes the next waiting job, or `None` when the queue stops.
@@ -307,14 +415,19 @@ fn next_job(shared: &Shared) -> Option<(String, Arc<Running>)> {
         }
         if let Some(id) = state.pending.pop_front() {
             let running = Arc::new(Running {
+                row: OnceLock::new(),
                 progress: Progress {
                     changes: Some(Arc::clone(&shared.changes)),
                     ..Progress::default()
                 },
                 cancel: AtomicBool::new(false),
                 shutdown: AtomicBool::new(false),
+                deadline: OnceLock::new(),
+                timed_out: AtomicBool::new(false),
+                abandoned: AtomicBool::new(false),
             });
             state.running.insert(id.clone(), Arc::clone(&running));
+            shared.publish(&state);
             return Some((id, running));
         }
         state = shared.wake.wait(state).unwrap_or_else(|p| p.into_inner());
@@ -324,6 +437,10 @@ fn next_job(shared: &Shared) -> Option<(String, Arc<Running>)> {
 fn worker(shared: &Shared) {
     while let Some((id, running)) = next_job(shared) {
         let end = run_one(shared, &id, &running);
+        if running.abandoned.load(Ordering::Relaxed) {
+            // Shutdown stored this run as interrupted already.
+            break;
+        }
         let (done, total, _) = running.progress.get();
         if let Err(e) = shared.store.finish_job(&id, &end, done, total) {
             tracing::error!(job = %id, error = %e, "cannot store the end of a job");
@@ -335,7 +452,11 @@ fn worker(shared: &Shared) {
             JobEnd::Interrupted => "interrupted",
         };
         tracing::info!(job = %id, status, "job ended");
-        shared.lock().running.remove(&id);
+        {
+            let mut state = shared.lock();
+            state.running.remove(&id);
+            shared.publish(&state);
+        }
         shared.changes.bump();
     }
 }
@@ -353,6 +474,11 @@ fn run_one(shared: &Shared, id: &str, running: &Running) -> JobEnd {
         }
         Err(e) => return JobEnd::Failed(shared.runner.problem_json(&e)),
     };
+    let limit = shared.runner.time_limit(&row);
+    if let Some(limit) = limit {
+        let _ = running.deadline.set(Instant::now() + limit);
+    }
+    let _ = running.row.set(row.clone());
     shared.changes.bump();
     tracing::info!(job = %id, kind = %row.kind, attempt = row.attempts, "job started");
     let started = now();
@@ -361,9 +487,27 @@ fn run_one(shared: &Shared, id: &str, running: &Running) -> JobEnd {
     }));
     tracing::debug!(job = %id, seconds = now() - started, "job run returned");
     let interrupted = running.shutdown.load(Ordering::Relaxed);
+    let timed_out = running.timed_out.load(Ordering::Relaxed);
     match outcome {
         Ok(Ok(doc)) => JobEnd::Succeeded(doc),
         Ok(Err(e)) if e.kind == ErrorKind::Cancelled && interrupted => JobEnd::Interrupted,
+        Ok(Err(e)) if e.kind == ErrorKind::Cancelled && timed_out => {
+            let (done, total, phase) = running.progress.get();
+            let e = HoldfastError::new(
+                ErrorKind::DeadlineExceeded,
+                format!(
+                    "the job ran past its time limit of {} s and was stopped{} at {done} of \
+                     {total} progress units",
+                    limit.map_or(0.0, |l| l.as_secs_f64()),
+                    if phase.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" in phase {phase}")
+                    }
+                ),
+            );
+            JobEnd::Failed(shared.runner.problem_json(&e))
+        }
         Ok(Err(e)) if e.kind == ErrorKind::Cancelled => JobEnd::Cancelled,
         Ok(Err(e)) => JobEnd::Failed(shared.runner.problem_json(&e)),
         Err(_) => {
@@ -389,6 +533,8 @@ mod tests {
             match job.request.as_str() {
                 "fail" => return Err(HoldfastError::new(ErrorKind::InvalidArgument, "bad")),
                 "panic" => panic!("boom"),
+                // A step that never looks at its flag.
+                "stubborn" => std::thread::sleep(Duration::from_secs(3)),
                 _ => {}
             }
             for i in 0..job.progress_total {
@@ -404,10 +550,14 @@ mod tests {
         fn problem_json(&self, error: &HoldfastError) -> String {
             error.message.clone()
         }
+
+        fn time_limit(&self, job: &JobRow) -> Option<Duration> {
+            (job.request == "hurry").then(|| Duration::from_millis(200))
+        }
     }
 
     fn row(id: &str, request: &str, total: u64) -> JobRow {
-        JobRow::queued(id.into(), "synthesize", "h", "o", request.into(), total)
+        JobRow::queued("", id.into(), "synthesize", "h", "o", request.into(), total)
     }
 
     fn wait_status(store: &Store, id: &str, status: &str) -> JobRow {
@@ -452,7 +602,7 @@ mod tests {
                 .contains("panicked")
         );
         assert_eq!(queue.cancel("ok").unwrap(), CancelOutcome::NotActive);
-        queue.shutdown();
+        queue.shutdown(Duration::from_secs(10));
     }
 
     #[test]
@@ -463,7 +613,7 @@ mod tests {
         queue.submit(row("long", "", 150)).unwrap();
         queue.submit(row("next", "", 2)).unwrap();
         wait_status(&store, "long", "running");
-        queue.shutdown();
+        queue.shutdown(Duration::from_secs(10));
         assert!(matches!(
             queue.submit(row("late", "", 1)),
             Err(SubmitError::ShuttingDown)
@@ -480,6 +630,55 @@ mod tests {
         let long = wait_status(&store, "long", "succeeded");
         assert_eq!((long.attempts, long.interruptions), (2, 1));
         wait_status(&store, "next", "succeeded");
-        queue.shutdown();
+        queue.shutdown(Duration::from_secs(10));
+    }
+
+    /// A run past its time limit is stopped and failed with its progress, and the next job
+    /// runs.
+    #[test]
+    fn a_run_past_its_time_limit_fails_with_its_progress() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Arc::new(Store::open(dir.path()).unwrap());
+        let queue = JobQueue::start(Arc::clone(&store), Arc::new(Counter), 1, 10).unwrap();
+        queue.submit(row("late", "hurry", 500)).unwrap();
+        queue.submit(row("after", "", 2)).unwrap();
+        let late = wait_status(&store, "late", "failed");
+        let error = late.error.unwrap();
+        assert!(error.contains("time limit of 0.2 s"), "{error}");
+        // 10 ms a unit: stopped after about 20 of 500, with the progress it made.
+        assert!(
+            late.progress_done > 0 && late.progress_done < 100,
+            "{}",
+            late.progress_done
+        );
+        assert!(error.contains(&format!("at {} of 500", late.progress_done)));
+        wait_status(&store, "after", "succeeded");
+        queue.shutdown(Duration::from_secs(10));
+    }
+
+    /// Shutdown waits at most its drain time for a run that does not check its flag, and
+    /// stores it interrupted (to run again), not running (which the next start would count
+    /// as a crash).
+    #[test]
+    fn shutdown_does_not_wait_past_its_drain_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Arc::new(Store::open(dir.path()).unwrap());
+        let queue = JobQueue::start(Arc::clone(&store), Arc::new(Counter), 1, 10).unwrap();
+        queue.submit(row("stubborn", "stubborn", 1)).unwrap();
+        wait_status(&store, "stubborn", "running");
+        let start = Instant::now();
+        queue.shutdown(Duration::from_millis(200));
+        assert!(
+            start.elapsed() < Duration::from_secs(2),
+            "{:?}",
+            start.elapsed()
+        );
+        let job = store.job("stubborn").unwrap().unwrap();
+        assert_eq!((job.status.as_str(), job.interruptions), ("interrupted", 1));
+        assert_eq!(queue.running(), 1, "the stubborn run is still going");
+        // When it finally returns, its worker stores nothing more.
+        std::thread::sleep(Duration::from_secs(3));
+        let job = store.job("stubborn").unwrap().unwrap();
+        assert_eq!((job.status.as_str(), job.interruptions), ("interrupted", 1));
     }
 }

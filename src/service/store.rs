@@ -24,7 +24,8 @@ CREATE TABLE IF NOT EXISTS objects (
     format TEXT NOT NULL,
     file TEXT NOT NULL,
     report TEXT NOT NULL,
-    created_at REAL NOT NULL
+    created_at REAL NOT NULL,
+    tenant TEXT NOT NULL DEFAULT ''
 );
 CREATE TABLE IF NOT EXISTS hands (
     id TEXT PRIMARY KEY,
@@ -33,7 +34,8 @@ CREATE TABLE IF NOT EXISTS hands (
     file TEXT NOT NULL,
     root_link TEXT,
     report TEXT NOT NULL,
-    created_at REAL NOT NULL
+    created_at REAL NOT NULL,
+    tenant TEXT NOT NULL DEFAULT ''
 );
 CREATE TABLE IF NOT EXISTS jobs (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -52,7 +54,8 @@ CREATE TABLE IF NOT EXISTS jobs (
     started_at REAL,
     finished_at REAL,
     error TEXT,
-    result TEXT
+    result TEXT,
+    tenant TEXT NOT NULL DEFAULT ''
 );
 CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs (status);
 ";
@@ -74,6 +77,8 @@ pub struct AssetRow {
     pub report: String,
     /// Upload time (Unix time, s).
     pub created_at: f64,
+    /// The tenant that uploaded it (empty on a server without tokens).
+    pub tenant: String,
 }
 
 /// One job as stored (without its result document, which [`Store::job_result`] reads).
@@ -107,11 +112,14 @@ pub struct JobRow {
     pub finished_at: Option<f64>,
     /// The problem document of a failed job (JSON text).
     pub error: Option<String>,
+    /// The tenant that submitted it (empty on a server without tokens).
+    pub tenant: String,
 }
 
 impl JobRow {
     /// A job accepted now: `queued`, no progress, no attempt yet; `total` progress units.
     pub fn queued(
+        tenant: &str,
         id: String,
         kind: &str,
         hand: &str,
@@ -134,6 +142,7 @@ impl JobRow {
             started_at: None,
             finished_at: None,
             error: None,
+            tenant: tenant.to_owned(),
         }
     }
 }
@@ -171,7 +180,7 @@ fn db_error(e: rusqlite::Error) -> HoldfastError {
 }
 
 const JOB_COLUMNS: &str = "id, kind, status, hand, object, request, progress_done, \
-    progress_total, attempts, interruptions, created_at, started_at, finished_at, error";
+    progress_total, attempts, interruptions, created_at, started_at, finished_at, error, tenant";
 
 fn job_row(row: &Row<'_>) -> rusqlite::Result<JobRow> {
     Ok(JobRow {
@@ -189,6 +198,7 @@ fn job_row(row: &Row<'_>) -> rusqlite::Result<JobRow> {
         started_at: row.get(11)?,
         finished_at: row.get(12)?,
         error: row.get(13)?,
+        tenant: row.get(14)?,
     })
 }
 
@@ -201,6 +211,7 @@ fn asset_row(row: &Row<'_>) -> rusqlite::Result<AssetRow> {
         root_link: row.get(4)?,
         report: row.get(5)?,
         created_at: row.get(6)?,
+        tenant: row.get(7)?,
     })
 }
 
@@ -249,6 +260,34 @@ impl AssetKind {
             AssetKind::Hand => "root_link",
         }
     }
+
+    /// `SELECT` of the columns [`asset_row`] reads, from this kind's table.
+    fn select(self) -> String {
+        format!(
+            "SELECT id, name, format, file, {}, report, created_at, tenant FROM {}",
+            self.root_link_column(),
+            self.table()
+        )
+    }
+}
+
+/// Adds `column` to `table` unless it is there (a migration of a store from an earlier
+/// version; SQLite has no `ADD COLUMN IF NOT EXISTS`).
+fn add_missing_column(
+    conn: &Connection,
+    table: &str,
+    column: &str,
+    declaration: &str,
+) -> rusqlite::Result<()> {
+    let present = conn
+        .prepare("SELECT 1 FROM pragma_table_info(?1) WHERE name = ?2")?
+        .exists(params![table, column])?;
+    if !present {
+        conn.execute_batch(&format!(
+            "ALTER TABLE {table} ADD COLUMN {column} {declaration}"
+        ))?;
+    }
+    Ok(())
 }
 
 impl Store {
@@ -262,15 +301,20 @@ impl Store {
         )
         .map_err(db_error)?;
         conn.execute_batch(SCHEMA).map_err(db_error)?;
-        // Stores made before the crash count have no column for it.
-        let has_crashes = conn
-            .prepare("SELECT 1 FROM pragma_table_info('jobs') WHERE name = 'crashes'")
-            .and_then(|mut s| s.exists([]))
-            .map_err(db_error)?;
-        if !has_crashes {
-            conn.execute_batch("ALTER TABLE jobs ADD COLUMN crashes INTEGER NOT NULL DEFAULT 0")
-                .map_err(db_error)?;
+        // Stores made by earlier versions lack the columns added since.
+        for (table, column, declaration) in [
+            ("jobs", "crashes", "INTEGER NOT NULL DEFAULT 0"),
+            ("jobs", "tenant", "TEXT NOT NULL DEFAULT ''"),
+            ("objects", "tenant", "TEXT NOT NULL DEFAULT ''"),
+            ("hands", "tenant", "TEXT NOT NULL DEFAULT ''"),
+        ] {
+            add_missing_column(&conn, table, column, declaration).map_err(db_error)?;
         }
+        conn.execute_batch(
+            "CREATE INDEX IF NOT EXISTS jobs_by_tenant ON jobs (tenant, seq); \
+             CREATE INDEX IF NOT EXISTS jobs_by_end ON jobs (finished_at);",
+        )
+        .map_err(db_error)?;
         Ok(Store {
             conn: Mutex::new(conn),
             data_dir: data_dir.to_path_buf(),
@@ -291,20 +335,21 @@ impl Store {
     pub fn insert_asset(&self, kind: AssetKind, row: &AssetRow) -> Result<()> {
         self.with(|c| match kind {
             AssetKind::Object => c.execute(
-                "INSERT INTO objects (id, name, format, file, report, created_at) \
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6)",
+                "INSERT INTO objects (id, name, format, file, report, created_at, tenant) \
+                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
                 params![
                     row.id,
                     row.name,
                     row.format,
                     row.file,
                     row.report,
-                    row.created_at
+                    row.created_at,
+                    row.tenant
                 ],
             ),
             AssetKind::Hand => c.execute(
-                "INSERT INTO hands (id, name, format, file, root_link, report, created_at) \
-                 VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7)",
+                "INSERT INTO hands (id, name, format, file, root_link, report, created_at, \
+                 tenant) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
                 params![
                     row.id,
                     row.name,
@@ -312,7 +357,8 @@ impl Store {
                     row.file,
                     row.root_link,
                     row.report,
-                    row.created_at
+                    row.created_at,
+                    row.tenant
                 ],
             ),
         })
@@ -321,22 +367,15 @@ impl Store {
 
     /// The uploaded asset `id`, if any.
     pub fn asset(&self, kind: AssetKind, id: &str) -> Result<Option<AssetRow>> {
-        let sql = format!(
-            "SELECT id, name, format, file, {}, report, created_at FROM {} WHERE id = ?1",
-            kind.root_link_column(),
-            kind.table()
-        );
+        let sql = format!("{} WHERE id = ?1", kind.select());
         self.with(|c| c.query_row(&sql, [id], asset_row).optional())
     }
 
-    /// Deletes the row of upload `id` unless a job that has not ended (queued, running or
-    /// interrupted) names it; checked and deleted in one transaction.
-    pub fn delete_asset(&self, kind: AssetKind, id: &str) -> Result<AssetDeletion> {
-        let select = format!(
-            "SELECT id, name, format, file, {}, report, created_at FROM {} WHERE id = ?1",
-            kind.root_link_column(),
-            kind.table()
-        );
+    /// Deletes the row of `tenant`'s upload `id` unless a job that has not ended (queued,
+    /// running or interrupted) names it; checked and deleted in one transaction. Another
+    /// tenant's upload is [`AssetDeletion::Unknown`].
+    pub fn delete_asset(&self, kind: AssetKind, id: &str, tenant: &str) -> Result<AssetDeletion> {
+        let select = format!("{} WHERE id = ?1 AND tenant = ?2", kind.select());
         let uses = format!(
             "SELECT COUNT(*) FROM jobs WHERE {} = ?1 AND status IN ('queued', 'running', \
              'interrupted')",
@@ -346,7 +385,7 @@ impl Store {
         let mut conn = self.conn.lock().unwrap_or_else(|p| p.into_inner());
         (|| {
             let tx = conn.transaction()?;
-            let Some(row) = tx.query_row(&select, [id], asset_row).optional()? else {
+            let Some(row) = tx.query_row(&select, [id, tenant], asset_row).optional()? else {
                 return Ok(AssetDeletion::Unknown);
             };
             let jobs: u64 = tx.query_row(&uses, [id], |r| r.get(0))?;
@@ -360,14 +399,39 @@ impl Store {
         .map_err(db_error)
     }
 
-    /// Every uploaded asset of `kind`, oldest first.
+    /// Every uploaded asset of `kind` of every tenant, oldest first.
     pub fn assets(&self, kind: AssetKind) -> Result<Vec<AssetRow>> {
-        let sql = format!(
-            "SELECT id, name, format, file, {}, report, created_at FROM {} ORDER BY created_at, id",
-            kind.root_link_column(),
-            kind.table()
-        );
+        let sql = format!("{} ORDER BY created_at, id", kind.select());
         self.with(|c| c.prepare(&sql)?.query_map([], asset_row)?.collect())
+    }
+
+    /// At most `limit` of `tenant`'s uploads of `kind`, oldest first, after the upload
+    /// `after` (from the first when `None`). Err when `after` is not one of the tenant's.
+    pub fn tenant_assets(
+        &self,
+        kind: AssetKind,
+        tenant: &str,
+        after: Option<&str>,
+        limit: usize,
+    ) -> Result<Option<Vec<AssetRow>>> {
+        let sql = format!(
+            "{} WHERE tenant = ?1 AND (created_at, id) > (?2, ?3) ORDER BY created_at, id \
+             LIMIT ?4",
+            kind.select()
+        );
+        let start = match after {
+            None => (f64::NEG_INFINITY, String::new()),
+            Some(id) => match self.asset(kind, id)? {
+                Some(row) if row.tenant == tenant => (row.created_at, row.id),
+                _ => return Ok(None),
+            },
+        };
+        self.with(|c| {
+            c.prepare(&sql)?
+                .query_map(params![tenant, start.0, start.1, limit as i64], asset_row)?
+                .collect::<rusqlite::Result<Vec<_>>>()
+                .map(Some)
+        })
     }
 
     /// Records an accepted job (status `queued`) and commits.
@@ -375,7 +439,7 @@ impl Store {
         self.with(|c| {
             c.execute(
                 "INSERT INTO jobs (id, kind, status, hand, object, request, progress_total, \
-                 created_at) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                 created_at, tenant) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
                 params![
                     row.id,
                     row.kind,
@@ -384,7 +448,8 @@ impl Store {
                     row.object,
                     row.request,
                     row.progress_total,
-                    row.created_at
+                    row.created_at,
+                    row.tenant
                 ],
             )
         })
@@ -397,13 +462,49 @@ impl Store {
         self.with(|c| c.query_row(&sql, [id], job_row).optional())
     }
 
-    /// The latest `limit` jobs, newest first.
-    pub fn jobs(&self, limit: usize) -> Result<Vec<JobRow>> {
-        let sql = format!("SELECT {JOB_COLUMNS} FROM jobs ORDER BY seq DESC LIMIT ?1");
+    /// At most `limit` of `tenant`'s jobs, newest first, older than the job `before` (from
+    /// the newest when `None`). `None` when `before` is not one of the tenant's jobs.
+    pub fn jobs(
+        &self,
+        tenant: &str,
+        before: Option<&str>,
+        limit: usize,
+    ) -> Result<Option<Vec<JobRow>>> {
+        let sql = format!(
+            "SELECT {JOB_COLUMNS} FROM jobs WHERE tenant = ?1 AND seq < ?2 ORDER BY seq DESC \
+             LIMIT ?3"
+        );
         self.with(|c| {
+            let start: i64 = match before {
+                None => i64::MAX,
+                Some(id) => match c
+                    .query_row(
+                        "SELECT seq FROM jobs WHERE id = ?1 AND tenant = ?2",
+                        [id, tenant],
+                        |r| r.get(0),
+                    )
+                    .optional()?
+                {
+                    Some(seq) => seq,
+                    None => return Ok(None),
+                },
+            };
             c.prepare(&sql)?
-                .query_map([limit as i64], job_row)?
-                .collect()
+                .query_map(params![tenant, start, limit as i64], job_row)?
+                .collect::<rusqlite::Result<Vec<_>>>()
+                .map(Some)
+        })
+    }
+
+    /// Deletes every job that ended (succeeded, failed or cancelled) before `cutoff` (Unix
+    /// time, s), with its result. Returns how many.
+    pub fn delete_jobs_ended_before(&self, cutoff: f64) -> Result<usize> {
+        self.with(|c| {
+            c.execute(
+                "DELETE FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled') \
+                 AND finished_at < ?1",
+                [cutoff],
+            )
         })
     }
 
@@ -513,6 +614,7 @@ mod tests {
 
     fn job(id: &str) -> JobRow {
         JobRow::queued(
+            "",
             id.into(),
             "synthesize",
             "three_finger",
@@ -600,14 +702,24 @@ mod tests {
         assert!(a.finished_at.is_some());
     }
 
-    /// A store written before the crash count opens, gains the column, and recovers.
+    /// A store written before the crash count and the tenants opens, gains the columns, and
+    /// recovers; its rows belong to the anonymous tenant.
     #[test]
-    fn a_store_without_the_crash_count_is_migrated() {
+    fn a_store_without_the_crash_count_or_tenants_is_migrated() {
         let dir = tempfile::tempdir().unwrap();
         {
             let conn = Connection::open(dir.path().join(DATABASE_FILE)).unwrap();
-            conn.execute_batch(&SCHEMA.replace("    crashes INTEGER NOT NULL DEFAULT 0,\n", ""))
-                .unwrap();
+            let old_schema = SCHEMA
+                .replace("    crashes INTEGER NOT NULL DEFAULT 0,\n", "")
+                .replace(",\n    tenant TEXT NOT NULL DEFAULT ''", "");
+            assert!(!old_schema.contains("tenant"));
+            conn.execute_batch(&old_schema).unwrap();
+            conn.execute(
+                "INSERT INTO objects (id, name, format, file, report, created_at) \
+                 VALUES ('o1', 'cup.stl', 'stl', 'objects/o1.stl', '{}', 1.0)",
+                [],
+            )
+            .unwrap();
             let columns: Vec<String> = conn
                 .prepare("SELECT name FROM pragma_table_info('jobs')")
                 .unwrap()
@@ -622,6 +734,9 @@ mod tests {
         store.insert_job(&job("a")).unwrap();
         store.mark_running("a").unwrap();
         assert_eq!(store.recover("{}").unwrap(), (vec!["a".to_string()], 0));
+        let object = store.asset(AssetKind::Object, "o1").unwrap().unwrap();
+        assert_eq!(object.tenant, "");
+        assert_eq!(store.job("a").unwrap().unwrap().tenant, "");
     }
 
     #[test]
@@ -636,13 +751,120 @@ mod tests {
             root_link: Some("palm".into()),
             report: "{}".into(),
             created_at: 1.5,
+            tenant: "lab-a".into(),
         };
         store.insert_asset(AssetKind::Hand, &row).unwrap();
         assert_eq!(
             store.asset(AssetKind::Hand, "h1").unwrap(),
             Some(row.clone())
         );
-        assert_eq!(store.assets(AssetKind::Hand).unwrap(), vec![row]);
+        assert_eq!(store.assets(AssetKind::Hand).unwrap(), vec![row.clone()]);
         assert_eq!(store.asset(AssetKind::Object, "h1").unwrap(), None);
+        assert_eq!(
+            store
+                .tenant_assets(AssetKind::Hand, "lab-a", None, 10)
+                .unwrap(),
+            Some(vec![row])
+        );
+        assert_eq!(
+            store
+                .tenant_assets(AssetKind::Hand, "lab-b", None, 10)
+                .unwrap(),
+            Some(vec![])
+        );
+        // Another tenant's id is no cursor, and its upload cannot be deleted.
+        assert_eq!(
+            store
+                .tenant_assets(AssetKind::Hand, "lab-b", Some("h1"), 10)
+                .unwrap(),
+            None
+        );
+        assert_eq!(
+            store.delete_asset(AssetKind::Hand, "h1", "lab-b").unwrap(),
+            AssetDeletion::Unknown
+        );
+    }
+
+    /// Pages of a tenant's jobs, newest first, cover each of its jobs once and none of
+    /// another tenant's; uploads page oldest first.
+    #[test]
+    fn pages_walk_a_tenants_rows_once_each() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        for i in 0..7 {
+            let tenant = if i % 3 == 2 { "b" } else { "a" };
+            let mut row = job(&format!("j{i}"));
+            row.tenant = tenant.into();
+            store.insert_job(&row).unwrap();
+            store
+                .insert_asset(
+                    AssetKind::Object,
+                    &AssetRow {
+                        id: format!("o{i}"),
+                        name: "m.stl".into(),
+                        format: "stl".into(),
+                        file: format!("objects/o{i}.stl"),
+                        root_link: None,
+                        report: "{}".into(),
+                        // Equal times: the id breaks the tie.
+                        created_at: (i / 2) as f64,
+                        tenant: tenant.into(),
+                    },
+                )
+                .unwrap();
+        }
+        let mut seen = Vec::new();
+        let mut cursor: Option<String> = None;
+        loop {
+            let page = store.jobs("a", cursor.as_deref(), 2).unwrap().unwrap();
+            if page.is_empty() {
+                break;
+            }
+            cursor = page.last().map(|r| r.id.clone());
+            seen.extend(page.into_iter().map(|r| r.id));
+        }
+        assert_eq!(seen, ["j6", "j4", "j3", "j1", "j0"]);
+        let mut seen = Vec::new();
+        let mut cursor: Option<String> = None;
+        loop {
+            let page = store
+                .tenant_assets(AssetKind::Object, "a", cursor.as_deref(), 2)
+                .unwrap()
+                .unwrap();
+            if page.is_empty() {
+                break;
+            }
+            cursor = page.last().map(|r| r.id.clone());
+            seen.extend(page.into_iter().map(|r| r.id));
+        }
+        assert_eq!(seen, ["o0", "o1", "o3", "o4", "o6"]);
+        assert_eq!(store.jobs("b", Some("j0"), 2).unwrap(), None);
+    }
+
+    /// Retention deletes the jobs that ended before the cutoff and keeps those still to run.
+    #[test]
+    fn retention_deletes_only_jobs_that_ended_before_the_cutoff() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(dir.path()).unwrap();
+        for id in ["old", "new", "waiting", "running"] {
+            store.insert_job(&job(id)).unwrap();
+        }
+        for id in ["old", "new", "running"] {
+            store.mark_running(id).unwrap();
+        }
+        store
+            .finish_job("old", &JobEnd::Succeeded("{}".into()), 4, 4)
+            .unwrap();
+        let cutoff = now() + 1e-3;
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        store
+            .finish_job("new", &JobEnd::Failed("{}".into()), 1, 4)
+            .unwrap();
+        assert_eq!(store.delete_jobs_ended_before(cutoff).unwrap(), 1);
+        assert!(store.job("old").unwrap().is_none());
+        assert_eq!(store.job_result("old").unwrap(), None);
+        for id in ["new", "waiting", "running"] {
+            assert!(store.job(id).unwrap().is_some(), "{id}");
+        }
     }
 }

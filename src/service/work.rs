@@ -15,6 +15,7 @@ use crate::sim::ProtocolParams;
 use crate::synth::SynthParams;
 
 use super::Limits;
+use super::auth::Tenant;
 use super::catalog::Catalog;
 use super::commands::{
     HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis, synthesize_and_validate,
@@ -106,6 +107,11 @@ pub struct JobRequest {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub protocol_params: Option<serde_json::Map<String, Value>>,
+    /// Longest time one run may take (s, default and at most the server's
+    /// `max_job_seconds`): a run still going then is stopped and the job fails
+    /// (`deadline_exceeded`) with the progress it made.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deadline_s: Option<f64>,
 }
 
 /// Why a job request was refused.
@@ -230,6 +236,7 @@ impl JobRequest {
             None => Vec::new(),
         };
         let held = self.held_target(synth.as_ref(), limits)?;
+        self.time_limit(limits)?;
         let total = match (&held, &synth) {
             (Some(target), _) => target.count,
             (None, Some(p)) => p.count,
@@ -242,6 +249,29 @@ impl JobRequest {
             total,
             held,
         })
+    }
+
+    /// How long one run may take: `deadline_s`, else the server's `max_job_seconds`; a
+    /// deadline that is not a positive number of seconds within that cap is refused.
+    pub fn time_limit(
+        &self,
+        limits: &Limits,
+    ) -> std::result::Result<std::time::Duration, Rejection> {
+        let cap = limits.max_job_seconds as f64;
+        match self.deadline_s {
+            None => Ok(std::time::Duration::from_secs(
+                limits.max_job_seconds as u64,
+            )),
+            Some(d) if !(d.is_finite() && d > 0.0) => Err(invalid(format!(
+                "deadline_s must be a positive number of seconds, not {d}"
+            ))),
+            Some(d) if d > cap => Err(Rejection::Limit {
+                name: "max_job_seconds",
+                value: limits.max_job_seconds as u64,
+                detail: format!("deadline_s {d} exceeds the limit of {cap} s per job run"),
+            }),
+            Some(d) => Ok(std::time::Duration::from_secs_f64(d)),
+        }
     }
 
     /// The held target of a `target: "held"` request, its attempts bounded by
@@ -330,16 +360,18 @@ fn check_synth(p: &SynthParams, limits: &Limits) -> std::result::Result<(), Reje
     Ok(())
 }
 
-/// Checks that the request's hand and object exist and that its contact links are links of
-/// the hand (so these mistakes are 4xx answers, not failed jobs).
+/// Checks that the request's hand and object exist for `tenant` (built-ins or its own
+/// uploads) and that its contact links are links of the hand (so these mistakes are 4xx
+/// answers, not failed jobs).
 pub fn check_references(
     request: &JobRequest,
     catalog: &Catalog,
+    tenant: &Tenant,
 ) -> std::result::Result<(), Problem> {
-    if !catalog.exists(AssetKind::Hand, &request.hand)? {
+    if !catalog.exists(AssetKind::Hand, &request.hand, tenant)? {
         return Err(Problem::invalid(format!("unknown hand '{}'", request.hand)));
     }
-    if !catalog.exists(AssetKind::Object, &request.object)? {
+    if !catalog.exists(AssetKind::Object, &request.object, tenant)? {
         return Err(Problem::invalid(format!(
             "unknown object '{}'",
             request.object
@@ -472,5 +504,15 @@ impl JobRunner for Runner {
 
     fn problem_json(&self, error: &HoldfastError) -> String {
         serde_json::to_string(&Problem::from_error(error).for_client()).expect("problems serialise")
+    }
+
+    fn time_limit(&self, job: &JobRow) -> Option<std::time::Duration> {
+        // A stored request that no longer parses fails in `run`; it gets the server's cap.
+        let cap = std::time::Duration::from_secs(self.limits.max_job_seconds as u64);
+        let limit = serde_json::from_str::<JobRequest>(&job.request)
+            .ok()
+            .and_then(|r| r.time_limit(&self.limits).ok())
+            .unwrap_or(cap);
+        Some(limit.min(cap))
     }
 }

@@ -178,6 +178,21 @@ impl Server {
         )
     }
 
+    /// Any request: `method` on `path` with `headers` and `body`.
+    pub fn send(&self, method: &str, path: &str, headers: &[(&str, &str)], body: &[u8]) -> Reply {
+        let mut request = ureq::http::Request::builder()
+            .method(method)
+            .uri(self.url(path));
+        for (name, value) in headers {
+            request = request.header(*name, *value);
+        }
+        if body.is_empty() {
+            reply(self.agent.run(request.body(()).unwrap()))
+        } else {
+            reply(self.agent.run(request.body(body.to_vec()).unwrap()))
+        }
+    }
+
     /// POST of JSON.
     pub fn post_json(&self, path: &str, body: &Value) -> Reply {
         self.post(path, "application/json", body.to_string().as_bytes())

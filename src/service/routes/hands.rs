@@ -10,11 +10,12 @@ use serde::Deserialize;
 use utoipa::IntoParams;
 
 use crate::service::SharedState;
+use crate::service::auth::Tenant;
 use crate::service::catalog::{Asset, UploadedFile};
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::store::AssetKind;
 
-use super::{QueryOrProblem, body_or_problem, is_multipart, multipart_problem};
+use super::{PageQuery, QueryOrProblem, body_or_problem, is_multipart, multipart_problem};
 
 /// Query of a hand upload.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -58,6 +59,7 @@ fn default_name(description: &[u8]) -> String {
 )]
 pub async fn create(
     State(state): State<SharedState>,
+    tenant: Tenant,
     QueryOrProblem(query): QueryOrProblem<HandQuery>,
     request: Request,
 ) -> ApiResult<(StatusCode, Json<Asset>)> {
@@ -107,7 +109,10 @@ pub async fn create(
         .ok_or_else(|| Problem::invalid("the multipart body has no 'description' part"))?;
     let root_link = query.root_link;
     let asset = state
-        .compute(move |s| Ok(s.catalog.add_hand(&name, &bytes, &meshes, root_link)?))
+        .compute(move |s| {
+            Ok(s.catalog
+                .add_hand(&tenant, &name, &bytes, &meshes, root_link)?)
+        })
         .await?;
     tracing::info!(hand = %asset.id, name = %asset.name, "hand stored");
     Ok((StatusCode::CREATED, Json(asset)))
@@ -118,10 +123,19 @@ pub async fn create(
     get,
     path = "/v1/hands",
     tag = "hands",
-    responses((status = 200, description = "Every hand", body = [Asset]))
+    params(PageQuery),
+    responses(
+        (status = 200, description = "One page of hands (a `Link: rel=\"next\"` header when more follow)", body = [Asset]),
+        (status = 400, description = "Unknown cursor", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 422, description = "Over max_page_size", body = ProblemDocument, content_type = "application/problem+json"),
+    )
 )]
-pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>>> {
-    super::list_assets(&state, AssetKind::Hand).await
+pub async fn list(
+    State(state): State<SharedState>,
+    tenant: Tenant,
+    QueryOrProblem(query): QueryOrProblem<PageQuery>,
+) -> ApiResult<axum::response::Response> {
+    super::list_assets(&state, AssetKind::Hand, tenant, query).await
 }
 
 /// One hand with its inspect-hand report.
@@ -137,9 +151,10 @@ pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>
 )]
 pub async fn get(
     State(state): State<SharedState>,
+    tenant: Tenant,
     Path(id): Path<String>,
 ) -> ApiResult<Json<Asset>> {
-    super::get_asset(&state, AssetKind::Hand, id).await
+    super::get_asset(&state, AssetKind::Hand, tenant, id).await
 }
 
 /// Deletes an uploaded hand and frees its files; refused while a job that has not ended
@@ -157,7 +172,8 @@ pub async fn get(
 )]
 pub async fn delete(
     State(state): State<SharedState>,
+    tenant: Tenant,
     Path(id): Path<String>,
 ) -> ApiResult<StatusCode> {
-    super::delete_asset(&state, AssetKind::Hand, id).await
+    super::delete_asset(&state, AssetKind::Hand, tenant, id).await
 }

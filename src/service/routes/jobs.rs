@@ -16,6 +16,7 @@ use serde::Serialize;
 use serde_json::Value;
 use utoipa::ToSchema;
 
+use crate::service::auth::Tenant;
 use crate::service::catalog::new_id;
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::queue::{CancelOutcome, SubmitError};
@@ -23,7 +24,7 @@ use crate::service::store::{JobRow, now};
 use crate::service::work::{JobRequest, Rejection, check_references};
 use crate::service::{AppState, SharedState};
 
-use super::json_body;
+use super::{PageQuery, QueryOrProblem, json_body, page, unknown_cursor};
 
 /// How far a job is, in units of its current phase's scale: chains for `synthesize`, grasps
 /// for `validate`; `synthesize_and_validate` counts its chains, then adds the validated grasps.
@@ -141,13 +142,20 @@ fn status_of(state: &AppState, row: JobRow) -> JobStatus {
     }
 }
 
-/// The status of job `id` (blocking: reads the store).
-fn load_status(state: &AppState, id: &str) -> ApiResult<JobStatus> {
-    let row = state
-        .catalog
-        .store()
-        .job(id)?
-        .ok_or_else(|| Problem::not_found("job", id))?;
+/// The status of `tenant`'s job `id`; 404 for another tenant's. A running job's comes from
+/// memory, others' from the store (blocking).
+fn load_status(state: &AppState, id: &str, tenant: &Tenant) -> ApiResult<JobStatus> {
+    let row = match state.queue.running_row(id) {
+        Some(row) => row,
+        None => state
+            .catalog
+            .store()
+            .job(id)?
+            .ok_or_else(|| Problem::not_found("job", id))?,
+    };
+    if row.tenant != tenant.name() {
+        return Err(Problem::not_found("job", id));
+    }
     Ok(status_of(state, row))
 }
 
@@ -178,13 +186,18 @@ fn rejection_problem(r: Rejection) -> Problem {
         (status = 503, description = "Shutting down", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
-pub async fn create(State(state): State<SharedState>, request: Request) -> ApiResult<Response> {
+pub async fn create(
+    State(state): State<SharedState>,
+    tenant: Tenant,
+    request: Request,
+) -> ApiResult<Response> {
     let job: JobRequest = json_body(&state, request).await?;
     let plan = job.plan(&state.limits).map_err(rejection_problem)?;
     let status = state
         .blocking(move |s| {
-            check_references(&job, &s.catalog)?;
+            check_references(&job, &s.catalog, &tenant)?;
             let row = JobRow::queued(
+                tenant.name(),
                 new_id(),
                 job.kind.name(),
                 &job.hand,
@@ -202,7 +215,7 @@ pub async fn create(State(state): State<SharedState>, request: Request) -> ApiRe
                 SubmitError::ShuttingDown => Problem::unavailable("the service is shutting down"),
                 SubmitError::Store(e) => e.into(),
             })?;
-            load_status(s, &row.id)
+            load_status(s, &row.id, &tenant)
         })
         .await?;
     tracing::info!(job = %status.id, kind = %status.kind, "job accepted");
@@ -216,28 +229,43 @@ pub async fn create(State(state): State<SharedState>, request: Request) -> ApiRe
         .into_response())
 }
 
-/// The latest jobs, newest first (at most this many).
-const LIST_LIMIT: usize = 100;
-
-/// List the latest 100 jobs, newest first.
+/// List jobs, newest first, one page at a time.
 #[utoipa::path(
     get,
     path = "/v1/jobs",
     tag = "jobs",
-    responses((status = 200, description = "Jobs", body = [JobStatus]))
+    params(PageQuery),
+    responses(
+        (status = 200, description = "One page of jobs, newest first (a `Link: rel=\"next\"` header when more follow)", body = [JobStatus]),
+        (status = 400, description = "Unknown cursor", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 422, description = "Over max_page_size", body = ProblemDocument, content_type = "application/problem+json"),
+    )
 )]
-pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<JobStatus>>> {
-    let jobs = state
-        .blocking(|s| {
-            Ok(s.catalog
+pub async fn list(
+    State(state): State<SharedState>,
+    tenant: Tenant,
+    QueryOrProblem(query): QueryOrProblem<PageQuery>,
+) -> ApiResult<Response> {
+    let limit = query.size()?;
+    let (jobs, more) = state
+        .blocking(move |s| {
+            let mut rows = s
+                .catalog
                 .store()
-                .jobs(LIST_LIMIT)?
-                .into_iter()
-                .map(|row| status_of(s, row))
-                .collect())
+                .jobs(tenant.name(), query.after.as_deref(), limit + 1)?
+                .ok_or_else(|| unknown_cursor(query.after.as_deref()))?;
+            let more = rows.len() > limit;
+            rows.truncate(limit);
+            Ok((
+                rows.into_iter()
+                    .map(|row| status_of(s, row))
+                    .collect::<Vec<_>>(),
+                more,
+            ))
         })
         .await?;
-    Ok(Json(jobs))
+    let next = more.then(|| jobs.last().map(|j| j.id.clone())).flatten();
+    Ok(page("/v1/jobs", jobs, next, limit))
 }
 
 /// A job's status, progress and timings.
@@ -253,9 +281,14 @@ pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<JobSta
 )]
 pub async fn get(
     State(state): State<SharedState>,
+    tenant: Tenant,
     Path(id): Path<String>,
 ) -> ApiResult<Json<JobStatus>> {
-    Ok(Json(state.blocking(move |s| load_status(s, &id)).await?))
+    Ok(Json(
+        state
+            .blocking(move |s| load_status(s, &id, &tenant))
+            .await?,
+    ))
 }
 
 /// Cancel a job: a waiting job ends `cancelled` at once, a running one soon after (the
@@ -273,16 +306,17 @@ pub async fn get(
 )]
 pub async fn cancel(
     State(state): State<SharedState>,
+    tenant: Tenant,
     Path(id): Path<String>,
 ) -> ApiResult<Json<JobStatus>> {
     let status = state
         .blocking(move |s| {
-            let before = load_status(s, &id)?;
+            let before = load_status(s, &id, &tenant)?;
             match s.queue.cancel(&id)? {
                 CancelOutcome::NotActive if is_final(&before.status) => Err(Problem::conflict(
                     format!("job {id} already ended ({})", before.status),
                 )),
-                _ => load_status(s, &id),
+                _ => load_status(s, &id, &tenant),
             }
         })
         .await?;
@@ -304,11 +338,12 @@ pub async fn cancel(
 )]
 pub async fn result(
     State(state): State<SharedState>,
+    tenant: Tenant,
     Path(id): Path<String>,
 ) -> ApiResult<Response> {
     let text = state
         .blocking(move |s| {
-            let status = load_status(s, &id)?;
+            let status = load_status(s, &id, &tenant)?;
             if status.status != "succeeded" {
                 let why = status
                     .error
@@ -398,22 +433,40 @@ const EVENT_INTERVAL: Duration = Duration::from_millis(100);
 )]
 pub async fn events(
     State(state): State<SharedState>,
+    tenant: Tenant,
     Path(id): Path<String>,
 ) -> ApiResult<Sse<impl Stream<Item = Result<Event, Infallible>>>> {
-    let key = id.clone();
-    state.blocking(move |s| load_status(s, &key)).await?;
+    let (key, owner) = (id.clone(), tenant.clone());
+    state
+        .blocking(move |s| load_status(s, &key, &owner))
+        .await?;
     let open = StreamSlot::take(&state)?;
     let changes = state.queue.changes().subscribe();
     let stop = state.stop_signal.subscribe();
     let stream = futures_util::stream::unfold(
-        (state, id, changes, stop, None::<EventKey>, false, open),
+        (
+            state,
+            id,
+            changes,
+            stop,
+            None::<EventKey>,
+            false,
+            (open, tenant),
+        ),
         |(state, id, mut changes, mut stop, last, ended, open)| async move {
             if ended {
                 return None;
             }
             loop {
-                let key = id.clone();
-                let status = state.blocking(move |s| load_status(s, &key)).await.ok()?;
+                let (key, tenant) = (id.clone(), open.1.clone());
+                // A running job's status is read from memory, without the blocking pool.
+                let status = match state.queue.running_row(&key) {
+                    Some(_) => load_status(&state, &key, &tenant).ok()?,
+                    None => state
+                        .blocking(move |s| load_status(s, &key, &tenant))
+                        .await
+                        .ok()?,
+                };
                 let key = event_key(&status);
                 if last.as_ref() != Some(&key) {
                     let done = is_final(&status.status);

@@ -10,6 +10,7 @@ use crate::hand::{
     FileConfinement, MAX_COLLISION_SHAPES, MAX_INCLUDES, MAX_JOINTS, MAX_LINKS, MAX_XML_DEPTH,
 };
 use crate::quality::MAX_CONE_EDGES;
+use crate::service::routes::MAX_PAGE_SIZE;
 use crate::service::{Limits, SharedState};
 use crate::sim::{
     DT_RANGE_S, MAX_APPROACH_S, MAX_APPROACH_WAYPOINTS, MAX_DROP_STEPS, MAX_PHASE_S,
@@ -113,6 +114,33 @@ pub fn limits(limits: &Limits) -> Vec<Limit> {
             "s",
             "time without traffic after which a connection is closed",
             "--idle-timeout-s",
+        ),
+        served(
+            "header_timeout_s",
+            limits.header_timeout_s,
+            "s",
+            "time a request's headers may take to arrive (the connection is closed)",
+            "--header-timeout-s",
+        ),
+        served(
+            "request_timeout_s",
+            limits.request_timeout_s,
+            "s",
+            "time a request may take until its response starts (408)",
+            "--request-timeout-s",
+        ),
+        served(
+            "max_job_seconds",
+            limits.max_job_seconds,
+            "s",
+            "one run of a job, and a request's deadline_s (422; a run past it fails)",
+            "--max-job-seconds",
+        ),
+        fixed(
+            "max_page_size",
+            MAX_PAGE_SIZE as f64,
+            "count",
+            "items of one listing page, ?limit= (422)",
         ),
         fixed(
             "max_cone_edges",

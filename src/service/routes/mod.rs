@@ -16,6 +16,7 @@ use axum::routing::{get, post};
 use serde::de::DeserializeOwned;
 
 use super::SharedState;
+use super::auth::Tenant;
 use super::catalog::Asset;
 use super::problem::{ApiResult, Problem};
 use super::store::AssetKind;
@@ -75,36 +76,125 @@ pub async fn method_not_allowed(request: axum::extract::Request) -> Problem {
     )
 }
 
-/// Every object or hand (built-ins first), without reports.
-pub async fn list_assets(state: &SharedState, kind: AssetKind) -> ApiResult<Json<Vec<Asset>>> {
-    let list = state.blocking(move |s| Ok(s.catalog.list(kind)?)).await?;
-    Ok(Json(list))
+/// Items a listing returns when the query gives no `limit`.
+pub const DEFAULT_PAGE_SIZE: usize = 100;
+/// Most items one listing returns: 422 `max_page_size` above it.
+pub const MAX_PAGE_SIZE: usize = 1000;
+
+/// Query of a listing: one page of at most `limit` items after the cursor `after`.
+#[derive(Debug, Default, serde::Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct PageQuery {
+    /// Items in this page (default 100, at most 1000).
+    pub limit: Option<usize>,
+    /// The id of the last item of the previous page (the `Link: rel="next"` header of a page
+    /// gives the next page's address).
+    pub after: Option<String>,
 }
 
-/// One object or hand with its report (loading a built-in's model the first time).
-pub async fn get_asset(state: &SharedState, kind: AssetKind, id: String) -> ApiResult<Json<Asset>> {
+impl PageQuery {
+    /// The page size, or the 422 of `max_page_size`.
+    pub fn size(&self) -> ApiResult<usize> {
+        match self.limit {
+            None => Ok(DEFAULT_PAGE_SIZE),
+            Some(0) => Err(Problem::invalid("'limit' must be at least 1")),
+            Some(n) if n > MAX_PAGE_SIZE => Err(Problem::limit_exceeded(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "max_page_size",
+                MAX_PAGE_SIZE as u64,
+                format!("'limit' {n} is over the largest page, {MAX_PAGE_SIZE} items"),
+            )),
+            Some(n) => Ok(n),
+        }
+    }
+}
+
+/// The 400 of a cursor that names nothing the caller can list.
+pub fn unknown_cursor(after: Option<&str>) -> Problem {
+    Problem::malformed(format!(
+        "unknown cursor 'after={}': give the id of the last item of the previous page",
+        after.unwrap_or_default()
+    ))
+}
+
+/// A page of a listing at `path`: the items as a JSON array and, when more follow, a
+/// `Link: <path?limit=N&after=LAST>; rel="next"` header (RFC 8288).
+pub fn page<T: serde::Serialize>(
+    path: &str,
+    items: Vec<T>,
+    last_id: Option<String>,
+    limit: usize,
+) -> axum::response::Response {
+    use axum::response::IntoResponse;
+    let mut response = Json(items).into_response();
+    if let Some(last) = last_id {
+        let query = serde_urlencoded::to_string([("limit", limit.to_string()), ("after", last)])
+            .expect("pairs of strings encode");
+        if let Ok(link) =
+            axum::http::HeaderValue::from_str(&format!("<{path}?{query}>; rel=\"next\""))
+        {
+            response
+                .headers_mut()
+                .insert(axum::http::header::LINK, link);
+        }
+    }
+    response
+}
+
+/// One page of the objects or hands `tenant` sees (built-ins first), without reports.
+pub async fn list_assets(
+    state: &SharedState,
+    kind: AssetKind,
+    tenant: Tenant,
+    query: PageQuery,
+) -> ApiResult<axum::response::Response> {
+    let limit = query.size()?;
+    let (items, more) = state
+        .blocking(move |s| {
+            s.catalog
+                .list(kind, &tenant, query.after.as_deref(), limit)?
+                .ok_or_else(|| unknown_cursor(query.after.as_deref()))
+        })
+        .await?;
+    let next = more.then(|| items.last().map(|a| a.id.clone())).flatten();
+    let path = match kind {
+        AssetKind::Object => "/v1/objects",
+        AssetKind::Hand => "/v1/hands",
+    };
+    Ok(page(path, items, next, limit))
+}
+
+/// One object or hand with its report (loading a built-in's model the first time); 404 for
+/// another tenant's.
+pub async fn get_asset(
+    state: &SharedState,
+    kind: AssetKind,
+    tenant: Tenant,
+    id: String,
+) -> ApiResult<Json<Asset>> {
     let asset = state
         .compute(move |s| {
             s.catalog
-                .get(kind, &id)?
+                .get(kind, &id, &tenant)?
                 .ok_or_else(|| Problem::not_found(kind.noun(), &id))
         })
         .await?;
     Ok(Json(asset))
 }
 
-/// Deletes an uploaded object or hand and its files: 204, 404 for an unknown id, 409 while
-/// a job that has not ended uses it or for a built-in.
+/// Deletes an uploaded object or hand and its files: 204, 404 for an unknown id (or another
+/// tenant's), 409 while a job that has not ended uses it or for a built-in.
 pub async fn delete_asset(
     state: &SharedState,
     kind: AssetKind,
+    tenant: Tenant,
     id: String,
 ) -> ApiResult<StatusCode> {
     use crate::service::catalog::DeleteRefusal;
     state
         .blocking(move |s| {
             s.catalog
-                .delete(kind, &id)
+                .delete(kind, &id, &tenant)
                 .map_err(|refusal| match refusal {
                     DeleteRefusal::Unknown => Problem::not_found(kind.noun(), &id),
                     DeleteRefusal::Builtin => {

@@ -10,11 +10,14 @@ use utoipa::IntoParams;
 
 use crate::mesh::MeshFormat;
 use crate::service::SharedState;
+use crate::service::auth::Tenant;
 use crate::service::catalog::{Asset, Catalog};
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::store::AssetKind;
 
-use super::{QueryOrProblem, body_or_problem, content_type, is_multipart, multipart_problem};
+use super::{
+    PageQuery, QueryOrProblem, body_or_problem, content_type, is_multipart, multipart_problem,
+};
 
 /// Query of a raw upload.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -143,6 +146,7 @@ async fn read_upload(
 )]
 pub async fn create(
     State(state): State<SharedState>,
+    tenant: Tenant,
     QueryOrProblem(query): QueryOrProblem<UploadQuery>,
     request: Request,
 ) -> ApiResult<(StatusCode, Json<Asset>)> {
@@ -159,7 +163,7 @@ pub async fn create(
                 ),
                 Err(e) => Problem::from(e),
             })?;
-            Ok(s.catalog.add_object(&name, format, &bytes, &raw)?)
+            Ok(s.catalog.add_object(&tenant, &name, format, &bytes, &raw)?)
         })
         .await?;
     tracing::info!(object = %asset.id, name = %asset.name, "object stored");
@@ -171,10 +175,19 @@ pub async fn create(
     get,
     path = "/v1/objects",
     tag = "objects",
-    responses((status = 200, description = "Every object", body = [Asset]))
+    params(PageQuery),
+    responses(
+        (status = 200, description = "One page of objects (a `Link: rel=\"next\"` header when more follow)", body = [Asset]),
+        (status = 400, description = "Unknown cursor", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 422, description = "Over max_page_size", body = ProblemDocument, content_type = "application/problem+json"),
+    )
 )]
-pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>>> {
-    super::list_assets(&state, AssetKind::Object).await
+pub async fn list(
+    State(state): State<SharedState>,
+    tenant: Tenant,
+    QueryOrProblem(query): QueryOrProblem<PageQuery>,
+) -> ApiResult<axum::response::Response> {
+    super::list_assets(&state, AssetKind::Object, tenant, query).await
 }
 
 /// One object with its inspect-object report.
@@ -190,9 +203,10 @@ pub async fn list(State(state): State<SharedState>) -> ApiResult<Json<Vec<Asset>
 )]
 pub async fn get(
     State(state): State<SharedState>,
+    tenant: Tenant,
     Path(id): Path<String>,
 ) -> ApiResult<Json<Asset>> {
-    super::get_asset(&state, AssetKind::Object, id).await
+    super::get_asset(&state, AssetKind::Object, tenant, id).await
 }
 
 /// Deletes an uploaded object and frees its files; refused while a job that has not ended
@@ -210,7 +224,8 @@ pub async fn get(
 )]
 pub async fn delete(
     State(state): State<SharedState>,
+    tenant: Tenant,
     Path(id): Path<String>,
 ) -> ApiResult<StatusCode> {
-    super::delete_asset(&state, AssetKind::Object, id).await
+    super::delete_asset(&state, AssetKind::Object, tenant, id).await
 }

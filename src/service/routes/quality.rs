@@ -50,7 +50,11 @@ pub struct QualityRequest {
         (status = 422, description = "Invalid contacts (names the contact) or unknown object", body = ProblemDocument, content_type = "application/problem+json"),
     )
 )]
-pub async fn quality(State(state): State<SharedState>, request: Request) -> ApiResult<Json<Value>> {
+pub async fn quality(
+    State(state): State<SharedState>,
+    tenant: crate::service::auth::Tenant,
+    request: Request,
+) -> ApiResult<Json<Value>> {
     let req: QualityRequest = json_body(&state, request).await?;
     let max = state.limits.max_quality_contacts;
     if req.contacts.len() > max {
@@ -67,7 +71,7 @@ pub async fn quality(State(state): State<SharedState>, request: Request) -> ApiR
                 Some(id) => {
                     if !s
                         .catalog
-                        .exists(crate::service::store::AssetKind::Object, id)?
+                        .exists(crate::service::store::AssetKind::Object, id, &tenant)?
                     {
                         return Err(Problem::invalid(format!("unknown object '{id}'")));
                     }
