@@ -439,3 +439,48 @@ fn jobs_past_their_retention_are_deleted() {
     server.get(&format!("/v1/jobs/{id}/result")).problem(404);
     server.assert_healthy();
 }
+
+/// A client that trickles its headers a byte at a time (traffic, so the idle timeout never
+/// fires) is cut off once `--header-timeout-s` has passed, and the server keeps answering.
+#[test]
+fn headers_trickled_slower_than_the_header_timeout_are_cut_off() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(
+        dir.path(),
+        &["--header-timeout-s", "1", "--idle-timeout-s", "60"],
+    );
+    let address = server.base.trim_start_matches("http://").to_string();
+    let mut stream = std::net::TcpStream::connect(&address).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_millis(50)))
+        .unwrap();
+    let start = Instant::now();
+    let header = b"GET /healthz HTTP/1.1\r\nHost: localhost\r\nX-Slow: aaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaaa";
+    let mut closed_after = None;
+    'trickle: for byte in header.iter().cycle().take(400) {
+        if stream.write_all(&[*byte]).is_err() {
+            closed_after = Some(start.elapsed());
+            break;
+        }
+        let mut buf = [0u8; 512];
+        match stream.read(&mut buf) {
+            // Closed, or answered (408) before closing.
+            Ok(_) => {
+                closed_after = Some(start.elapsed());
+                break 'trickle;
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            Err(e) if e.kind() == std::io::ErrorKind::TimedOut => {}
+            Err(_) => {
+                closed_after = Some(start.elapsed());
+                break 'trickle;
+            }
+        }
+    }
+    let closed_after = closed_after.expect("the trickling client was never cut off");
+    assert!(
+        closed_after >= Duration::from_millis(900) && closed_after < Duration::from_secs(10),
+        "{closed_after:?}"
+    );
+    server.assert_healthy();
+}
