@@ -240,9 +240,20 @@ impl ShapeKind {
 }
 
 /// The convex hull of the mesh file `path` with its vertices scaled per axis by `scale`;
-/// `what` names the geometry in errors.
+/// `what` names the geometry in errors. Meshes over [`super::MAX_MESH_TRIANGLES`] triangles
+/// are refused.
 pub(crate) fn load_mesh_hull(path: &Path, scale: &Vector3<f64>, what: &str) -> Result<ShapeKind> {
     let mesh = crate::mesh::read_mesh_file(path).map_err(|e| e.in_file(path))?;
+    let max = super::MAX_MESH_TRIANGLES;
+    if mesh.triangles.len() > max || mesh.vertices.len() > 3 * max {
+        return Err(invalid(format!(
+            "{what}: the collision mesh has {} triangles and {} vertices, over the limit of \
+             {max} triangles (max_hand_mesh_triangles)",
+            mesh.triangles.len(),
+            mesh.vertices.len()
+        ))
+        .in_file(path));
+    }
     let points: Vec<Point3<f64>> = mesh
         .vertices
         .iter()

@@ -61,6 +61,10 @@ pub const MAX_JOINTS: usize = 512;
 /// Most collision shapes (geoms, URDF collisions) a hand description may have.
 pub const MAX_COLLISION_SHAPES: usize = 4096;
 
+/// Most triangles of one collision mesh of a hand (a scanned link has tens of thousands; each
+/// is reduced to its convex hull, whose cost grows with the vertices).
+pub const MAX_MESH_TRIANGLES: usize = 1_000_000;
+
 /// Refuses a description with more than [`MAX_LINKS`] links, [`MAX_JOINTS`] joints or
 /// [`MAX_COLLISION_SHAPES`] geoms, before any per-link work.
 fn check_counts(links: usize, joints: usize, shapes: usize) -> Result<()> {

@@ -7,7 +7,8 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use crate::hand::{
-    FileConfinement, MAX_COLLISION_SHAPES, MAX_INCLUDES, MAX_JOINTS, MAX_LINKS, MAX_XML_DEPTH,
+    FileConfinement, MAX_COLLISION_SHAPES, MAX_INCLUDES, MAX_JOINTS, MAX_LINKS, MAX_MESH_TRIANGLES,
+    MAX_XML_DEPTH,
 };
 use crate::quality::MAX_CONE_EDGES;
 use crate::service::routes::MAX_PAGE_SIZE;
@@ -183,6 +184,12 @@ pub fn limits(limits: &Limits) -> Vec<Limit> {
             MAX_COLLISION_SHAPES as f64,
             "count",
             "collision shapes of a hand description (422)",
+        ),
+        fixed(
+            "max_hand_mesh_triangles",
+            MAX_MESH_TRIANGLES as f64,
+            "count",
+            "triangles of one collision mesh of a hand (422)",
         ),
         fixed(
             "max_hand_file_bytes",
