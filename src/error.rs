@@ -3,10 +3,10 @@
 
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// What kind of problem an input has. Serialised in `snake_case` for the JSON error body.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ErrorKind {
     /// A file could not be read (missing, permissions).
@@ -33,7 +33,7 @@ pub enum ErrorKind {
 }
 
 /// An error with its kind, a human-readable message and, where known, the file it concerns.
-#[derive(Debug, Clone, thiserror::Error, Serialize)]
+#[derive(Debug, Clone, thiserror::Error, Serialize, Deserialize)]
 #[error("{message}")]
 pub struct HoldfastError {
     /// The category of the problem.
@@ -41,7 +41,7 @@ pub struct HoldfastError {
     /// What went wrong, naming the offending element (face, joint, link, geom).
     pub message: String,
     /// The file concerned, if any.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub file: Option<PathBuf>,
 }
 

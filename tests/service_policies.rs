@@ -484,3 +484,97 @@ fn headers_trickled_slower_than_the_header_timeout_are_cut_off() {
     );
     server.assert_healthy();
 }
+
+/// The processes whose parent is `pid` and whose command line contains `needle` (Linux).
+fn children_of(pid: u32, needle: &str) -> Vec<u32> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(child) = entry.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let stat = std::fs::read_to_string(entry.path().join("stat")).unwrap_or_default();
+        // The parent is the second field after the parenthesised command name.
+        let parent = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<u32>().ok());
+        let command = std::fs::read(entry.path().join("cmdline")).unwrap_or_default();
+        if parent == Some(pid) && String::from_utf8_lossy(&command).contains(needle) {
+            found.push(child);
+        }
+    }
+    found
+}
+
+/// A job runs in a process of its own: killing that process (as an abort would end it)
+/// fails the job with the reason, and the server and the next job carry on.
+#[test]
+fn a_job_whose_process_dies_fails_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let long = json!({"kind": "synthesize_and_validate", "hand": "parallel_jaw",
+        "object": "box", "count": 4, "seed": 0,
+        "protocol_params": {"trial_s": 30.0, "dt_s": 0.001, "solver_iterations": 5,
+            "rest_window_s": 0.0, "drift_window_s": 0.0}});
+    let id = server.submit(&long);
+    let next = server.submit(&json!({"kind": "synthesize", "hand": "parallel_jaw",
+        "object": "box", "count": 1, "seed": 0, "steps": 5}));
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let child = loop {
+        if let Some(child) = children_of(server.pid(), "job-child").first() {
+            break *child;
+        }
+        assert!(Instant::now() < deadline, "no job process appeared");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    // Let it run into its work first.
+    std::thread::sleep(Duration::from_millis(500));
+    let killed = std::process::Command::new("kill")
+        .args(["-KILL", &child.to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let ended = loop {
+        let status = server.get(&format!("/v1/jobs/{id}")).json();
+        if status["status"] != "queued" && status["status"] != "running" {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "still going: {status}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(ended["status"], "failed", "{ended}");
+    assert_eq!(ended["error"]["kind"], "crashed", "{ended}");
+    let detail = ended["error"]["detail"].as_str().unwrap();
+    assert!(detail.contains("killed (SIGKILL)"), "{detail}");
+    assert_eq!(ended["attempts"], 1, "not run again: {ended}");
+    server.assert_healthy();
+    server.wait_for(&next, &["succeeded"], Duration::from_secs(60));
+}
+
+/// An allocation past `--max-job-memory-mb` ends the job's process, not the server.
+#[test]
+fn a_job_over_its_memory_limit_fails_and_the_server_stays() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &["--max-job-memory-mb", "1"]);
+    let id = server.submit(&json!({"kind": "synthesize", "hand": "parallel_jaw",
+        "object": "box", "count": 1, "seed": 0, "steps": 5}));
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let ended = loop {
+        let status = server.get(&format!("/v1/jobs/{id}")).json();
+        if status["status"] != "queued" && status["status"] != "running" {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "still going: {status}");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(ended["status"], "failed", "{ended}");
+    assert_eq!(ended["error"]["kind"], "crashed", "{ended}");
+    assert!(
+        ended["error"]["detail"]
+            .as_str()
+            .unwrap()
+            .contains("1 MiB memory limit"),
+        "{ended}"
+    );
+    server.assert_healthy();
+}

@@ -100,6 +100,9 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Run one job of `holdfast serve` (its own process; the job arrives on stdin).
+    #[command(name = "job-child", hide = true)]
+    JobChild,
     /// Exit 0 if the service at ADDR answers `GET /healthz` with 200 (Docker HEALTHCHECK).
     Healthcheck {
         /// host:port of the service.
@@ -173,6 +176,7 @@ pub const EXIT_BAD_INPUT: i32 = 2;
 pub fn run(cli: Cli) -> i32 {
     let outcome = match cli.command {
         Command::Serve(args) => return exit_code(serve::serve(&args)),
+        Command::JobChild => return crate::service::isolation::run_child(),
         Command::Openapi { out } => return exit_code(serve::openapi(out.as_deref())),
         Command::Healthcheck { addr, timeout } => {
             return exit_code(serve::healthcheck(

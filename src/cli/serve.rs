@@ -100,6 +100,14 @@ pub struct ServeArgs {
     /// (default: keep them).
     #[arg(long, value_parser = humantime::parse_duration)]
     pub job_retention: Option<Duration>,
+    /// Run jobs on this process's threads instead of one child process per job (an abort
+    /// inside a job then ends the server).
+    #[arg(long)]
+    pub jobs_in_process: bool,
+    /// Address-space limit of each job's process (MiB; 0: none): an allocation beyond it ends
+    /// that job, not the machine.
+    #[arg(long, default_value_t = 8192)]
+    pub max_job_memory_mb: u64,
 }
 
 fn init_logging(format: LogFormat) {
@@ -149,6 +157,17 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
         },
         cors_origins: args.cors_origins.clone(),
         job_retention: args.job_retention,
+        job_program: if args.jobs_in_process {
+            None
+        } else {
+            Some(std::env::current_exe().map_err(|e| {
+                HoldfastError::new(
+                    ErrorKind::Io,
+                    format!("cannot find this program to run jobs with: {e}"),
+                )
+            })?)
+        },
+        max_job_memory_bytes: (args.max_job_memory_mb > 0).then_some(args.max_job_memory_mb << 20),
     };
     crate::service::serve(&config)
 }

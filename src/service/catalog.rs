@@ -212,26 +212,22 @@ impl Catalog {
     /// The catalog over `store`, with built-ins from `fixtures_dir/objects` and
     /// `fixtures_dir/hands` (either may be absent).
     pub fn new(store: Arc<Store>, fixtures_dir: &Path) -> Catalog {
-        let catalog = Catalog {
+        Catalog {
             store,
             builtin_objects: files_by_stem(&fixtures_dir.join("objects"), &OBJECT_EXTENSIONS),
             builtin_hands: files_by_stem(&fixtures_dir.join("hands"), &HAND_EXTENSIONS),
             objects: Mutex::default(),
             hands: Mutex::default(),
             builtin_reports: Mutex::default(),
-        };
-        match catalog.sweep_orphans() {
-            Ok(0) => {}
-            Ok(removed) => tracing::info!(removed, "removed upload files without a stored row"),
-            Err(e) => tracing::warn!(error = %e.message, "could not sweep the upload directories"),
         }
-        catalog
     }
 
     /// Removes what an upload interrupted by a crash left: temporary files, and files or
     /// directories under `objects/` and `hands/` that no stored row names (the row is written
-    /// last, so these were never answered 201). Returns how many entries it removed.
-    fn sweep_orphans(&self) -> Result<usize> {
+    /// last, so these were never answered 201). Returns how many entries it removed. Only the
+    /// server calls it, at start, before it accepts uploads (a job's process, which opens the
+    /// same store while uploads are written, must not).
+    pub fn sweep_orphans(&self) -> Result<usize> {
         let data_dir = self.store.data_dir();
         let mut removed = 0;
         for (kind, dir) in [(AssetKind::Object, "objects"), (AssetKind::Hand, "hands")] {
@@ -687,6 +683,7 @@ mod tests {
         }
         drop(catalog);
         let catalog = Catalog::new(Arc::clone(&store), &fixtures);
+        assert_eq!(catalog.sweep_orphans().unwrap(), orphans.len());
         for orphan in &orphans {
             assert!(!orphan.exists(), "{} survived", orphan.display());
         }

@@ -12,6 +12,7 @@ pub mod auth;
 pub mod catalog;
 pub mod commands;
 pub mod connections;
+pub mod isolation;
 pub mod metrics;
 pub mod problem;
 pub mod queue;
@@ -49,7 +50,7 @@ use self::work::Runner;
 pub const REQUEST_ID_HEADER: &str = "x-request-id";
 
 /// Limits on what one request may ask; exceeding one is a problem naming it.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Limits {
     /// Largest request body (bytes): 413 `max_body_bytes`.
     pub max_body_bytes: usize,
@@ -121,6 +122,11 @@ pub struct ServiceConfig {
     pub cors_origins: Vec<String>,
     /// Jobs that ended longer ago than this are deleted with their results (`None`: kept).
     pub job_retention: Option<Duration>,
+    /// Run each job in a child process started from this binary (`None`: on the worker
+    /// threads of this process).
+    pub job_program: Option<PathBuf>,
+    /// Address-space limit of a job's process (bytes; `None`: unlimited).
+    pub max_job_memory_bytes: Option<u64>,
 }
 
 /// Shared state of the handlers.
@@ -161,11 +167,25 @@ impl AppState {
     pub fn start(config: &ServiceConfig) -> Result<SharedState> {
         let store = Arc::new(Store::open(&config.data_dir)?);
         let catalog = Arc::new(Catalog::new(Arc::clone(&store), &config.fixtures_dir));
+        match catalog.sweep_orphans() {
+            Ok(0) => {}
+            Ok(removed) => tracing::info!(removed, "removed upload files without a stored row"),
+            Err(e) => tracing::warn!(error = %e.message, "could not sweep the upload directories"),
+        }
         let metrics = Arc::new(Metrics::default());
         let runner = Runner {
             catalog: Arc::clone(&catalog),
             metrics: Arc::clone(&metrics),
             limits: config.limits.clone(),
+            isolation: config
+                .job_program
+                .as_ref()
+                .map(|program| isolation::Isolation {
+                    program: program.clone(),
+                    data_dir: config.data_dir.clone(),
+                    fixtures_dir: config.fixtures_dir.clone(),
+                    max_memory_bytes: config.max_job_memory_bytes,
+                }),
         };
         let queue = JobQueue::start(
             store,
@@ -552,6 +572,8 @@ mod tests {
             access: Access::Loopback,
             cors_origins: Vec::new(),
             job_retention: None,
+            job_program: None,
+            max_job_memory_bytes: None,
         };
         let state = AppState::start(&config).unwrap();
         let runtime = tokio::runtime::Builder::new_multi_thread()

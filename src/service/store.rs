@@ -82,7 +82,7 @@ pub struct AssetRow {
 }
 
 /// One job as stored (without its result document, which [`Store::job_result`] reads).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct JobRow {
     /// Opaque id.
     pub id: String,

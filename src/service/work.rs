@@ -389,7 +389,20 @@ pub fn check_references(
     Ok(())
 }
 
-/// Runs jobs against the catalog's models, counting grasps in the metrics.
+/// Grasps one run synthesized, validated and saw hold: what the metrics count of it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunCounts {
+    /// Grasps synthesized.
+    pub synthesized: usize,
+    /// Grasps validated.
+    pub validated: usize,
+    /// Validated grasps that held.
+    pub held: usize,
+}
+
+/// Runs jobs against the catalog's models, counting grasps in the metrics: in a child
+/// process of its own when `isolation` says so (an abort, a stack overflow or an allocation
+/// failure then ends that job, not the server), else on the calling thread.
 pub struct Runner {
     /// Where hands and objects come from.
     pub catalog: Arc<Catalog>,
@@ -397,10 +410,18 @@ pub struct Runner {
     pub metrics: Arc<Metrics>,
     /// Limits the plan is checked against again (they may have changed since submission).
     pub limits: Limits,
+    /// How to start a job's process; `None`: in this process.
+    pub isolation: Option<super::isolation::Isolation>,
 }
 
-impl JobRunner for Runner {
-    fn run(&self, job: &JobRow, progress: &Progress, cancel: &AtomicBool) -> Result<String> {
+impl Runner {
+    /// Runs `job` here: the result document and what it counted.
+    pub fn execute(
+        &self,
+        job: &JobRow,
+        progress: &Progress,
+        cancel: &AtomicBool,
+    ) -> Result<(String, RunCounts)> {
         let request: JobRequest = serde_json::from_str(&job.request).map_err(|e| {
             HoldfastError::new(ErrorKind::Io, format!("stored request does not parse: {e}"))
         })?;
@@ -412,6 +433,7 @@ impl JobRunner for Runner {
         })?;
         let hand = self.catalog.hand(&request.hand)?;
         let object = self.catalog.object(&request.object)?;
+        let mut counts = RunCounts::default();
         let doc = match request.kind {
             JobKind::Synthesize => {
                 progress.phase("synthesize");
@@ -425,7 +447,7 @@ impl JobRunner for Runner {
                     &|done, total| progress.set(done as u64, total as u64),
                     cancel,
                 )?;
-                self.metrics.grasps_synthesized(output.grasps.len());
+                counts.synthesized = output.grasps.len();
                 doc
             }
             JobKind::Validate => {
@@ -438,10 +460,8 @@ impl JobRunner for Runner {
                     &|done, total| progress.set(done as u64, total as u64),
                     cancel,
                 )?;
-                self.metrics.grasps_validated(
-                    output.results.len(),
-                    output.results.iter().filter(|r| r.success).count(),
-                );
+                counts.validated = output.results.len();
+                counts.held = output.results.iter().filter(|r| r.success).count();
                 validation_document(&output)
             }
             JobKind::SynthesizeAndValidate if plan.held.is_some() => {
@@ -461,9 +481,11 @@ impl JobRunner for Runner {
                 doc["hand"] = Value::from(request.hand.as_str());
                 doc["object"] = Value::from(request.object.as_str());
                 let count = |key: &str| doc[key].as_u64().unwrap_or(0) as usize;
-                self.metrics.grasps_synthesized(count("attempts"));
-                self.metrics
-                    .grasps_validated(count("validated"), count("succeeded"));
+                counts = RunCounts {
+                    synthesized: count("attempts"),
+                    validated: count("validated"),
+                    held: count("succeeded"),
+                };
                 doc
             }
             JobKind::SynthesizeAndValidate => {
@@ -487,19 +509,33 @@ impl JobRunner for Runner {
                     cancel,
                 )?;
                 let count = |v: &Value| v.as_array().map_or(0, Vec::len);
-                self.metrics
-                    .grasps_synthesized(count(&doc["synthesis"]["grasps"]));
                 let sets = doc["contact_sets"]
                     .as_array()
                     .map_or(&[][..], Vec::as_slice);
-                self.metrics.grasps_validated(
-                    sets.len(),
-                    sets.iter().filter(|s| s["success"] == true).count(),
-                );
+                counts = RunCounts {
+                    synthesized: count(&doc["synthesis"]["grasps"]),
+                    validated: sets.len(),
+                    held: sets.iter().filter(|s| s["success"] == true).count(),
+                };
                 doc
             }
         };
-        Ok(serde_json::to_string(&doc).expect("documents serialise"))
+        Ok((
+            serde_json::to_string(&doc).expect("documents serialise"),
+            counts,
+        ))
+    }
+}
+
+impl JobRunner for Runner {
+    fn run(&self, job: &JobRow, progress: &Progress, cancel: &AtomicBool) -> Result<String> {
+        let (doc, counts) = match &self.isolation {
+            Some(isolation) => isolation.run(job, &self.limits, progress, cancel)?,
+            None => self.execute(job, progress, cancel)?,
+        };
+        self.metrics.grasps_synthesized(counts.synthesized);
+        self.metrics.grasps_validated(counts.validated, counts.held);
+        Ok(doc)
     }
 
     fn problem_json(&self, error: &HoldfastError) -> String {

@@ -304,6 +304,11 @@ impl Server {
         }
     }
 
+    /// The server's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Kills the process outright (SIGKILL: a crash).
     pub fn kill(mut self) {
         self.child.kill().unwrap();
