@@ -69,6 +69,9 @@ pub struct ServeArgs {
     /// Seconds without traffic after which a connection is closed.
     #[arg(long, default_value_t = Limits::default().idle_timeout_s)]
     pub idle_timeout_s: usize,
+    /// Largest JSON body (jobs, quality requests), bytes.
+    #[arg(long, default_value_t = Limits::default().max_json_bytes)]
+    pub max_json_bytes: usize,
     /// Seconds a request's headers may take to arrive.
     #[arg(long, default_value_t = Limits::default().header_timeout_s)]
     pub header_timeout_s: usize,
@@ -146,6 +149,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
             max_event_streams: args.max_event_streams,
             max_connections: args.max_connections,
             idle_timeout_s: args.idle_timeout_s,
+            max_json_bytes: args.max_json_bytes,
             header_timeout_s: args.header_timeout_s,
             request_timeout_s: args.request_timeout_s,
             max_job_seconds: args.max_job_seconds,

@@ -186,16 +186,20 @@ impl ContactSet {
     }
 }
 
+/// Largest Coulomb friction coefficient accepted: rubber on rubber is about 1–2; beyond 10
+/// no physical pair of surfaces is meant, and the cones' numerics degrade.
+pub const MAX_FRICTION: f64 = 10.0;
+
 fn invalid(message: impl Into<String>) -> HoldfastError {
     HoldfastError::new(ErrorKind::InvalidArgument, message)
 }
 
 fn check_friction(mu: f64) -> Result<()> {
-    if mu.is_finite() && mu >= 0.0 {
+    if mu.is_finite() && (0.0..=MAX_FRICTION).contains(&mu) {
         Ok(())
     } else {
         Err(invalid(format!(
-            "friction coefficient {mu} must be finite and ≥ 0"
+            "friction coefficient {mu} must be within 0 and {MAX_FRICTION}"
         )))
     }
 }

@@ -148,18 +148,30 @@ fn invalid(message: impl Into<String>) -> HoldfastError {
     HoldfastError::new(ErrorKind::InvalidArgument, message)
 }
 
-/// `name` as a safe relative path (no `..`, not absolute, not empty).
+/// Longest component of an upload's file name (bytes): what common filesystems hold.
+const MAX_NAME_COMPONENT_BYTES: usize = 255;
+
+/// `name` as a safe relative path of a file: not empty, not absolute, no `..`, no control
+/// characters (NUL among them), at least one real component, none over 255 bytes; so that
+/// a name the filesystem would refuse is the client's 422, not a storage error.
 fn safe_relative(name: &str) -> Result<PathBuf> {
     let path = Path::new(name);
     let ok = !name.is_empty()
+        && !name.chars().any(char::is_control)
         && path
             .components()
-            .all(|c| matches!(c, Component::Normal(_) | Component::CurDir));
+            .all(|c| matches!(c, Component::Normal(_) | Component::CurDir))
+        && path.components().any(|c| matches!(c, Component::Normal(_)))
+        && path
+            .components()
+            .all(|c| c.as_os_str().len() <= MAX_NAME_COMPONENT_BYTES);
     if ok {
         Ok(path.to_path_buf())
     } else {
         Err(invalid(format!(
-            "file name '{name}' must be a relative path without '..'"
+            "file name '{}' must be a relative path of a file, without '..' or control \
+             characters, each part at most {MAX_NAME_COMPONENT_BYTES} bytes",
+            name.escape_debug()
         )))
     }
 }
@@ -634,7 +646,17 @@ mod tests {
     #[test]
     fn unsafe_upload_names_are_refused() {
         assert!(safe_relative("meshes/finger.stl").is_ok());
-        for bad in ["../x.stl", "/etc/passwd", "", "a/../../b"] {
+        let long = format!("{}.stl", "a".repeat(300));
+        for bad in [
+            "../x.stl",
+            "/etc/passwd",
+            "",
+            "a/../../b",
+            ".",
+            "./",
+            "a\0b.urdf",
+            &long,
+        ] {
             assert!(safe_relative(bad).is_err(), "{bad}");
         }
     }

@@ -72,6 +72,9 @@ pub struct Limits {
     pub max_connections: usize,
     /// A connection with no traffic for this long (s) is closed.
     pub idle_timeout_s: usize,
+    /// Largest JSON body (bytes; jobs and quality requests): 413 `max_json_bytes`. Parsed
+    /// JSON takes several times its text in memory, so this is well below `max_body_bytes`.
+    pub max_json_bytes: usize,
     /// Longest time (s) a request's headers may take to arrive.
     pub header_timeout_s: usize,
     /// Longest time (s) a request may take until its response starts (bodies included):
@@ -92,8 +95,9 @@ impl Default for Limits {
             max_queued_jobs: 256,
             max_quality_contacts: 64,
             max_event_streams: 256,
-            max_connections: 512,
+            max_connections: 4096,
             idle_timeout_s: 60,
+            max_json_bytes: 16 << 20,
             header_timeout_s: 10,
             request_timeout_s: 300,
             max_job_seconds: 6 * 3600,
@@ -485,6 +489,29 @@ async fn retain_jobs(state: SharedState, retention: Duration) {
     }
 }
 
+/// Descriptors kept free beside the connections: the store, uploads, job pipes, logs.
+const SPARE_DESCRIPTORS: u64 = 256;
+
+/// The connection cap the process can hold: raises the soft open-file limit to the hard one
+/// (many systems start at 1 024) and lowers `wanted` to fit under it, saying so.
+fn connection_cap(wanted: usize) -> usize {
+    #[cfg(unix)]
+    {
+        let files = rlimit::increase_nofile_limit(u64::MAX).unwrap_or(1024);
+        let fits = files.saturating_sub(SPARE_DESCRIPTORS).max(1) as usize;
+        if fits < wanted {
+            tracing::warn!(
+                wanted,
+                open_file_limit = files,
+                max_connections = fits,
+                "the open-file limit holds fewer connections than --max-connections"
+            );
+            return fits;
+        }
+    }
+    wanted
+}
+
 async fn serve_async(config: &ServiceConfig) -> Result<()> {
     use axum::serve::Listener;
     let state = AppState::start(config)?;
@@ -502,7 +529,7 @@ async fn serve_async(config: &ServiceConfig) -> Result<()> {
         .map_err(|e| HoldfastError::new(ErrorKind::Io, format!("no local address: {e}")))?;
     let mut listener = connections::CappedListener::new(
         listener,
-        config.limits.max_connections,
+        connection_cap(config.limits.max_connections),
         Duration::from_secs(config.limits.idle_timeout_s as u64),
     );
     println!("holdfast listening on http://{local}");

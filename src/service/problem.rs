@@ -58,8 +58,28 @@ pub struct ProblemDocument {
     pub limit_value: Option<u64>,
 }
 
+/// Longest `detail` a problem carries (bytes): messages quote what the client sent, and a
+/// 60 MB name must not come back as a 60 MB answer.
+pub const MAX_DETAIL_BYTES: usize = 2048;
+
+/// `detail` cut to [`MAX_DETAIL_BYTES`] at a character boundary, saying how much was cut.
+fn bounded_detail(mut detail: String) -> String {
+    if detail.len() <= MAX_DETAIL_BYTES {
+        return detail;
+    }
+    let mut end = MAX_DETAIL_BYTES;
+    while !detail.is_char_boundary(end) {
+        end -= 1;
+    }
+    let cut = detail.len() - end;
+    detail.truncate(end);
+    detail.push_str(&format!("… ({cut} more bytes)"));
+    detail
+}
+
 impl Problem {
-    /// A problem of type `slug` with `status`, `title` and `detail`.
+    /// A problem of type `slug` with `status`, `title` and `detail` (cut to
+    /// [`MAX_DETAIL_BYTES`]).
     pub fn new(
         status: StatusCode,
         slug: &str,
@@ -70,7 +90,7 @@ impl Problem {
             type_uri: format!("urn:holdfast:problem:{slug}"),
             title: title.into(),
             status: status.as_u16(),
-            detail: detail.into(),
+            detail: bounded_detail(detail.into()),
             kind: None,
             file: None,
             limit: None,
@@ -276,5 +296,23 @@ mod tests {
         assert_eq!(v["limit_value"], 64);
         assert_eq!(v["status"], 429);
         assert!(v.get("kind").is_none());
+    }
+
+    #[test]
+    fn long_details_are_cut_at_a_character_boundary() {
+        let short = Problem::invalid("unknown hand 'x'");
+        assert_eq!(short.detail, "unknown hand 'x'");
+        let long = Problem::invalid(format!("unknown hand '{}'", "é".repeat(1_000_000)));
+        assert!(
+            long.detail.len() < MAX_DETAIL_BYTES + 64,
+            "{}",
+            long.detail.len()
+        );
+        assert!(long.detail.starts_with("unknown hand 'éé"));
+        assert!(
+            long.detail.ends_with(" more bytes)"),
+            "{}",
+            &long.detail[2000..]
+        );
     }
 }

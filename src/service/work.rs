@@ -73,8 +73,12 @@ pub struct JobRequest {
     /// Sampler steps per chain (default: the sampler's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steps: Option<usize>,
-    /// Only these links may carry contacts.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    /// Only these links may carry contacts (at most as many as a hand has links).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "at_most_max_links"
+    )]
     pub contact_links: Option<Vec<String>>,
     /// Validation protocol: a name (`six_axis_gravity`, the default, `drop`, or an anchor's:
     /// `dexgraspbench`, `dexgraspnet`, `liu2021_drop`), optionally with a version suffix `/vN`
@@ -112,6 +116,68 @@ pub struct JobRequest {
     /// (`deadline_exceeded`) with the progress it made.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub deadline_s: Option<f64>,
+}
+
+/// A list of link names, refused as soon as it holds more than [`crate::hand::MAX_LINKS`]
+/// (no hand has more links), so that millions of names are not held only to be refused.
+fn at_most_max_links<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<Vec<String>>, D::Error> {
+    deserializer.deserialize_option(OptionalLinkNames)
+}
+
+/// `null` or [`LinkNames`].
+struct OptionalLinkNames;
+
+impl<'de> serde::de::Visitor<'de> for OptionalLinkNames {
+    type Value = Option<Vec<String>>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "null or a list of link names")
+    }
+
+    fn visit_none<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
+        Ok(None)
+    }
+
+    fn visit_unit<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
+        Ok(None)
+    }
+
+    fn visit_some<D: serde::Deserializer<'de>>(
+        self,
+        deserializer: D,
+    ) -> std::result::Result<Self::Value, D::Error> {
+        deserializer.deserialize_seq(LinkNames).map(Some)
+    }
+}
+
+/// At most [`crate::hand::MAX_LINKS`] strings.
+struct LinkNames;
+
+impl<'de> serde::de::Visitor<'de> for LinkNames {
+    type Value = Vec<String>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "a list of at most {} link names", crate::hand::MAX_LINKS)
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+        self,
+        mut seq: A,
+    ) -> std::result::Result<Vec<String>, A::Error> {
+        let mut names = Vec::new();
+        while let Some(name) = seq.next_element::<String>()? {
+            if names.len() == crate::hand::MAX_LINKS {
+                return Err(serde::de::Error::custom(format!(
+                    "more than {} link names (max_links)",
+                    crate::hand::MAX_LINKS
+                )));
+            }
+            names.push(name);
+        }
+        Ok(names)
+    }
 }
 
 /// Why a job request was refused.

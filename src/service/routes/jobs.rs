@@ -192,9 +192,10 @@ pub async fn create(
     request: Request,
 ) -> ApiResult<Response> {
     let job: JobRequest = json_body(&state, request).await?;
-    let plan = job.plan(&state.limits).map_err(rejection_problem)?;
     let status = state
         .blocking(move |s| {
+            // Planning parses the grasps of a validate job: CPU work, off the runtime too.
+            let plan = job.plan(&s.limits).map_err(rejection_problem)?;
             check_references(&job, &s.catalog, &tenant)?;
             let row = JobRow::queued(
                 tenant.name(),

@@ -61,6 +61,13 @@ pub fn limits(limits: &Limits) -> Vec<Limit> {
             "--max-body-bytes",
         ),
         served(
+            "max_json_bytes",
+            limits.max_json_bytes,
+            "bytes",
+            "a JSON request body: jobs, quality requests (413)",
+            "--max-json-bytes",
+        ),
+        served(
             "max_triangles",
             limits.max_triangles,
             "count",

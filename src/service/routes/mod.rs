@@ -266,12 +266,13 @@ pub fn multipart_problem(e: &axum::extract::multipart::MultipartError, limit: us
     }
 }
 
-/// Reads and parses a JSON request body (see [`parse_json`]).
-pub async fn json_body<T: DeserializeOwned>(
+/// Reads and parses a JSON request body (see [`parse_json`]): at most `max_json_bytes` are
+/// read (413 naming it past them), and the parse runs on the blocking pool, since a large
+/// body is CPU work that would stall every request sharing the runtime's threads.
+pub async fn json_body<T: DeserializeOwned + Send + 'static>(
     state: &SharedState,
     request: axum::extract::Request,
 ) -> ApiResult<T> {
-    use axum::extract::FromRequest;
     // A JSON route takes JSON only: a web page can post `text/plain` to a service on
     // localhost without asking, but not `application/json`.
     let media = content_type(request.headers());
@@ -290,23 +291,44 @@ pub async fn json_body<T: DeserializeOwned>(
             ),
         ));
     }
-    let body = body_or_problem(
-        Bytes::from_request(request, state).await,
-        state.limits.max_body_bytes,
-    )?;
-    parse_json(&body)
+    let limit = state.limits.max_json_bytes.min(state.limits.max_body_bytes);
+    let body = axum::body::to_bytes(request.into_body(), limit)
+        .await
+        .map_err(|_| {
+            let name = if limit == state.limits.max_json_bytes {
+                "max_json_bytes"
+            } else {
+                "max_body_bytes"
+            };
+            Problem::limit_exceeded(
+                StatusCode::PAYLOAD_TOO_LARGE,
+                name,
+                limit as u64,
+                format!("the JSON body exceeds the limit of {limit} bytes"),
+            )
+        })?;
+    state.blocking(move |_| parse_json(&body)).await
 }
 
 /// Parses a JSON body: syntax errors are 400 `malformed_request`, well-formed JSON of the
-/// wrong shape (unknown or missing fields, wrong types) is 422, both naming line and column.
+/// wrong shape (unknown or missing fields, wrong types or ranges) is 422; both name the line
+/// and column, and a wrong value names its field's path (`protocol_params.trial_s`).
 pub fn parse_json<T: DeserializeOwned>(bytes: &[u8]) -> ApiResult<T> {
-    serde_json::from_slice(bytes).map_err(|e| {
-        use serde_json::error::Category;
+    use serde_json::error::Category;
+    let problem = |e: serde_json::Error, path: Option<String>| {
+        let at = path.map_or_else(String::new, |p| format!("'{p}': "));
         match e.classify() {
             Category::Syntax | Category::Eof | Category::Io => {
                 Problem::malformed(format!("malformed JSON: {e}"))
             }
-            Category::Data => Problem::invalid(format!("invalid request: {e}")),
+            Category::Data => Problem::invalid(format!("invalid request: {at}{e}")),
         }
-    })
+    };
+    let mut reader = serde_json::Deserializer::from_slice(bytes);
+    let value = serde_path_to_error::deserialize(&mut reader).map_err(|e| {
+        let path = e.path().to_string();
+        problem(e.into_inner(), (path != ".").then_some(path))
+    })?;
+    reader.end().map_err(|e| problem(e, None))?;
+    Ok(value)
 }

@@ -216,6 +216,13 @@ pub const MAX_DROP_STEPS: usize = 100_000;
 /// protocol's settings can ask for per grasp, bounded before any simulation.
 pub const MAX_SUBSTEPS_PER_GRASP: usize = 1_000_000;
 
+/// Object masses a protocol accepts (kg): a milligram to a tonne.
+pub const MASS_RANGE_KG: [f64; 2] = [1e-6, 1e3];
+/// Densities a protocol accepts (kg/m³): an aerogel to well past osmium (22 590).
+pub const DENSITY_RANGE_KG_M3: [f64; 2] = [1.0, 1e5];
+/// Largest gravity a protocol accepts (m/s²), about 100 g.
+pub const MAX_GRAVITY_M_S2: f64 = 1000.0;
+
 /// The version [`ProtocolParams::default`] follows: `six_axis_gravity`'s newest.
 pub const CURRENT_VERSION: u32 = 9;
 
@@ -464,6 +471,40 @@ impl ProtocolParams {
             return Err(invalid(format!(
                 "protocol parameter object_density_kg_m3 = {rho} must be finite and > 0"
             )));
+        }
+        // Physical ranges: values past them describe nothing a hand grasps (a 10³⁰⁰ kg
+        // object "held" is a numerical artefact, not a verdict).
+        let physical = [
+            ("object_mass_kg", Some(b.object_mass_kg), MASS_RANGE_KG),
+            (
+                "object_density_kg_m3",
+                b.object_density_kg_m3,
+                DENSITY_RANGE_KG_M3,
+            ),
+            (
+                "link_density_kg_m3",
+                Some(b.link_density_kg_m3),
+                DENSITY_RANGE_KG_M3,
+            ),
+            (
+                "friction",
+                Some(c.friction),
+                [0.0, crate::quality::MAX_FRICTION],
+            ),
+            (
+                "gravity_m_s2",
+                Some(t.gravity_m_s2),
+                [0.0, MAX_GRAVITY_M_S2],
+            ),
+        ];
+        for (name, value, [low, high]) in physical {
+            if let Some(value) = value
+                && !(low..=high).contains(&value)
+            {
+                return Err(invalid(format!(
+                    "protocol parameter {name} = {value:e} must be within {low:e} and {high:e}"
+                )));
+            }
         }
         if !(e.drift_safety_factor.is_finite() && e.drift_safety_factor >= 1.0) {
             return Err(invalid(format!(
