@@ -262,8 +262,9 @@ fn a_cancelled_job_stops_inside_a_long_trial() {
 fn hands_with_thousands_of_links_or_geoms_are_refused_by_count() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &[]);
-    // A 20 000-link chain (the kinematic tree is walked link by link).
-    let links = 20_000;
+    // A 5 000-link chain (the kinematic tree is walked link by link); under the element
+    // bound, so the link count refuses it. (Longer ones stop at the element bound first.)
+    let links = 5_000;
     let mut urdf = String::from("<robot name=\"r\">");
     for i in 0..links {
         urdf += &format!(
@@ -287,9 +288,9 @@ fn hands_with_thousands_of_links_or_geoms_are_refused_by_count() {
             urdf.as_bytes(),
         )
         .problem(422);
-    assert!(detail(&p).contains("20000 links"), "{p}");
-    // One body with 100 000 geoms.
-    let geoms = "<geom type=\"sphere\" size=\"0.01\"/>".repeat(100_000);
+    assert!(detail(&p).contains("5000 links"), "{p}");
+    // One body with 20 000 geoms.
+    let geoms = "<geom type=\"sphere\" size=\"0.01\"/>".repeat(20_000);
     let hand = mjcf_hand("", &geoms);
     let p = server
         .post("/v1/hands?name=g.xml", "application/xml", hand.as_bytes())

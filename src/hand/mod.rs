@@ -38,7 +38,9 @@ pub use geometry::{CollisionShape, ShapeKind};
 pub use joint_space::JointSpace;
 pub use kinematics::KinematicState;
 pub use report::{HandReport, JointReport, LinkReport};
-pub use source::{FileConfinement, MAX_INCLUDES, MAX_XML_DEPTH};
+pub use source::{
+    FileConfinement, MAX_INCLUDES, MAX_XML_DEPTH, MAX_XML_ELEMENTS, MAX_XML_TEXT_ATTRIBUTE_BYTES,
+};
 pub use surface::{Keypoint, SurfacePoint, load_contact_points_json, parse_contact_points_json};
 
 /// The file format a hand was loaded from.

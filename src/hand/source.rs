@@ -16,6 +16,18 @@ pub const MAX_XML_DEPTH: usize = 256;
 /// Most `<include>` files one MJCF description may pull in (nested ones count too).
 pub const MAX_INCLUDES: usize = 64;
 
+/// Most elements a hand description may have (an MJCF with its includes, all together).
+/// Real hands have a few hundred (Shadow's MJCF: 223); one at every count limit (512 links,
+/// 512 joints, 4 096 collision shapes, each a few elements) some 30 000. The parsers keep
+/// every element: urdf-rs took 9 GB and 40 s for the 15 million empty elements of a 60 MB
+/// upload.
+pub const MAX_XML_ELEMENTS: usize = 100_000;
+
+/// Longest text attribute value (bytes): names, references, paths. Values that are lists of
+/// numbers (MJCF's inline mesh `vertex` and `face`, `hfield` elevations) may be longer. Names
+/// are repeated in reports and error messages, so a 50 MB link name made a 150 MB answer.
+pub const MAX_XML_TEXT_ATTRIBUTE_BYTES: usize = 4096;
+
 /// Where the files an uploaded hand description names must be, and how large they may be.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FileConfinement {
@@ -170,7 +182,9 @@ impl<'a> FileAccess<'a> {
 /// attribute) and every included file admitted (a regular file within the byte caps).
 pub(crate) fn check_mjcf(text: &str, base_dir: &Path, access: &FileAccess<'_>) -> Result<()> {
     // (directory of the document, its path attributes, how it was named)
-    let mut documents = vec![(base_dir.to_path_buf(), scan(text)?)];
+    let first = scan_counting(text)?;
+    let mut elements = first.elements;
+    let mut documents = vec![(base_dir.to_path_buf(), first.paths)];
     let mut visited = std::collections::HashSet::new();
     let mut next = 0;
     while next < documents.len() {
@@ -204,8 +218,15 @@ pub(crate) fn check_mjcf(text: &str, base_dir: &Path, access: &FileAccess<'_>) -
                     format!("cannot be read as text: {e}"),
                 ))
             })?;
-            let attributes = scan(&included).map_err(in_include)?;
-            documents.push((path.parent().unwrap_or(&dir).to_path_buf(), attributes));
+            let scanned = scan_counting(&included).map_err(in_include)?;
+            elements += scanned.elements;
+            if elements > MAX_XML_ELEMENTS {
+                return Err(too_many_elements(&format!(
+                    "the description and its includes have more than {MAX_XML_ELEMENTS} \
+                     elements (at included file '{named}')"
+                )));
+            }
+            documents.push((path.parent().unwrap_or(&dir).to_path_buf(), scanned.paths));
         }
     }
     if !access.confined() {
@@ -255,6 +276,34 @@ fn too_deep(text: &str, at: usize) -> HoldfastError {
     )
 }
 
+/// The refusal of `what`, `length` bytes long, beginning `text` (shown in part).
+fn too_long(what: &str, length: usize, text: &str) -> HoldfastError {
+    let mut end = text.len().min(32);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    HoldfastError::new(
+        ErrorKind::InvalidHand,
+        format!(
+            "{what} has {length} bytes ('{}...'); names, references and paths may have at \
+             most {MAX_XML_TEXT_ATTRIBUTE_BYTES}",
+            &text[..end]
+        ),
+    )
+}
+
+fn too_many_elements(message: &str) -> HoldfastError {
+    HoldfastError::new(ErrorKind::InvalidHand, message)
+}
+
+/// Whether an attribute value is a list of numbers (digits, signs, points, exponents and
+/// whitespace), which may be longer than [`MAX_XML_TEXT_ATTRIBUTE_BYTES`].
+fn is_numeric_list(value: &[u8]) -> bool {
+    value
+        .iter()
+        .all(|b| b.is_ascii_digit() || b.is_ascii_whitespace() || b"+-.eE".contains(b))
+}
+
 fn decode_entities(value: &str) -> String {
     value
         .replace("&lt;", "<")
@@ -264,10 +313,24 @@ fn decode_entities(value: &str) -> String {
         .replace("&amp;", "&")
 }
 
+/// What [`scan_counting`] found in one document.
+pub(crate) struct Scanned {
+    /// Every `file`, `meshdir`, `assetdir` and `texturedir` attribute.
+    pub(crate) paths: Vec<PathAttribute>,
+    /// Elements.
+    pub(crate) elements: usize,
+}
+
 /// Scans XML `text` without recursion: errors when elements nest deeper than
-/// [`MAX_XML_DEPTH`], and returns every `file`, `meshdir`, `assetdir` and `texturedir`
-/// attribute. Malformed markup ends the scan quietly: the real parser reports it.
+/// [`MAX_XML_DEPTH`], there are more than [`MAX_XML_ELEMENTS`] or a text attribute is longer
+/// than [`MAX_XML_TEXT_ATTRIBUTE_BYTES`], and returns every `file`, `meshdir`, `assetdir` and
+/// `texturedir` attribute. Malformed markup ends the scan quietly: the real parser reports it.
 pub(crate) fn scan(text: &str) -> Result<Vec<PathAttribute>> {
+    scan_counting(text).map(|s| s.paths)
+}
+
+/// [`scan`], also counting the elements.
+pub(crate) fn scan_counting(text: &str) -> Result<Scanned> {
     let bytes = text.as_bytes();
     let find = |from: usize, pattern: &[u8]| {
         bytes
@@ -277,6 +340,7 @@ pub(crate) fn scan(text: &str) -> Result<Vec<PathAttribute>> {
     };
     let mut found = Vec::new();
     let mut depth = 0usize;
+    let mut elements = 0usize;
     let mut i = 0;
     while let Some(open) = find(i, b"<") {
         let rest = &bytes[open..];
@@ -307,7 +371,13 @@ pub(crate) fn scan(text: &str) -> Result<Vec<PathAttribute>> {
             depth = depth.saturating_sub(1);
             skip_past(b">")
         } else {
-            start_tag(text, open, &mut found).map(|(end, self_closing)| {
+            elements += 1;
+            if elements > MAX_XML_ELEMENTS {
+                return Err(too_many_elements(&format!(
+                    "the description has more than {MAX_XML_ELEMENTS} elements"
+                )));
+            }
+            start_tag(text, open, &mut found)?.map(|(end, self_closing)| {
                 if !self_closing {
                     depth += 1;
                 }
@@ -322,12 +392,20 @@ pub(crate) fn scan(text: &str) -> Result<Vec<PathAttribute>> {
             None => break,
         }
     }
-    Ok(found)
+    Ok(Scanned {
+        paths: found,
+        elements,
+    })
 }
 
 /// The start tag at `open` (`<name attr="v" ...>` or `.../>`): where it ends and whether it
-/// closes itself; its path attributes go to `found`. `None` if it does not end.
-fn start_tag(text: &str, open: usize, found: &mut Vec<PathAttribute>) -> Option<(usize, bool)> {
+/// closes itself; its path attributes go to `found`. `Ok(None)` if it does not end; an error
+/// for a text attribute longer than [`MAX_XML_TEXT_ATTRIBUTE_BYTES`].
+fn start_tag(
+    text: &str,
+    open: usize,
+    found: &mut Vec<PathAttribute>,
+) -> Result<Option<(usize, bool)>> {
     let bytes = text.as_bytes();
     let is_name_end = |b: u8| b.is_ascii_whitespace() || b == b'/' || b == b'>';
     let mut k = open + 1;
@@ -335,39 +413,57 @@ fn start_tag(text: &str, open: usize, found: &mut Vec<PathAttribute>) -> Option<
         k += 1;
     }
     let element = &text[open + 1..k];
+    if element.len() > MAX_XML_TEXT_ATTRIBUTE_BYTES {
+        return Err(too_long("element name", element.len(), element));
+    }
     loop {
         while k < bytes.len() && bytes[k].is_ascii_whitespace() {
             k += 1;
         }
-        match bytes.get(k)? {
-            b'>' => return Some((k + 1, false)),
-            b'/' => {
-                return (bytes.get(k + 1) == Some(&b'>')).then_some((k + 2, true));
+        match bytes.get(k) {
+            None => return Ok(None),
+            Some(b'>') => return Ok(Some((k + 1, false))),
+            Some(b'/') => {
+                return Ok((bytes.get(k + 1) == Some(&b'>')).then_some((k + 2, true)));
             }
-            _ => {}
+            Some(_) => {}
         }
         let name_start = k;
         while k < bytes.len() && bytes[k] != b'=' && !is_name_end(bytes[k]) {
             k += 1;
         }
         let attribute = &text[name_start..k];
+        if attribute.len() > MAX_XML_TEXT_ATTRIBUTE_BYTES {
+            return Err(too_long("attribute name", attribute.len(), attribute));
+        }
         while k < bytes.len() && bytes[k].is_ascii_whitespace() {
             k += 1;
         }
         if bytes.get(k) != Some(&b'=') {
             // Not well-formed; the parser will say so.
-            return None;
+            return Ok(None);
         }
         k += 1;
         while k < bytes.len() && bytes[k].is_ascii_whitespace() {
             k += 1;
         }
-        let quote = *bytes.get(k)?;
-        if quote != b'"' && quote != b'\'' {
-            return None;
-        }
+        let quote = match bytes.get(k) {
+            Some(&q) if q == b'"' || q == b'\'' => q,
+            _ => return Ok(None),
+        };
         let value_start = k + 1;
-        let value_end = value_start + bytes[value_start..].iter().position(|&b| b == quote)?;
+        let Some(length) = bytes[value_start..].iter().position(|&b| b == quote) else {
+            return Ok(None);
+        };
+        let value_end = value_start + length;
+        let value = &bytes[value_start..value_end];
+        if value.len() > MAX_XML_TEXT_ATTRIBUTE_BYTES && !is_numeric_list(value) {
+            return Err(too_long(
+                &format!("attribute '{attribute}' of <{element}>"),
+                value.len(),
+                &text[value_start..value_end],
+            ));
+        }
         if matches!(attribute, "file" | "meshdir" | "assetdir" | "texturedir") {
             found.push(PathAttribute {
                 element: element.to_string(),
@@ -402,6 +498,46 @@ mod tests {
             "<g/>".repeat(10_000)
         );
         assert!(scan(&flat).is_ok());
+    }
+
+    #[test]
+    fn elements_and_text_attributes_are_bounded() {
+        let flat = |n: usize| format!("<a>{}</a>", "<g/>".repeat(n));
+        assert_eq!(
+            scan_counting(&flat(MAX_XML_ELEMENTS - 1)).unwrap().elements,
+            MAX_XML_ELEMENTS
+        );
+        let error = scan(&flat(MAX_XML_ELEMENTS)).unwrap_err();
+        assert!(
+            error.message.contains("more than 100000 elements"),
+            "{}",
+            error.message
+        );
+        // Comments and declarations are not elements.
+        assert!(
+            scan(&format!(
+                "<a>{}</a>",
+                "<!-- <g/> -->".repeat(MAX_XML_ELEMENTS)
+            ))
+            .is_ok()
+        );
+        let named = |n: usize| format!("<robot><link name=\"{}\"/></robot>", "x".repeat(n));
+        assert!(scan(&named(MAX_XML_TEXT_ATTRIBUTE_BYTES)).is_ok());
+        let error = scan(&named(MAX_XML_TEXT_ATTRIBUTE_BYTES + 1)).unwrap_err();
+        assert!(
+            error
+                .message
+                .contains("attribute 'name' of <link> has 4097 bytes"),
+            "{}",
+            error.message
+        );
+        // The message shows the start of the value, not all of it.
+        assert!(error.message.len() < 300, "{}", error.message);
+        let tag = format!("<{}/>", "t".repeat(MAX_XML_TEXT_ATTRIBUTE_BYTES + 1));
+        assert!(scan(&tag).unwrap_err().message.contains("element name"));
+        // Lists of numbers (inline mesh vertices) may be longer.
+        let vertices = "0.5 -1e-3 +2 ".repeat(10_000);
+        assert!(scan(&format!("<mesh vertex='{vertices}'/>")).is_ok());
     }
 
     #[test]
