@@ -501,3 +501,173 @@ fn uploads_are_deleted_only_when_no_job_needs_them() {
     );
     server.assert_healthy();
 }
+
+// ---------------------------------------------------------------------------------------
+// Bombs, floods, absurd numbers and names (issue 20). After each attack the process is
+// alive, the answer is the right 4xx, `/healthz` answers within 100 ms, and a job accepted
+// before the attacks still completes.
+
+/// A job of a few seconds, submitted before an attack: it must still complete after it.
+fn witness_job() -> serde_json::Value {
+    json!({"kind": "synthesize", "hand": "parallel_jaw", "object": "sphere", "count": 4,
+        "steps": 1500, "seed": 20})
+}
+
+/// Waits for the witness to succeed in its first run: the attacks neither failed it nor took
+/// the server down (a restart would count a second attempt).
+fn assert_witness_completes(server: &Server, id: &str) {
+    let job = server.wait_for(id, &["succeeded"], std::time::Duration::from_secs(180));
+    assert_eq!(job["attempts"], 1, "{job}");
+    let result = server.get(&format!("/v1/jobs/{id}/result")).json();
+    assert_eq!(result["grasps"].as_array().unwrap().len(), 4, "{result}");
+}
+
+/// Asserts the server's peak memory stays under `mib` MiB.
+fn assert_peak_memory_under(server: &Server, mib: u64, after: &str) {
+    if let Some(peak) = server.peak_rss_mib() {
+        assert!(peak < mib, "peak memory {peak} MiB after {after}");
+    }
+}
+
+/// A "billion laughs" document type: `&lol9;` expands to 10⁹ `lol`s (3 GB).
+fn billion_laughs(root: &str) -> String {
+    let mut dtd = format!("<?xml version=\"1.0\"?><!DOCTYPE {root} [<!ENTITY lol0 \"lol\">");
+    for level in 1..10 {
+        dtd += &format!(
+            "<!ENTITY lol{level} \"{}\">",
+            format!("&lol{};", level - 1).repeat(10)
+        );
+    }
+    dtd + "]>"
+}
+
+#[test]
+fn xml_entity_bombs_and_enormous_descriptions_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let witness = server.submit(&witness_job());
+    let baseline = server.peak_rss_mib().unwrap_or(0);
+    let mjcf_named = |name: &str| {
+        "<mujoco model=\"h\"><worldbody><body name=\"NAME\"><geom type=\"sphere\" \
+         size=\"0.01\"/><body name=\"f\"><joint name=\"j\" type=\"hinge\" range=\"0 1\"/><geom \
+         type=\"capsule\" size=\"0.005 0.02\"/></body></body></worldbody></mujoco>"
+            .replace("NAME", name)
+    };
+    let urdf_named = |name: &str, extra: &str| {
+        format!(
+            "<robot name=\"r\"><link name=\"{name}\"><collision><geometry><box size=\"0.01 0.01 \
+             0.01\"/></geometry></collision></link>{extra}</robot>"
+        )
+    };
+
+    // Billion laughs, in both formats, and an external entity naming a secret: no document
+    // type is expanded, so none of them gets anywhere.
+    let bomb = billion_laughs("mujoco") + &mjcf_named("&lol9;");
+    let p = server
+        .post(
+            "/v1/hands?name=bomb.xml",
+            "application/xml",
+            bomb.as_bytes(),
+        )
+        .problem(422);
+    assert!(detail(&p).contains("DTD"), "{p}");
+    server.assert_alive_and_fast("an MJCF entity bomb");
+    let bomb = billion_laughs("robot") + &urdf_named("&lol9;", "");
+    let p = server
+        .post(
+            "/v1/hands?name=bomb.urdf",
+            "application/xml",
+            bomb.as_bytes(),
+        )
+        .problem(422);
+    assert!(detail(&p).contains("does not parse"), "{p}");
+    server.assert_alive_and_fast("a URDF entity bomb");
+    for (root, hand) in [
+        ("mujoco", mjcf_named("&secret;")),
+        ("robot", urdf_named("&secret;", "")),
+    ] {
+        let xxe = format!(
+            "<?xml version=\"1.0\"?><!DOCTYPE {root} [<!ENTITY secret SYSTEM \
+             \"file:///etc/passwd\">]>{hand}"
+        );
+        let r = server.post("/v1/hands?name=x.xml", "application/xml", xxe.as_bytes());
+        let p = r.problem(422);
+        assert!(!r.body.contains("root:"), "{p}");
+    }
+    assert_peak_memory_under(&server, baseline + 256, "entity bombs");
+
+    // A 50 MB name: refused by its length, and the answer does not repeat it.
+    let huge = "n".repeat(50 << 20);
+    for (name, hand) in [
+        ("huge.xml", mjcf_named(&huge)),
+        ("huge.urdf", urdf_named(&huge, "")),
+    ] {
+        let r = server.post(
+            &format!("/v1/hands?name={name}"),
+            "application/xml",
+            hand.as_bytes(),
+        );
+        let p = r.problem(422);
+        assert!(
+            detail(&p).contains("attribute 'name'") && detail(&p).contains("at most 4096"),
+            "{name}: {p}"
+        );
+        assert!(
+            r.body.len() < 1024,
+            "{name}: a {} byte answer",
+            r.body.len()
+        );
+        server.assert_alive_and_fast("a 50 MB attribute");
+    }
+    drop(huge);
+
+    // 15 million sibling elements (60 MB): refused by count before a parser keeps them.
+    let siblings = "<a/>".repeat(15_000_000);
+    for (name, hand) in [
+        ("many.urdf", urdf_named("palm", &siblings)),
+        (
+            "many.xml",
+            mjcf_hand("", "").replace("</worldbody>", &format!("</worldbody>{siblings}")),
+        ),
+    ] {
+        let p = server
+            .post(
+                &format!("/v1/hands?name={name}"),
+                "application/xml",
+                hand.as_bytes(),
+            )
+            .problem(422);
+        assert!(
+            detail(&p).contains("more than 100000 elements"),
+            "{name}: {p}"
+        );
+        server.assert_alive_and_fast("15 million sibling elements");
+    }
+    drop(siblings);
+    // The includes count together: two files of 60 000 elements each.
+    let part = format!("<mujoco>{}</mujoco>", "<custom/>".repeat(60_000));
+    let hand = mjcf_hand(
+        "<include file=\"a.xml\"/><include file=\"b.xml\"/>",
+        &"<site/>".repeat(10),
+    );
+    let p = server
+        .post_multipart(
+            "/v1/hands",
+            &[
+                ("description", "hand.xml", hand.as_bytes()),
+                ("meshes", "a.xml", part.as_bytes()),
+                ("meshes", "b.xml", part.as_bytes()),
+            ],
+        )
+        .problem(422);
+    assert!(
+        detail(&p).contains("its includes have more than 100000 elements"),
+        "{p}"
+    );
+    // The parsers used to take 1.2 GB (MJCF) and 9 GB (URDF) for these.
+    assert_peak_memory_under(&server, baseline + 512, "enormous descriptions");
+    server.assert_alive_and_fast("includes of 60 000 elements each");
+    // Nothing of the refused uploads is kept.
+    assert_eq!(server.get("/v1/hands").json().as_array().unwrap().len(), 3);
+    assert_witness_completes(&server, &witness);
+}

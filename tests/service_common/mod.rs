@@ -295,6 +295,63 @@ impl Server {
         self.child.wait().unwrap();
     }
 
+    /// The server's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// `127.0.0.1:PORT`, for raw connections.
+    pub fn authority(&self) -> String {
+        self.base.trim_start_matches("http://").to_string()
+    }
+
+    /// Whether the process is still running (it has not exited or been killed).
+    pub fn is_alive(&mut self) -> bool {
+        self.child
+            .try_wait()
+            .expect("the child can be waited on")
+            .is_none()
+    }
+
+    /// The best of three `GET /healthz` round trips, each on a new connection (so the
+    /// server must accept as well as answer); panics unless each is a 200 within 10 s.
+    pub fn healthz_best_of_3(&self) -> Duration {
+        (0..3)
+            .map(|_| {
+                let fresh: ureq::Agent = ureq::Agent::config_builder()
+                    .http_status_as_error(false)
+                    .timeout_global(Some(Duration::from_secs(10)))
+                    .build()
+                    .into();
+                let started = Instant::now();
+                let r = reply(fresh.get(&self.url("/healthz")).call());
+                let took = started.elapsed();
+                assert_eq!(r.status, 200, "{}", r.body);
+                took
+            })
+            .min()
+            .unwrap()
+    }
+
+    /// Asserts the process is alive and `/healthz` answers within 100 ms (the best of three
+    /// fresh connections, to tolerate a busy machine).
+    pub fn assert_alive_and_fast(&mut self, after: &str) {
+        assert!(self.is_alive(), "the server died after {after}");
+        let best = self.healthz_best_of_3();
+        assert!(
+            best < Duration::from_millis(100),
+            "/healthz took {best:?} (best of 3) after {after}"
+        );
+    }
+
+    /// The process's peak resident memory so far (MiB; Linux `VmHWM`), if known.
+    pub fn peak_rss_mib(&self) -> Option<u64> {
+        let status = std::fs::read_to_string(format!("/proc/{}/status", self.child.id())).ok()?;
+        let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+        let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+        Some(kib / 1024)
+    }
+
     /// Log lines written so far.
     pub fn logs(&self) -> Vec<String> {
         self.stderr.try_iter().collect()
@@ -316,4 +373,61 @@ pub fn fixture_bytes(rel: &str) -> Vec<u8> {
         .read_to_end(&mut bytes)
         .unwrap();
     bytes
+}
+
+/// A raw HTTP/1.1 exchange's answer so far: the status, the head (status line and headers)
+/// and the bytes of the body already read.
+pub struct RawHead {
+    pub status: u16,
+    pub head: String,
+    pub rest: Vec<u8>,
+}
+
+/// Reads a response head from `stream` (up to the blank line).
+pub fn read_head(stream: &mut std::net::TcpStream) -> RawHead {
+    let mut bytes = Vec::new();
+    let mut buf = [0u8; 4096];
+    let end = loop {
+        if let Some(p) = bytes.windows(4).position(|w| w == b"\r\n\r\n") {
+            break p + 4;
+        }
+        let n = stream.read(&mut buf).expect("the response head reads");
+        assert!(
+            n > 0,
+            "the connection closed before a response head: {bytes:?}"
+        );
+        bytes.extend_from_slice(&buf[..n]);
+    };
+    let head = String::from_utf8_lossy(&bytes[..end]).to_string();
+    let status = head
+        .split(' ')
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no status in {head:?}"));
+    RawHead {
+        status,
+        head,
+        rest: bytes[end..].to_vec(),
+    }
+}
+
+/// Reads the rest of a `content-length` body after `head`.
+pub fn read_body(stream: &mut std::net::TcpStream, head: RawHead) -> String {
+    let length: usize = head
+        .head
+        .lines()
+        .find_map(|l| {
+            let (k, v) = l.split_once(':')?;
+            k.eq_ignore_ascii_case("content-length")
+                .then(|| v.trim().parse().ok())?
+        })
+        .unwrap_or_else(|| panic!("no content-length in {:?}", head.head));
+    let mut body = head.rest;
+    let mut buf = [0u8; 4096];
+    while body.len() < length {
+        let n = stream.read(&mut buf).expect("the body reads");
+        assert!(n > 0, "the connection closed inside the body");
+        body.extend_from_slice(&buf[..n]);
+    }
+    String::from_utf8_lossy(&body).to_string()
 }
