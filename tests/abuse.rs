@@ -671,3 +671,184 @@ fn xml_entity_bombs_and_enormous_descriptions_are_refused() {
     assert_eq!(server.get("/v1/hands").json().as_array().unwrap().len(), 3);
     assert_witness_completes(&server, &witness);
 }
+
+/// CRC-32 (zlib's) of `len` zero bytes, by squaring the zero-appending operator (zlib's
+/// `crc32_combine`) instead of running over them.
+fn crc32_of_zeros(len: u64) -> u32 {
+    fn times(matrix: &[u32; 32], mut vector: u32) -> u32 {
+        let mut sum = 0;
+        let mut row = 0;
+        while vector != 0 {
+            if vector & 1 != 0 {
+                sum ^= matrix[row];
+            }
+            vector >>= 1;
+            row += 1;
+        }
+        sum
+    }
+    fn square(matrix: &[u32; 32]) -> [u32; 32] {
+        std::array::from_fn(|n| times(matrix, matrix[n]))
+    }
+    // The operator of one zero bit, then of two and four.
+    let mut odd = [0u32; 32];
+    odd[0] = 0xedb8_8320;
+    for (n, row) in odd.iter_mut().enumerate().skip(1) {
+        *row = 1 << (n - 1);
+    }
+    let mut odd = square(&square(&odd));
+    let mut register = 0xffff_ffff_u32;
+    let mut len = len;
+    while len != 0 {
+        let even = square(&odd);
+        if len & 1 != 0 {
+            register = times(&even, register);
+        }
+        len >>= 1;
+        if len == 0 {
+            break;
+        }
+        odd = square(&even);
+        if len & 1 != 0 {
+            register = times(&odd, register);
+        }
+        len >>= 1;
+    }
+    !register
+}
+
+/// A gzip member of `len` zero bytes: one literal zero, then back-references of 258 bytes at
+/// distance 1 in a fixed-Huffman block (13 bits each: 1 GiB in 6.8 MB).
+fn gzip_of_zeros(len: u64) -> Vec<u8> {
+    struct Bits {
+        out: Vec<u8>,
+        bit: u32,
+    }
+    impl Bits {
+        /// `count` bits of `value`, least significant first (deflate's header fields).
+        fn lsb(&mut self, value: u32, count: u32) {
+            for i in 0..count {
+                if self.bit == 0 {
+                    self.out.push(0);
+                }
+                *self.out.last_mut().unwrap() |= (((value >> i) & 1) as u8) << self.bit;
+                self.bit = (self.bit + 1) % 8;
+            }
+        }
+        /// A Huffman code of `count` bits, most significant first.
+        fn code(&mut self, code: u32, count: u32) {
+            for i in (0..count).rev() {
+                self.lsb((code >> i) & 1, 1);
+            }
+        }
+    }
+    let mut bits = Bits {
+        out: vec![0x1f, 0x8b, 8, 0, 0, 0, 0, 0, 0, 0xff],
+        bit: 0,
+    };
+    bits.lsb(1, 1); // the final block
+    bits.lsb(1, 2); // fixed Huffman codes
+    let literal_zero = |bits: &mut Bits| bits.code(0x30, 8);
+    literal_zero(&mut bits);
+    let matches = (len - 1) / 258;
+    for _ in 0..matches {
+        bits.code(0xc5, 8); // length 258 (code 285)
+        bits.code(0, 5); // distance 1
+    }
+    for _ in 0..(len - 1) % 258 {
+        literal_zero(&mut bits);
+    }
+    bits.code(0, 7); // end of block
+    let mut out = bits.out;
+    out.extend_from_slice(&crc32_of_zeros(len).to_le_bytes());
+    out.extend_from_slice(&(len as u32).to_le_bytes());
+    out
+}
+
+/// CRC-32 (zlib's) of `bytes`, bit by bit.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = 0xffff_ffff_u32;
+    for &byte in bytes {
+        crc ^= u32::from(byte);
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xedb8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+#[test]
+fn the_zero_crc_matches_a_direct_computation() {
+    for len in [0, 1, 2, 7, 258, 1000, 4097] {
+        assert_eq!(crc32_of_zeros(len as u64), crc32(&vec![0; len]), "{len}");
+    }
+    assert_eq!(crc32(b"123456789"), 0xcbf4_3926);
+
+    // The well-known CRC-32 of one zero byte.
+    assert_eq!(crc32_of_zeros(1), 0xd202_ef8d);
+}
+
+/// No route decodes `Content-Encoding: gzip`: a gzip bomb (1 GiB of zeros in 6.8 MB) is
+/// taken as the opaque bytes it is and refused, and the server's memory never holds the
+/// gigabyte.
+#[test]
+fn a_gzip_bomb_is_not_expanded() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let witness = server.submit(&witness_job());
+    let baseline = server.peak_rss_mib().unwrap_or(0);
+    let bomb = gzip_of_zeros(1 << 30);
+    assert!(bomb.len() < 7 << 20, "{}", bomb.len());
+    let agent = service_common::agent();
+    for (path, media) in [
+        ("/v1/jobs", "application/json"),
+        ("/v1/quality", "application/json"),
+        ("/v1/objects?name=bomb.stl", "model/stl"),
+        ("/v1/hands?name=bomb.urdf", "application/xml"),
+    ] {
+        let mut response = agent
+            .post(&server.url(path))
+            .header("content-type", media)
+            .header("content-encoding", "gzip")
+            .send(&bomb[..])
+            .expect("the request is answered");
+        let status = response.status().as_u16();
+        let body = response.body_mut().read_to_string().unwrap();
+        assert!((400..500).contains(&status), "{path}: {status} {body}");
+        let problem: serde_json::Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(problem["status"], status, "{path}: {problem}");
+        server.assert_alive_and_fast(&format!("a gzip bomb to {path}"));
+    }
+    // Also a gzip-encoded job that would be valid decoded is refused: not decoded.
+    let job = json!({"kind": "synthesize", "hand": "three_finger", "object": "sphere", "count": 1});
+    let small = {
+        // A stored (uncompressed) deflate block holds the JSON as it is.
+        let text = job.to_string().into_bytes();
+        let mut out = vec![0x1f, 0x8b, 8, 0, 0, 0, 0, 0, 0, 0xff, 1];
+        out.extend_from_slice(&(text.len() as u16).to_le_bytes());
+        out.extend_from_slice(&(!(text.len() as u16)).to_le_bytes());
+        out.extend_from_slice(&text);
+        out.extend_from_slice(&crc32(&text).to_le_bytes());
+        out.extend_from_slice(&(text.len() as u32).to_le_bytes());
+        out
+    };
+    let mut response = agent
+        .post(&server.url("/v1/jobs"))
+        .header("content-type", "application/json")
+        .header("content-encoding", "gzip")
+        .send(&small[..])
+        .unwrap();
+    assert_eq!(response.status().as_u16(), 400);
+    let body = response.body_mut().read_to_string().unwrap();
+    assert!(body.contains("malformed JSON"), "{body}");
+    assert_peak_memory_under(&server, baseline + 256, "gzip bombs");
+    assert_eq!(
+        server.get("/v1/objects").json().as_array().unwrap().len(),
+        10
+    );
+    assert_witness_completes(&server, &witness);
+}
