@@ -852,3 +852,185 @@ fn a_gzip_bomb_is_not_expanded() {
     );
     assert_witness_completes(&server, &witness);
 }
+
+/// Opens `count` connections that stop short of a request: every other one sends nothing,
+/// the rest half a request line. Each connect gives up after `patience` (a full accept
+/// queue drops the handshake); returns the connections made.
+fn half_open_connections(
+    authority: &str,
+    count: usize,
+    patience: std::time::Duration,
+) -> Vec<std::net::TcpStream> {
+    use std::io::Write;
+    let address: std::net::SocketAddr = authority.parse().unwrap();
+    let threads = 100;
+    let handles: Vec<_> = (0..threads)
+        .map(|t| {
+            std::thread::spawn(move || {
+                (t..count)
+                    .step_by(threads)
+                    .filter_map(|i| {
+                        let mut stream =
+                            std::net::TcpStream::connect_timeout(&address, patience).ok()?;
+                        if i % 2 == 1 {
+                            stream.write_all(b"GET /healthz HTTP/1.1\r\nHo").ok()?;
+                        }
+                        Some(stream)
+                    })
+                    .collect::<Vec<_>>()
+            })
+        })
+        .collect();
+    handles
+        .into_iter()
+        .flat_map(|h| h.join().unwrap())
+        .collect()
+}
+
+/// Open descriptors of process `pid` (Linux), if known.
+fn open_descriptors(pid: u32) -> Option<usize> {
+    Some(std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count())
+}
+
+/// 1 000 clients that connect and stop (nothing sent, or half a request line) do not stall
+/// the server an operator sized for them (`--max-connections 2048`): it holds all of them
+/// and still answers new clients at once.
+#[test]
+fn a_thousand_half_open_connections_do_not_stall_a_server_sized_for_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &["--max-connections", "2048"]);
+    let witness = server.submit(&witness_job());
+    let held = half_open_connections(
+        &server.authority(),
+        1000,
+        std::time::Duration::from_secs(10),
+    );
+    assert_eq!(held.len(), 1000, "every connect succeeded");
+    // The server accepted them (they are not waiting in the kernel's queue).
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+    while let Some(open) = open_descriptors(server.pid()) {
+        if open > 1000 {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the server holds {open} descriptors"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    server.assert_alive_and_fast("1000 half-open connections");
+    // Real work goes on beside them.
+    assert_eq!(server.get("/v1/limits").status, 200);
+    let job = server.submit(&json!({"kind": "synthesize", "hand": "parallel_jaw",
+        "object": "box", "count": 1, "steps": 50}));
+    assert_witness_completes(&server, &witness);
+    server.wait_for(&job, &["succeeded"], std::time::Duration::from_secs(60));
+    server.assert_alive_and_fast("1000 half-open connections and two jobs");
+    drop(held);
+}
+
+/// With the default cap (512 connections, 60 s idle timeout) the same 1 000 half-open
+/// connections hold every slot, the rest fill the kernel's accept queue, and a new client
+/// waits until the silent ones idle out.
+#[test]
+#[ignore = "server bug: with the default --max-connections 512 and --idle-timeout-s 60, 1000 \
+            half-open connections keep /healthz from answering for up to a minute"]
+fn a_thousand_half_open_connections_do_not_stall_the_default_server() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let held = half_open_connections(
+        &server.authority(),
+        1000,
+        std::time::Duration::from_millis(250),
+    );
+    assert!(held.len() >= 512, "{} connected", held.len());
+    let fresh: ureq::Agent = ureq::Agent::config_builder()
+        .http_status_as_error(false)
+        .timeout_global(Some(std::time::Duration::from_secs(2)))
+        .build()
+        .into();
+    let answered = fresh
+        .get(&server.url("/healthz"))
+        .call()
+        .map(|r| r.status());
+    assert!(
+        matches!(answered, Ok(s) if s == 200),
+        "/healthz with 1000 half-open connections: {answered:?}"
+    );
+    server.assert_alive_and_fast("1000 half-open connections");
+    drop(held);
+}
+
+/// 500 clients subscribe to one job's events against the default cap of 256: the first 256
+/// are served, the others get 429 problems naming the limit; `/healthz` stays fast, the job
+/// completes and every served stream sees its end.
+#[test]
+fn five_hundred_event_subscribers_get_256_streams_and_244_refusals() {
+    use std::io::Write;
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    // The followed job waits behind a long one until the streams are open.
+    let blocker = server.submit(&long_validation_job());
+    let followed = server.submit(&witness_job());
+    let authority = server.authority();
+    let mut served = Vec::new();
+    let mut refused = 0;
+    for _ in 0..500 {
+        let mut stream = std::net::TcpStream::connect(&authority).unwrap();
+        stream
+            .set_read_timeout(Some(std::time::Duration::from_secs(60)))
+            .unwrap();
+        write!(
+            stream,
+            "GET /v1/jobs/{followed}/events HTTP/1.1\r\nHost: {authority}\r\nAccept: \
+             text/event-stream\r\n\r\n"
+        )
+        .unwrap();
+        let head = service_common::read_head(&mut stream);
+        match head.status {
+            200 => {
+                assert!(head.head.contains("text/event-stream"), "{}", head.head);
+                served.push((stream, head.rest));
+            }
+            429 => {
+                assert!(
+                    head.head.contains("application/problem+json"),
+                    "{}",
+                    head.head
+                );
+                let body = service_common::read_body(&mut stream, head);
+                let p: serde_json::Value = serde_json::from_str(&body).unwrap();
+                assert_eq!(p["limit"], "max_event_streams", "{p}");
+                assert_eq!(p["limit_value"], 256, "{p}");
+                refused += 1;
+            }
+            other => panic!("status {other}: {}", head.head),
+        }
+    }
+    assert_eq!((served.len(), refused), (256, 244));
+    server.assert_alive_and_fast("500 event subscribers");
+    server.delete(&format!("/v1/jobs/{blocker}"));
+    assert_witness_completes(&server, &followed);
+    // Each served stream ends with the job's final status.
+    for (mut stream, mut seen) in served {
+        let mut buf = [0u8; 8192];
+        let end = loop {
+            let text = String::from_utf8_lossy(&seen).to_string();
+            // The whole end event: up to its blank line.
+            if let Some(at) = text.find("event: end\n")
+                && let Some(length) = text[at..].find("\n\n")
+                && let Some(line) = text[at..at + length]
+                    .lines()
+                    .find(|l| l.starts_with("data: "))
+            {
+                break serde_json::from_str::<serde_json::Value>(&line[6..]).unwrap();
+            }
+            let n = std::io::Read::read(&mut stream, &mut buf).expect("the stream reads");
+            assert!(n > 0, "the stream closed before its end event: {text}");
+            seen.extend_from_slice(&buf[..n]);
+        };
+        assert_eq!(end["status"], "succeeded", "{end}");
+        assert_eq!(end["id"], followed.as_str());
+    }
+    server.assert_alive_and_fast("500 event subscribers and their job's end");
+}
