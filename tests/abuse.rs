@@ -1034,3 +1034,494 @@ fn five_hundred_event_subscribers_get_256_streams_and_244_refusals() {
     }
     server.assert_alive_and_fast("500 event subscribers and their job's end");
 }
+
+/// Four contacts around the origin that make a force closure with friction.
+fn four_contacts() -> serde_json::Value {
+    json!([
+        {"point": [0.05, 0, 0], "normal": [-1, 0, 0]},
+        {"point": [-0.05, 0, 0], "normal": [1, 0, 0]},
+        {"point": [0, 0.05, 0], "normal": [0, -1, 0]},
+        {"point": [0, -0.05, 0], "normal": [0, 1, 0]},
+    ])
+}
+
+/// The job body `{kind, hand, object}` plus `fields` (raw JSON text, so numbers beyond any
+/// Rust type can be written).
+fn job_text(kind: &str, fields: &str) -> String {
+    format!(
+        "{{\"kind\": \"{kind}\", \"hand\": \"three_finger\", \"object\": \"sphere\", {fields}}}"
+    )
+}
+
+/// Finite but absurd numbers are refused at submission with a 422, and nothing is queued.
+#[test]
+fn absurd_numbers_are_refused_with_422s() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let witness = server.submit(&witness_job());
+    let sv = "synthesize_and_validate";
+    // (kind, fields, what the detail names)
+    let cases = [
+        (sv, "\"count\": 1, \"mu\": -1", Some("friction")),
+        (sv, "\"count\": 1, \"mass\": -1", Some("object_mass_kg")),
+        (sv, "\"count\": 1, \"mass\": 0", Some("object_mass_kg")),
+        (
+            sv,
+            "\"count\": 1, \"protocol_params\": {\"dt_s\": 1e-300}",
+            Some("dt_s"),
+        ),
+        (
+            sv,
+            "\"count\": 1, \"protocol_params\": {\"gravity_m_s2\": -1e300}",
+            Some("gravity_m_s2"),
+        ),
+        (
+            sv,
+            "\"count\": 1, \"protocol_params\": {\"trial_s\": 1e300}",
+            Some("trial_s"),
+        ),
+        (
+            "synthesize",
+            "\"count\": 100000000",
+            Some("max_grasps_per_job"),
+        ),
+        ("synthesize", "\"count\": 0", Some("count")),
+        ("synthesize", "\"count\": 1, \"steps\": 1e9", None),
+        (
+            "synthesize",
+            "\"count\": 1, \"steps\": 1000000000",
+            Some("steps"),
+        ),
+        (
+            "synthesize",
+            "\"count\": 1, \"contacts\": 0",
+            Some("contacts"),
+        ),
+        // Out of the field's type: serde's answer (see the ignored test below).
+        ("synthesize", "\"count\": 1e300", None),
+        ("synthesize", "\"count\": -1", None),
+        (
+            "synthesize",
+            "\"count\": 1, \"seed\": 18446744073709551616",
+            None,
+        ),
+        ("synthesize", "\"count\": 1, \"seed\": -1", None),
+        ("synthesize", "\"count\": 1, \"contacts\": 1e300", None),
+        ("synthesize", "\"count\": 1, \"steps\": -5", None),
+    ];
+    for (kind, fields, named) in cases {
+        let body = job_text(kind, fields);
+        let p = server
+            .post("/v1/jobs", "application/json", body.as_bytes())
+            .problem(422);
+        if let Some(named) = named {
+            assert!(
+                detail(&p).contains(named) || p["limit"] == named,
+                "{body}: {p}"
+            );
+        }
+    }
+    // /v1/quality: friction and cone edges.
+    for (fields, named) in [
+        (json!({"mu": -1}), "friction"),
+        (json!({"edges": 1_000_000_000_000u64}), "edges"),
+        (json!({"edges": u64::MAX}), "edges"),
+        (json!({"edges": 2}), "edges"),
+        (
+            json!({"characteristic_length": -1.0}),
+            "characteristic length",
+        ),
+    ] {
+        let mut request = fields.clone();
+        request["contacts"] = four_contacts();
+        let p = server.post_json("/v1/quality", &request).problem(422);
+        assert!(detail(&p).contains(named), "{fields}: {p}");
+    }
+    let p = server
+        .post(
+            "/v1/quality",
+            "application/json",
+            format!("{{\"contacts\": {}, \"edges\": 1e300}}", four_contacts()).as_bytes(),
+        )
+        .problem(422);
+    assert!(detail(&p).contains("expected usize"), "{p}");
+    server.assert_alive_and_fast("absurd numbers");
+    // Only the witness was queued.
+    assert_eq!(server.get("/v1/jobs").json().as_array().unwrap().len(), 1);
+    assert_witness_completes(&server, &witness);
+}
+
+/// An object of 10³⁰⁰ kg or 10⁻³⁰⁰ kg, friction, density or gravity of 10³⁰⁰: within no
+/// physical reading, so refused at submission naming the parameter (as negative values
+/// are), not simulated into a "held" result.
+#[test]
+#[ignore = "bug (src/sim/protocol, src/quality): mass 1e300 or 1e-300, mu 1e300, density \
+            1e300 and gravity 1e300 are accepted (202) and the 1e300 kg object is reported held \
+            in all six directions; /v1/quality with mu 1e300 fails inside Qhull, not naming mu"]
+fn astronomical_mass_and_friction_are_refused_naming_the_parameter() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    for (fields, named) in [
+        ("\"count\": 1, \"mass\": 1e300", "object_mass_kg"),
+        ("\"count\": 1, \"mass\": 1e-300", "object_mass_kg"),
+        ("\"count\": 1, \"mu\": 1e300", "friction"),
+        (
+            "\"count\": 1, \"protocol_params\": {\"object_density_kg_m3\": 1e300}",
+            "object_density_kg_m3",
+        ),
+        (
+            "\"count\": 1, \"protocol_params\": {\"gravity_m_s2\": 1e300}",
+            "gravity_m_s2",
+        ),
+    ] {
+        let body = job_text("synthesize_and_validate", fields);
+        let r = server.post("/v1/jobs", "application/json", body.as_bytes());
+        let p = r.problem(422);
+        assert!(detail(&p).contains(named), "{body}: {p}");
+    }
+    let request = json!({"contacts": four_contacts(), "mu": 1e300});
+    let p = server.post_json("/v1/quality", &request).problem(422);
+    assert!(detail(&p).contains("friction"), "{p}");
+    assert!(!detail(&p).contains("Qhull"), "{p}");
+}
+
+/// A value of the wrong type or range for its field (a count of 10³⁰⁰, a negative seed) is
+/// a 422 that names the field, as every other refusal does.
+#[test]
+#[ignore = "server bug: serde's message names the type and column, not the field \
+            ('invalid type: floating point `1e+300`, expected usize at line 1 column 74')"]
+fn out_of_type_numbers_are_refused_naming_the_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    for (fields, named) in [
+        ("\"count\": 1e300", "count"),
+        ("\"count\": -1", "count"),
+        ("\"count\": 1, \"seed\": 18446744073709551616", "seed"),
+        ("\"count\": 1, \"seed\": -1", "seed"),
+        ("\"count\": 1, \"contacts\": 1e300", "contacts"),
+        ("\"count\": 1, \"steps\": -5", "steps"),
+    ] {
+        let body = job_text("synthesize", fields);
+        let p = server
+            .post("/v1/jobs", "application/json", body.as_bytes())
+            .problem(422);
+        assert!(detail(&p).contains(named), "{body}: {p}");
+    }
+    let body = format!("{{\"contacts\": {}, \"edges\": 1e300}}", four_contacts());
+    let p = server
+        .post("/v1/quality", "application/json", body.as_bytes())
+        .problem(422);
+    assert!(detail(&p).contains("edges"), "{p}");
+}
+
+/// A multipart body of `(part name, file name bytes, content)` parts: file names may be any
+/// bytes, as a client can send them.
+fn raw_multipart(parts: &[(&str, &[u8], &[u8])]) -> (String, Vec<u8>) {
+    let boundary = "holdfast-raw-boundary-31c9";
+    let mut body = Vec::new();
+    for (name, file, bytes) in parts {
+        body.extend_from_slice(
+            format!("--{boundary}\r\nContent-Disposition: form-data; name=\"{name}\"; filename=\"")
+                .as_bytes(),
+        );
+        body.extend_from_slice(file);
+        body.extend_from_slice(b"\"\r\nContent-Type: application/octet-stream\r\n\r\n");
+        body.extend_from_slice(bytes);
+        body.extend_from_slice(b"\r\n");
+    }
+    body.extend_from_slice(format!("--{boundary}--\r\n").as_bytes());
+    (format!("multipart/form-data; boundary={boundary}"), body)
+}
+
+/// Names that are not UTF-8. A name is a label, never a path of ours (uploads are stored by
+/// id), so an upload named by invalid bytes is accepted with each invalid sequence shown as
+/// U+FFFD, the same in every later answer; a description whose own text is not UTF-8, or a
+/// mesh part that cannot be named, is a 4xx problem.
+#[test]
+fn names_that_are_not_utf8_are_replaced_or_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let witness = server.submit(&witness_job());
+    let stl = fixture_bytes("objects/box.stl");
+    let urdf = fixture_bytes("hands/parallel_jaw.urdf");
+
+    // `?name=` percent-encoding invalid UTF-8.
+    let r = server.post("/v1/objects?name=%FF%FE.stl", "model/stl", &stl);
+    assert_eq!(r.status, 201, "{}", r.body);
+    let object = r.json();
+    assert_eq!(object["name"], "\u{FFFD}\u{FFFD}.stl", "{object}");
+    let id = object["id"].as_str().unwrap();
+    assert_eq!(
+        server.get(&format!("/v1/objects/{id}")).json()["name"],
+        object["name"]
+    );
+    // Stored under its id, whatever its name.
+    let stored = dir.path().join(format!("objects/{id}.stl"));
+    assert_eq!(std::fs::read(&stored).unwrap(), stl);
+    let r = server.post("/v1/hands?name=%FF%FE.urdf", "application/xml", &urdf);
+    assert_eq!(r.status, 201, "{}", r.body);
+    server.assert_alive_and_fast("a query name of invalid UTF-8");
+
+    // A multipart part whose file name is not UTF-8: the name is dropped, so without a
+    // format the mesh cannot be told (415); with one, it is stored under the part's name.
+    let (media, body) = raw_multipart(&[("mesh", b"\xff\xfe.stl", &stl)]);
+    let p = server.post("/v1/objects", &media, &body).problem(415);
+    assert!(detail(&p).contains("mesh format"), "{p}");
+    let r = server.post("/v1/objects?format=stl", &media, &body);
+    assert_eq!(r.status, 201, "{}", r.body);
+    assert_eq!(r.json()["name"], "mesh");
+    // A hand's mesh part must be named by the path the description uses.
+    let (media, body) = raw_multipart(&[
+        ("description", b"h.urdf", &urdf),
+        ("meshes", b"meshes/\xff.stl", &stl),
+    ]);
+    let p = server.post("/v1/hands", &media, &body).problem(422);
+    assert!(detail(&p).contains("file name"), "{p}");
+    server.assert_alive_and_fast("multipart file names of invalid UTF-8");
+
+    // A description with invalid UTF-8 in a body name, and one whose character reference
+    // names no character.
+    let mut hand = mjcf_hand("", "").into_bytes();
+    let at = hand.windows(6).position(|w| w == b"\"palm\"").unwrap() + 3;
+    hand.splice(at..at, *b"\xff\xfe");
+    let p = server
+        .post("/v1/hands?name=h.xml", "application/xml", &hand)
+        .problem(422);
+    assert_eq!(p["kind"], "parse", "{p}");
+    assert!(detail(&p).contains("not UTF-8"), "{p}");
+    let hand = mjcf_hand("", "").replace("\"palm\"", "\"pa&#0;lm\"");
+    let p = server
+        .post("/v1/hands?name=h.xml", "application/xml", hand.as_bytes())
+        .problem(422);
+    assert_eq!(p["kind"], "parse", "{p}");
+    server.assert_alive_and_fast("descriptions with names of invalid UTF-8");
+    // Nothing refused was kept: one object and one hand of the query names, one object of
+    // the multipart format.
+    assert_eq!(
+        server.get("/v1/objects").json().as_array().unwrap().len(),
+        12
+    );
+    assert_eq!(server.get("/v1/hands").json().as_array().unwrap().len(), 4);
+    assert_witness_completes(&server, &witness);
+}
+
+/// A hand's description is stored under the file name the client gives (its includes are
+/// relative to it), so a name the filesystem cannot hold (a NUL byte, 300 bytes, `.`) must
+/// be refused as the client's mistake, naming it, not fail as a storage error.
+#[test]
+#[ignore = "server bug: ?name= with a NUL byte or of 300 bytes is a 500 storage error (the \
+            file cannot be created); '.' is a 422 'cannot read .'"]
+fn hand_file_names_the_filesystem_refuses_are_4xx() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let urdf = fixture_bytes("hands/parallel_jaw.urdf");
+    let long = format!("{}.urdf", "a".repeat(300));
+    for name in ["a%00b.urdf", long.as_str(), "."] {
+        let r = server.post(&format!("/v1/hands?name={name}"), "application/xml", &urdf);
+        let p = r.problem(422);
+        assert!(detail(&p).contains("file name"), "{name}: {p}");
+        server.assert_alive_and_fast("a hand file name the filesystem refuses");
+    }
+}
+
+/// POSTs `body` (declared `content_length` bytes, more than it may send) on a raw connection
+/// from a writer thread, reading the answer meanwhile: a server that refuses early stops
+/// reading, which would make a client that only writes first fail.
+fn raw_post(server: &Server, path: &str, media: &str, content_length: usize) -> (u16, String) {
+    use std::io::Write;
+    let mut stream = std::net::TcpStream::connect(server.authority()).unwrap();
+    stream
+        .set_read_timeout(Some(std::time::Duration::from_secs(120)))
+        .unwrap();
+    write!(
+        stream,
+        "POST {path} HTTP/1.1\r\nHost: x\r\nContent-Type: {media}\r\nContent-Length: \
+         {content_length}\r\n\r\n"
+    )
+    .unwrap();
+    let mut writer = stream.try_clone().unwrap();
+    let sending = std::thread::spawn(move || {
+        let chunk = vec![b' '; 1 << 20];
+        let mut sent = 0;
+        while sent < content_length {
+            let n = chunk.len().min(content_length - sent);
+            if writer.write_all(&chunk[..n]).is_err() {
+                break;
+            }
+            sent += n;
+        }
+    });
+    let head = service_common::read_head(&mut stream);
+    let status = head.status;
+    let body = service_common::read_body(&mut stream, head);
+    drop(stream);
+    sending.join().unwrap();
+    (status, body)
+}
+
+/// A 60 MB job (under the 64 MiB body limit): 60 000 grasps to validate, refused by the
+/// grasps-per-job limit at once without the server holding much more than the body; and a
+/// body over the limit is a 413 naming it.
+#[test]
+fn a_sixty_megabyte_job_is_refused_by_its_limit() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let witness = server.submit(&witness_job());
+    let baseline = server.peak_rss_mib().unwrap_or(0);
+    let grasp = json!({"hand": "three_finger", "object": "sphere",
+        "root_pose": {"position": [0.0, 0.0, 0.1], "quat_wxyz": [1.0, 0.0, 0.0, 0.0]},
+        "joints": {"note": "x".repeat(900)}});
+    let grasps = vec![grasp; 60_000];
+    let body = json!({"kind": "validate", "hand": "three_finger", "object": "sphere",
+        "grasps": grasps})
+    .to_string();
+    drop(grasps);
+    assert!(
+        body.len() > 60_000_000 && body.len() < 64 << 20,
+        "{}",
+        body.len()
+    );
+    let p = server
+        .post("/v1/jobs", "application/json", body.as_bytes())
+        .problem(422);
+    assert_eq!(p["limit"], "max_grasps_per_job", "{p}");
+    assert!(detail(&p).contains("60000 grasps"), "{p}");
+    drop(body);
+    assert_peak_memory_under(&server, baseline + 512, "a 60 MB job");
+    server.assert_alive_and_fast("a 60 MB job");
+    // Over the body limit, on every body route.
+    for (path, media) in [
+        ("/v1/jobs", "application/json"),
+        ("/v1/quality", "application/json"),
+        ("/v1/objects?name=big.stl", "model/stl"),
+        ("/v1/hands?name=big.urdf", "application/xml"),
+    ] {
+        let (status, body) = raw_post(&server, path, media, 70 << 20);
+        assert_eq!(status, 413, "{path}: {body}");
+        let p: serde_json::Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(p["limit"], "max_body_bytes", "{p}");
+        assert_eq!(p["limit_value"], 64 << 20, "{p}");
+        server.assert_alive_and_fast(&format!("a 70 MB body to {path}"));
+    }
+    assert_peak_memory_under(&server, baseline + 512, "70 MB bodies");
+    assert_witness_completes(&server, &witness);
+}
+
+/// 60 MB of small JSON values where the request takes a short list or a few parameters:
+/// 15 million contact links, 20 million empty objects in `protocol_params`. Refused without
+/// the server taking gigabytes for them.
+#[test]
+#[ignore = "server bug: each takes 6-8 s and 2.5-2.8 GB of memory before its 422 \
+            (contact_links and protocol_params are unbounded when parsed)"]
+fn sixty_megabytes_of_small_json_values_are_refused_without_exhausting_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let baseline = server.peak_rss_mib().unwrap_or(0);
+    let links = job_text(
+        "synthesize",
+        &format!(
+            "\"count\": 1, \"contact_links\": [{}]",
+            vec!["\"a\""; 15_000_000].join(",")
+        ),
+    );
+    let params = job_text(
+        "synthesize_and_validate",
+        &format!(
+            "\"count\": 1, \"protocol_params\": {{\"x\": [{}]}}",
+            vec!["{}"; 20_000_000].join(",")
+        ),
+    );
+    for body in [links, params] {
+        assert!(body.len() > 60_000_000, "{}", body.len());
+        server
+            .post("/v1/jobs", "application/json", body.as_bytes())
+            .problem(422);
+        assert_peak_memory_under(&server, baseline + 512, "60 MB of small values");
+        server.assert_alive_and_fast("60 MB of small values");
+    }
+}
+
+/// A refusal names the offending value, but not all 60 MB of it: the problem stays small.
+#[test]
+#[ignore = "server bug: an unknown 60 MB hand or contact link is echoed whole in the 422's \
+            detail (a 60 MB problem document)"]
+fn problems_do_not_echo_megabytes_of_the_request() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let huge = "h".repeat(60_000_000);
+    for job in [
+        json!({"kind": "synthesize", "hand": huge, "object": "sphere", "count": 1}),
+        json!({"kind": "synthesize", "hand": "three_finger", "object": "sphere", "count": 1,
+            "contact_links": [huge]}),
+    ] {
+        let r = server.post_json("/v1/jobs", &job);
+        r.problem(422);
+        assert!(r.body.len() < 64 << 10, "a {} byte problem", r.body.len());
+    }
+}
+
+/// Parsing a large JSON body is CPU work; done on the async runtime it stalls every other
+/// request. With two such bodies in flight (as many as the test machine has cores),
+/// `/healthz` still answers within 100 ms.
+#[test]
+#[ignore = "server bug: JSON bodies are parsed (and jobs planned) on the async runtime's \
+            threads; two 60 MB bodies of contact links kept /healthz waiting 12 s"]
+fn large_json_bodies_are_parsed_off_the_async_runtime() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let body = std::sync::Arc::new(job_text(
+        "synthesize",
+        &format!(
+            "\"count\": 1, \"contact_links\": [{}]",
+            vec!["\"a\""; 15_000_000].join(",")
+        ),
+    ));
+    let url = server.url("/v1/jobs");
+    let senders: Vec<_> = (0..2)
+        .map(|_| {
+            let (body, url) = (std::sync::Arc::clone(&body), url.clone());
+            std::thread::spawn(move || {
+                let r = service_common::agent()
+                    .post(&url)
+                    .header("content-type", "application/json")
+                    .send(body.as_bytes());
+                r.map(|r| r.status().as_u16()).unwrap_or(0)
+            })
+        })
+        .collect();
+    // Until both are answered, measure (the bodies take a moment to send).
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    // Three requests at once, each on its own connection: a stalled runtime delays all of
+    // them, a noisy machine rarely all three.
+    let health = server.url("/healthz");
+    let best_of_3_at_once = || {
+        let rounds: Vec<_> = (0..3)
+            .map(|_| {
+                let health = health.clone();
+                std::thread::spawn(move || {
+                    let fresh: ureq::Agent = ureq::Agent::config_builder()
+                        .timeout_global(Some(std::time::Duration::from_secs(60)))
+                        .build()
+                        .into();
+                    let started = std::time::Instant::now();
+                    let answered = fresh.get(&health).call();
+                    assert!(answered.is_ok(), "{answered:?}");
+                    started.elapsed()
+                })
+            })
+            .collect();
+        rounds.into_iter().map(|r| r.join().unwrap()).min().unwrap()
+    };
+    let mut worst_best = std::time::Duration::ZERO;
+    while senders.iter().any(|s| !s.is_finished()) {
+        worst_best = worst_best.max(best_of_3_at_once());
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    for sender in senders {
+        assert_eq!(sender.join().unwrap(), 422);
+    }
+    assert!(
+        worst_best < std::time::Duration::from_millis(100),
+        "/healthz took {worst_best:?} (best of 3) while two large bodies were parsed"
+    );
+}
