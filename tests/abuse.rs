@@ -1,7 +1,11 @@
 //! Attacks on the real `holdfast serve` binary: hand uploads with nesting that overflowed the
 //! parser's stack, includes of devices and secrets, mesh paths out of the upload; protocols
-//! that would simulate for days. After each the answer is a 4xx problem that names the
-//! problem and reveals nothing of the server's files, and the server still answers.
+//! that would simulate for days; XML entity and gzip bombs, enormous names and element
+//! counts, 1 000 half-open connections, 500 event subscribers, 60 MB JSON jobs, absurd
+//! numbers and names that are not UTF-8. After each the answer is a 4xx problem that names
+//! the problem and reveals nothing of the server's files, and the server still answers
+//! (for the later ones: alive, `/healthz` within 100 ms, and a job accepted before them
+//! completes). Tests marked `#[ignore]` record server bugs they found.
 
 mod service_common;
 
