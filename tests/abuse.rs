@@ -5,7 +5,7 @@
 //! numbers and names that are not UTF-8. After each the answer is a 4xx problem that names
 //! the problem and reveals nothing of the server's files, and the server still answers
 //! (for the later ones: alive, `/healthz` within 100 ms, and a job accepted before them
-//! completes). Tests marked `#[ignore]` record server bugs they found.
+//! completes).
 
 mod service_common;
 
@@ -937,8 +937,6 @@ fn a_thousand_half_open_connections_do_not_stall_a_server_sized_for_them() {
 /// connections hold every slot, the rest fill the kernel's accept queue, and a new client
 /// waits until the silent ones idle out.
 #[test]
-#[ignore = "server bug: with the default --max-connections 512 and --idle-timeout-s 60, 1000 \
-            half-open connections keep /healthz from answering for up to a minute"]
 fn a_thousand_half_open_connections_do_not_stall_the_default_server() {
     let dir = tempfile::tempdir().unwrap();
     let mut server = Server::start(dir.path(), &[]);
@@ -1101,7 +1099,7 @@ fn absurd_numbers_are_refused_with_422s() {
             "\"count\": 1, \"contacts\": 0",
             Some("contacts"),
         ),
-        // Out of the field's type: serde's answer (see the ignored test below).
+        // Out of the field's type (the test below checks that the field is named).
         ("synthesize", "\"count\": 1e300", None),
         ("synthesize", "\"count\": -1", None),
         (
@@ -1159,9 +1157,6 @@ fn absurd_numbers_are_refused_with_422s() {
 /// physical reading, so refused at submission naming the parameter (as negative values
 /// are), not simulated into a "held" result.
 #[test]
-#[ignore = "bug (src/sim/protocol, src/quality): mass 1e300 or 1e-300, mu 1e300, density \
-            1e300 and gravity 1e300 are accepted (202) and the 1e300 kg object is reported held \
-            in all six directions; /v1/quality with mu 1e300 fails inside Qhull, not naming mu"]
 fn astronomical_mass_and_friction_are_refused_naming_the_parameter() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &[]);
@@ -1192,8 +1187,6 @@ fn astronomical_mass_and_friction_are_refused_naming_the_parameter() {
 /// A value of the wrong type or range for its field (a count of 10³⁰⁰, a negative seed) is
 /// a 422 that names the field, as every other refusal does.
 #[test]
-#[ignore = "server bug: serde's message names the type and column, not the field \
-            ('invalid type: floating point `1e+300`, expected usize at line 1 column 74')"]
 fn out_of_type_numbers_are_refused_naming_the_field() {
     let dir = tempfile::tempdir().unwrap();
     let server = Server::start(dir.path(), &[]);
@@ -1313,8 +1306,6 @@ fn names_that_are_not_utf8_are_replaced_or_refused() {
 /// relative to it), so a name the filesystem cannot hold (a NUL byte, 300 bytes, `.`) must
 /// be refused as the client's mistake, naming it, not fail as a storage error.
 #[test]
-#[ignore = "server bug: ?name= with a NUL byte or of 300 bytes is a 500 storage error (the \
-            file cannot be created); '.' is a 422 'cannot read .'"]
 fn hand_file_names_the_filesystem_refuses_are_4xx() {
     let dir = tempfile::tempdir().unwrap();
     let mut server = Server::start(dir.path(), &[]);
@@ -1339,7 +1330,7 @@ fn raw_post(server: &Server, path: &str, media: &str, content_length: usize) -> 
         .unwrap();
     write!(
         stream,
-        "POST {path} HTTP/1.1\r\nHost: x\r\nContent-Type: {media}\r\nContent-Length: \
+        "POST {path} HTTP/1.1\r\nHost: localhost\r\nContent-Type: {media}\r\nContent-Length: \
          {content_length}\r\n\r\n"
     )
     .unwrap();
@@ -1363,13 +1354,35 @@ fn raw_post(server: &Server, path: &str, media: &str, content_length: usize) -> 
     (status, body)
 }
 
-/// A 60 MB job (under the 64 MiB body limit): 60 000 grasps to validate, refused by the
-/// grasps-per-job limit at once without the server holding much more than the body; and a
-/// body over the limit is a 413 naming it.
+/// JSON bodies as large as any body (64 MiB instead of the default 16 MiB), so that the
+/// parsing of 60 MB of JSON itself is attacked, not only the cap in front of it.
+const JSON_AS_LARGE_AS_BODIES: [&str; 2] = ["--max-json-bytes", "67108864"];
+
+/// With the default JSON cap a 60 MB job is a 413 naming `max_json_bytes`, answered after
+/// at most the cap was read.
+#[test]
+fn a_sixty_megabyte_job_is_refused_by_the_json_cap() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &[]);
+    let baseline = server.peak_rss_mib().unwrap_or(0);
+    for path in ["/v1/jobs", "/v1/quality"] {
+        let (status, body) = raw_post(&server, path, "application/json", 60_000_000);
+        assert_eq!(status, 413, "{path}: {body}");
+        let p: serde_json::Value = serde_json::from_str(&body).unwrap();
+        assert_eq!(p["limit"], "max_json_bytes", "{p}");
+        assert_eq!(p["limit_value"], 16 << 20, "{p}");
+        server.assert_alive_and_fast(&format!("a 60 MB JSON body to {path}"));
+    }
+    assert_peak_memory_under(&server, baseline + 256, "60 MB JSON bodies");
+}
+
+/// A 60 MB job (under the 64 MiB body limit, with JSON allowed as large): 60 000 grasps to
+/// validate, refused by the grasps-per-job limit at once without the server holding much
+/// more than the body; and a body over the limit is a 413 naming it.
 #[test]
 fn a_sixty_megabyte_job_is_refused_by_its_limit() {
     let dir = tempfile::tempdir().unwrap();
-    let mut server = Server::start(dir.path(), &[]);
+    let mut server = Server::start(dir.path(), &JSON_AS_LARGE_AS_BODIES);
     let witness = server.submit(&witness_job());
     let baseline = server.peak_rss_mib().unwrap_or(0);
     let grasp = json!({"hand": "three_finger", "object": "sphere",
@@ -1415,11 +1428,9 @@ fn a_sixty_megabyte_job_is_refused_by_its_limit() {
 /// 15 million contact links, 20 million empty objects in `protocol_params`. Refused without
 /// the server taking gigabytes for them.
 #[test]
-#[ignore = "server bug: each takes 6-8 s and 2.5-2.8 GB of memory before its 422 \
-            (contact_links and protocol_params are unbounded when parsed)"]
 fn sixty_megabytes_of_small_json_values_are_refused_without_exhausting_memory() {
     let dir = tempfile::tempdir().unwrap();
-    let mut server = Server::start(dir.path(), &[]);
+    let mut server = Server::start(dir.path(), &JSON_AS_LARGE_AS_BODIES);
     let baseline = server.peak_rss_mib().unwrap_or(0);
     let links = job_text(
         "synthesize",
@@ -1447,11 +1458,9 @@ fn sixty_megabytes_of_small_json_values_are_refused_without_exhausting_memory() 
 
 /// A refusal names the offending value, but not all 60 MB of it: the problem stays small.
 #[test]
-#[ignore = "server bug: an unknown 60 MB hand or contact link is echoed whole in the 422's \
-            detail (a 60 MB problem document)"]
 fn problems_do_not_echo_megabytes_of_the_request() {
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(dir.path(), &[]);
+    let server = Server::start(dir.path(), &JSON_AS_LARGE_AS_BODIES);
     let huge = "h".repeat(60_000_000);
     for job in [
         json!({"kind": "synthesize", "hand": huge, "object": "sphere", "count": 1}),
@@ -1468,11 +1477,9 @@ fn problems_do_not_echo_megabytes_of_the_request() {
 /// request. With two such bodies in flight (as many as the test machine has cores),
 /// `/healthz` still answers within 100 ms.
 #[test]
-#[ignore = "server bug: JSON bodies are parsed (and jobs planned) on the async runtime's \
-            threads; two 60 MB bodies of contact links kept /healthz waiting 12 s"]
 fn large_json_bodies_are_parsed_off_the_async_runtime() {
     let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(dir.path(), &[]);
+    let server = Server::start(dir.path(), &JSON_AS_LARGE_AS_BODIES);
     let body = std::sync::Arc::new(job_text(
         "synthesize",
         &format!(

@@ -108,7 +108,11 @@ pub struct JobRequest {
     pub max_attempts: Option<usize>,
     /// Any validation protocol parameter (`ProtocolParams` fields as JSON); the fields not
     /// given take the defaults of `protocol`'s version.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "scalar_parameters"
+    )]
     #[schema(value_type = Option<Object>)]
     pub protocol_params: Option<serde_json::Map<String, Value>>,
     /// Longest time one run may take (s, default and at most the server's
@@ -149,6 +153,107 @@ impl<'de> serde::de::Visitor<'de> for OptionalLinkNames {
         deserializer: D,
     ) -> std::result::Result<Self::Value, D::Error> {
         deserializer.deserialize_seq(LinkNames).map(Some)
+    }
+}
+
+/// Most entries of `protocol_params` (the protocols have about sixty parameters).
+const MAX_PROTOCOL_PARAMETERS: usize = 256;
+
+/// `protocol_params`: an object of at most [`MAX_PROTOCOL_PARAMETERS`] numbers, booleans,
+/// strings or nulls (every protocol parameter is one), refused at the first list or object
+/// inside it, so that a body of millions of nested values is not built to be refused.
+fn scalar_parameters<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<serde_json::Map<String, Value>>, D::Error> {
+    deserializer.deserialize_option(OptionalParameters)
+}
+
+struct OptionalParameters;
+
+impl<'de> serde::de::Visitor<'de> for OptionalParameters {
+    type Value = Option<serde_json::Map<String, Value>>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "null or an object of protocol parameters")
+    }
+
+    fn visit_none<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
+        Ok(None)
+    }
+
+    fn visit_unit<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
+        Ok(None)
+    }
+
+    fn visit_some<D: serde::Deserializer<'de>>(
+        self,
+        deserializer: D,
+    ) -> std::result::Result<Self::Value, D::Error> {
+        deserializer.deserialize_map(Parameters).map(Some)
+    }
+}
+
+struct Parameters;
+
+impl<'de> serde::de::Visitor<'de> for Parameters {
+    type Value = serde_json::Map<String, Value>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "an object of protocol parameters")
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(
+        self,
+        mut map: A,
+    ) -> std::result::Result<Self::Value, A::Error> {
+        let mut parameters = serde_json::Map::new();
+        while let Some(name) = map.next_key::<String>()? {
+            if parameters.len() == MAX_PROTOCOL_PARAMETERS {
+                return Err(serde::de::Error::custom(format!(
+                    "more than {MAX_PROTOCOL_PARAMETERS} protocol parameters"
+                )));
+            }
+            let value = map.next_value::<Scalar>()?.0;
+            parameters.insert(name, value);
+        }
+        Ok(parameters)
+    }
+}
+
+/// A JSON number, boolean, string or null.
+struct Scalar(Value);
+
+impl<'de> Deserialize<'de> for Scalar {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct ScalarVisitor;
+        impl<'de> serde::de::Visitor<'de> for ScalarVisitor {
+            type Value = Value;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(
+                    f,
+                    "a number, boolean, string or null (a protocol parameter)"
+                )
+            }
+            fn visit_bool<E>(self, v: bool) -> std::result::Result<Value, E> {
+                Ok(Value::Bool(v))
+            }
+            fn visit_i64<E>(self, v: i64) -> std::result::Result<Value, E> {
+                Ok(Value::from(v))
+            }
+            fn visit_u64<E>(self, v: u64) -> std::result::Result<Value, E> {
+                Ok(Value::from(v))
+            }
+            fn visit_f64<E>(self, v: f64) -> std::result::Result<Value, E> {
+                Ok(Value::from(v))
+            }
+            fn visit_str<E>(self, v: &str) -> std::result::Result<Value, E> {
+                Ok(Value::from(v))
+            }
+            fn visit_unit<E>(self) -> std::result::Result<Value, E> {
+                Ok(Value::Null)
+            }
+        }
+        d.deserialize_any(ScalarVisitor).map(Scalar)
     }
 }
 

@@ -315,11 +315,6 @@ impl Server {
         self.child.wait().unwrap();
     }
 
-    /// The server's process id.
-    pub fn pid(&self) -> u32 {
-        self.child.id()
-    }
-
     /// `127.0.0.1:PORT`, for raw connections.
     pub fn authority(&self) -> String {
         self.base.trim_start_matches("http://").to_string()

@@ -8,7 +8,7 @@ use utoipa::ToSchema;
 
 use crate::hand::{
     FileConfinement, MAX_COLLISION_SHAPES, MAX_INCLUDES, MAX_JOINTS, MAX_LINKS, MAX_MESH_TRIANGLES,
-    MAX_XML_DEPTH,
+    MAX_XML_DEPTH, MAX_XML_ELEMENTS, MAX_XML_TEXT_ATTRIBUTE_BYTES,
 };
 use crate::quality::MAX_CONE_EDGES;
 use crate::service::routes::MAX_PAGE_SIZE;
@@ -167,6 +167,18 @@ pub fn limits(limits: &Limits) -> Vec<Limit> {
             MAX_XML_DEPTH as f64,
             "levels",
             "element nesting of a hand description (422)",
+        ),
+        fixed(
+            "max_xml_elements",
+            MAX_XML_ELEMENTS as f64,
+            "count",
+            "elements of a hand description, its includes counted (422)",
+        ),
+        fixed(
+            "max_xml_text_attribute_bytes",
+            MAX_XML_TEXT_ATTRIBUTE_BYTES as f64,
+            "bytes",
+            "a name, reference or path attribute of a hand description (422)",
         ),
         fixed(
             "max_includes",

@@ -295,7 +295,7 @@ pub async fn json_body<T: DeserializeOwned + Send + 'static>(
     let body = axum::body::to_bytes(request.into_body(), limit)
         .await
         .map_err(|_| {
-            let name = if limit == state.limits.max_json_bytes {
+            let name = if state.limits.max_json_bytes < state.limits.max_body_bytes {
                 "max_json_bytes"
             } else {
                 "max_body_bytes"
