@@ -186,9 +186,10 @@ impl ContactSet {
     }
 }
 
-/// Largest Coulomb friction coefficient accepted: rubber on rubber is about 1–2; beyond 10
-/// no physical pair of surfaces is meant, and the cones' numerics degrade.
-pub const MAX_FRICTION: f64 = 10.0;
+/// Largest Coulomb friction coefficient accepted. Rubber on rubber is about 1–2, and μ = 1000
+/// already means no slip at any angle; beyond it the cones' edges lose precision (a μ of
+/// 1e300 overflowed Qhull's input).
+pub const MAX_FRICTION: f64 = 1000.0;
 
 fn invalid(message: impl Into<String>) -> HoldfastError {
     HoldfastError::new(ErrorKind::InvalidArgument, message)
