@@ -4,6 +4,7 @@
 //! `{"error": {"kind", "message", "file"}}` on stderr (see [`crate::HoldfastError::to_json`]).
 
 mod bench;
+mod fuzz;
 mod inspect;
 mod quality;
 mod serve;
@@ -112,6 +113,9 @@ pub enum Command {
     /// Synthesis and validation throughput and quality for the fixture and reference hands on
     /// the fixture objects (one JSON report).
     Bench(bench::BenchArgs),
+    /// Fuzz the parsers of untrusted input (URDF, MJCF, OBJ, STL, PLY, grasp and job JSON)
+    /// with mutated fixtures; exit 1 if any input panicked, aborted or timed out.
+    Fuzz(fuzz::FuzzArgs),
     /// Regenerate the object fixtures from the generators in `src/mesh/primitives.rs`.
     GenerateFixtures {
         /// Output directory.
@@ -173,6 +177,7 @@ pub const EXIT_BAD_INPUT: i32 = 2;
 pub fn run(cli: Cli) -> i32 {
     let outcome = match cli.command {
         Command::Serve(args) => return exit_code(serve::serve(&args)),
+        Command::Fuzz(args) => return fuzz::fuzz(&args),
         Command::Openapi { out } => return exit_code(serve::openapi(out.as_deref())),
         Command::Healthcheck { addr, timeout } => {
             return exit_code(serve::healthcheck(
