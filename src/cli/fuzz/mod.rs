@@ -49,9 +49,9 @@ const MAX_SAVED_CAUGHT: u64 = 32;
 /// Most inputs one child saves for panics that escaped (they are counted all).
 const MAX_SAVED_PANICS: u64 = 256;
 
-/// Largest input the mutator grows (unless its seed is larger): a few times the largest
-/// fixture, far below the service's 64 MiB body limit, so executions stay comparable.
-const MAX_INPUT_BYTES: usize = 1 << 20;
+/// Largest input the mutator grows (unless its seed is larger, then twice the seed): far
+/// below the service's 64 MiB body limit, so that executions stay comparable in cost.
+const MAX_INPUT_BYTES: usize = 512 << 10;
 
 /// Stack of the thread that runs the executions: tokio's blocking threads, where the service
 /// parses uploads, get 2 MiB, so a recursion that overflows there overflows here.

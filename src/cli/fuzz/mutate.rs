@@ -656,6 +656,12 @@ fn splice(data: &[u8], range: (usize, usize), with: &[u8]) -> Vec<u8> {
     out
 }
 
+/// `n` repeats of `unit` bytes, fewer if they would not fit in `room`; `None` if none fits.
+fn fit(n: usize, unit: usize, room: usize) -> Option<usize> {
+    let n = n.min(room / unit.max(1));
+    (n > 0).then_some(n)
+}
+
 /// A uniform index below `n` (`n > 0`).
 fn below(rng: &mut ChaCha8Rng, n: usize) -> usize {
     rng.random_range(0..n)
@@ -674,7 +680,17 @@ fn range_in(rng: &mut ChaCha8Rng, len: usize, max: usize) -> (usize, usize) {
 
 /// How often a repeated piece is repeated: mostly a few times, sometimes very many.
 fn repeats(rng: &mut ChaCha8Rng) -> usize {
-    *pick(rng, &[1, 1, 2, 3, 8, 64, 255, 256, 300, 1000, 10_000])
+    large(rng, &[1, 1, 2, 3, 8], &[64, 255, 256, 300, 1000, 10_000])
+}
+
+/// Mostly one of `small`, one time in twenty one of `huge`: a huge input costs as much as
+/// hundreds of small ones, and a campaign should spend its time on both.
+fn large<T: Copy>(rng: &mut ChaCha8Rng, small: &[T], huge: &[T]) -> T {
+    if rng.random_bool(0.05) {
+        *pick(rng, huge)
+    } else {
+        *pick(rng, small)
+    }
 }
 
 impl Mutator {
@@ -685,13 +701,14 @@ impl Mutator {
             !corpus.is_empty(),
             "a campaign needs at least one seed input"
         );
-        // Small seeds are picked more often: their executions are cheap and every mutation
-        // lands near the structure; the large fixtures still come up every few dozen inputs.
+        // Seeds are picked in inverse proportion to their size beyond 4 KiB: a large fixture
+        // costs as much to parse as dozens of small seeds, which reach the same code with each
+        // mutation nearer the structure; the large ones still come up every few hundred inputs.
         let mut total = 0.0;
         let weights = corpus
             .iter()
             .map(|s| {
-                total += 1.0 / (1.0 + s.bytes.len() as f64 / 4096.0).sqrt();
+                total += 1.0 / (1.0 + s.bytes.len() as f64 / 4096.0);
                 total
             })
             .collect();
@@ -755,7 +772,8 @@ impl Mutator {
         // Mostly one or two mutations, sometimes a stack of them.
         let stack = *pick(&mut rng, &[1, 1, 1, 2, 2, 3, 4, 8, 16]);
         for _ in 0..stack {
-            let next = self.mutate_once(&mut rng, &data, seed.shape);
+            let room = limit.saturating_sub(data.len());
+            let next = self.mutate_once(&mut rng, &data, seed.shape, room);
             if let Some(next) = next.filter(|n| n.len() <= limit) {
                 data = next;
             }
@@ -764,13 +782,20 @@ impl Mutator {
     }
 
     /// One mutation of `data`: format-aware about half the time for structured inputs.
-    fn mutate_once(&self, rng: &mut ChaCha8Rng, data: &[u8], shape: Shape) -> Option<Vec<u8>> {
+    /// `room`: how many bytes the input may grow by (growing mutations build nothing larger).
+    fn mutate_once(
+        &self,
+        rng: &mut ChaCha8Rng,
+        data: &[u8],
+        shape: Shape,
+        room: usize,
+    ) -> Option<Vec<u8>> {
         if rng.random_bool(0.5) {
             let structured = match shape {
                 Shape::Binary => self.mutate_words(rng, data),
-                Shape::Lines => self.mutate_lines(rng, data),
-                Shape::Xml => self.mutate_xml(rng, data),
-                Shape::Json => self.mutate_json(rng, data),
+                Shape::Lines => self.mutate_lines(rng, data, room),
+                Shape::Xml => self.mutate_xml(rng, data, room),
+                Shape::Json => self.mutate_json(rng, data, room),
             };
             if structured.is_some() {
                 return structured;
@@ -782,11 +807,11 @@ impl Mutator {
         {
             return Some(out);
         }
-        self.mutate_bytes(rng, data)
+        self.mutate_bytes(rng, data, room)
     }
 
     /// Byte-level mutations, for any input.
-    fn mutate_bytes(&self, rng: &mut ChaCha8Rng, data: &[u8]) -> Option<Vec<u8>> {
+    fn mutate_bytes(&self, rng: &mut ChaCha8Rng, data: &[u8], room: usize) -> Option<Vec<u8>> {
         let len = data.len();
         let mut out = data.to_vec();
         match below(rng, 10) {
@@ -814,7 +839,8 @@ impl Mutator {
             }
             4 if len > 0 => {
                 let range = range_in(rng, len, 256);
-                let piece = data[range.0..range.1].repeat(repeats(rng));
+                let piece = &data[range.0..range.1];
+                let piece = piece.repeat(fit(repeats(rng), piece.len(), room)?);
                 let at = below(rng, len + 1);
                 out = splice(data, (at, at), &piece);
             }
@@ -845,7 +871,11 @@ impl Mutator {
                 let at = below(rng, len + 1);
                 const UNITS: [&[u8]; 7] = [b"A", b"9", b" ", b"\n", b"<", b"[", b"{"];
                 let unit = UNITS[below(rng, UNITS.len())];
-                let n = *pick(rng, &[1024, 4096, 65_536, 300_000]);
+                let n = fit(
+                    large(rng, &[256, 1024, 4096], &[65_536, 300_000]),
+                    unit.len(),
+                    room,
+                )?;
                 out = splice(data, (at, at), &unit.repeat(n));
             }
             _ => return None,
@@ -896,7 +926,7 @@ impl Mutator {
 
     /// Line mutations: duplicate, delete, swap, or insert a line that means something to one
     /// of the mesh formats.
-    fn mutate_lines(&self, rng: &mut ChaCha8Rng, data: &[u8]) -> Option<Vec<u8>> {
+    fn mutate_lines(&self, rng: &mut ChaCha8Rng, data: &[u8], room: usize) -> Option<Vec<u8>> {
         // Binary PLY bodies follow a text header: only the header is line-based.
         let header_end = data
             .windows(10)
@@ -910,7 +940,8 @@ impl Mutator {
         let with_newline = (line.0, (line.1 + 1).min(data.len()));
         match below(rng, 5) {
             0 => {
-                let piece = data[with_newline.0..with_newline.1].repeat(repeats(rng));
+                let piece = &data[with_newline.0..with_newline.1];
+                let piece = piece.repeat(fit(repeats(rng), piece.len(), room)?);
                 Some(splice(data, (with_newline.1, with_newline.1), &piece))
             }
             1 => Some(splice(data, with_newline, b"")),
@@ -934,7 +965,7 @@ impl Mutator {
             3 => {
                 let mut piece = pick(rng, MESH_LINES).as_bytes().to_vec();
                 piece.push(b'\n');
-                let piece = piece.repeat(repeats(rng).min(1000));
+                let piece = piece.repeat(fit(repeats(rng).min(1000), piece.len(), room)?);
                 Some(splice(data, (line.0, line.0), &piece))
             }
             _ => {
@@ -971,7 +1002,7 @@ impl Mutator {
     /// XML mutations: elements duplicated, deleted, nested in themselves, moved into others;
     /// attributes duplicated, deleted, their values swapped or replaced; known elements
     /// inserted.
-    fn mutate_xml(&self, rng: &mut ChaCha8Rng, data: &[u8]) -> Option<Vec<u8>> {
+    fn mutate_xml(&self, rng: &mut ChaCha8Rng, data: &[u8], room: usize) -> Option<Vec<u8>> {
         let (elements, attributes) = xml_structure(data);
         if elements.is_empty() {
             return None;
@@ -980,13 +1011,13 @@ impl Mutator {
         let whole = (el.start, el.end.max(el.tag_end));
         match below(rng, 10) {
             0 => {
-                let piece = data[whole.0..whole.1].repeat(repeats(rng));
+                let piece = &data[whole.0..whole.1];
+                let piece = piece.repeat(fit(repeats(rng), piece.len(), room)?);
                 Some(splice(data, (whole.1, whole.1), &piece))
             }
             1 => Some(splice(data, whole, b"")),
             2 => {
                 // The element inside copies of itself: deep nesting of one structure.
-                let n = repeats(rng);
                 let open = &data[el.start..el.tag_end];
                 let open = if open.ends_with(b"/>") {
                     [&open[..open.len() - 2], b">"].concat()
@@ -994,6 +1025,7 @@ impl Mutator {
                     open.to_vec()
                 };
                 let close = format!("</{}>", el.name).into_bytes();
+                let n = fit(repeats(rng), open.len() + close.len(), room)?;
                 let mut piece = open.repeat(n);
                 piece.extend_from_slice(&data[whole.0..whole.1]);
                 piece.extend_from_slice(&close.repeat(n));
@@ -1011,9 +1043,8 @@ impl Mutator {
                 Some(splice(data, (at, at), &piece))
             }
             4 => {
-                let snippet = pick(rng, XML_SNIPPETS)
-                    .as_bytes()
-                    .repeat(repeats(rng).min(300));
+                let snippet = pick(rng, XML_SNIPPETS).as_bytes();
+                let snippet = snippet.repeat(fit(repeats(rng).min(300), snippet.len(), room)?);
                 let at = if el.end > el.tag_end && rng.random_bool(0.7) {
                     el.tag_end
                 } else {
@@ -1059,8 +1090,12 @@ impl Mutator {
                     }
                     8 => Some(splice(data, attr.value, pick(rng, XML_VALUES).as_bytes())),
                     _ => {
-                        let long = pick(rng, &["a", "0 ", "../", "&amp;"])
-                            .repeat(*pick(rng, &[1000, 65_536]));
+                        let unit = pick(rng, &["a", "0 ", "../", "&amp;"]);
+                        let long = unit.repeat(fit(
+                            large(rng, &[100, 1000], &[65_536]),
+                            unit.len(),
+                            room,
+                        )?);
                         Some(splice(data, attr.value, long.as_bytes()))
                     }
                 }
@@ -1070,7 +1105,7 @@ impl Mutator {
 
     /// JSON mutations on the parsed tree: values replaced by interesting ones, members
     /// deleted, duplicated (also as duplicate keys), renamed, nested deeply, swapped.
-    fn mutate_json(&self, rng: &mut ChaCha8Rng, data: &[u8]) -> Option<Vec<u8>> {
+    fn mutate_json(&self, rng: &mut ChaCha8Rng, data: &[u8], room: usize) -> Option<Vec<u8>> {
         let value: serde_json::Value = serde_json::from_slice(data).ok()?;
         let mut tree = Json::from_value(value);
         let count = tree.count();
@@ -1092,9 +1127,10 @@ impl Mutator {
                 Json::Array(items) if !items.is_empty() => {
                     let i = below(rng, items.len());
                     let copy = items[i].clone();
-                    for _ in 0..repeats(rng).min(5000) {
-                        items.insert(i, copy.clone());
-                    }
+                    let mut written = Vec::new();
+                    copy.write(&mut written);
+                    let n = fit(repeats(rng).min(5000), written.len() + 1, room)?;
+                    items.splice(i..i, std::iter::repeat_n(copy, n));
                 }
                 Json::Object(members) if !members.is_empty() => {
                     // A duplicate key: the JSON text may hold one, a map may not.
@@ -1105,7 +1141,7 @@ impl Mutator {
                 _ => return None,
             },
             3 => {
-                let depth = *pick(rng, &[2, 10, 126, 127, 128, 129, 200, 10_000]);
+                let depth = large(rng, &[2, 10, 126, 127, 128, 129, 200], &[10_000]);
                 let inner = std::mem::replace(node, Json::Null);
                 let mut wrapped = inner;
                 for _ in 0..depth {
@@ -1126,10 +1162,13 @@ impl Mutator {
                 _ => return None,
             },
             _ => {
-                *node = Json::String(
-                    pick(rng, &["x", "é", "\u{0}", "\\", "0", "three_finger"])
-                        .repeat(*pick(rng, &[1, 100, 65_536, 1 << 20])),
-                )
+                let unit = pick(rng, &["x", "é", "\u{0}", "\\", "0", "three_finger"]);
+                let n = fit(
+                    large(rng, &[1, 100, 1000], &[65_536, 1 << 20]),
+                    6 * unit.len() + 1,
+                    room,
+                )?;
+                *node = Json::String(unit.repeat(n))
             }
         }
         let mut out = Vec::new();
