@@ -199,6 +199,9 @@ pub struct TargetReport {
     pub errors: u64,
     /// Executions that were accepted.
     pub ok: u64,
+    /// The errors by kind (`parse`, `invalid_mesh`, ...): how far into the loaders the
+    /// inputs got. Those of a child that died are not in it.
+    pub errors_by_kind: BTreeMap<String, u64>,
     /// Executions during which a third-party parser panicked and the loader's guard turned
     /// the panic into an error (not findings: the guard is the design; listed to watch).
     pub caught_panics: u64,
@@ -218,6 +221,7 @@ struct ChildReport {
     execs: u64,
     ok: u64,
     errors: u64,
+    errors_by_kind: BTreeMap<String, u64>,
     panics: u64,
     caught_panics: u64,
     panic_sites: BTreeMap<String, u64>,
@@ -462,6 +466,9 @@ fn add(report: &mut TargetReport, child: &ChildReport) {
     report.errors += child.errors;
     report.panics += child.panics;
     report.caught_panics += child.caught_panics;
+    for (kind, n) in &child.errors_by_kind {
+        *report.errors_by_kind.entry(kind.clone()).or_default() += n;
+    }
     for (site, n) in &child.panic_sites {
         *report.panic_sites.entry(site.clone()).or_default() += n;
     }
@@ -744,7 +751,14 @@ fn child(args: &FuzzArgs) -> Result<ChildReport> {
                         (Ok(outcome), note) => {
                             match outcome {
                                 Ok(()) => report.ok += 1,
-                                Err(_) => report.errors += 1,
+                                Err(e) => {
+                                    report.errors += 1;
+                                    let kind = serde_json::to_value(e.kind)
+                                        .ok()
+                                        .and_then(|k| k.as_str().map(str::to_owned))
+                                        .unwrap_or_default();
+                                    *report.errors_by_kind.entry(kind).or_default() += 1;
+                                }
                             }
                             if let Some(note) = note {
                                 report.caught_panics += 1;

@@ -770,7 +770,7 @@ impl Mutator {
         let limit = self.max_len.max(2 * seed.bytes.len());
         let mut data = seed.bytes.clone();
         // Mostly one or two mutations, sometimes a stack of them.
-        let stack = *pick(&mut rng, &[1, 1, 1, 2, 2, 3, 4, 8, 16]);
+        let stack = *pick(&mut rng, &[1, 1, 1, 1, 2, 2, 3, 4, 8, 16]);
         for _ in 0..stack {
             let room = limit.saturating_sub(data.len());
             let next = self.mutate_once(&mut rng, &data, seed.shape, room);
@@ -781,7 +781,7 @@ impl Mutator {
         (which, data)
     }
 
-    /// One mutation of `data`: format-aware about half the time for structured inputs.
+    /// One mutation of `data`: format-aware, a numeric token replaced, or bytes edited.
     /// `room`: how many bytes the input may grow by (growing mutations build nothing larger).
     fn mutate_once(
         &self,
@@ -790,7 +790,13 @@ impl Mutator {
         shape: Shape,
         room: usize,
     ) -> Option<Vec<u8>> {
-        if rng.random_bool(0.5) {
+        // XML and JSON break at most byte edits (a parse error is all that follows), so
+        // they get mostly format-aware ones, which keep them parsing and reach the loaders.
+        let structured_share = match shape {
+            Shape::Xml | Shape::Json => 0.75,
+            Shape::Binary | Shape::Lines => 0.5,
+        };
+        if rng.random_bool(structured_share) {
             let structured = match shape {
                 Shape::Binary => self.mutate_words(rng, data),
                 Shape::Lines => self.mutate_lines(rng, data, room),
@@ -802,7 +808,7 @@ impl Mutator {
             }
         }
         if shape != Shape::Binary
-            && rng.random_bool(0.3)
+            && rng.random_bool(0.4)
             && let Some(out) = self.replace_number(rng, data)
         {
             return Some(out);

@@ -147,8 +147,7 @@ const TETRA_OBJ: &str =
     "v 0 0 0\nv 0.02 0 0\nv 0 0.02 0\nv 0 0 0.02\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
 
 /// An MJCF fragment the hand uploads carry, for `<include>`.
-const PART_XML: &str =
-    "<mujocoinclude><geom name=\"inc\" type=\"sphere\" size=\"0.01\"/></mujocoinclude>\n";
+const PART_XML: &str = "<mujoco><geom name=\"inc\" type=\"sphere\" size=\"0.01\"/></mujoco>\n";
 
 impl Harness {
     /// The harness of `target` (not `All`); `work` is a fresh directory it may use.
@@ -167,6 +166,7 @@ impl Harness {
                         Some(TETRA_OBJ.as_bytes().to_vec()),
                     ),
                     (meshes.join("part.xml"), Some(PART_XML.as_bytes().to_vec())),
+                    (dir.join("part.xml"), Some(PART_XML.as_bytes().to_vec())),
                 ] {
                     if let Some(bytes) = bytes {
                         std::fs::write(&to, bytes).map_err(io_error(&to))?;
@@ -250,8 +250,16 @@ impl Harness {
                 outcome
             }
             Harness::Job { limits } => {
-                let request: JobRequest = parse_json(input)
-                    .map_err(|p| HoldfastError::new(ErrorKind::Parse, p.detail.clone()))?;
+                // Malformed JSON (400) is a parse error, JSON of the wrong shape (422) an
+                // invalid argument, as are the plan's refusals.
+                let request: JobRequest = parse_json(input).map_err(|p| {
+                    let kind = if p.status == 400 {
+                        ErrorKind::Parse
+                    } else {
+                        ErrorKind::InvalidArgument
+                    };
+                    HoldfastError::new(kind, p.detail.clone())
+                })?;
                 let plan = request.plan(limits).map_err(rejection)?;
                 // The runner re-reads the stored request and plans it again: a request that
                 // was accepted must still plan the same way from what was stored.
@@ -476,11 +484,11 @@ const MESH_MJCF: &str = r#"<mujoco model="mesh_hand">
   <worldbody>
     <body name="palm" pos="0 0 0.1" quat="1 0 0 0">
       <geom type="mesh" mesh="palm"/>
-      <include file="part.xml"/>
+      <include file="meshes/part.xml"/>
       <body name="f1" pos="0 0 0.03" childclass="finger">
         <joint name="j1"/><geom fromto="0 0 0 0 0 0.04"/>
         <body name="f1b" pos="0 0 0.04" childclass="finger">
-          <joint name="j2"/><geom fromto="0 0 0 0 0 0.03"/><geom type="mesh" mesh="tip"/>
+          <joint name="j2"/><geom fromto="0 0 0 0 0 0.03"/>
         </body>
       </body>
       <body name="f2" pos="0 0.02 0.03" euler="0 0 3.14159" childclass="finger">
