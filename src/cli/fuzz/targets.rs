@@ -289,7 +289,8 @@ fn rejection(r: crate::service::work::Rejection) -> HoldfastError {
 }
 
 /// A hand upload as `Catalog::add_hand` takes it: UTF-8 text that is not blank, written into
-/// the upload's directory, loaded confined to it with the default load options.
+/// the upload's directory, loaded confined to it with the default load options and, for some
+/// inputs, a root link.
 fn load_upload(dir: &Path, file: &Path, description: &[u8]) -> Result<()> {
     let text = std::str::from_utf8(description).map_err(|e| {
         HoldfastError::new(
@@ -307,6 +308,7 @@ fn load_upload(dir: &Path, file: &Path, description: &[u8]) -> Result<()> {
     let model = HandModel::load(
         file,
         &HandLoadOptions {
+            root_link: root_link_of(text),
             mesh_dir: Some(dir.to_path_buf()),
             confinement: Some(FileConfinement::new(dir)),
             ..HandLoadOptions::default()
@@ -314,6 +316,26 @@ fn load_upload(dir: &Path, file: &Path, description: &[u8]) -> Result<()> {
     )?;
     serde_json::to_string(&model.report()).expect("reports serialise");
     Ok(())
+}
+
+/// The `?root_link=` of an upload, chosen by the description's bytes (so the input alone
+/// decides it): one upload in four is cut at the name of one of its `name="..."` attributes
+/// (a link, body, joint or anything else, so that a wrong pick is refused too).
+fn root_link_of(text: &str) -> Option<String> {
+    // FNV-1a: any cheap, fixed hash of the bytes.
+    let hash = text.bytes().fold(0xcbf2_9ce4_8422_2325_u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    });
+    if hash % 4 != 0 {
+        return None;
+    }
+    let names: Vec<&str> = text
+        .split("name=\"")
+        .skip(1)
+        .filter_map(|rest| rest.split('"').next())
+        .collect();
+    let pick = (hash / 4) as usize % names.len().max(1);
+    names.get(pick).map(|n| n.to_string())
 }
 
 /// The fixture hands grasp records are read against: one without couplings, one with mimic
