@@ -158,6 +158,9 @@ fn read_obj(bytes: &[u8]) -> Result<RawMesh> {
         ignore_lines: true,
         ..Default::default()
     };
+    if let Some(error) = obj_index_beyond_range(bytes) {
+        return Err(error);
+    }
     let mut reader = Cursor::new(bytes);
     // Materials are irrelevant to geometry: every `mtllib` resolves to "no materials".
     let loaded = guarded("OBJ", || {
@@ -196,6 +199,49 @@ fn read_obj(bytes: &[u8]) -> Result<RawMesh> {
         );
     }
     Ok(mesh)
+}
+
+/// Largest magnitude of an OBJ face index: no mesh has 2³² vertices, texture coordinates or
+/// normals, and below it tobj's index arithmetic cannot overflow.
+const MAX_OBJ_INDEX: i128 = u32::MAX as i128;
+
+/// The first face index (vertex, texture coordinate or normal) whose magnitude exceeds
+/// [`MAX_OBJ_INDEX`], as an error naming the face and line. tobj multiplies indices by 3
+/// without checking: a normal index of (2⁶⁴ + 2)/3 wrapped past its bounds check and indexed
+/// out of bounds inside it (found by `holdfast fuzz`).
+fn obj_index_beyond_range(bytes: &[u8]) -> Option<HoldfastError> {
+    let text = String::from_utf8_lossy(bytes);
+    let mut face_index = 0usize;
+    for (line_no, line) in text.lines().enumerate() {
+        let mut tokens = line.split_whitespace();
+        if tokens.next() != Some("f") {
+            continue;
+        }
+        for token in tokens {
+            for (component, what) in token.split('/').zip(["vertex", "texture", "normal"]) {
+                let digits = component.trim_start_matches(['-', '+']);
+                if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+                    continue;
+                }
+                // Too many digits for i128 is out of range as well.
+                let huge = component
+                    .parse::<i128>()
+                    .map_or(true, |i| i.abs() > MAX_OBJ_INDEX);
+                if huge {
+                    return Some(HoldfastError::new(
+                        ErrorKind::InvalidMesh,
+                        format!(
+                            "OBJ face {face_index} (line {}) has {what} index {component}, \
+                             beyond the {MAX_OBJ_INDEX} a mesh can have",
+                            line_no + 1
+                        ),
+                    ));
+                }
+            }
+        }
+        face_index += 1;
+    }
+    None
 }
 
 /// tobj reports an out-of-range face index without saying where; find the offending `f` line.
@@ -427,6 +473,38 @@ mod tests {
             e.message.contains("face 1") && e.message.contains("line 5"),
             "{}",
             e.message
+        );
+    }
+
+    /// A normal index whose triple wraps to u64::MAX passed tobj's bounds check and panicked
+    /// inside it (caught as "the OBJ parser failed"); it is refused naming the face.
+    #[test]
+    fn obj_index_that_overflows_tobj_names_face_and_line() {
+        let huge = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvn 0 0 1\nf 1 2 4\n\
+                    f 1//6148914691236517206 2//1 3//1\n";
+        let e = read_mesh_bytes(huge.as_bytes(), MeshFormat::Obj).unwrap_err();
+        assert_eq!(e.kind, ErrorKind::InvalidMesh);
+        assert!(
+            e.message
+                .contains("face 1 (line 7) has normal index 6148914691236517206"),
+            "{}",
+            e.message
+        );
+        let beyond_i128 = TETRA_OBJ.replace("f 1 3 2", &format!("f 1/{} 3 2", "9".repeat(60)));
+        let e = read_mesh_bytes(beyond_i128.as_bytes(), MeshFormat::Obj).unwrap_err();
+        assert!(
+            e.message.contains("face 0 (line 5) has texture index"),
+            "{}",
+            e.message
+        );
+        // Negative indices within range still count back from the last vertex.
+        let relative = TETRA_OBJ.replace("f 2 3 4", "f -3 -2 -1");
+        assert_eq!(
+            read_mesh_bytes(relative.as_bytes(), MeshFormat::Obj)
+                .unwrap()
+                .triangles
+                .len(),
+            4
         );
     }
 
