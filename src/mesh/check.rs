@@ -333,7 +333,15 @@ fn weld(
         let c = cell(p);
         let found = (-1..=1)
             .flat_map(|dx| (-1..=1).flat_map(move |dy| (-1..=1).map(move |dz| [dx, dy, dz])))
-            .filter_map(|[dx, dy, dz]| grid.get(&[c.x + dx, c.y + dy, c.z + dz]))
+            // Cells of coordinates beyond i64's range of cells saturate (a mesh of one point
+            // welds with cell size 1 m): saturate their neighbours too instead of overflowing.
+            .filter_map(|[dx, dy, dz]| {
+                grid.get(&[
+                    c.x.saturating_add(dx),
+                    c.y.saturating_add(dy),
+                    c.z.saturating_add(dz),
+                ])
+            })
             .flatten()
             .copied()
             .find(|&id| (vertices[id as usize] - p).norm() <= tolerance);
@@ -716,6 +724,25 @@ mod tests {
         assert!(c.report.repairs.is_empty(), "{:?}", c.report.repairs);
         assert_eq!(c.report.components, 2);
         assert!((c.report.volume - (1.0 - 0.125)).abs() < 1e-12);
+    }
+
+    /// Far coordinates put a vertex in a saturated cell (i64::MAX), and its neighbour cells
+    /// overflowed (a panic in debug builds, a wrapped lookup in release; found by `holdfast
+    /// fuzz` in a binary STL of three triangles at 1.3e36).
+    #[test]
+    fn far_vertices_weld_without_overflowing_their_cells() {
+        let far = RawMesh {
+            vertices: vec![Point3::new(1.3e36, 1.3e36, 1.3e36); 3],
+            triangles: vec![[0, 1, 2]; 3],
+        };
+        let checked = check_and_repair(&far).unwrap();
+        // One point: the three faces weld to nothing and are dropped.
+        assert_eq!(checked.report.degenerate_faces, 3);
+        assert!(checked.mesh.triangles.is_empty());
+        let mut spread = cube();
+        spread.vertices[0] = Point3::new(-1e300, 1e300, -1e300);
+        spread.vertices[1] = Point3::new(1e300, -1e300, 1e300);
+        check_and_repair(&spread).unwrap();
     }
 
     #[test]
