@@ -578,25 +578,3 @@ fn a_job_over_its_memory_limit_fails_and_the_server_stays() {
     );
     server.assert_healthy();
 }
-
-/// A body declared larger than `max_body_bytes` is refused from its headers, before any of
-/// it is sent.
-#[test]
-fn a_body_declared_over_the_limit_is_refused_before_it_is_read() {
-    let dir = tempfile::tempdir().unwrap();
-    let server = Server::start(dir.path(), &[]);
-    let started = Instant::now();
-    let answer = raw_request(
-        &server,
-        "POST /v1/objects?name=big.stl HTTP/1.1\r\nHost: localhost\r\nContent-Type: model/stl\r\n\
-         Content-Length: 100000000\r\nConnection: close\r\n\r\n",
-    );
-    assert!(answer.starts_with("HTTP/1.1 413"), "{answer}");
-    assert!(answer.contains("max_body_bytes"), "{answer}");
-    // Not after a read timeout: the answer came without the body.
-    assert!(
-        started.elapsed() < Duration::from_secs(5),
-        "{:?}",
-        started.elapsed()
-    );
-}

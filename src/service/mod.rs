@@ -358,24 +358,6 @@ async fn request_deadline(
     }
 }
 
-/// A body whose declared `Content-Length` is over `max_body_bytes` is refused before a byte
-/// of it is read.
-async fn refuse_declared_oversize(
-    State(state): State<SharedState>,
-    request: Request,
-    next: Next,
-) -> Response {
-    let declared = request
-        .headers()
-        .get(axum::http::header::CONTENT_LENGTH)
-        .and_then(|v| v.to_str().ok())
-        .and_then(|v| v.trim().parse::<u64>().ok());
-    if declared.is_some_and(|n| n > state.limits.max_body_bytes as u64) {
-        return routes::body_too_large(state.limits.max_body_bytes).into_response();
-    }
-    next.run(request).await
-}
-
 /// The CORS policy of `origins`: none without them (browsers then refuse cross-origin
 /// reads), else those origins may call every route with a token.
 fn cors(origins: &[String]) -> Result<Option<tower_http::cors::CorsLayer>> {
@@ -429,10 +411,6 @@ pub fn router(state: SharedState, cors_origins: &[String]) -> Result<Router> {
             record_metrics,
         ))
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
-        .layer(middleware::from_fn_with_state(
-            Arc::clone(&state),
-            refuse_declared_oversize,
-        ))
         .layer(middleware::from_fn_with_state(
             Arc::clone(&state),
             request_deadline,
