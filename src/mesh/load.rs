@@ -205,34 +205,60 @@ fn read_obj(bytes: &[u8]) -> Result<RawMesh> {
 /// normals, and below it tobj's index arithmetic cannot overflow.
 const MAX_OBJ_INDEX: i128 = u32::MAX as i128;
 
-/// The first face index (vertex, texture coordinate or normal) whose magnitude exceeds
-/// [`MAX_OBJ_INDEX`], as an error naming the face and line. tobj multiplies indices by 3
-/// without checking: a normal index of (2⁶⁴ + 2)/3 wrapped past its bounds check and indexed
-/// out of bounds inside it (found by `holdfast fuzz`).
+/// The first face index that tobj's arithmetic cannot take, as an error naming the face and
+/// line: a magnitude beyond [`MAX_OBJ_INDEX`] (vertex, texture coordinate or normal), or a
+/// relative (negative) texture or normal index reaching before the first one. tobj resolves
+/// both unchecked: a normal index of (2⁶⁴ + 2)/3 wrapped past its bounds check and indexed out
+/// of bounds inside it, and a relative one wrapped to near 2⁶⁴, which overflowed its index
+/// arithmetic in debug builds (found by `holdfast fuzz`).
 fn obj_index_beyond_range(bytes: &[u8]) -> Option<HoldfastError> {
+    const KINDS: [(&str, &str, &str); 3] = [
+        ("v", "vertex", "vertices"),
+        ("vt", "texture", "texture coordinates"),
+        ("vn", "normal", "normals"),
+    ];
     let text = String::from_utf8_lossy(bytes);
     let mut face_index = 0usize;
+    // Vertices, texture coordinates and normals defined so far (relative indices count back
+    // from there).
+    let mut defined = [0i128; 3];
     for (line_no, line) in text.lines().enumerate() {
         let mut tokens = line.split_whitespace();
-        if tokens.next() != Some("f") {
+        let keyword = tokens.next();
+        if let Some(k) = KINDS.iter().position(|(key, _, _)| Some(*key) == keyword) {
+            defined[k] += 1;
+            continue;
+        }
+        if keyword != Some("f") {
             continue;
         }
         for token in tokens {
-            for (component, what) in token.split('/').zip(["vertex", "texture", "normal"]) {
+            for (k, component) in token.split('/').enumerate().take(3) {
+                let (_, what, plural) = KINDS[k];
                 let digits = component.trim_start_matches(['-', '+']);
                 if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
                     continue;
                 }
-                // Too many digits for i128 is out of range as well.
-                let huge = component
-                    .parse::<i128>()
-                    .map_or(true, |i| i.abs() > MAX_OBJ_INDEX);
-                if huge {
+                let problem = match component.parse::<i128>() {
+                    // Too many digits for i128 is out of range as well.
+                    Err(_) => Some(format!("beyond the {MAX_OBJ_INDEX} a mesh can have")),
+                    Ok(i) if i.abs() > MAX_OBJ_INDEX => {
+                        Some(format!("beyond the {MAX_OBJ_INDEX} a mesh can have"))
+                    }
+                    // tobj resolves relative vertex indices with saturating arithmetic and
+                    // reports them; those are named by `obj_out_of_range_face`.
+                    Ok(i) if k > 0 && i < 0 && defined[k] + i < 0 => Some(format!(
+                        "but only {} {plural} are defined before it",
+                        defined[k]
+                    )),
+                    Ok(_) => None,
+                };
+                if let Some(problem) = problem {
                     return Some(HoldfastError::new(
                         ErrorKind::InvalidMesh,
                         format!(
                             "OBJ face {face_index} (line {}) has {what} index {component}, \
-                             beyond the {MAX_OBJ_INDEX} a mesh can have",
+                             {problem}",
                             line_no + 1
                         ),
                     ));
@@ -497,8 +523,17 @@ mod tests {
             "{}",
             e.message
         );
+        let before_first = TETRA_OBJ.replace("f 1 3 2", "vn 0 0 1\nf 1//-2 3//1 2//1");
+        let e = read_mesh_bytes(before_first.as_bytes(), MeshFormat::Obj).unwrap_err();
+        assert!(
+            e.message.contains(
+                "face 0 (line 6) has normal index -2, but only 1 normals are defined before it"
+            ),
+            "{}",
+            e.message
+        );
         // Negative indices within range still count back from the last vertex.
-        let relative = TETRA_OBJ.replace("f 2 3 4", "f -3 -2 -1");
+        let relative = TETRA_OBJ.replace("f 2 3 4", "vn 0 0 1\nf -3//-1 -2//-1 -1//1");
         assert_eq!(
             read_mesh_bytes(relative.as_bytes(), MeshFormat::Obj)
                 .unwrap()
