@@ -74,6 +74,9 @@ fn seeded_slice_of_every_parser_has_no_findings() {
             "few inputs refused: {line}"
         );
         assert!(line["crashes"].as_array().unwrap().is_empty(), "{line}");
+        // In this (dev) build, arithmetic overflow in a third-party parser panics and the
+        // loader's guard turns it into an error; the loaders refuse such inputs first.
+        assert_eq!(count(line, "caught_panics"), 0, "{line}");
     }
     assert!(output.status.success(), "{:?}", output.status);
 }

@@ -14,6 +14,11 @@
 //!
 //! Not coverage-guided: without compiler instrumentation on stable, every input is a fresh
 //! stack of mutations of one seed, picked by the seed's size (small seeds more often).
+//!
+//! Run campaigns on both builds: the release build is what the service runs, and the dev
+//! build's overflow checks turn arithmetic that wraps silently in release into panics (the
+//! weld's cell overflow and tobj's index arithmetic were found that way, at nearly the
+//! release build's rate since the dependencies are optimised in dev too).
 
 pub mod mutate;
 pub mod targets;
