@@ -127,32 +127,15 @@ pub struct JobRequest {
 fn at_most_max_links<'de, D: serde::Deserializer<'de>>(
     deserializer: D,
 ) -> std::result::Result<Option<Vec<String>>, D::Error> {
-    deserializer.deserialize_option(OptionalLinkNames)
+    Ok(Option::<LinkNames>::deserialize(deserializer)?.map(|n| n.0))
 }
 
-/// `null` or [`LinkNames`].
-struct OptionalLinkNames;
+/// The list [`at_most_max_links`] reads.
+struct LinkNames(Vec<String>);
 
-impl<'de> serde::de::Visitor<'de> for OptionalLinkNames {
-    type Value = Option<Vec<String>>;
-
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "null or a list of link names")
-    }
-
-    fn visit_none<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
-        Ok(None)
-    }
-
-    fn visit_unit<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
-        Ok(None)
-    }
-
-    fn visit_some<D: serde::Deserializer<'de>>(
-        self,
-        deserializer: D,
-    ) -> std::result::Result<Self::Value, D::Error> {
-        deserializer.deserialize_seq(LinkNames).map(Some)
+impl<'de> Deserialize<'de> for LinkNames {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_seq(LinkNamesVisitor).map(LinkNames)
     }
 }
 
@@ -165,37 +148,21 @@ const MAX_PROTOCOL_PARAMETERS: usize = 256;
 fn scalar_parameters<'de, D: serde::Deserializer<'de>>(
     deserializer: D,
 ) -> std::result::Result<Option<serde_json::Map<String, Value>>, D::Error> {
-    deserializer.deserialize_option(OptionalParameters)
+    Ok(Option::<Parameters>::deserialize(deserializer)?.map(|p| p.0))
 }
 
-struct OptionalParameters;
+/// The map [`scalar_parameters`] reads.
+struct Parameters(serde_json::Map<String, Value>);
 
-impl<'de> serde::de::Visitor<'de> for OptionalParameters {
-    type Value = Option<serde_json::Map<String, Value>>;
-
-    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "null or an object of protocol parameters")
-    }
-
-    fn visit_none<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
-        Ok(None)
-    }
-
-    fn visit_unit<E: serde::de::Error>(self) -> std::result::Result<Self::Value, E> {
-        Ok(None)
-    }
-
-    fn visit_some<D: serde::Deserializer<'de>>(
-        self,
-        deserializer: D,
-    ) -> std::result::Result<Self::Value, D::Error> {
-        deserializer.deserialize_map(Parameters).map(Some)
+impl<'de> Deserialize<'de> for Parameters {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_map(ParametersVisitor).map(Parameters)
     }
 }
 
-struct Parameters;
+struct ParametersVisitor;
 
-impl<'de> serde::de::Visitor<'de> for Parameters {
+impl<'de> serde::de::Visitor<'de> for ParametersVisitor {
     type Value = serde_json::Map<String, Value>;
 
     fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -258,9 +225,9 @@ impl<'de> Deserialize<'de> for Scalar {
 }
 
 /// At most [`crate::hand::MAX_LINKS`] strings.
-struct LinkNames;
+struct LinkNamesVisitor;
 
-impl<'de> serde::de::Visitor<'de> for LinkNames {
+impl<'de> serde::de::Visitor<'de> for LinkNamesVisitor {
     type Value = Vec<String>;
 
     fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
