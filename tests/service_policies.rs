@@ -63,10 +63,16 @@ fn ids(list: &Value) -> Vec<String> {
         .collect()
 }
 
-fn wait_ended(server: &Server, token: &str, id: &str) -> Value {
+/// The job's status once it ended, read with `token` if given (panics after 120 s).
+fn wait_ended(server: &Server, token: Option<&str>, id: &str) -> Value {
     let deadline = Instant::now() + Duration::from_secs(120);
+    let path = format!("/v1/jobs/{id}");
     loop {
-        let job = call(server, token, "GET", &format!("/v1/jobs/{id}")).json();
+        let job = match token {
+            Some(token) => call(server, token, "GET", &path),
+            None => server.get(&path),
+        }
+        .json();
         if matches!(
             job["status"].as_str(),
             Some("succeeded" | "failed" | "cancelled")
@@ -221,7 +227,7 @@ fn a_tenant_sees_nothing_of_another_tenants_uploads_and_jobs() {
     .problem(422);
 
     // A's job ran untouched by B's cancel, and A can still delete its object once it ended.
-    let ended = wait_ended(&server, TOKEN_A, &job_id);
+    let ended = wait_ended(&server, Some(TOKEN_A), &job_id);
     assert_eq!(ended["status"], "succeeded", "{ended}");
     assert_eq!(
         call(
@@ -383,18 +389,7 @@ fn a_job_past_its_deadline_fails_with_its_progress() {
         "protocol_params": {"trial_s": 30.0, "dt_s": 0.001, "solver_iterations": 5,
             "rest_window_s": 0.0, "drift_window_s": 0.0}});
     let id = server.submit(&job);
-    let started = Instant::now();
-    let ended = loop {
-        let status = server.get(&format!("/v1/jobs/{id}")).json();
-        if status["status"] != "queued" && status["status"] != "running" {
-            break status;
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "still going: {status}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let ended = wait_ended(&server, None, &id);
     assert_eq!(ended["status"], "failed", "{ended}");
     assert_eq!(ended["error"]["kind"], "deadline_exceeded", "{ended}");
     let detail = ended["error"]["detail"].as_str().unwrap();
@@ -534,14 +529,7 @@ fn a_job_whose_process_dies_fails_alone() {
         .status()
         .unwrap();
     assert!(killed.success());
-    let ended = loop {
-        let status = server.get(&format!("/v1/jobs/{id}")).json();
-        if status["status"] != "queued" && status["status"] != "running" {
-            break status;
-        }
-        assert!(Instant::now() < deadline, "still going: {status}");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let ended = wait_ended(&server, None, &id);
     assert_eq!(ended["status"], "failed", "{ended}");
     assert_eq!(ended["error"]["kind"], "crashed", "{ended}");
     let detail = ended["error"]["detail"].as_str().unwrap();
@@ -558,15 +546,7 @@ fn a_job_over_its_memory_limit_fails_and_the_server_stays() {
     let server = Server::start(dir.path(), &["--max-job-memory-mb", "1"]);
     let id = server.submit(&json!({"kind": "synthesize", "hand": "parallel_jaw",
         "object": "box", "count": 1, "seed": 0, "steps": 5}));
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let ended = loop {
-        let status = server.get(&format!("/v1/jobs/{id}")).json();
-        if status["status"] != "queued" && status["status"] != "running" {
-            break status;
-        }
-        assert!(Instant::now() < deadline, "still going: {status}");
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let ended = wait_ended(&server, None, &id);
     assert_eq!(ended["status"], "failed", "{ended}");
     assert_eq!(ended["error"]["kind"], "crashed", "{ended}");
     assert!(

@@ -359,22 +359,12 @@ fn seed(name: impl Into<String>, bytes: impl Into<Vec<u8>>, shape: Shape) -> See
     }
 }
 
-/// Files of `dir` ending in one of `extensions`, sorted by name (a campaign's inputs depend
-/// on the corpus order).
-fn files(dir: &Path, extensions: &[&str]) -> Vec<PathBuf> {
-    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
-        })
-        .collect();
-    out.sort();
-    out
+/// Files of `dir` with `extension`, sorted (a campaign's inputs depend on the corpus order):
+/// the built-ins' listing, one extension at a time so no two share a stem.
+fn files(dir: &Path, extension: &str) -> Vec<PathBuf> {
+    crate::service::catalog::files_by_stem(dir, &[extension])
+        .into_values()
+        .collect()
 }
 
 fn file_seeds(paths: &[PathBuf], shape: impl Fn(&[u8]) -> Shape) -> Result<Vec<Seed>> {
@@ -414,12 +404,12 @@ pub fn corpus(target: FuzzTarget, dirs: &CorpusDirs) -> Result<Vec<Seed>> {
     let objects = dirs.fixtures.join("objects");
     let mut seeds = match target {
         FuzzTarget::Urdf => {
-            let mut s = file_seeds(&files(&hands, &["urdf"]), |_| Shape::Xml)?;
+            let mut s = file_seeds(&files(&hands, "urdf"), |_| Shape::Xml)?;
             s.push(seed("mesh_urdf", MESH_URDF, Shape::Xml));
             s
         }
         FuzzTarget::Mjcf => {
-            let mut s = file_seeds(&files(&hands, &["xml"]), |_| Shape::Xml)?;
+            let mut s = file_seeds(&files(&hands, "xml"), |_| Shape::Xml)?;
             let shared = [
                 "allegro_right/right_hand.xml",
                 "shadow_dexgraspnet/shadow_hand_wrist_free.xml",
@@ -431,19 +421,19 @@ pub fn corpus(target: FuzzTarget, dirs: &CorpusDirs) -> Result<Vec<Seed>> {
             s
         }
         FuzzTarget::Obj => {
-            let mut s = file_seeds(&files(&objects, &["obj"]), mesh_shape)?;
+            let mut s = file_seeds(&files(&objects, "obj"), mesh_shape)?;
             s.push(seed("tetra.obj", TETRA_OBJ, Shape::Lines));
             s.push(seed("quad.obj", QUAD_OBJ, Shape::Lines));
             s
         }
         FuzzTarget::Stl => {
-            let mut s = file_seeds(&files(&objects, &["stl"]), mesh_shape)?;
+            let mut s = file_seeds(&files(&objects, "stl"), mesh_shape)?;
             s.push(seed("tetra_ascii.stl", tetra_ascii_stl(), Shape::Lines));
             s.push(seed("tetra_binary.stl", tetra_binary_stl(), Shape::Binary));
             s
         }
         FuzzTarget::Ply => {
-            let mut s = file_seeds(&files(&objects, &["ply"]), mesh_shape)?;
+            let mut s = file_seeds(&files(&objects, "ply"), mesh_shape)?;
             s.push(seed("tetra_ascii.ply", tetra_ascii_ply(), Shape::Lines));
             s.push(seed("tetra_le.ply", tetra_binary_ply(false), Shape::Binary));
             s.push(seed("tetra_be.ply", tetra_binary_ply(true), Shape::Binary));
