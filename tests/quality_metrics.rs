@@ -617,14 +617,45 @@ fn bad_inputs_name_the_contact() {
         let p = QualityParams { edges, ..params };
         expect_error(&good, &p, "need 3 to 256 edges");
     }
+    for characteristic_length in [0.0, 1e-300, 1e300, f64::NAN] {
+        let p = QualityParams {
+            scaling: WrenchScaling {
+                characteristic_length,
+                ..WrenchScaling::default()
+            },
+            ..params
+        };
+        expect_error(&good, &p, "characteristic length");
+    }
+    // A finite but absurd lever arm: refused naming the contact, where it overflowed the hull.
+    let mut far_point = good.clone();
+    far_point[1].point = Point3::new(1e300, 0.0, 0.0);
+    expect_error(
+        &far_point,
+        &params,
+        "contact 1: point [1e300, 0.0, 0.0] is 1e300",
+    );
+    // The bound is in characteristic lengths: the same set scaled by 100 with L scaled alike
+    // is the same grasp and is scored.
+    let scaled: Vec<Contact> = good
+        .iter()
+        .map(|c| Contact {
+            point: Point3::from(c.point.coords * 100.0),
+            normal: c.normal,
+        })
+        .collect();
     let p = QualityParams {
         scaling: WrenchScaling {
-            characteristic_length: 0.0,
+            characteristic_length: 100.0 * params.scaling.characteristic_length,
             ..WrenchScaling::default()
         },
         ..params
     };
-    expect_error(&good, &p, "characteristic length");
+    let (unscaled, rescaled) = (
+        evaluate_contacts(&good, &params).unwrap(),
+        evaluate_contacts(&scaled, &p).unwrap(),
+    );
+    assert!((unscaled.margin - rescaled.margin).abs() < 1e-9);
 }
 
 #[test]

@@ -13,6 +13,11 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 /// (i.e. singular values of G below 1e-5 of the largest).
 pub const RANK_RELATIVE_TOLERANCE: f64 = 1e-10;
 
+/// Smallest and largest characteristic length L (m): a grain of dust to a building. Past
+/// them the torque rows of G are 10¹⁰ times smaller or larger than the force rows and no
+/// metric computed from them means anything.
+pub const CHARACTERISTIC_LENGTH_RANGE_M: [f64; 2] = [1e-6, 1e3];
+
 /// Where torques are taken and how they are scaled to force units.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WrenchScaling {
@@ -32,7 +37,7 @@ impl Default for WrenchScaling {
 }
 
 impl WrenchScaling {
-    /// Checks that the origin is finite and L is finite and positive.
+    /// Checks that the origin is finite and L within [`CHARACTERISTIC_LENGTH_RANGE_M`].
     pub fn validate(&self) -> Result<()> {
         if !self.torque_origin.coords.iter().all(|c| c.is_finite()) {
             return Err(HoldfastError::new(
@@ -44,10 +49,11 @@ impl WrenchScaling {
             ));
         }
         let l = self.characteristic_length;
-        if !(l.is_finite() && l > 0.0) {
+        let [low, high] = CHARACTERISTIC_LENGTH_RANGE_M;
+        if !(low..=high).contains(&l) {
             return Err(HoldfastError::new(
                 ErrorKind::InvalidArgument,
-                format!("characteristic length {l} m must be finite and positive"),
+                format!("characteristic length {l:?} m must be within {low:e} and {high:e} m"),
             ));
         }
         Ok(())

@@ -32,8 +32,8 @@ pub use estimate::{
     DEFAULT_EIGEN_THRESHOLD, FcEstimateParams, FcEstimateTerms, FcVariant, fc_estimate,
 };
 pub use grasp_matrix::{
-    RANK_RELATIVE_TOLERANCE, WrenchScaling, cone_edge_forces, friction_cone_frame,
-    grasp_gram_matrix, grasp_matrix, grasp_rank,
+    CHARACTERISTIC_LENGTH_RANGE_M, RANK_RELATIVE_TOLERANCE, WrenchScaling, cone_edge_forces,
+    friction_cone_frame, grasp_gram_matrix, grasp_matrix, grasp_rank,
 };
 pub use margin::{MARGIN_TOLERANCE, MAX_FRICTION_SEARCHED, regular_simplex_wrenches};
 pub use q1::{FerrariCanny, wrench_hull_metrics};
@@ -200,7 +200,7 @@ fn check_friction(mu: f64) -> Result<()> {
         Ok(())
     } else {
         Err(invalid(format!(
-            "friction coefficient {mu} must be within 0 and {MAX_FRICTION}"
+            "friction coefficient {mu:?} must be within 0 and {MAX_FRICTION}"
         )))
     }
 }
@@ -377,13 +377,44 @@ fn ferrari_canny_of(
 /// Every metric of `contacts` at `params`: force closure, s*, μ*, Q1, hull volume, the estimate
 /// and the rank. Errors (kind `InvalidArgument`, naming the contact) on no contacts, zero or
 /// non-finite normals, non-finite points, μ < 0 or non-finite, edges outside
-/// 3..=[`MAX_CONE_EDGES`], L ≤ 0; degenerate but valid sets (coincident contacts, too few
-/// contacts) give `force_closure: false`.
+/// 3..=[`MAX_CONE_EDGES`], L outside [`CHARACTERISTIC_LENGTH_RANGE_M`], a contact farther
+/// than [`MAX_LEVER_ARM_LENGTHS`] from the torque origin; degenerate but valid sets
+/// (coincident contacts, too few contacts) give `force_closure: false`.
 pub fn evaluate_contacts(contacts: &[Contact], params: &QualityParams) -> Result<QualityReport> {
     check_friction(params.mu)?;
     check_edges(params.edges)?;
     let set = ContactSet::new(contacts, &params.scaling)?;
+    check_lever_arms(&set)?;
     evaluate_set(&set, params)
+}
+
+/// Farthest a contact of a scored set may lie from the torque origin, in characteristic
+/// lengths. A contact 10³ L away touches no object of size L, and lever arms past it (a point
+/// at 10³⁰⁰ m) overflow the wrench hull's arithmetic into a Qhull precision failure.
+pub const MAX_LEVER_ARM_LENGTHS: f64 = 1e3;
+
+/// Refuses a set with a contact farther than [`MAX_LEVER_ARM_LENGTHS`] from the torque origin,
+/// naming it.
+fn check_lever_arms(set: &ContactSet) -> Result<()> {
+    for (i, point) in set.points.iter().enumerate() {
+        // Scaled by its largest coordinate first: |(10³⁰⁰, 0, 0)|² overflows.
+        let arm = set.scaling.scaled_arm(point);
+        let largest = arm.amax();
+        let arm = if largest > 0.0 {
+            largest * (arm / largest).norm()
+        } else {
+            0.0
+        };
+        if arm.is_nan() || arm > MAX_LEVER_ARM_LENGTHS {
+            return Err(invalid(format!(
+                "contact {i}: point {:?} is {arm:e} characteristic lengths ({:?} m) from the \
+                 torque origin; at most {MAX_LEVER_ARM_LENGTHS:e}",
+                point.coords.as_slice(),
+                set.scaling.characteristic_length
+            )));
+        }
+    }
+    Ok(())
 }
 
 pub(crate) fn evaluate_set(set: &ContactSet, params: &QualityParams) -> Result<QualityReport> {

@@ -347,12 +347,12 @@ fn check_params(params: &SynthParams) -> Result<()> {
     ];
     for (name, v) in unit {
         if !(0.0..=1.0).contains(&v) {
-            return invalid(format!("{name} must be in [0, 1], got {v}"));
+            return invalid(format!("{name} must be in [0, 1], got {v:?}"));
         }
     }
     if !m.target.is_finite() {
         return invalid(format!(
-            "sampler.margin_refinement.target must be finite, got {}",
+            "sampler.margin_refinement.target must be finite, got {:?}",
             m.target
         ));
     }
@@ -367,13 +367,13 @@ fn check_params(params: &SynthParams) -> Result<()> {
         && !min.is_finite()
     {
         return invalid(format!(
-            "filter.min_squeeze_margin must be finite, got {min}"
+            "filter.min_squeeze_margin must be finite, got {min:?}"
         ));
     }
     let i = &params.init;
     if !(i.distance_min >= 0.0 && i.distance_max >= i.distance_min && i.distance_max.is_finite()) {
         return invalid(format!(
-            "init distances must satisfy 0 ≤ distance_min ≤ distance_max, got {} and {}",
+            "init distances must satisfy 0 ≤ distance_min ≤ distance_max, got {:?} and {:?}",
             i.distance_min, i.distance_max
         ));
     }
@@ -385,7 +385,7 @@ pub(crate) fn require_positive(settings: &[(&str, f64)]) -> Result<()> {
     match settings.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
         Some((name, v)) => Err(HoldfastError::new(
             ErrorKind::InvalidArgument,
-            format!("{name} must be finite and positive, got {v}"),
+            format!("{name} must be finite and positive, got {v:?}"),
         )),
         None => Ok(()),
     }
@@ -396,7 +396,7 @@ pub(crate) fn require_non_negative(settings: &[(&str, f64)]) -> Result<()> {
     match settings.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
         Some((name, v)) => Err(HoldfastError::new(
             ErrorKind::InvalidArgument,
-            format!("{name} must be finite and ≥ 0, got {v}"),
+            format!("{name} must be finite and ≥ 0, got {v:?}"),
         )),
         None => Ok(()),
     }

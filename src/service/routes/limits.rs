@@ -10,12 +10,14 @@ use crate::hand::{
     FileConfinement, MAX_COLLISION_SHAPES, MAX_INCLUDES, MAX_JOINTS, MAX_LINKS, MAX_MESH_TRIANGLES,
     MAX_XML_DEPTH, MAX_XML_ELEMENTS, MAX_XML_TEXT_ATTRIBUTE_BYTES,
 };
-use crate::quality::MAX_CONE_EDGES;
+use crate::quality::{
+    CHARACTERISTIC_LENGTH_RANGE_M, MAX_CONE_EDGES, MAX_FRICTION, MAX_LEVER_ARM_LENGTHS,
+};
 use crate::service::routes::MAX_PAGE_SIZE;
 use crate::service::{Limits, SharedState};
 use crate::sim::{
-    DT_RANGE_S, MAX_APPROACH_S, MAX_APPROACH_WAYPOINTS, MAX_DROP_STEPS, MAX_PHASE_S,
-    MAX_SOLVER_ITERATIONS, MAX_SUBSTEPS_PER_GRASP,
+    DENSITY_RANGE_KG_M3, DT_RANGE_S, MASS_RANGE_KG, MAX_APPROACH_S, MAX_APPROACH_WAYPOINTS,
+    MAX_DROP_STEPS, MAX_GRAVITY_M_S2, MAX_PHASE_S, MAX_SOLVER_ITERATIONS, MAX_SUBSTEPS_PER_GRASP,
 };
 use crate::synth::MAX_OBJECT_SAMPLES;
 
@@ -26,7 +28,8 @@ pub struct Limit {
     pub name: &'static str,
     /// Its value, in `unit`.
     pub value: f64,
-    /// `bytes`, `count`, `s`, `steps`, `levels` or `files`.
+    /// `bytes`, `count`, `s`, `steps`, `levels`, `files`, `kg`, `kg/m³`, `m/s²`, `m` or
+    /// `ratio` (dimensionless).
     pub unit: &'static str,
     /// What it bounds.
     pub bounds: &'static str,
@@ -269,6 +272,60 @@ pub fn limits(limits: &Limits) -> Vec<Limit> {
             MAX_SUBSTEPS_PER_GRASP as f64,
             "steps",
             "solver substeps of one grasp's protocol, all phases (422)",
+        ),
+        fixed(
+            "min_object_mass_kg",
+            MASS_RANGE_KG[0],
+            "kg",
+            "a job's mass and the protocol's object_mass_kg, from below (422)",
+        ),
+        fixed(
+            "max_object_mass_kg",
+            MASS_RANGE_KG[1],
+            "kg",
+            "a job's mass and the protocol's object_mass_kg, from above (422)",
+        ),
+        fixed(
+            "min_density_kg_m3",
+            DENSITY_RANGE_KG_M3[0],
+            "kg/m³",
+            "object_density_kg_m3 and link_density_kg_m3, from below (422)",
+        ),
+        fixed(
+            "max_density_kg_m3",
+            DENSITY_RANGE_KG_M3[1],
+            "kg/m³",
+            "object_density_kg_m3 and link_density_kg_m3, from above (422)",
+        ),
+        fixed(
+            "max_gravity_m_s2",
+            MAX_GRAVITY_M_S2,
+            "m/s²",
+            "the protocol's gravity_m_s2 (422)",
+        ),
+        fixed(
+            "max_friction",
+            MAX_FRICTION,
+            "ratio",
+            "a job's or quality request's mu and the protocol's friction (422)",
+        ),
+        fixed(
+            "min_characteristic_length_m",
+            CHARACTERISTIC_LENGTH_RANGE_M[0],
+            "m",
+            "a quality request's characteristic_length, from below (422)",
+        ),
+        fixed(
+            "max_characteristic_length_m",
+            CHARACTERISTIC_LENGTH_RANGE_M[1],
+            "m",
+            "a quality request's characteristic_length, from above (422)",
+        ),
+        fixed(
+            "max_lever_arm_lengths",
+            MAX_LEVER_ARM_LENGTHS,
+            "ratio",
+            "a quality contact's distance from the torque origin, in characteristic lengths (422)",
         ),
     ]
 }

@@ -460,7 +460,7 @@ impl ProtocolParams {
             let ok = value.is_finite() && (value > 0.0 || (zero_allowed && value == 0.0));
             if !ok {
                 return Err(invalid(format!(
-                    "protocol parameter {name} = {value} must be finite and {}",
+                    "protocol parameter {name} = {value:?} must be finite and {}",
                     if zero_allowed { "≥ 0" } else { "> 0" }
                 )));
             }
@@ -469,7 +469,7 @@ impl ProtocolParams {
             && !(rho.is_finite() && rho > 0.0)
         {
             return Err(invalid(format!(
-                "protocol parameter object_density_kg_m3 = {rho} must be finite and > 0"
+                "protocol parameter object_density_kg_m3 = {rho:?} must be finite and > 0"
             )));
         }
         // Physical ranges: values past them describe nothing a hand grasps (a 10³⁰⁰ kg
@@ -508,7 +508,7 @@ impl ProtocolParams {
         }
         if !(e.drift_safety_factor.is_finite() && e.drift_safety_factor >= 1.0) {
             return Err(invalid(format!(
-                "protocol parameter drift_safety_factor = {} must be finite and ≥ 1",
+                "protocol parameter drift_safety_factor = {:?} must be finite and ≥ 1",
                 e.drift_safety_factor
             )));
         }
@@ -522,7 +522,7 @@ impl ProtocolParams {
         if approach_s > MAX_APPROACH_S {
             return Err(invalid(format!(
                 "protocol parameters approach_waypoints × approach_waypoint_s give an approach of \
-                 {approach_s} s (both legs); at most {MAX_APPROACH_S} s"
+                 {approach_s:?} s (both legs); at most {MAX_APPROACH_S} s"
             )));
         }
         for (name, value) in [
@@ -548,7 +548,7 @@ impl ProtocolParams {
         ] {
             if value > MAX_PHASE_S {
                 return Err(invalid(format!(
-                    "protocol parameter {name} = {value} s is more than the {MAX_PHASE_S} s a \
+                    "protocol parameter {name} = {value:?} s is more than the {MAX_PHASE_S} s a \
                      phase may last"
                 )));
             }
@@ -556,7 +556,7 @@ impl ProtocolParams {
         let [dt_min, dt_max] = DT_RANGE_S;
         if !(dt_min..=dt_max).contains(&i.dt_s) {
             return Err(invalid(format!(
-                "protocol parameter dt_s = {} must be within {dt_min}..={dt_max} s",
+                "protocol parameter dt_s = {:?} must be within {dt_min}..={dt_max} s",
                 i.dt_s
             )));
         }
