@@ -329,6 +329,11 @@ fn the_limits_route_lists_every_bound_with_its_value() {
         value("max_substeps_per_grasp")["value"],
         holdfast::sim::MAX_SUBSTEPS_PER_GRASP as f64
     );
+    assert_eq!(
+        value("max_lever_arm_lengths")["value"],
+        holdfast::quality::MAX_LEVER_ARM_LENGTHS
+    );
+    assert_eq!(value("max_object_mass_kg")["unit"], "kg");
     // The flag's value is the one enforced.
     let job = json!({"kind": "synthesize", "hand": "three_finger", "object": "sphere",
         "count": 1, "steps": 1235});
@@ -797,8 +802,8 @@ fn the_zero_crc_matches_a_direct_computation() {
 }
 
 /// No route decodes `Content-Encoding: gzip`: a gzip bomb (1 GiB of zeros in 6.8 MB) is
-/// taken as the opaque bytes it is and refused, and the server's memory never holds the
-/// gigabyte.
+/// refused 415 with `Accept-Encoding: identity` before its bytes are read, and the server's
+/// memory never holds the gigabyte.
 #[test]
 fn a_gzip_bomb_is_not_expanded() {
     let dir = tempfile::tempdir().unwrap();
@@ -821,10 +826,19 @@ fn a_gzip_bomb_is_not_expanded() {
             .send(&bomb[..])
             .expect("the request is answered");
         let status = response.status().as_u16();
+        let accepted = response
+            .headers()
+            .get("accept-encoding")
+            .map(|v| v.to_str().unwrap().to_owned());
         let body = response.body_mut().read_to_string().unwrap();
-        assert!((400..500).contains(&status), "{path}: {status} {body}");
+        assert_eq!(status, 415, "{path}: {body}");
+        assert_eq!(accepted.as_deref(), Some("identity"), "{path}");
         let problem: serde_json::Value = serde_json::from_str(&body).unwrap();
-        assert_eq!(problem["status"], status, "{path}: {problem}");
+        assert_eq!(problem["status"], 415, "{path}: {problem}");
+        assert!(
+            detail(&problem).contains("Content-Encoding 'gzip'"),
+            "{problem}"
+        );
         server.assert_alive_and_fast(&format!("a gzip bomb to {path}"));
     }
     // Also a gzip-encoded job that would be valid decoded is refused: not decoded.
@@ -840,15 +854,34 @@ fn a_gzip_bomb_is_not_expanded() {
         out.extend_from_slice(&(text.len() as u32).to_le_bytes());
         out
     };
-    let mut response = agent
-        .post(&server.url("/v1/jobs"))
-        .header("content-type", "application/json")
-        .header("content-encoding", "gzip")
-        .send(&small[..])
-        .unwrap();
-    assert_eq!(response.status().as_u16(), 400);
-    let body = response.body_mut().read_to_string().unwrap();
-    assert!(body.contains("malformed JSON"), "{body}");
+    for encoding in ["gzip", "identity, gzip", "br"] {
+        let p = server
+            .send(
+                "POST",
+                "/v1/jobs",
+                &[
+                    ("content-type", "application/json"),
+                    ("content-encoding", encoding),
+                ],
+                &small,
+            )
+            .problem(415);
+        assert_eq!(
+            p["type"], "urn:holdfast:problem:unsupported_content_encoding",
+            "{p}"
+        );
+    }
+    // `identity` is no encoding: the same job sent as itself is accepted.
+    let r = server.send(
+        "POST",
+        "/v1/jobs",
+        &[
+            ("content-type", "application/json"),
+            ("content-encoding", "identity"),
+        ],
+        job.to_string().as_bytes(),
+    );
+    assert_eq!(r.status, 202, "{}", r.body);
     assert_peak_memory_under(&server, baseline + 256, "gzip bombs");
     assert_eq!(
         server.get("/v1/objects").json().as_array().unwrap().len(),
@@ -1070,7 +1103,8 @@ fn absurd_numbers_are_refused_with_422s() {
         (
             sv,
             "\"count\": 1, \"protocol_params\": {\"dt_s\": 1e-300}",
-            Some("dt_s"),
+            // Named as written, not as 300 digits of zeros.
+            Some("dt_s = 1e-300 must be within"),
         ),
         (
             sv,
@@ -1132,6 +1166,10 @@ fn absurd_numbers_are_refused_with_422s() {
         (
             json!({"characteristic_length": -1.0}),
             "characteristic length",
+        ),
+        (
+            json!({"characteristic_length": 1e300}),
+            "characteristic length 1e300 m must be within",
         ),
     ] {
         let mut request = fields.clone();

@@ -204,6 +204,27 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     sync_dir(parent)
 }
 
+/// Makes the files at `paths`, written since `root` was created, durable with every directory
+/// from theirs up to `root`'s parent (which gains `root` itself as an entry).
+fn sync_written(root: &Path, paths: &[PathBuf]) -> Result<()> {
+    let mut dirs = std::collections::BTreeSet::new();
+    for path in paths {
+        std::fs::File::open(path)
+            .and_then(|f| f.sync_all())
+            .map_err(|e| HoldfastError::io(path, &e))?;
+        let mut dir = path.parent();
+        while let Some(d) = dir.filter(|d| d.starts_with(root)) {
+            dirs.insert(d.to_path_buf());
+            dir = d.parent();
+        }
+    }
+    // Deepest first, so that each directory is synced after the entries below it.
+    for dir in dirs.iter().rev() {
+        sync_dir(dir)?;
+    }
+    sync_dir(root.parent().unwrap_or(root))
+}
+
 /// Makes a directory's entries (a rename, a new subdirectory) durable.
 fn sync_dir(dir: &Path) -> Result<()> {
     std::fs::File::open(dir)
@@ -532,8 +553,9 @@ impl Catalog {
     }
 
     /// Stores an uploaded hand: the description under `name` and its meshes in a directory
-    /// of their own, then loads it (meshes resolve there). On a load error nothing is kept;
-    /// the error names files by their upload names.
+    /// of their own, then loads it (meshes resolve there) and, once it loads, makes the files
+    /// durable before the row is written. On a load error nothing is kept; the error names
+    /// files by their upload names.
     pub fn add_hand(
         &self,
         tenant: &Tenant,
@@ -560,13 +582,22 @@ impl Catalog {
         let dir = self.store.data_dir().join(&dir_rel);
         let file_name = safe_relative(name)?;
         let keep = || -> Result<(HandModel, PathBuf)> {
-            for mesh in meshes {
-                write_file(&dir.join(safe_relative(&mesh.name)?), &mesh.bytes)?;
+            // Written plainly first: the loader reads the files where the description names
+            // them, and a hand it refuses should cost no fsync. A crash before the row leaves
+            // a directory without one, which the next start sweeps.
+            let mut written = Vec::with_capacity(meshes.len() + 1);
+            for (rel, bytes) in meshes
+                .iter()
+                .map(|m| (safe_relative(&m.name), &m.bytes[..]))
+                .chain(std::iter::once((Ok(file_name.clone()), description)))
+            {
+                let path = dir.join(rel?);
+                let parent = path.parent().unwrap_or(&dir);
+                std::fs::create_dir_all(parent).map_err(|e| HoldfastError::io(parent, &e))?;
+                std::fs::write(&path, bytes).map_err(|e| HoldfastError::io(&path, &e))?;
+                written.push(path);
             }
             let path = dir.join(&file_name);
-            write_file(&path, description)?;
-            // The upload's directory itself is a new entry of hands/.
-            sync_dir(dir.parent().unwrap_or(&dir))?;
             let model = HandModel::load(
                 &path,
                 &HandLoadOptions {
@@ -576,6 +607,7 @@ impl Catalog {
                     ..HandLoadOptions::default()
                 },
             )?;
+            sync_written(&dir, &written)?;
             Ok((model, path))
         };
         let (model, path) = match keep() {

@@ -358,6 +358,56 @@ async fn request_deadline(
     }
 }
 
+/// A body sent compressed (`Content-Encoding` other than `identity`) is answered 415 with
+/// `Accept-Encoding: identity` (RFC 7694) and never decoded: the size limits count the bytes
+/// received, and a 60 kB gzip expands to gigabytes. Up to `max_body_bytes` of it are read and
+/// dropped first, so that the client, still sending, reads the answer instead of a reset.
+async fn refuse_content_encoding(
+    State(state): State<SharedState>,
+    request: Request,
+    next: Next,
+) -> Response {
+    use axum::http::header::{ACCEPT_ENCODING, CONTENT_ENCODING, HeaderValue};
+    use futures_util::StreamExt;
+    let encodings: Vec<String> = request
+        .headers()
+        .get_all(CONTENT_ENCODING)
+        .iter()
+        .flat_map(|v| {
+            String::from_utf8_lossy(v.as_bytes())
+                .split(',')
+                .map(|e| e.trim().to_ascii_lowercase())
+                .filter(|e| !e.is_empty() && e != "identity")
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    if encodings.is_empty() {
+        return next.run(request).await;
+    }
+    let mut unread = state.limits.max_body_bytes;
+    let mut body = request.into_body().into_data_stream();
+    while let Some(Ok(chunk)) = body.next().await {
+        match unread.checked_sub(chunk.len()) {
+            Some(left) => unread = left,
+            None => break,
+        }
+    }
+    let mut response = Problem::new(
+        axum::http::StatusCode::UNSUPPORTED_MEDIA_TYPE,
+        "unsupported_content_encoding",
+        "unsupported content encoding",
+        format!(
+            "bodies are taken uncompressed; Content-Encoding '{}' is not accepted",
+            encodings.join(", ")
+        ),
+    )
+    .into_response();
+    response
+        .headers_mut()
+        .insert(ACCEPT_ENCODING, HeaderValue::from_static("identity"));
+    response
+}
+
 /// The CORS policy of `origins`: none without them (browsers then refuse cross-origin
 /// reads), else those origins may call every route with a token.
 fn cors(origins: &[String]) -> Result<Option<tower_http::cors::CorsLayer>> {
@@ -392,7 +442,7 @@ fn cors(origins: &[String]) -> Result<Option<tower_http::cors::CorsLayer>> {
 }
 
 /// The router with every route and layer (request ids, tracing, CORS, authentication,
-/// request deadline, metrics, body limit, panics as 500 problems).
+/// request deadline, compressed bodies refused, metrics, body limit, panics as 500 problems).
 pub fn router(state: SharedState, cors_origins: &[String]) -> Result<Router> {
     let request_id = axum::http::HeaderName::from_static(REQUEST_ID_HEADER);
     let trace = TraceLayer::new_for_http().make_span_with(|request: &Request| {
@@ -411,6 +461,10 @@ pub fn router(state: SharedState, cors_origins: &[String]) -> Result<Router> {
             record_metrics,
         ))
         .layer(DefaultBodyLimit::max(state.limits.max_body_bytes))
+        .layer(middleware::from_fn_with_state(
+            Arc::clone(&state),
+            refuse_content_encoding,
+        ))
         .layer(middleware::from_fn_with_state(
             Arc::clone(&state),
             request_deadline,
