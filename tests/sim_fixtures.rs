@@ -88,10 +88,15 @@ fn single_fingertip_touching_slips() {
     let root = Isometry3::translation(0.0, -0.03, -0.08);
     let g = grasp(&root, &[("left_finger_joint", 0.05)]);
     assert_touching(&h, &o, &g);
-    let r = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
+    let out = run(&h, &o, &[g], &ProtocolParams::default());
+    let r = &out.results[0];
     assert_eq!(r.failure_reason, Some(FailureReason::Slipped), "{r:?}");
     // It presses alone: nothing opposes it, so the released box is shoved out of the grasp.
     assert_eq!(r.failed_trial, Some(Phase::Release));
+    assert_eq!(
+        out.summary.failure_phases,
+        [("release".to_string(), 1)].into()
+    );
     assert!(!r.contacts.is_empty());
     assert!(
         r.contacts.iter().all(|c| c.link == "left_finger"),

@@ -61,6 +61,12 @@ fn batch_output_has_the_documented_shape_in_input_order() {
     assert_eq!(s.per_direction_hold_rate["+x"], 0.5);
     assert_eq!(s.failure_reasons["penetration"], 1);
     assert_eq!(s.failure_reasons["lost_contact"], 1);
+    // By phase: the pre-check refused one, the other had no force-carrying contact at the
+    // squeeze's end.
+    assert_eq!(
+        s.failure_phases,
+        [("precheck".to_string(), 1), ("squeeze".to_string(), 1)].into()
+    );
     assert_eq!(s.penetration.rejected, 1);
     let json: serde_json::Value = serde_json::to_value(&out).unwrap();
     assert_eq!(json["protocol"]["name"], "six_axis_gravity");

@@ -189,6 +189,7 @@ fn run_case(
             "success_rate": validation.summary.success_rate,
             "succeeded": validation.results.iter().filter(|r| r.success).count(),
             "failure_reasons": validation.summary.failure_reasons,
+            "failure_phases": validation.summary.failure_phases,
             "per_direction_hold_rate": validation.summary.per_direction_hold_rate,
             "seconds": seconds,
             "grasps_per_second": per_second(passing.len()),

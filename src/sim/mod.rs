@@ -224,6 +224,11 @@ pub struct BatchSummary {
     pub per_direction_hold_rate: BTreeMap<String, f64>,
     /// Failed grasps counted by reason.
     pub failure_reasons: BTreeMap<String, usize>,
+    /// Failed grasps counted by the phase that failed them: `precheck` (penetration),
+    /// `approach`, `squeeze` (also no contact carrying force after it), `release`, or
+    /// `trials` (any direction; `per_direction_hold_rate` splits them).
+    #[serde(default)]
+    pub failure_phases: BTreeMap<String, usize>,
     /// Pre-check penetration statistics.
     pub penetration: PenetrationStats,
     /// Mean number of force-carrying contacts after the squeeze.
@@ -341,6 +346,20 @@ pub(crate) fn cancelled() -> HoldfastError {
     HoldfastError::new(ErrorKind::Cancelled, "validation cancelled")
 }
 
+/// The phase that failed a grasp that did not hold, as [`BatchSummary::failure_phases`]
+/// names it.
+fn failure_phase(result: &GraspResult) -> &'static str {
+    match (result.failed_trial, result.failure_reason) {
+        (Some(Phase::Trial(_)), _) => "trials",
+        (Some(phase), _) => phase.as_str(),
+        (None, Some(FailureReason::Penetration)) => "precheck",
+        // Checked at the squeeze's end: no contact carries force.
+        (None, Some(FailureReason::LostContact)) => "squeeze",
+        (None, Some(reason)) => reason.as_str(),
+        (None, None) => "unknown",
+    }
+}
+
 /// The batch summary of `results`.
 pub fn summarize(results: &[GraspResult], protocol: &ProtocolParams) -> BatchSummary {
     let count = results.len();
@@ -367,12 +386,19 @@ pub fn summarize(results: &[GraspResult], protocol: &ProtocolParams) -> BatchSum
             .entry(reason.as_str().to_string())
             .or_insert(0) += 1;
     }
+    let mut failure_phases = BTreeMap::new();
+    for result in results.iter().filter(|r| !r.success) {
+        *failure_phases
+            .entry(failure_phase(result).to_string())
+            .or_insert(0) += 1;
+    }
     let penetrations = results.iter().map(|r| r.max_penetration_m);
     BatchSummary {
         count,
         success_rate: rate(results.iter().filter(|r| r.success).count()),
         per_direction_hold_rate,
         failure_reasons,
+        failure_phases,
         penetration: PenetrationStats {
             mean_m: if count == 0 {
                 0.0
