@@ -282,6 +282,9 @@ impl AppState {
         routes::quality::QualityRequest,
         routes::health::Health,
         routes::limits::Limit,
+        routes::FileBody,
+        routes::objects::ObjectUploadForm,
+        routes::hands::HandUploadForm,
     )),
     tags(
         (name = "objects", description = "Object meshes (OBJ, STL, PLY)"),

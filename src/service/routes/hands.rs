@@ -15,7 +15,9 @@ use crate::service::catalog::{Asset, UploadedFile};
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::store::AssetKind;
 
-use super::{PageQuery, QueryOrProblem, body_or_problem, is_multipart, multipart_problem};
+use super::{
+    FileBody, PageQuery, QueryOrProblem, body_or_problem, is_multipart, multipart_problem,
+};
 
 /// Query of a hand upload.
 #[derive(Debug, Deserialize, IntoParams)]
@@ -38,17 +40,33 @@ fn default_name(description: &[u8]) -> String {
     }
 }
 
+/// The multipart form of `POST /v1/hands` (documents the route; the handler reads the parts
+/// itself).
+#[derive(utoipa::ToSchema)]
+pub struct HandUploadForm {
+    /// The URDF or MJCF document.
+    #[schema(value_type = FileBody)]
+    pub description: Vec<u8>,
+    /// The files the description refers to, each part's file name the path it uses.
+    #[schema(value_type = Vec<FileBody>, required = false)]
+    pub meshes: Vec<Vec<u8>>,
+}
+
 /// Upload a hand description.
 #[utoipa::path(
     post,
     path = "/v1/hands",
+    operation_id = "create_hand",
     tag = "hands",
     params(HandQuery),
     request_body(
         description = "The URDF or MJCF document as the body, or multipart/form-data with a \
             `description` part and any number of `meshes` parts whose file names are the paths \
             the description refers to (relative, or the part after `package://NAME/`)",
-        content(("application/xml"), ("multipart/form-data"))
+        content(
+            (FileBody = "application/xml"),
+            (HandUploadForm = "multipart/form-data")
+        )
     ),
     responses(
         (status = 201, description = "Stored; the inspect-hand report", body = Asset),
@@ -122,6 +140,7 @@ pub async fn create(
 #[utoipa::path(
     get,
     path = "/v1/hands",
+    operation_id = "list_hands",
     tag = "hands",
     params(PageQuery),
     responses(
@@ -142,6 +161,7 @@ pub async fn list(
 #[utoipa::path(
     get,
     path = "/v1/hands/{id}",
+    operation_id = "get_hand",
     tag = "hands",
     params(("id" = String, Path, description = "Hand id or built-in name")),
     responses(
@@ -162,6 +182,7 @@ pub async fn get(
 #[utoipa::path(
     delete,
     path = "/v1/hands/{id}",
+    operation_id = "delete_hand",
     tag = "hands",
     params(("id" = String, Path, description = "Hand id")),
     responses(

@@ -35,6 +35,7 @@ fn health(state: &SharedState) -> Health {
 #[utoipa::path(
     get,
     path = "/healthz",
+    operation_id = "healthz",
     tag = "operations",
     responses((status = 200, description = "Alive", body = Health))
 )]
@@ -46,6 +47,7 @@ pub async fn healthz(State(state): State<SharedState>) -> Json<Health> {
 #[utoipa::path(
     get,
     path = "/readyz",
+    operation_id = "readyz",
     tag = "operations",
     responses(
         (status = 200, description = "Ready", body = Health),
@@ -70,6 +72,7 @@ pub async fn readyz(State(state): State<SharedState>) -> ApiResult<Json<Health>>
 #[utoipa::path(
     get,
     path = "/metrics",
+    operation_id = "get_metrics",
     tag = "operations",
     responses((status = 200, description = "Prometheus text format", content_type = "text/plain", body = String))
 )]
@@ -92,6 +95,7 @@ pub async fn metrics(State(state): State<SharedState>) -> ApiResult<Response> {
 #[utoipa::path(
     get,
     path = "/openapi.json",
+    operation_id = "get_openapi",
     tag = "operations",
     responses((status = 200, description = "OpenAPI 3.1", body = Object))
 )]

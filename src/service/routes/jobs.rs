@@ -174,6 +174,7 @@ fn rejection_problem(r: Rejection) -> Problem {
 #[utoipa::path(
     post,
     path = "/v1/jobs",
+    operation_id = "create_job",
     tag = "jobs",
     request_body = JobRequest,
     responses(
@@ -234,6 +235,7 @@ pub async fn create(
 #[utoipa::path(
     get,
     path = "/v1/jobs",
+    operation_id = "list_jobs",
     tag = "jobs",
     params(PageQuery),
     responses(
@@ -273,6 +275,7 @@ pub async fn list(
 #[utoipa::path(
     get,
     path = "/v1/jobs/{id}",
+    operation_id = "get_job",
     tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(
@@ -297,6 +300,7 @@ pub async fn get(
 #[utoipa::path(
     delete,
     path = "/v1/jobs/{id}",
+    operation_id = "cancel_job",
     tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(
@@ -329,6 +333,7 @@ pub async fn cancel(
 #[utoipa::path(
     get,
     path = "/v1/jobs/{id}/result",
+    operation_id = "get_job_result",
     tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(
@@ -424,6 +429,7 @@ const EVENT_INTERVAL: Duration = Duration::from_millis(100);
 #[utoipa::path(
     get,
     path = "/v1/jobs/{id}/events",
+    operation_id = "job_events",
     tag = "jobs",
     params(("id" = String, Path, description = "Job id")),
     responses(

@@ -334,6 +334,7 @@ pub fn limits(limits: &Limits) -> Vec<Limit> {
 #[utoipa::path(
     get,
     path = "/v1/limits",
+    operation_id = "get_limits",
     tag = "operations",
     responses((status = 200, description = "The bounds", body = [Limit]))
 )]

@@ -266,6 +266,12 @@ pub fn multipart_problem(e: &axum::extract::multipart::MultipartError, limit: us
     }
 }
 
+/// The OpenAPI schema of a file sent as the whole request body (or as one multipart part):
+/// its bytes as they are. Only documents the routes; the handlers read the raw body.
+#[derive(utoipa::ToSchema)]
+#[schema(value_type = String, format = Binary)]
+pub struct FileBody(pub Vec<u8>);
+
 /// Reads and parses a JSON request body (see [`parse_json`]): at most `max_json_bytes` are
 /// read (413 naming it past them), and the parse runs on the blocking pool, since a large
 /// body is CPU work that would stall every request sharing the runtime's threads.

@@ -16,7 +16,8 @@ use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::store::AssetKind;
 
 use super::{
-    PageQuery, QueryOrProblem, body_or_problem, content_type, is_multipart, multipart_problem,
+    FileBody, PageQuery, QueryOrProblem, body_or_problem, content_type, is_multipart,
+    multipart_problem,
 };
 
 /// Query of a raw upload.
@@ -125,16 +126,31 @@ async fn read_upload(
     Ok((bytes, name, format))
 }
 
+/// The multipart form of `POST /v1/objects` (documents the route; the handler reads the
+/// parts itself).
+#[derive(utoipa::ToSchema)]
+pub struct ObjectUploadForm {
+    /// The mesh file; its file name (`.obj`, `.stl`, `.ply`) or Content-Type gives the format.
+    #[schema(value_type = FileBody)]
+    pub mesh: Vec<u8>,
+}
+
 /// Upload an object mesh.
 #[utoipa::path(
     post,
     path = "/v1/objects",
+    operation_id = "create_object",
     tag = "objects",
     params(UploadQuery),
     request_body(
         description = "The mesh file as the body (Content-Type model/obj, model/stl or model/x-ply), \
             or multipart/form-data with a `mesh` part",
-        content(("model/obj"), ("model/stl"), ("model/x-ply"), ("multipart/form-data"))
+        content(
+            (FileBody = "model/obj"),
+            (FileBody = "model/stl"),
+            (FileBody = "model/x-ply"),
+            (ObjectUploadForm = "multipart/form-data")
+        )
     ),
     responses(
         (status = 201, description = "Stored; the inspect-object report", body = Asset),
@@ -174,6 +190,7 @@ pub async fn create(
 #[utoipa::path(
     get,
     path = "/v1/objects",
+    operation_id = "list_objects",
     tag = "objects",
     params(PageQuery),
     responses(
@@ -194,6 +211,7 @@ pub async fn list(
 #[utoipa::path(
     get,
     path = "/v1/objects/{id}",
+    operation_id = "get_object",
     tag = "objects",
     params(("id" = String, Path, description = "Object id or built-in name")),
     responses(
@@ -214,6 +232,7 @@ pub async fn get(
 #[utoipa::path(
     delete,
     path = "/v1/objects/{id}",
+    operation_id = "delete_object",
     tag = "objects",
     params(("id" = String, Path, description = "Object id")),
     responses(

@@ -41,6 +41,7 @@ pub struct QualityRequest {
 #[utoipa::path(
     post,
     path = "/v1/quality",
+    operation_id = "compute_quality",
     tag = "quality",
     request_body = QualityRequest,
     responses(
