@@ -106,3 +106,18 @@ fn the_document_passes_openapi_spec_validator() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// The request examples the document shows are requests the server takes: they read as its
+/// own request types (unknown fields are refused there, so a stale example fails here).
+#[test]
+fn request_examples_are_valid_requests() {
+    let doc: serde_json::Value = serde_json::from_str(&holdfast::service::openapi_json()).unwrap();
+    let example = |schema: &str| doc["components"]["schemas"][schema]["example"].clone();
+    let job: holdfast::service::work::JobRequest =
+        serde_json::from_value(example("JobRequest")).expect("the JobRequest example reads");
+    assert_eq!(job.hand, "three_finger");
+    let quality: holdfast::service::routes::quality::QualityRequest =
+        serde_json::from_value(example("QualityRequest"))
+            .expect("the QualityRequest example reads");
+    assert_eq!(quality.contacts.len(), 3);
+}

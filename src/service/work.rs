@@ -54,6 +54,10 @@ impl JobKind {
 /// optional; the flat fields override them).
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({
+    "kind": "synthesize_and_validate", "hand": "three_finger", "object": "sphere",
+    "count": 8, "seed": 0
+}))]
 pub struct JobRequest {
     /// What to run.
     pub kind: JobKind,

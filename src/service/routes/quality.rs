@@ -19,6 +19,14 @@ use super::json_body;
 /// `POST /v1/quality` body: the `holdfast quality` contacts file plus its options.
 #[derive(Debug, Clone, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({
+    "contacts": [
+        {"point": [0.05, 0.0, 0.0], "normal": [-1.0, 0.0, 0.0]},
+        {"point": [-0.025, 0.0433, 0.0], "normal": [0.5, -0.866, 0.0]},
+        {"point": [-0.025, -0.0433, 0.0], "normal": [0.5, 0.866, 0.0]}
+    ],
+    "characteristic_length": 0.05, "mu": 0.6
+}))]
 pub struct QualityRequest {
     /// Contacts `{"point": [x, y, z] (m), "normal": [x, y, z]}`, normals into the object.
     #[schema(value_type = Vec<Object>)]
