@@ -392,6 +392,35 @@ fn validate_holds_the_jaw_on_the_box_and_drops_it_from_afar() {
     assert_eq!(results[1]["failure_reason"], "lost_contact");
 }
 
+/// `--format table` prints the summary a person reads (one line per grasp, the verdict and
+/// the failure's phase) while `--out` still receives the JSON document.
+#[test]
+fn validate_prints_a_table_and_still_writes_the_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let grasps_path = jaw_near_and_far(dir.path());
+    let out_path = dir.path().join("validation.json");
+    let out = holdfast_owned(&validate_jaw_on_box(
+        &grasps_path,
+        &["--format", "table", "--out", out_path.to_str().unwrap()],
+    ));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("1 of 2 grasps held (50 %)"), "{text}");
+    assert!(text.contains("by phase: squeeze 1"), "{text}");
+    let rows: Vec<&str> = text.lines().filter(|l| l.starts_with(['0', '1'])).collect();
+    assert_eq!(rows.len(), 2, "{text}");
+    assert!(
+        rows[0].contains("yes") && rows[1].contains("lost_contact"),
+        "{text}"
+    );
+    let doc: Value = serde_json::from_slice(&std::fs::read(&out_path).unwrap()).unwrap();
+    assert_eq!(doc["summary"]["success_rate"], 0.5);
+}
+
 /// The anchors' protocols run by name: the header names them, the jaw's grasp on the box holds
 /// under `dexgraspbench/v1` and `dexgraspnet/v1` (saying which rules stood in for the record's
 /// missing pregrasp and squeeze), and the same grasp 5 cm lower fails under both.

@@ -65,6 +65,10 @@ pub struct BenchArgs {
     /// Write the report here instead of stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// How to print the result: `json` (the document) or `table` (a readable summary; the
+    /// JSON still goes to `--out` when given).
+    #[arg(long, value_enum, default_value_t = super::table::OutputFormat::Json)]
+    pub format: super::table::OutputFormat,
 }
 
 /// Runs every (hand, object) case and returns the report. A case that cannot run (e.g. a hand

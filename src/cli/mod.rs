@@ -9,6 +9,7 @@ mod inspect;
 mod quality;
 mod serve;
 mod synthesize;
+mod table;
 mod validate;
 
 use std::path::PathBuf;
@@ -178,47 +179,56 @@ pub const EXIT_BAD_INPUT: i32 = 2;
 
 /// Runs the CLI; returns the process exit code (0 success, 2 bad input).
 pub fn run(cli: Cli) -> i32 {
-    let outcome = match cli.command {
-        Command::Serve(args) => return exit_code(serve::serve(&args)),
-        Command::JobChild => return crate::service::isolation::run_child(),
-        Command::Fuzz(args) => return fuzz::fuzz(&args),
-        Command::Openapi { out } => return exit_code(serve::openapi(out.as_deref())),
-        Command::Healthcheck { addr, timeout } => {
-            return exit_code(serve::healthcheck(
-                &addr,
-                std::time::Duration::from_secs_f64(timeout.clamp(0.001, 3600.0)),
-            ));
-        }
-        Command::InspectObject { file } => inspect::inspect_object(&file).map(|doc| (doc, None)),
-        Command::InspectHand {
-            file,
-            root_link,
-            mesh_dir,
-            candidates_per_link,
-        } => inspect::inspect_hand(&file, root_link, mesh_dir, candidates_per_link)
-            .map(|doc| (doc, None)),
-        Command::Quality {
-            contacts,
-            object,
-            mu,
-            edges,
-        } => quality::quality(&contacts, object.as_deref(), mu, edges).map(|doc| (doc, None)),
-        Command::ContactPoints {
-            object,
-            count,
-            seed,
-            mu,
-        } => quality::contact_points(&object, count, seed, mu).map(|doc| (doc, None)),
-        Command::Synthesize(args) => {
-            synthesize::synthesize(&args).map(|doc| (doc, args.out.clone()))
-        }
-        Command::Validate(args) => validate::validate(&args).map(|doc| (doc, args.out.clone())),
-        Command::Bench(args) => bench::bench(&args).map(|doc| (doc, args.out.clone())),
-        Command::GenerateFixtures { out } => {
-            inspect::generate_fixtures(&out).map(|doc| (doc, None))
-        }
-    };
-    exit_code(outcome.and_then(|(doc, out)| write_json(&doc, out.as_deref())))
+    let outcome =
+        match cli.command {
+            Command::Serve(args) => return exit_code(serve::serve(&args)),
+            Command::JobChild => return crate::service::isolation::run_child(),
+            Command::Fuzz(args) => return fuzz::fuzz(&args),
+            Command::Openapi { out } => return exit_code(serve::openapi(out.as_deref())),
+            Command::Healthcheck { addr, timeout } => {
+                return exit_code(serve::healthcheck(
+                    &addr,
+                    std::time::Duration::from_secs_f64(timeout.clamp(0.001, 3600.0)),
+                ));
+            }
+            Command::Synthesize(args) => {
+                return exit_code(synthesize::synthesize(&args).and_then(|doc| {
+                    emit(&doc, args.out.as_deref(), args.format, table::synthesis)
+                }));
+            }
+            Command::Validate(args) => {
+                return exit_code(validate::validate(&args).and_then(|doc| {
+                    emit(&doc, args.out.as_deref(), args.format, table::validation)
+                }));
+            }
+            Command::Bench(args) => {
+                return exit_code(
+                    bench::bench(&args)
+                        .and_then(|doc| emit(&doc, args.out.as_deref(), args.format, table::bench)),
+                );
+            }
+            Command::InspectObject { file } => inspect::inspect_object(&file),
+            Command::InspectHand {
+                file,
+                root_link,
+                mesh_dir,
+                candidates_per_link,
+            } => inspect::inspect_hand(&file, root_link, mesh_dir, candidates_per_link),
+            Command::Quality {
+                contacts,
+                object,
+                mu,
+                edges,
+            } => quality::quality(&contacts, object.as_deref(), mu, edges),
+            Command::ContactPoints {
+                object,
+                count,
+                seed,
+                mu,
+            } => quality::contact_points(&object, count, seed, mu),
+            Command::GenerateFixtures { out } => inspect::generate_fixtures(&out),
+        };
+    exit_code(outcome.and_then(|doc| write_json(&doc, None)))
 }
 
 /// 0 on success; otherwise prints the error as JSON on stderr and gives [`EXIT_BAD_INPUT`].
@@ -232,7 +242,6 @@ fn exit_code(outcome: Result<()>) -> i32 {
     }
 }
 
-/// Prints `doc` on stdout, or writes it to `out`.
 /// The synthesis settings of a `--params` file (checked as a job's `synth_params` is), or the
 /// defaults without one.
 fn synth_params_file(path: Option<&std::path::Path>) -> Result<crate::synth::SynthParams> {
@@ -252,6 +261,27 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path, what: &str)
         .map_err(|e| HoldfastError::new(ErrorKind::Parse, format!("{what}: {e}")).in_file(path))
 }
 
+/// Writes `doc` as `--format` asks: JSON on stdout or to `out`; or `table`'s summary of it on
+/// stdout, the JSON still written to `out` when given.
+fn emit(
+    doc: &serde_json::Value,
+    out: Option<&std::path::Path>,
+    format: table::OutputFormat,
+    table: fn(&serde_json::Value) -> String,
+) -> Result<()> {
+    match format {
+        table::OutputFormat::Json => write_json(doc, out),
+        table::OutputFormat::Table => {
+            if out.is_some() {
+                write_json(doc, out)?;
+            }
+            print!("{}", table(doc));
+            Ok(())
+        }
+    }
+}
+
+/// Prints `doc` on stdout, or writes it to `out`.
 fn write_json(doc: &serde_json::Value, out: Option<&std::path::Path>) -> Result<()> {
     let text = serde_json::to_string_pretty(doc).expect("JSON values always serialise");
     match out {

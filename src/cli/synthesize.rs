@@ -48,6 +48,10 @@ pub struct SynthesizeArgs {
     /// Write the result here instead of stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// How to print the result: `json` (the document) or `table` (a readable summary; the
+    /// JSON still goes to `--out` when given).
+    #[arg(long, value_enum, default_value_t = super::table::OutputFormat::Json)]
+    pub format: super::table::OutputFormat,
     /// Also validate the grasps that pass the filter (the service's `synthesize_and_validate`).
     #[arg(long)]
     pub validate: bool,

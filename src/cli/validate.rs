@@ -44,6 +44,10 @@ pub struct ValidateArgs {
     /// Write the result here instead of stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// How to print the result: `json` (the document) or `table` (a readable summary; the
+    /// JSON still goes to `--out` when given).
+    #[arg(long, value_enum, default_value_t = super::table::OutputFormat::Json)]
+    pub format: super::table::OutputFormat,
 }
 
 /// Runs the protocol on every grasp of the file; the output lists results in input order.
