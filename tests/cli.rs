@@ -393,7 +393,8 @@ fn validate_holds_the_jaw_on_the_box_and_drops_it_from_afar() {
 }
 
 /// `--format table` prints the summary a person reads (one line per grasp, the verdict and
-/// the failure's phase) while `--out` still receives the JSON document.
+/// the failure's phase) while `--out` still receives the JSON document; with stderr not a
+/// terminal no progress bar is drawn.
 #[test]
 fn validate_prints_a_table_and_still_writes_the_json() {
     let dir = tempfile::tempdir().unwrap();
@@ -405,6 +406,12 @@ fn validate_prints_a_table_and_still_writes_the_json() {
     ));
     assert!(
         out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // stderr is a pipe here, not a terminal: no progress bars.
+    assert!(
+        out.stderr.is_empty(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );

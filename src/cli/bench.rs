@@ -171,8 +171,24 @@ fn run_case(
     let hand = super::load_hand(hand_file, None)?;
     let object = ObjectModel::load(object_file)?;
     let cancel = AtomicBool::new(false);
+    let bars = super::progress::PhaseProgress::on_stderr();
+    let label = |phase: &str| {
+        let stem = |p: &Path| p.file_stem().map(|s| s.to_string_lossy().into_owned());
+        format!(
+            "{phase} {}/{}",
+            stem(hand_file).unwrap_or_default(),
+            stem(object_file).unwrap_or_default()
+        )
+    };
+    let synthesis_label = label("synthesize");
     let output = while_preparing_object(&object, || {
-        synthesize(&hand, &object, params, &|_, _| {}, &cancel)
+        synthesize(
+            &hand,
+            &object,
+            params,
+            &|done, total| bars.update(&synthesis_label, done, total),
+            &cancel,
+        )
     })?;
     let summary = summarize_run(&hand, &params.filter, &output);
     let mut case = json!({"synthesis": summary, "warnings": output.warnings});
@@ -184,7 +200,15 @@ fn run_case(
     let mut by_protocol = serde_json::Map::new();
     for protocol in protocols {
         let started = Instant::now();
-        let validation = validate_grasps(&hand, &object, &passing, protocol, &|_, _| {}, &cancel)?;
+        let validation_label = label(&protocol_name(protocol));
+        let validation = validate_grasps(
+            &hand,
+            &object,
+            &passing,
+            protocol,
+            &|done, total| bars.update(&validation_label, done, total),
+            &cancel,
+        )?;
         let seconds = started.elapsed().as_secs_f64();
         let per_second = |count: usize| count as f64 / seconds.max(1e-9);
         let doc = json!({

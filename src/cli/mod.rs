@@ -6,6 +6,7 @@
 mod bench;
 mod fuzz;
 mod inspect;
+mod progress;
 mod quality;
 mod serve;
 mod synthesize;

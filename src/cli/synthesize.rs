@@ -1,6 +1,5 @@
 //! `synthesize`: grasps of a hand on an object.
 
-use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 
@@ -80,16 +79,8 @@ pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
         contact_links: args.contact_links.clone(),
     }
     .apply(super::synth_params_file(args.params.as_deref())?);
-    let show_progress = std::io::stderr().is_terminal();
-    let progress = |done: usize, total: usize| {
-        if show_progress {
-            let mut err = std::io::stderr().lock();
-            let _ = write!(err, "\rsynthesize: {done}/{total} chains");
-            if done == total {
-                let _ = writeln!(err);
-            }
-        }
-    };
+    let bars = super::progress::PhaseProgress::on_stderr();
+    let progress = |done: usize, total: usize| bars.update("synthesize", done, total);
     let cancel = AtomicBool::new(false);
     let (hand_label, object_label) = (args.hand.to_string_lossy(), args.object.to_string_lossy());
     if !args.validate {
@@ -109,15 +100,7 @@ pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
         ..ValidateOptions::default()
     }
     .apply(None)?;
-    let phase_progress = |phase: &str, done: usize, total: usize| {
-        if show_progress {
-            let mut err = std::io::stderr().lock();
-            let _ = write!(err, "\r{phase}: {done}/{total}");
-            if done == total {
-                let _ = writeln!(err);
-            }
-        }
-    };
+    let phase_progress = |phase: &str, done: usize, total: usize| bars.update(phase, done, total);
     match args.target {
         Target::Grasps => synthesize_and_validate(
             &hand_label,

@@ -75,7 +75,9 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
         std::fs::read_to_string(&args.grasps).map_err(|e| HoldfastError::io(&args.grasps, &e))?;
     let grasps = parse_grasps(&text).map_err(|e| e.in_file(&args.grasps))?;
     let cancel = AtomicBool::new(false);
-    let output = validate_grasps(&hand, &object, &grasps, &protocol, &|_, _| {}, &cancel)
+    let bars = super::progress::PhaseProgress::on_stderr();
+    let progress = |done: usize, total: usize| bars.update("validate", done, total);
+    let output = validate_grasps(&hand, &object, &grasps, &protocol, &progress, &cancel)
         .map_err(|e| e.in_file(&args.grasps))?;
     Ok(validation_document(&output))
 }
