@@ -75,7 +75,8 @@ pub struct FcEstimateTerms {
 /// are exactly zero with no eigensolve at all. For ε ≥ n the 6×6 eigendecomposition is used.
 ///
 /// Allocation-free. Errors (kind `InvalidArgument`) if the slices' lengths disagree, there are
-/// no contacts or L is not positive; non-finite points or normals are not checked here (hot
+/// no contacts or the scaling is invalid ([`WrenchScaling::validate`]: L outside
+/// [`super::CHARACTERISTIC_LENGTH_RANGE_M`], a non-finite origin); non-finite points or normals are not checked here (hot
 /// path) and give non-finite results.
 pub fn fc_estimate(
     points: &[Point3<f64>],
@@ -86,15 +87,7 @@ pub fn fc_estimate(
     mut gradient: Option<&mut [Vector3<f64>]>,
 ) -> Result<FcEstimateTerms> {
     check_lengths(points, normals, normal_jacobians, gradient.as_deref())?;
-    if scaling.characteristic_length.is_nan() || scaling.characteristic_length <= 0.0 {
-        return Err(HoldfastError::new(
-            ErrorKind::InvalidArgument,
-            format!(
-                "force-closure estimate: characteristic length {} m must be positive",
-                scaling.characteristic_length
-            ),
-        ));
-    }
+    scaling.validate()?;
     let inv_l = 1.0 / scaling.characteristic_length;
 
     // Normal cancellation: F = Σ nᵢ, T = Σ r̃ᵢ × nᵢ.
