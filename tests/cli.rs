@@ -826,3 +826,76 @@ fn synthesize_reads_synthesis_settings_from_a_params_file() {
         );
     }
 }
+
+/// The mug fixture written in millimetres (every coordinate × 1000), as CAD tools export it.
+fn mug_in_millimetres(dir: &Path) -> String {
+    let text = std::fs::read_to_string(repo().join("fixtures/objects/mug.obj")).unwrap();
+    let scaled: String = text
+        .lines()
+        .map(|line| match line.strip_prefix("v ") {
+            Some(rest) => {
+                let mm: Vec<String> = rest
+                    .split_whitespace()
+                    .map(|c| format!("{:?}", c.parse::<f64>().unwrap() * 1000.0))
+                    .collect();
+                format!("v {}\n", mm.join(" "))
+            }
+            None => format!("{line}\n"),
+        })
+        .collect();
+    write(dir, "mug_mm.obj", scaled.as_bytes())
+}
+
+#[test]
+fn a_mesh_in_millimetres_reads_in_metres_with_units_or_scale_and_warns_without() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = mug_in_millimetres(dir.path());
+    let metres = json_ok(&["inspect-object", "fixtures/objects/mug.obj"]);
+    // Read as metres, the 10.75 cm mug is 107.5 m across: the report warns and names the flag.
+    let unscaled = json_ok(&["inspect-object", &path]);
+    assert_eq!(unscaled["scale"], 1.0);
+    let warning = unscaled["warnings"][0].as_str().unwrap();
+    assert!(
+        warning.contains("107.5000 m across") && warning.contains("--units mm"),
+        "{warning}"
+    );
+    for flags in [["--units", "mm"], ["--scale", "0.001"]] {
+        let report = json_ok(&["inspect-object", &path, flags[0], flags[1]]);
+        assert_eq!(report["scale"], 0.001, "{flags:?}");
+        assert_eq!(report["warnings"], serde_json::json!([]), "{flags:?}");
+        for corner in ["min", "max"] {
+            for axis in 0..3 {
+                let got = report["bbox"][corner][axis].as_f64().unwrap();
+                let want = metres["bbox"][corner][axis].as_f64().unwrap();
+                assert!(
+                    (got - want).abs() < 1e-12,
+                    "{flags:?} {corner}[{axis}]: {got} vs {want}"
+                );
+            }
+        }
+        let volume = report["volume"].as_f64().unwrap();
+        let want = metres["volume"].as_f64().unwrap();
+        assert!(
+            (volume / want - 1.0).abs() < 1e-9,
+            "{flags:?}: {volume} m³ vs {want}"
+        );
+    }
+    let error = json_err(&["inspect-object", &path, "--scale", "1e9"]);
+    assert!(
+        error["message"]
+            .as_str()
+            .unwrap()
+            .contains("must be within"),
+        "{error}"
+    );
+    // Both flags at once, or an unknown unit, are refused by the command line itself.
+    for flags in [
+        vec!["--units", "mm", "--scale", "0.001"],
+        vec!["--units", "in"],
+    ] {
+        let mut args = vec!["inspect-object", path.as_str()];
+        args.extend(flags.iter().copied());
+        let out = holdfast(&args);
+        assert!(!out.status.success(), "{flags:?} accepted");
+    }
+}

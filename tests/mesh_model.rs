@@ -352,16 +352,24 @@ fn meshes_without_triangles_or_volume_are_refused_with_a_reason() {
 }
 
 #[test]
-fn implausible_scale_is_flagged() {
-    let mesh = primitives::cuboid([60.0, 40.0, 100.0]); // the box in millimetres
-    let r = check_and_repair(&mesh).unwrap().report;
-    assert!(
-        r.problems
-            .iter()
-            .any(|p| p.starts_with("implausible scale")),
-        "{:?}",
-        r.problems
-    );
+fn implausible_sizes_are_warned_of_and_plausible_ones_are_not() {
+    // The box in millimetres is 100 m across; a 2 mm bead and a 1.6 m duck read in cm too.
+    for (size, warned) in [
+        ([60.0, 40.0, 100.0], true),
+        ([0.002, 0.001, 0.001], true),
+        ([1.6, 0.5, 0.8], true),
+        ([0.06, 0.04, 0.1], false),
+    ] {
+        let r = check_and_repair(&primitives::cuboid(size)).unwrap().report;
+        assert_eq!(
+            r.warnings.iter().any(|w| w.starts_with("implausible size")),
+            warned,
+            "{size:?}: {:?}",
+            r.warnings
+        );
+        // A size is not a defect of the mesh.
+        assert!(r.problems.is_empty(), "{size:?}: {:?}", r.problems);
+    }
 }
 
 #[test]

@@ -663,3 +663,63 @@ fn a_held_target_job_returns_count_held_grasps() {
     );
     assert_eq!(result["hand"], "parallel_jaw");
 }
+
+/// `POST /v1/objects?units=mm` reads a millimetre mesh in metres and says so; without units
+/// the report warns and names the parameter; a bad unit or scale is a 422 naming it.
+#[test]
+fn an_upload_in_millimetres_is_read_in_metres() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let text = String::from_utf8(fixture_bytes("objects/sphere.obj")).unwrap();
+    let mm: String = text
+        .lines()
+        .map(|line| match line.strip_prefix("v ") {
+            Some(rest) => {
+                let c: Vec<String> = rest
+                    .split_whitespace()
+                    .map(|c| format!("{:?}", c.parse::<f64>().unwrap() * 1000.0))
+                    .collect();
+                format!("v {}\n", c.join(" "))
+            }
+            None => format!("{line}\n"),
+        })
+        .collect();
+    let metres = server.get("/v1/objects/sphere").json()["report"].clone();
+    let r = server.post(
+        "/v1/objects?name=ball_mm.obj&units=mm",
+        "model/obj",
+        mm.as_bytes(),
+    );
+    assert_eq!(r.status, 201, "{}", r.body);
+    let report = r.json()["report"].clone();
+    assert_eq!(report["scale"], 0.001);
+    assert_eq!(report["warnings"], serde_json::json!([]));
+    let (got, want) = (
+        report["characteristic_length"].as_f64().unwrap(),
+        metres["characteristic_length"].as_f64().unwrap(),
+    );
+    assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+    let id = r.json()["id"].as_str().unwrap().to_string();
+    assert_eq!(
+        server.get(&format!("/v1/objects/{id}")).json()["report"]["scale"],
+        0.001
+    );
+    let unscaled = server.post("/v1/objects?name=ball_mm.obj", "model/obj", mm.as_bytes());
+    assert_eq!(unscaled.status, 201, "{}", unscaled.body);
+    let warning = unscaled.json()["report"]["warnings"][0].clone();
+    assert!(warning.as_str().unwrap().contains("?units="), "{warning}");
+    for query in ["units=inch", "scale=0", "scale=1e9", "units=mm&scale=1"] {
+        let p = server
+            .post(
+                &format!("/v1/objects?name=b.obj&{query}"),
+                "model/obj",
+                mm.as_bytes(),
+            )
+            .problem(422);
+        let detail = p["detail"].as_str().unwrap();
+        assert!(
+            detail.contains("units") || detail.contains("scale"),
+            "{query}: {detail}"
+        );
+    }
+}

@@ -6,12 +6,12 @@ use serde_json::{Value, json};
 
 use crate::error::Result;
 use crate::hand::{HandLoadOptions, HandModel};
-use crate::mesh::{check_and_repair, read_mesh_file, write_object_fixtures};
+use crate::mesh::{MeshScale, check_and_repair_scaled, read_mesh_file, write_object_fixtures};
 
-/// The mesh report of `file` after the safe repairs.
-pub fn inspect_object(file: &Path) -> Result<Value> {
+/// The mesh report of `file`, read at `scale`, after the safe repairs.
+pub fn inspect_object(file: &Path, scale: MeshScale) -> Result<Value> {
     let raw = read_mesh_file(file)?;
-    let checked = check_and_repair(&raw).map_err(|e| e.in_file(file))?;
+    let checked = check_and_repair_scaled(&raw, scale).map_err(|e| e.in_file(file))?;
     Ok(serde_json::to_value(&checked.report).expect("reports serialise"))
 }
 

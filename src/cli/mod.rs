@@ -19,6 +19,7 @@ use clap::{Parser, Subcommand};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{HandLoadOptions, HandModel};
+use crate::mesh::{MeshScale, MeshUnits, ObjectModel};
 
 /// The long help of a `--protocol` option: every protocol's versions and what each changed.
 fn protocol_help() -> String {
@@ -45,6 +46,9 @@ pub enum Command {
     InspectObject {
         /// The mesh file.
         file: PathBuf,
+        /// The mesh file's units.
+        #[command(flatten)]
+        units: ObjectUnitsArgs,
     },
     /// Load a hand (URDF or MJCF), print its kinematic and geometric summary.
     InspectHand {
@@ -69,6 +73,9 @@ pub enum Command {
         /// Object mesh: supplies L (its characteristic length) and the torque origin (its centre of mass).
         #[arg(long)]
         object: Option<PathBuf>,
+        /// The mesh file's units.
+        #[command(flatten)]
+        units: ObjectUnitsArgs,
         /// Coulomb friction coefficient.
         #[arg(long, default_value_t = crate::quality::DEFAULT_FRICTION, allow_negative_numbers = true)]
         mu: f64,
@@ -81,6 +88,9 @@ pub enum Command {
         /// Object mesh.
         #[arg(long)]
         object: PathBuf,
+        /// The mesh file's units.
+        #[command(flatten)]
+        units: ObjectUnitsArgs,
         /// Number of contact points.
         #[arg(long)]
         count: usize,
@@ -127,6 +137,33 @@ pub enum Command {
         #[arg(long, default_value = "fixtures/objects")]
         out: PathBuf,
     },
+}
+
+/// The length unit of an object mesh file: `--units` or `--scale` (at most one).
+#[derive(Debug, Clone, Copy, Default, clap::Args)]
+pub struct ObjectUnitsArgs {
+    /// Units of the object file's coordinates: `m` (default), `cm` or `mm`.
+    #[arg(long, value_parser = parse_units, conflicts_with = "scale")]
+    pub units: Option<MeshUnits>,
+    /// Metres per unit of the object file's coordinates (e.g. 0.001 for millimetres).
+    #[arg(long)]
+    pub scale: Option<f64>,
+}
+
+impl ObjectUnitsArgs {
+    /// The scale the flags give (1 without either).
+    pub fn scale(&self) -> Result<MeshScale> {
+        MeshScale::new(self.scale, self.units)
+    }
+
+    /// The object mesh at `path`, read at these units.
+    pub fn load(&self, path: &std::path::Path) -> Result<ObjectModel> {
+        ObjectModel::load_scaled(path, self.scale()?)
+    }
+}
+
+fn parse_units(name: &str) -> std::result::Result<MeshUnits, String> {
+    MeshUnits::parse(name).map_err(|e| e.message)
 }
 
 /// Loads the hand of a command, cut at `root_link` if given.
@@ -208,7 +245,9 @@ pub fn run(cli: Cli) -> i32 {
                         .and_then(|doc| emit(&doc, args.out.as_deref(), args.format, table::bench)),
                 );
             }
-            Command::InspectObject { file } => inspect::inspect_object(&file),
+            Command::InspectObject { file, units } => units
+                .scale()
+                .and_then(|scale| inspect::inspect_object(&file, scale)),
             Command::InspectHand {
                 file,
                 root_link,
@@ -218,15 +257,21 @@ pub fn run(cli: Cli) -> i32 {
             Command::Quality {
                 contacts,
                 object,
+                units,
                 mu,
                 edges,
-            } => quality::quality(&contacts, object.as_deref(), mu, edges),
+            } => units
+                .scale()
+                .and_then(|scale| quality::quality(&contacts, object.as_deref(), scale, mu, edges)),
             Command::ContactPoints {
                 object,
+                units,
                 count,
                 seed,
                 mu,
-            } => quality::contact_points(&object, count, seed, mu),
+            } => units
+                .scale()
+                .and_then(|scale| quality::contact_points(&object, scale, count, seed, mu)),
             Command::GenerateFixtures { out } => inspect::generate_fixtures(&out),
         };
     exit_code(outcome.and_then(|doc| write_json(&doc, None)))

@@ -5,7 +5,7 @@ use std::path::Path;
 use serde_json::Value;
 
 use crate::error::Result;
-use crate::mesh::ObjectModel;
+use crate::mesh::{MeshScale, ObjectModel};
 use crate::quality::{ContactPointsParams, ContactsInput, force_closure_contact_points};
 use crate::service::commands::quality_document;
 
@@ -14,17 +14,26 @@ use crate::service::commands::quality_document;
 pub fn quality(
     contacts_file: &Path,
     object: Option<&Path>,
+    scale: MeshScale,
     mu: f64,
     edges: usize,
 ) -> Result<Value> {
     let input: ContactsInput = super::read_json(contacts_file, "contacts file")?;
-    let object = object.map(ObjectModel::load).transpose()?;
+    let object = object
+        .map(|path| ObjectModel::load_scaled(path, scale))
+        .transpose()?;
     quality_document(&input, object.as_ref(), mu, edges).map_err(|e| e.in_file(contacts_file))
 }
 
-/// `count` force-closure contact points on the object in `object_file`.
-pub fn contact_points(object_file: &Path, count: usize, seed: u64, mu: f64) -> Result<Value> {
-    let object = ObjectModel::load(object_file)?;
+/// `count` force-closure contact points on the object in `object_file` (read at `scale`).
+pub fn contact_points(
+    object_file: &Path,
+    scale: MeshScale,
+    count: usize,
+    seed: u64,
+    mu: f64,
+) -> Result<Value> {
+    let object = ObjectModel::load_scaled(object_file, scale)?;
     let params = ContactPointsParams {
         mu,
         ..ContactPointsParams::default()

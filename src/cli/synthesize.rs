@@ -6,7 +6,6 @@ use std::sync::atomic::AtomicBool;
 use serde_json::Value;
 
 use crate::error::Result;
-use crate::mesh::ObjectModel;
 use crate::service::commands::{
     HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis, synthesize_and_validate,
     synthesize_until_held,
@@ -21,6 +20,9 @@ pub struct SynthesizeArgs {
     /// Object mesh.
     #[arg(long)]
     pub object: PathBuf,
+    /// The object file's units.
+    #[command(flatten)]
+    pub object_units: super::ObjectUnitsArgs,
     /// Number of grasps (one sampler chain each).
     #[arg(long, default_value_t = 64)]
     pub count: usize,
@@ -70,7 +72,7 @@ pub struct SynthesizeArgs {
 /// their energy terms, contacts and filter verdicts), per-grasp metrics, warnings and stats.
 pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
     let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
-    let object = ObjectModel::load(&args.object)?;
+    let object = args.object_units.load(&args.object)?;
     let params = SynthOptions {
         count: Some(args.count),
         seed: Some(args.seed),

@@ -7,7 +7,6 @@ use serde_json::Value;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::parse_grasps;
-use crate::mesh::ObjectModel;
 use crate::service::commands::{ValidateOptions, validation_document};
 use crate::sim::validate_grasps;
 
@@ -20,6 +19,9 @@ pub struct ValidateArgs {
     /// Object mesh.
     #[arg(long)]
     pub object: PathBuf,
+    /// The object file's units.
+    #[command(flatten)]
+    pub object_units: super::ObjectUnitsArgs,
     /// JSON file with a `grasps` list of grasp records (e.g. `holdfast synthesize` output).
     #[arg(long)]
     pub grasps: PathBuf,
@@ -70,7 +72,7 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
         _ => e,
     })?;
     let hand = super::load_hand_to_simulate(&args.hand, args.root_link.as_deref())?;
-    let object = ObjectModel::load(&args.object)?;
+    let object = args.object_units.load(&args.object)?;
     let text =
         std::fs::read_to_string(&args.grasps).map_err(|e| HoldfastError::io(&args.grasps, &e))?;
     let grasps = parse_grasps(&text).map_err(|e| e.in_file(&args.grasps))?;

@@ -27,12 +27,6 @@ use crate::math::{from_parry_point, to_parry_point};
 /// Vertices closer than this fraction of the bounding-box diagonal are the same vertex.
 pub const WELD_TOLERANCE: f64 = 1e-7;
 
-/// Bounding-box diagonals outside [`MIN_PLAUSIBLE_DIAGONAL`, `MAX_PLAUSIBLE_DIAGONAL`] (m) are
-/// flagged: a household object given in millimetres or centimetres lands outside.
-pub const MIN_PLAUSIBLE_DIAGONAL: f64 = 0.005;
-/// See [`MIN_PLAUSIBLE_DIAGONAL`] (m).
-pub const MAX_PLAUSIBLE_DIAGONAL: f64 = 5.0;
-
 /// Above this many closed patches, nesting (cavities) is not analysed: every closed patch is
 /// made to enclose positive volume.
 const MAX_PATCHES_FOR_NESTING: usize = 32;
@@ -75,6 +69,11 @@ impl BoundingBox {
         (self.max - self.min).norm()
     }
 
+    /// Its largest side (m): how far across the object is.
+    pub fn largest_side(&self) -> f64 {
+        (self.max - self.min).max()
+    }
+
     /// Centre of the box (m).
     pub fn center(&self) -> Point3<f64> {
         nalgebra::center(&self.min, &self.max)
@@ -113,6 +112,11 @@ pub struct MeshReport {
     pub repairs: Vec<String>,
     /// Problems that remain after repair.
     pub problems: Vec<String>,
+    /// Metres per file unit the coordinates were read with (1: the file is in metres).
+    pub scale: f64,
+    /// What may be wrong without being a defect of the mesh: a size outside
+    /// [`crate::mesh::units::OBJECT_SIZE_RANGE_M`] (the file's units?).
+    pub warnings: Vec<String>,
     /// Degenerate faces dropped (repeated index or zero area).
     pub degenerate_faces: usize,
     /// Edges with a single face (holes) after repair.
@@ -128,6 +132,14 @@ pub struct CheckedMesh {
     pub mesh: RawMesh,
     /// The report on `mesh`, listing the repairs made and the problems left.
     pub report: MeshReport,
+}
+
+/// [`check_and_repair`] of `raw` read at `scale` (its coordinates times the metres per file
+/// unit), the report stating the scale.
+pub fn check_and_repair_scaled(raw: &RawMesh, scale: super::MeshScale) -> Result<CheckedMesh> {
+    let mut checked = check_and_repair(&raw.scaled(scale))?;
+    checked.report.scale = scale.metres_per_unit();
+    Ok(checked)
 }
 
 /// Checks `raw`, applies the safe repairs and reports on the result.
@@ -197,6 +209,8 @@ pub fn check_and_repair(raw: &RawMesh) -> Result<CheckedMesh> {
             characteristic_length: 0.0,
             repairs,
             problems,
+            scale: 1.0,
+            warnings: Vec::new(),
             degenerate_faces,
             boundary_edges: 0,
             non_manifold_edges: 0,
@@ -273,13 +287,9 @@ pub fn check_and_repair(raw: &RawMesh) -> Result<CheckedMesh> {
              so the orientation could not be fixed"
         ));
     }
-    if !(MIN_PLAUSIBLE_DIAGONAL..=MAX_PLAUSIBLE_DIAGONAL).contains(&diagonal) {
-        problems.push(format!(
-            "implausible scale: bounding-box diagonal {diagonal} m is outside \
-             [{MIN_PLAUSIBLE_DIAGONAL}, {MAX_PLAUSIBLE_DIAGONAL}] m (coordinates in mm or other \
-             units?)"
-        ));
-    }
+    let warnings = super::units::size_warning(bbox.largest_side())
+        .into_iter()
+        .collect();
 
     let report = MeshReport {
         vertices: vertices.len(),
@@ -294,6 +304,8 @@ pub fn check_and_repair(raw: &RawMesh) -> Result<CheckedMesh> {
         characteristic_length,
         repairs,
         problems,
+        scale: 1.0,
+        warnings,
         degenerate_faces,
         boundary_edges,
         non_manifold_edges,

@@ -25,6 +25,19 @@ pub struct RawMesh {
 }
 
 impl RawMesh {
+    /// The mesh with every coordinate multiplied by `scale`'s metres per file unit.
+    pub fn scaled(&self, scale: super::MeshScale) -> RawMesh {
+        let s = scale.metres_per_unit();
+        RawMesh {
+            vertices: self
+                .vertices
+                .iter()
+                .map(|v| Point3::from(v.coords * s))
+                .collect(),
+            triangles: self.triangles.clone(),
+        }
+    }
+
     /// Checks that every triangle index is in range and every coordinate is finite, naming
     /// the first offending face or vertex (an `InvalidMesh` error otherwise).
     pub fn validate(&self) -> Result<()> {

@@ -16,6 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use super::check::{BoundingBox, MeshReport, check_and_repair, triangle_area};
 use super::load::{RawMesh, read_mesh_file};
 use super::seed_grid::{Projection, SeedGrid};
+use super::units::MeshScale;
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::math::{from_parry_matrix, from_parry_point, from_parry_vector, to_parry_point};
 
@@ -113,8 +114,22 @@ impl std::fmt::Debug for ObjectModel {
 impl ObjectModel {
     /// Reads, checks and repairs the mesh file at `path`. Errors name the file.
     pub fn load(path: &Path) -> Result<Self> {
+        Self::load_scaled(path, MeshScale::default())
+    }
+
+    /// [`ObjectModel::load`] of a file whose coordinates are in units of `scale` (metres per
+    /// file unit).
+    pub fn load_scaled(path: &Path, scale: MeshScale) -> Result<Self> {
         let raw = read_mesh_file(path)?;
-        Self::from_raw(&raw).map_err(|e| e.in_file(path))
+        Self::from_raw_scaled(&raw, scale).map_err(|e| e.in_file(path))
+    }
+
+    /// [`ObjectModel::from_raw`] of coordinates in units of `scale` (metres per file unit);
+    /// the report states the scale.
+    pub fn from_raw_scaled(raw: &RawMesh, scale: MeshScale) -> Result<Self> {
+        let mut model = Self::from_raw(&raw.scaled(scale))?;
+        model.report.scale = scale.metres_per_unit();
+        Ok(model)
     }
 
     /// Checks and repairs `raw` and builds the model. Refuses (`InvalidMesh`) a mesh with no

@@ -13,7 +13,7 @@ use utoipa::ToSchema;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{FileConfinement, HandLoadOptions, HandModel};
-use crate::mesh::{MeshFormat, ObjectModel, RawMesh, check_and_repair, read_mesh_bytes};
+use crate::mesh::{MeshFormat, MeshScale, ObjectModel, RawMesh, read_mesh_bytes};
 
 use super::auth::Tenant;
 use super::store::{AssetDeletion, AssetKind, AssetRow, Store, now};
@@ -47,6 +47,18 @@ struct Source {
     asset: Asset,
     path: PathBuf,
     root_link: Option<String>,
+    /// The units an object upload is read at (1 for hands and built-ins).
+    scale: MeshScale,
+}
+
+/// The scale an object upload's stored report states (metres per file unit); 1 for reports
+/// written before uploads had units, and for hands.
+fn stored_scale(report: &str) -> MeshScale {
+    serde_json::from_str::<serde_json::Value>(report)
+        .ok()
+        .and_then(|r| r.get("scale").and_then(serde_json::Value::as_f64))
+        .and_then(|s| MeshScale::new(Some(s), None).ok())
+        .unwrap_or_default()
 }
 
 /// A mesh part of a hand upload: its name (the path the description uses, relative) and bytes.
@@ -304,6 +316,7 @@ impl Catalog {
             return Ok(Some(Source {
                 path: self.store.data_dir().join(&row.file),
                 root_link: row.root_link.clone(),
+                scale: stored_scale(&row.report),
                 asset: asset_of_row(&row, None),
             }));
         }
@@ -327,6 +340,7 @@ impl Catalog {
             },
             path: path.clone(),
             root_link: None,
+            scale: MeshScale::default(),
         }))
     }
 
@@ -430,7 +444,7 @@ impl Catalog {
         let source = self
             .source(AssetKind::Object, id)?
             .ok_or_else(|| Self::not_found(AssetKind::Object, id))?;
-        let model = Arc::new(ObjectModel::load(&source.path)?);
+        let model = Arc::new(ObjectModel::load_scaled(&source.path, source.scale)?);
         self.remember(&self.objects, id, &model);
         Ok(model)
     }
@@ -519,18 +533,20 @@ impl Catalog {
         Ok(raw)
     }
 
-    /// Stores an uploaded mesh already parsed as `raw`: checks that it makes an object
-    /// (refusing meshes that enclose no volume), writes the file, records the row.
+    /// Stores an uploaded mesh already parsed as `raw`, whose coordinates are in units of
+    /// `scale`: checks that it makes an object (refusing meshes that enclose no volume),
+    /// writes the file as sent, records the row with its report, which states the scale every
+    /// later load reads the file at.
     pub fn add_object(
         &self,
         tenant: &Tenant,
         name: &str,
         format: MeshFormat,
         bytes: &[u8],
-        raw: &RawMesh,
+        (raw, scale): (&RawMesh, MeshScale),
     ) -> Result<Asset> {
-        let model = ObjectModel::from_raw(raw).map_err(|e| e.in_file(name))?;
-        let report = check_and_repair(raw).map_err(|e| e.in_file(name))?.report;
+        let model = ObjectModel::from_raw_scaled(raw, scale).map_err(|e| e.in_file(name))?;
+        let report = model.report().clone();
         let id = new_id();
         let file = format!("objects/{id}.{}", format.name());
         write_file(&self.store.data_dir().join(&file), bytes)?;
@@ -720,7 +736,13 @@ mod tests {
         let stl = std::fs::read(fixtures.join("objects/box.stl")).unwrap();
         let raw = Catalog::parse_mesh(&stl, MeshFormat::Stl, "box.stl", 1_000_000).unwrap();
         let object = catalog
-            .add_object(&Tenant::anonymous(), "box.stl", MeshFormat::Stl, &stl, &raw)
+            .add_object(
+                &Tenant::anonymous(),
+                "box.stl",
+                MeshFormat::Stl,
+                &stl,
+                (&raw, MeshScale::default()),
+            )
             .unwrap();
         let urdf = std::fs::read(fixtures.join("hands/three_finger.urdf")).unwrap();
         let hand = catalog
@@ -753,5 +775,50 @@ mod tests {
             urdf
         );
         assert!(catalog.hand(&hand.id).is_ok());
+    }
+
+    /// An upload in millimetres keeps its scale: a catalog opened afresh on the same store
+    /// (as after a restart) reads the stored file at the scale its row's report states.
+    #[test]
+    fn an_object_upload_is_reloaded_at_its_scale() {
+        let data = tempfile::tempdir().unwrap();
+        let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        let store = Arc::new(Store::open(data.path()).unwrap());
+        let catalog = Catalog::new(Arc::clone(&store), &fixtures);
+        let stl = std::fs::read(fixtures.join("objects/box.stl")).unwrap();
+        let metres = Catalog::parse_mesh(&stl, MeshFormat::Stl, "box.stl", 1_000_000).unwrap();
+        let millimetres = RawMesh {
+            vertices: metres.vertices.iter().map(|v| v * 1000.0).collect(),
+            triangles: metres.triangles.clone(),
+        };
+        let mut obj = String::new();
+        for v in &millimetres.vertices {
+            obj += &format!("v {:?} {:?} {:?}\n", v.x, v.y, v.z);
+        }
+        for [a, b, c] in &millimetres.triangles {
+            obj += &format!("f {} {} {}\n", a + 1, b + 1, c + 1);
+        }
+        let parsed =
+            Catalog::parse_mesh(obj.as_bytes(), MeshFormat::Obj, "box_mm.obj", 1_000_000).unwrap();
+        let scale = MeshScale::new(None, Some(crate::mesh::MeshUnits::Mm)).unwrap();
+        let object = catalog
+            .add_object(
+                &Tenant::anonymous(),
+                "box_mm.obj",
+                MeshFormat::Obj,
+                obj.as_bytes(),
+                (&parsed, scale),
+            )
+            .unwrap();
+        let stated = object.report.as_ref().unwrap();
+        assert_eq!(stated["scale"], 0.001);
+        drop(catalog);
+        let reopened = Catalog::new(Arc::clone(&store), &fixtures);
+        let model = reopened.object(&object.id).unwrap();
+        let builtin = reopened.object("box").unwrap();
+        assert_eq!(model.report().scale, 0.001);
+        let (got, want) = (model.report().bbox, builtin.report().bbox);
+        assert!((got.max - want.max).norm() < 1e-12 && (got.min - want.min).norm() < 1e-12);
+        assert!((model.report().volume / builtin.report().volume - 1.0).abs() < 1e-9);
     }
 }

@@ -8,7 +8,7 @@ use axum::http::StatusCode;
 use serde::Deserialize;
 use utoipa::IntoParams;
 
-use crate::mesh::MeshFormat;
+use crate::mesh::{MeshFormat, MeshScale, MeshUnits};
 use crate::service::SharedState;
 use crate::service::auth::Tenant;
 use crate::service::catalog::{Asset, Catalog};
@@ -28,6 +28,24 @@ pub struct UploadQuery {
     pub name: Option<String>,
     /// Mesh format `obj`, `stl` or `ply` (overrides the content type).
     pub format: Option<String>,
+    /// Units of the mesh's coordinates: `m` (default), `cm` or `mm`.
+    pub units: Option<String>,
+    /// Metres per unit of the mesh's coordinates (e.g. 0.001 for millimetres); give this or
+    /// `units`.
+    pub scale: Option<f64>,
+}
+
+impl UploadQuery {
+    /// The scale `units` or `scale` give (1 without either).
+    fn mesh_scale(&self) -> Result<MeshScale, Problem> {
+        let units = self
+            .units
+            .as_deref()
+            .map(MeshUnits::parse)
+            .transpose()
+            .map_err(Problem::from)?;
+        MeshScale::new(self.scale, units).map_err(Problem::from)
+    }
 }
 
 fn format_named(name: &str) -> Option<MeshFormat> {
@@ -166,7 +184,11 @@ pub async fn create(
     QueryOrProblem(query): QueryOrProblem<UploadQuery>,
     request: Request,
 ) -> ApiResult<(StatusCode, Json<Asset>)> {
+    // A bad scale is answered after the body is read (bounded), so the client reads the 422
+    // instead of a reset.
+    let scale = query.mesh_scale();
     let (bytes, name, format) = read_upload(&state, query, request).await?;
+    let scale = scale?;
     let asset = state
         .compute(move |s| {
             let max = s.limits.max_triangles;
@@ -179,7 +201,8 @@ pub async fn create(
                 ),
                 Err(e) => Problem::from(e),
             })?;
-            Ok(s.catalog.add_object(&tenant, &name, format, &bytes, &raw)?)
+            Ok(s.catalog
+                .add_object(&tenant, &name, format, &bytes, (&raw, scale))?)
         })
         .await?;
     tracing::info!(object = %asset.id, name = %asset.name, "object stored");
