@@ -1,6 +1,6 @@
 # holdfast HTTP service: `docker build -t holdfast .` then
 # `docker run -p 8080:8080 -v holdfast-data:/data holdfast`.
-# scripts/check-dockerfile runs these same build and run steps outside a container.
+# scripts/check-image builds this file with buildah and runs the image (entrypoint, HEALTHCHECK, a job).
 
 FROM rust:1-bookworm AS builder
 # libclang: the qhull crate generates its bindings with bindgen at build time.
