@@ -52,14 +52,30 @@ fn is_flat(wrenches: &[Vector6<f64>], centroid: &Vector6<f64>) -> bool {
     if wrenches.len() < 7 {
         return true;
     }
-    let mut scatter = Matrix6::zeros();
+    // R of a QR factorisation of the centred cloud (one row per wrench), by Givens rotations:
+    // its singular values are the cloud's to working precision. The scatter matrix's
+    // eigenvalues would square them and resolve only ~1e-8 of the largest, so exactly flat
+    // clouds (two contacts, coincident contacts) passed for 6-D ones on rounding noise.
+    let mut r = Matrix6::<f64>::zeros();
     for w in wrenches {
-        let d = w - centroid;
-        scatter += d * d.transpose();
+        let mut row = w - centroid;
+        for k in 0..6 {
+            let (diagonal, entry) = (r[(k, k)], row[k]);
+            if entry == 0.0 {
+                continue;
+            }
+            let length = diagonal.hypot(entry);
+            let (cos, sin) = (diagonal / length, entry / length);
+            r[(k, k)] = length;
+            for j in k + 1..6 {
+                let (upper, lower) = (r[(k, j)], row[j]);
+                r[(k, j)] = cos * upper + sin * lower;
+                row[j] = cos * lower - sin * upper;
+            }
+        }
     }
-    let eigenvalues = scatter.symmetric_eigenvalues();
-    // Eigenvalues of the scatter are squared singular values.
-    eigenvalues.min() <= (FLAT_RELATIVE_TOLERANCE * FLAT_RELATIVE_TOLERANCE) * eigenvalues.max()
+    let singular_values = r.singular_values();
+    singular_values.min() <= FLAT_RELATIVE_TOLERANCE * singular_values.max()
 }
 
 /// ε (signed distance from the origin to the nearest facet plane, positive inside) and volume of
