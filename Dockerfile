@@ -3,10 +3,6 @@
 # scripts/check-image builds this file with buildah and runs the image (entrypoint, HEALTHCHECK, a job).
 
 FROM rust:1-bookworm AS builder
-# libclang: the qhull crate generates its bindings with bindgen at build time.
-RUN apt-get update \
-    && apt-get install -y --no-install-recommends libclang-dev \
-    && rm -rf /var/lib/apt/lists/*
 WORKDIR /build
 COPY . .
 RUN cargo build --release --locked --bin holdfast \
@@ -15,7 +11,7 @@ RUN cargo build --release --locked --bin holdfast \
     && cp -r fixtures /out/share/holdfast/fixtures
 
 FROM debian:bookworm-slim AS runtime
-# The binary links only glibc, libm and libgcc_s (SQLite and Qhull are compiled in).
+# The binary links only glibc, libm and libgcc_s (SQLite is compiled in).
 RUN useradd --system --uid 10001 --create-home --home-dir /home/holdfast holdfast \
     && mkdir -p /data \
     && chown holdfast:holdfast /data

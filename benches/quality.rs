@@ -2,7 +2,11 @@
 //! contacts), the margin cone programme (target ≤ 100 µs for 4 contacts; also up to the 64 of
 //! a squeeze's patches), μ* and Q1.
 //!
-//! Run: `cargo bench --bench quality -- --warm-up-time 1 --measurement-time 3`.
+//! Run: `cargo bench --bench quality -- --warm-up-time 1 --measurement-time 3`. With
+//! `--features qhull-reference` (needs libclang) Q1 is also timed with Qhull's hull
+//! (`ferrari_canny_q1_qhull`) on the same sets, for the ratio in one run. `q1_reference_sets`
+//! times Q1 on all 1 000 sets of `fixtures/quality/q1_reference.json` (2–6 contacts, 4–12 cone
+//! edges, closure and open, near-degenerate ones), likewise with Qhull beside it.
 
 use std::hint::black_box;
 
@@ -119,6 +123,26 @@ fn exact(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("ferrari_canny_q1", count), |b| {
             b.iter(|| ferrari_canny(black_box(&contacts), 0.6, 8, &scaling).unwrap())
         });
+        #[cfg(feature = "qhull-reference")]
+        {
+            use holdfast::quality::qhull_reference::{self, QhullMode};
+            // The same ε to 1e-9, or the two are not timing the same thing.
+            let ours = ferrari_canny(&contacts, 0.6, 8, &scaling).unwrap();
+            let qhull =
+                qhull_reference::ferrari_canny(&contacts, 0.6, 8, &scaling, QhullMode::Joggled)
+                    .unwrap();
+            assert!(
+                (ours.epsilon - qhull.epsilon).abs() <= 1e-9,
+                "{ours:?} {qhull:?}"
+            );
+            group.bench_function(BenchmarkId::new("ferrari_canny_q1_qhull", count), |b| {
+                b.iter(|| {
+                    let contacts = black_box(&contacts);
+                    qhull_reference::ferrari_canny(contacts, 0.6, 8, &scaling, QhullMode::Joggled)
+                        .unwrap()
+                })
+            });
+        }
     }
     // The patches a squeeze presses: up to four points on each of 16 rigid bodies.
     for count in [8, 16, 32, 64] {
@@ -130,5 +154,84 @@ fn exact(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, estimate, exact);
+/// The reference fixture's sets: (contacts, μ, cone edges, scaling).
+fn reference_sets() -> Vec<(Vec<Contact>, f64, usize, WrenchScaling)> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/quality/q1_reference.json"
+    );
+    let fixture: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let number = |v: &serde_json::Value| v.as_f64().unwrap();
+    fixture["sets"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|set| {
+            let contacts = set["contacts"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|c| {
+                    let c: Vec<f64> = c.as_array().unwrap().iter().map(number).collect();
+                    Contact {
+                        point: Point3::new(c[0], c[1], c[2]),
+                        normal: Vector3::new(c[3], c[4], c[5]),
+                    }
+                })
+                .collect();
+            let origin: Vec<f64> = set["origin"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(number)
+                .collect();
+            let scaling = WrenchScaling {
+                torque_origin: Point3::new(origin[0], origin[1], origin[2]),
+                characteristic_length: number(&set["length"]),
+            };
+            (
+                contacts,
+                number(&set["mu"]),
+                set["edges"].as_u64().unwrap() as usize,
+                scaling,
+            )
+        })
+        .collect()
+}
+
+fn reference_sets_q1(c: &mut Criterion) {
+    let sets = reference_sets();
+    let mut group = c.benchmark_group("q1_reference_sets");
+    group.bench_function("ferrari_canny_q1", |b| {
+        b.iter(|| {
+            for (contacts, mu, edges, scaling) in &sets {
+                black_box(ferrari_canny(black_box(contacts), *mu, *edges, scaling).unwrap());
+            }
+        })
+    });
+    #[cfg(feature = "qhull-reference")]
+    {
+        use holdfast::quality::qhull_reference::{self, QhullMode};
+        group.bench_function("ferrari_canny_q1_qhull", |b| {
+            b.iter(|| {
+                for (contacts, mu, edges, scaling) in &sets {
+                    black_box(
+                        qhull_reference::ferrari_canny(
+                            black_box(contacts),
+                            *mu,
+                            *edges,
+                            scaling,
+                            QhullMode::Joggled,
+                        )
+                        .unwrap(),
+                    );
+                }
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, estimate, exact, reference_sets_q1);
 criterion_main!(benches);

@@ -1,17 +1,20 @@
 //! Writes `fixtures/quality/q1_reference.json`: 1 000 deterministic random contact sets of the
 //! kinds grasp synthesis scores (2–6 contacts; 8-edge cones mostly, some 4, 6 and 12; μ in
 //! 0.2–1.0; closure and open sets, thin and near-degenerate ones) with the Ferrari–Canny ε and
-//! hull volume Qhull gives them. `tests/quality_hull_reference.rs` holds the hull to them.
+//! hull volume Qhull gives them, with joggled input as Q1 computed them before its own hull
+//! (`epsilon_qj`, `volume_qj`) and with merged facets, the exact hull's (`epsilon_qt`,
+//! `volume_qt`). `tests/quality_hull_reference.rs` holds the hull to them.
 //!
 //! Inputs are stored, not wrenches: contacts, μ, edges, L and the torque origin are a tenth of
 //! the size, and every coordinate is rounded to 1e-8 before use so that the JSON holds exactly
 //! the values hulled (f64 printed round-trip exact).
 //!
-//! `cargo run --release --example q1_reference [-- OUT]`
+//! `cargo run --example q1_reference --features qhull-reference [-- OUT]` (needs libclang).
 
 use std::fmt::Write as _;
 
-use holdfast::quality::{Contact, WrenchScaling, ferrari_canny};
+use holdfast::quality::qhull_reference::{QhullMode, ferrari_canny};
+use holdfast::quality::{Contact, WrenchScaling};
 use nalgebra::{Point3, Rotation3, Vector3};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -266,8 +269,9 @@ fn main() {
         .unwrap_or_else(|| "fixtures/quality/q1_reference.json".to_owned());
     let mut rng = ChaCha8Rng::seed_from_u64(0x51_2021);
     let mut json = String::from(
-        "{\"description\": \"Ferrari-Canny epsilon and 6-D hull volume from Qhull 8 (qhull \
-         crate 0.4, options QJ) of 1000 random contact sets; written by examples/q1_reference.rs\
+        "{\"description\": \"Ferrari-Canny epsilon and 6-D hull volume from Qhull 2020.2 (qhull \
+         crate 0.4) of 1000 random contact sets, with joggled input (QJ, as Q1 before its own hull) \
+         and merged facets (Qt, the exact hull's); written by examples/q1_reference.rs\
          . contacts: [px, py, pz, nx, ny, nz] (m, normals into the object); length: L (m); \
          origin: torque origin (m).\",\n\"sets\": [\n",
     );
@@ -286,8 +290,11 @@ fn main() {
             torque_origin: Point3::from(case.origin),
             characteristic_length: case.length,
         };
-        let q1 = ferrari_canny(&contacts, case.mu, case.edges, &scaling)
-            .unwrap_or_else(|e| panic!("set {index}: {e}"));
+        let qhull = |mode| {
+            ferrari_canny(&contacts, case.mu, case.edges, &scaling, mode)
+                .unwrap_or_else(|e| panic!("set {index}: {e}"))
+        };
+        let (q1, exact) = (qhull(QhullMode::Joggled), qhull(QhullMode::Merged));
         positive += usize::from(q1.epsilon > 0.0);
         flat += usize::from(q1.hull_volume == 0.0);
         let record = serde_json::json!({
@@ -297,8 +304,10 @@ fn main() {
             "length": case.length,
             "origin": case.origin,
             "contacts": case.contacts,
-            "epsilon": q1.epsilon,
-            "volume": q1.hull_volume,
+            "epsilon_qj": q1.epsilon,
+            "volume_qj": q1.hull_volume,
+            "epsilon_qt": exact.epsilon,
+            "volume_qt": exact.hull_volume,
         });
         let separator = if index + 1 == SET_COUNT { "" } else { "," };
         writeln!(json, "{record}{separator}").unwrap();

@@ -1,5 +1,13 @@
 //! The Ferrari–Canny ε and hull volume of 1 000 random contact sets against the values Qhull
-//! gave them (`fixtures/quality/q1_reference.json`, written by `examples/q1_reference.rs`).
+//! gave them (`fixtures/quality/q1_reference.json`, written by `examples/q1_reference.rs`):
+//! with merged facets (`Qt`, the exact hull's facets) and with joggled input (`QJ`, as Q1
+//! computed them before its own hull).
+//!
+//! Where the origin is outside the hull, Qhull's joggled hull has facets that the joggle alone
+//! tilted across the exact hull's ridges, and they can set ε: in 140 of these sets its ε is not
+//! the exact hull's, and another joggle (`QJ1e-9`) gives yet other values in 206. Those values
+//! cannot be reproduced; ours are held to the exact ones there, and to the joggled ones
+//! everywhere else (in particular wherever ε > 0, where tilted facets cannot set ε).
 
 use holdfast::quality::{Contact, WrenchScaling, ferrari_canny};
 use nalgebra::{Point3, Vector3};
@@ -18,20 +26,23 @@ struct ReferenceSet {
     length: f64,
     origin: [f64; 3],
     contacts: Vec<[f64; 6]>,
-    epsilon: f64,
-    volume: f64,
+    epsilon_qj: f64,
+    volume_qj: f64,
+    epsilon_qt: f64,
+    volume_qt: f64,
 }
 
 /// ε agrees to 1e-9 relative to the larger of |ε| and the wrenches' scale, 1 (every cone edge
 /// force has unit normal part, so the wrench coordinates are of order 1 N per N): where ε is
-/// near 0 (sets at the edge of closure) its relative error is not a meaningful quantity.
+/// near 0 (sets at the edge of closure) its relative error means nothing.
 const EPSILON_TOLERANCE: f64 = 1e-9;
 
-/// The volume agrees to 1e-6 relative: Qhull's joggle (and ours) moves the vertices by
-/// ~1e-11 of the coordinate range, which changes the volume by ~1e-11 relative per unit of
-/// thinness; the thinnest hulls here (near-duplicate and near-coplanar contacts) are ~1e-5
-/// of the range thick.
-const VOLUME_TOLERANCE: f64 = 1e-6;
+/// The volume agrees with the exact hull's to 1e-9 relative.
+const VOLUME_TOLERANCE: f64 = 1e-9;
+
+fn epsilon_error(ours: f64, reference: f64) -> f64 {
+    (ours - reference).abs() / reference.abs().max(1.0)
+}
 
 #[test]
 fn epsilon_and_volume_match_qhull_on_the_reference_sets() {
@@ -41,8 +52,9 @@ fn epsilon_and_volume_match_qhull_on_the_reference_sets() {
     );
     let fixture: Fixture = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     assert_eq!(fixture.sets.len(), 1000);
-    let (mut worst_epsilon, mut worst_volume) = ((0.0, 0), (0.0, 0));
-    let (mut positive, mut flat) = (0, 0);
+    // Largest deviations of ε: from Qt; from QJ where QJ is Qt's; from QJ where ε > 0. Then of the volume, from Qt and from QJ.
+    let mut worst = [0.0_f64; 5];
+    let (mut closure, mut flat, mut joggle_stable, mut as_joggled) = (0, 0, 0, 0);
     for (index, set) in fixture.sets.iter().enumerate() {
         let contacts: Vec<Contact> = set
             .contacts
@@ -58,44 +70,74 @@ fn epsilon_and_volume_match_qhull_on_the_reference_sets() {
         };
         let q1 = ferrari_canny(&contacts, set.mu, set.edges, &scaling)
             .unwrap_or_else(|e| panic!("set {index} ({}): {e}", set.kind));
-        let epsilon_error = (q1.epsilon - set.epsilon).abs() / set.epsilon.abs().max(1.0);
-        assert!(
-            epsilon_error <= EPSILON_TOLERANCE,
-            "set {index} ({}): ε = {:e}, Qhull {:e}",
-            set.kind,
-            q1.epsilon,
-            set.epsilon
+        let context = format!(
+            "set {index} ({}): ours {q1:?}, Qt ({:e}, {:e}), QJ ({:e}, {:e})",
+            set.kind, set.epsilon_qt, set.volume_qt, set.epsilon_qj, set.volume_qj
         );
-        if set.volume == 0.0 {
-            // Flat hulls are decided before any hull is built, alike for both.
-            assert_eq!((q1.epsilon, q1.hull_volume), (0.0, 0.0), "set {index}");
+        if set.volume_qt == 0.0 {
+            // Flat hulls are decided before any hull is built, alike for all three.
+            assert_eq!(set.volume_qj, 0.0, "{context}");
+            assert_eq!((q1.epsilon, q1.hull_volume), (0.0, 0.0), "{context}");
             flat += 1;
+            as_joggled += 1;
             continue;
         }
-        let volume_error = (q1.hull_volume - set.volume).abs() / set.volume;
+
+        let from_exact = epsilon_error(q1.epsilon, set.epsilon_qt);
+        assert!(from_exact <= EPSILON_TOLERANCE, "{context}");
+        worst[0] = worst[0].max(from_exact);
+        // No farther from the joggled ε than the exact hull's ε is.
+        let joggle_error = epsilon_error(set.epsilon_qt, set.epsilon_qj);
+        let from_joggled = epsilon_error(q1.epsilon, set.epsilon_qj);
         assert!(
-            volume_error <= VOLUME_TOLERANCE,
-            "set {index} ({}): volume = {:e}, Qhull {:e}",
-            set.kind,
-            q1.hull_volume,
-            set.volume
+            from_joggled <= joggle_error + EPSILON_TOLERANCE,
+            "{context}"
         );
-        positive += usize::from(set.epsilon > 0.0);
-        if epsilon_error > worst_epsilon.0 {
-            worst_epsilon = (epsilon_error, index);
+        as_joggled += usize::from(from_joggled <= EPSILON_TOLERANCE);
+        // Where QJ is Qt's to a tenth of the tolerance (elsewhere the joggle moved it by as
+        // much as the tolerance itself, near-degenerate sets with the origin outside):
+        if joggle_error <= 0.1 * EPSILON_TOLERANCE {
+            assert!(from_joggled <= EPSILON_TOLERANCE, "{context}");
+            worst[1] = worst[1].max(from_joggled);
+            joggle_stable += 1;
         }
-        if volume_error > worst_volume.0 {
-            worst_volume = (volume_error, index);
+        if set.epsilon_qj > 0.0 {
+            // Closure: tilted facets cannot set ε, and the joggled ε is the exact one.
+            assert!(from_joggled <= EPSILON_TOLERANCE, "{context}");
+            worst[2] = worst[2].max(from_joggled);
+            closure += 1;
         }
+
+        let volume_from_exact = (q1.hull_volume - set.volume_qt).abs() / set.volume_qt;
+        assert!(volume_from_exact <= VOLUME_TOLERANCE, "{context}");
+        // Qhull's joggle moves the volume by up to ~1e-3 relative on the thinnest hulls
+        // (near-duplicate contacts); ours is no farther from it than the exact volume is.
+        let volume_joggle_error = (set.volume_qt - set.volume_qj).abs() / set.volume_qt;
+        let volume_from_joggled = (q1.hull_volume - set.volume_qj).abs() / set.volume_qt;
+        assert!(
+            volume_from_joggled <= volume_joggle_error + VOLUME_TOLERANCE,
+            "{context}"
+        );
+        worst[3] = worst[3].max(volume_from_exact);
+        worst[4] = worst[4].max(volume_from_joggled);
     }
-    // The sets cover both verdicts and the flat case.
+    // The sets cover both verdicts and the flat case, and the joggled ε is the exact one in
+    // most of them (918 hulls − 140).
     assert!(
-        positive >= 200 && flat >= 20,
-        "ε > 0: {positive}, flat: {flat}"
+        closure >= 400 && flat >= 50,
+        "ε > 0: {closure}, flat: {flat}"
     );
+    assert!(joggle_stable >= 600, "QJ as Qt in {joggle_stable}");
     eprintln!(
-        "largest ε deviation {:e} (set {}), largest volume deviation {:e} (set {}); \
-         ε > 0 in {positive}, flat {flat}",
-        worst_epsilon.0, worst_epsilon.1, worst_volume.0, worst_volume.1
+        "{} hulls, {flat} flat. ε: largest deviation {:e} from Qt; from QJ {:e} in the \
+         {joggle_stable} where QJ is Qt's, {:e} in the {closure} with ε > 0; within the \
+         tolerance of QJ in {as_joggled} of {}. Volume: {:e} from Qt, {:e} from QJ",
+        fixture.sets.len() - flat,
+        worst[0],
+        worst[1],
+        worst[2],
+        fixture.sets.len(),
+        worst[3],
+        worst[4]
     );
 }

@@ -21,8 +21,11 @@
 pub mod contact_points;
 pub mod estimate;
 pub mod grasp_matrix;
+mod hull;
 pub mod margin;
 pub mod q1;
+#[cfg(feature = "qhull-reference")]
+pub mod qhull_reference;
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -188,7 +191,7 @@ impl ContactSet {
 
 /// Largest Coulomb friction coefficient accepted. Rubber on rubber is about 1–2, and μ = 1000
 /// already means no slip at any angle; beyond it the cones' edges lose precision (a μ of
-/// 1e300 overflowed Qhull's input).
+/// 1e300 overflows the wrench hull's arithmetic).
 pub const MAX_FRICTION: f64 = 1000.0;
 
 fn invalid(message: impl Into<String>) -> HoldfastError {
@@ -390,7 +393,7 @@ pub fn evaluate_contacts(contacts: &[Contact], params: &QualityParams) -> Result
 
 /// Farthest a contact of a scored set may lie from the torque origin, in characteristic
 /// lengths. A contact 10³ L away touches no object of size L, and lever arms past it (a point
-/// at 10³⁰⁰ m) overflow the wrench hull's arithmetic into a Qhull precision failure.
+/// at 10³⁰⁰ m) overflow the wrench hull's arithmetic into a precision failure.
 pub const MAX_LEVER_ARM_LENGTHS: f64 = 1e3;
 
 /// Refuses a set with a contact farther than [`MAX_LEVER_ARM_LENGTHS`] from the torque origin,

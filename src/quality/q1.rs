@@ -1,17 +1,17 @@
 //! The Ferrari–Canny metric ε (Q1) and the volume of the grasp wrench space.
 //!
 //! Each contact's friction cone is approximated by `edges` edge forces with unit normal force;
-//! their wrenches (torques / L) are hulled in 6-D with Qhull. ε is the smallest signed distance
+//! their wrenches (torques / L) are hulled in 6-D ([`super::hull`]). ε is the smallest signed distance
 //! from the origin to a facet plane: positive when the origin is inside the hull (the radius of
 //! the largest wrench ball every direction of which the grasp resists with unit total normal
 //! force per contact), ≤ 0 when it is outside. A hull that is flat in 6-D (too few or
 //! coincident contacts) has ε = 0 and volume 0.
 
 use nalgebra::{Matrix6, Vector3, Vector6};
-use qhull::Qh;
 
 use super::ContactSet;
 use super::grasp_matrix::cone_edge_forces;
+use super::hull::{HullError, convex_hull};
 use crate::error::{ErrorKind, HoldfastError, Result};
 
 /// Singular values of the centred wrench cloud below this fraction of the largest mean the hull
@@ -28,7 +28,7 @@ pub struct FerrariCanny {
 }
 
 impl FerrariCanny {
-    const DEGENERATE: Self = Self {
+    pub(crate) const DEGENERATE: Self = Self {
         epsilon: 0.0,
         hull_volume: 0.0,
     };
@@ -48,7 +48,7 @@ pub(crate) fn cone_edge_wrenches(
     wrenches
 }
 
-fn is_flat(wrenches: &[Vector6<f64>], centroid: &Vector6<f64>) -> bool {
+pub(crate) fn is_flat(wrenches: &[Vector6<f64>], centroid: &Vector6<f64>) -> bool {
     if wrenches.len() < 7 {
         return true;
     }
@@ -80,63 +80,51 @@ fn is_flat(wrenches: &[Vector6<f64>], centroid: &Vector6<f64>) -> bool {
 
 /// ε (signed distance from the origin to the nearest facet plane, positive inside) and volume of
 /// the convex hull of `wrenches` (any 6-D points); ε = 0 and volume 0 when the hull is flat.
+/// Errors (kind `InvalidArgument`) on a NaN or infinite coordinate, and if the hull fails its
+/// precision checks at every joggle.
 pub fn wrench_hull_metrics(wrenches: &[Vector6<f64>]) -> Result<FerrariCanny> {
-    let centroid = wrenches.iter().sum::<Vector6<f64>>() / wrenches.len().max(1) as f64;
-    if is_flat(wrenches, &centroid) {
+    if let Some(index) = wrenches
+        .iter()
+        .position(|w| !w.iter().all(|c| c.is_finite()))
+    {
+        return Err(hull_error(format!(
+            "wrench {index} {:?} is not finite",
+            wrenches[index].as_slice()
+        )));
+    }
+    // Divided by a power of two (exact) so that the centroid and the QR cannot overflow.
+    let largest = wrenches.iter().map(|w| w.amax()).fold(0.0, f64::max);
+    let scale = if largest > 0.0 {
+        2f64.powi((largest.log2().floor() as i32).clamp(-1020, 1020))
+    } else {
+        1.0
+    };
+    let scaled: Vec<Vector6<f64>> = wrenches.iter().map(|w| w / scale).collect();
+    let centroid = scaled.iter().sum::<Vector6<f64>>() / scaled.len().max(1) as f64;
+    if is_flat(&scaled, &centroid) {
         return Ok(FerrariCanny::DEGENERATE);
     }
-    let coords: Vec<f64> = wrenches.iter().flat_map(|w| w.iter().copied()).collect();
-    // Joggled input (QJ): Qhull perturbs the coordinates by about 1e-11 of their range, so
-    // every facet is a 6-vertex simplex (needed for the volume) and no facet merging is needed;
-    // three times faster than merged facets in 6-D (each contact's edge wrenches are coplanar),
-    // with ε and the volume unchanged to ~1e-10. Exact merged facets (Qt) are the fallback.
-    let hull = build_hull(&coords, &["QJ"]).or_else(|first| {
-        tracing::debug!(%first, "qhull with joggled input failed; retrying with merged facets");
-        build_hull(&coords, &["Qt"])
-    })?;
-
-    let mut epsilon = f64::INFINITY;
-    let mut volume = 0.0;
-    for facet in hull.facets() {
-        // Facet plane: normal·x + offset = 0 with the normal pointing out of the hull, so the
-        // origin's signed distance inside the hull is −offset.
-        epsilon = epsilon.min(-facet.offset());
-        let Some(vertices) = facet.vertices() else {
-            continue;
-        };
-        let mut simplex = Matrix6::zeros();
-        let mut count = 0;
-        for (column, vertex) in vertices.iter().enumerate().take(6) {
-            let Some(point) = vertex.point() else {
-                continue;
-            };
-            simplex.set_column(column, &(Vector6::from_column_slice(point) - centroid));
-            count += 1;
+    let hull = match convex_hull(wrenches) {
+        Ok(hull) => hull,
+        // Flat to the joggle, though not to the singular values.
+        Err(HullError::Flat) => return Ok(FerrariCanny::DEGENERATE),
+        Err(HullError::NotFinite(index)) => {
+            return Err(hull_error(format!("wrench {index} is not finite")));
         }
-        if count == 6 {
-            // The cone from the interior centroid over a simplicial facet.
-            volume += simplex.determinant().abs() / 720.0;
+        Err(HullError::Precision) => {
+            return Err(hull_error(
+                "6-D convex hull of the contact wrenches failed its precision checks at every \
+                 joggle"
+                    .to_owned(),
+            ));
         }
-    }
-    if !epsilon.is_finite() {
-        return Ok(FerrariCanny::DEGENERATE);
-    }
+    };
     Ok(FerrariCanny {
-        epsilon,
-        hull_volume: volume,
+        epsilon: hull.origin_depth,
+        hull_volume: hull.volume,
     })
 }
 
-fn build_hull(coords: &[f64], options: &[&str]) -> Result<Qh<'static>> {
-    let to_error = |e: &dyn std::fmt::Display| {
-        HoldfastError::new(
-            ErrorKind::InvalidArgument,
-            format!("6-D convex hull of the contact wrenches failed: {e}"),
-        )
-    };
-    Qh::builder()
-        .qhull_args(options)
-        .map_err(|e| to_error(&e))?
-        .build_managed(6, coords.to_vec())
-        .map_err(|e| to_error(&e))
+fn hull_error(message: String) -> HoldfastError {
+    HoldfastError::new(ErrorKind::InvalidArgument, message)
 }
