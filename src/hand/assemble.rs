@@ -126,6 +126,9 @@ pub(crate) struct RawHand {
     pub excluded_pairs: Vec<(String, String)>,
     /// MJCF joint reference positions by joint name (rad or m), for joint equalities.
     pub joint_refs: HashMap<String, f64>,
+    /// Pose of each root link (no parent joint) in the file's world frame, where it is not
+    /// the identity (an MJCF root body's `pos`/`quat`).
+    pub root_offsets: HashMap<String, Isometry3<f64>>,
     pub warnings: Vec<String>,
 }
 
@@ -140,6 +143,7 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
         couplings: raw_couplings,
         excluded_pairs,
         joint_refs,
+        root_offsets,
         mut warnings,
     } = raw;
 
@@ -303,7 +307,12 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
     }
     let self_collision_pairs = self_collision_pairs(&links, &joints, &rigid_groups, &excluded);
 
+    let root_offset = root_offsets
+        .get(links[0].name.as_str())
+        .copied()
+        .unwrap_or_else(Isometry3::identity);
     let mut model = HandModel {
+        root_offset,
         name,
         format,
         file,

@@ -60,6 +60,7 @@ pub(super) fn load(
     let mut joints = Vec::new();
     let mut joint_refs = HashMap::new();
     let mut known_joints = std::collections::HashSet::new();
+    let mut root_offsets = HashMap::new();
     // Body 0 is the world.
     super::check_counts(
         model.bodies.len().saturating_sub(1),
@@ -90,7 +91,12 @@ pub(super) fn load(
         // The link the body's first joint hangs from; a root body with joints hangs from
         // an explicit world link so its motion relative to the world is kept.
         let mut parent_link = match entry.parent {
-            Some(0) if movable.is_empty() => None,
+            Some(0) if movable.is_empty() => {
+                if body_pose != Isometry3::identity() {
+                    root_offsets.insert(name.clone(), body_pose);
+                }
+                None
+            }
             Some(0) => {
                 if !links.iter().any(|l: &RawLink| l.name == "world") {
                     links.push(RawLink {
@@ -321,6 +327,7 @@ pub(super) fn load(
                 .map(|e| (e.body1.clone(), e.body2.clone()))
                 .collect(),
             joint_refs,
+            root_offsets,
             warnings,
         },
         opts,

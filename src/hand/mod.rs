@@ -373,6 +373,12 @@ pub struct HandModel {
     pub joints: Vec<Joint>,
     /// Index of the root link.
     pub root: usize,
+    /// Pose of the root link in the description's own world frame (m): an MJCF root body's
+    /// `pos` and `quat` (Menagerie's Allegro palm is turned by `quat="0 1 0 1"`), the identity
+    /// for URDF and for a subtree cut out with `root_link`. Grasp records give the root
+    /// link's pose; the datasets' formats give the description frame's (see
+    /// [`crate::grasp::formats`]).
+    pub root_offset: Isometry3<f64>,
     /// Joint indices in topological order (every joint after the joint of its parent link).
     pub topological_order: Vec<usize>,
     /// Joint indices of the movable joints; position k is entry k of the configuration vector.

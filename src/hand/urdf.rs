@@ -153,6 +153,7 @@ pub(super) fn load(
             couplings,
             excluded_pairs: Vec::new(),
             joint_refs: Default::default(),
+            root_offsets: Default::default(),
             warnings,
         },
         opts,
