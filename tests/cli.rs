@@ -899,3 +899,156 @@ fn a_mesh_in_millimetres_reads_in_metres_with_units_or_scale_and_warns_without()
         assert!(!out.status.success(), "{flags:?} accepted");
     }
 }
+
+/// The verdicts of `holdfast validate` on the jaw's box grasps in `grasps_path`, read in
+/// `format`.
+fn jaw_verdicts(grasps_path: &str, format: &str) -> Vec<Value> {
+    let doc = json_ok(
+        &validate_jaw_on_box(grasps_path, &["--grasps-format", format])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    doc["results"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| serde_json::json!([r["success"], r["failure_reason"]]))
+        .collect()
+}
+
+/// `holdfast convert` to DexGraspNet's and BODex's files and back: `validate` reads each
+/// format and gives the same verdicts, and the round trip keeps the records.
+#[test]
+fn converted_grasps_validate_to_the_same_verdicts() {
+    let dir = tempfile::tempdir().unwrap();
+    // The jaw's grasps with the squeeze the rule gives them, so that every format carries it
+    // (BODex's records always have one).
+    let rule = json_ok(
+        &validate_jaw_on_box(&jaw_near_and_far(dir.path()), &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    let mut grasps: Value =
+        serde_json::from_slice(&std::fs::read(jaw_near_and_far(dir.path())).unwrap()).unwrap();
+    for (grasp, result) in grasps["grasps"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .zip(rule["results"].as_array().unwrap())
+    {
+        let targets = &result["squeeze_targets"];
+        grasp["squeeze_joints"] = serde_json::json!({
+            "left_finger_joint": targets[0], "right_finger_joint": targets[1]
+        });
+        grasp["pregrasp_joints"] = serde_json::json!({"left_finger_joint": 0.04});
+    }
+    let holdfast_path = write(dir.path(), "squeezed.json", grasps.to_string().as_bytes());
+    let reference = jaw_verdicts(&holdfast_path, "holdfast");
+    assert_eq!(reference[0][0], true, "{reference:?}");
+    assert_eq!(reference[1][0], false, "{reference:?}");
+    let convert = |from: &str, to: &str, input: &str, output: &Path| {
+        json_ok(&[
+            "convert",
+            "--from",
+            from,
+            "--to",
+            to,
+            "--hand",
+            "fixtures/hands/parallel_jaw.urdf",
+            "--object",
+            "fixtures/objects/box.stl",
+            input,
+            output.to_str().unwrap(),
+        ])
+    };
+    let dexgraspnet = dir.path().join("box.npy");
+    let summary = convert("holdfast", "dexgraspnet", &holdfast_path, &dexgraspnet);
+    assert_eq!(summary["grasps"], 2, "{summary}");
+    assert_eq!(
+        jaw_verdicts(dexgraspnet.to_str().unwrap(), "dexgraspnet"),
+        reference
+    );
+    let bodex = dir.path().join("bodex");
+    let summary = convert("holdfast", "bodex", &holdfast_path, &bodex);
+    assert_eq!(summary["files_written"], 2, "{summary}");
+    assert_eq!(summary["warnings"], serde_json::json!([]), "{summary}");
+    assert!(bodex.join("0.npy").is_file() && bodex.join("1.npy").is_file());
+    assert_eq!(jaw_verdicts(bodex.to_str().unwrap(), "bodex"), reference);
+    let back = dir.path().join("back.json");
+    convert("bodex", "holdfast", bodex.to_str().unwrap(), &back);
+    let original: Value = serde_json::from_slice(&std::fs::read(&holdfast_path).unwrap()).unwrap();
+    let back: Value = serde_json::from_slice(&std::fs::read(&back).unwrap()).unwrap();
+    for (a, b) in original["grasps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(back["grasps"].as_array().unwrap())
+    {
+        for k in 0..3 {
+            let (x, y) = (
+                a["root"]["position"][k].as_f64().unwrap(),
+                b["root"]["position"][k].as_f64().unwrap(),
+            );
+            assert!((x - y).abs() < 1e-12, "{a} {b}");
+        }
+        let (x, y) = (
+            a["joints"]["left_finger_joint"].as_f64().unwrap(),
+            b["joints"]["left_finger_joint"].as_f64().unwrap(),
+        );
+        assert!((x - y).abs() < 1e-12);
+        assert_eq!(b["object_scale"], 1.0);
+        assert_eq!(a["squeeze_joints"], b["squeeze_joints"]);
+    }
+    // A bad name is refused with the names: the URDF's joint is unknown to the five-finger hand.
+    let error = json_err(&[
+        "convert",
+        "--from",
+        "holdfast",
+        "--to",
+        "dexgraspnet",
+        "--hand",
+        "fixtures/hands/five_finger.xml",
+        &holdfast_path,
+        dexgraspnet.to_str().unwrap(),
+    ]);
+    let message = error["message"].as_str().unwrap();
+    assert!(
+        message.contains("unknown joint 'left_finger_joint'"),
+        "{error}"
+    );
+}
+
+/// A record's `object_scale` is applied: the near grasp on the box at twice its size puts the
+/// fingers inside it, which the pre-check refuses.
+#[test]
+fn validate_applies_each_grasps_object_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    let grasps = serde_json::json!({"grasps": [
+        {"root": {"position": [0.0, 0.0, -0.08], "quat_wxyz": [1.0, 0.0, 0.0, 0.0]},
+         "joints": {"left_finger_joint": 0.02}, "object_scale": 1.0},
+        {"root": {"position": [0.0, 0.0, -0.08], "quat_wxyz": [1.0, 0.0, 0.0, 0.0]},
+         "joints": {"left_finger_joint": 0.02}, "object_scale": 2.0}
+    ]});
+    let path = write(dir.path(), "scaled.json", grasps.to_string().as_bytes());
+    let doc = json_ok(
+        &validate_jaw_on_box(&path, &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    let results = doc["results"].as_array().unwrap();
+    assert_eq!(results[0]["success"], true, "{}", results[0]);
+    assert_eq!(results[1]["success"], false, "{}", results[1]);
+    assert_eq!(
+        results[1]["failure_reason"], "penetration",
+        "{}",
+        results[1]
+    );
+    assert_eq!(
+        doc["input"]["object_scales"],
+        serde_json::json!([1.0, 2.0]),
+        "{doc}"
+    );
+}

@@ -8,7 +8,7 @@ use std::process::{Command, Output};
 
 use serde_json::Value;
 
-const TARGETS: [&str; 7] = ["urdf", "mjcf", "obj", "stl", "ply", "grasps", "job"];
+const TARGETS: [&str; 8] = ["urdf", "mjcf", "obj", "stl", "ply", "grasps", "job", "npy"];
 
 fn fuzz(crashes: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_holdfast"))

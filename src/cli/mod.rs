@@ -4,6 +4,7 @@
 //! `{"error": {"kind", "message", "file"}}` on stderr (see [`crate::HoldfastError::to_json`]).
 
 mod bench;
+mod convert;
 mod fuzz;
 mod inspect;
 mod progress;
@@ -105,6 +106,9 @@ pub enum Command {
     Synthesize(synthesize::SynthesizeArgs),
     /// Verify grasps in physics (Rapier): the six-axis gravity protocol or the drop test.
     Validate(validate::ValidateArgs),
+    /// Convert grasp records between holdfast's JSON and the datasets' formats (DexGraspNet's
+    /// and BODex/DexGraspBench's .npy).
+    Convert(convert::ConvertArgs),
     /// Run the HTTP service (jobs, uploads, quality, metrics) until SIGTERM or Ctrl-C.
     Serve(serve::ServeArgs),
     /// Write the service's OpenAPI 3.1 document (as checked in at `api/openapi.json`).
@@ -128,8 +132,9 @@ pub enum Command {
     /// Synthesis and validation throughput and quality for the fixture and reference hands on
     /// the fixture objects (one JSON report).
     Bench(bench::BenchArgs),
-    /// Fuzz the parsers of untrusted input (URDF, MJCF, OBJ, STL, PLY, grasp and job JSON)
-    /// with mutated fixtures; exit 1 if any input panicked, aborted or timed out.
+    /// Fuzz the parsers of untrusted input (URDF, MJCF, OBJ, STL, PLY, grasp and job JSON, the
+    /// datasets' .npy grasp files) with mutated fixtures; exit 1 if any input panicked,
+    /// aborted or timed out.
     Fuzz(fuzz::FuzzArgs),
     /// Regenerate the object fixtures from the generators in `src/mesh/primitives.rs`.
     GenerateFixtures {
@@ -273,6 +278,7 @@ pub fn run(cli: Cli) -> i32 {
                 .scale()
                 .and_then(|scale| quality::contact_points(&object, scale, count, seed, mu)),
             Command::GenerateFixtures { out } => inspect::generate_fixtures(&out),
+            Command::Convert(args) => convert::convert(&args),
         };
     exit_code(outcome.and_then(|doc| write_json(&doc, None)))
 }

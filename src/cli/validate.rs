@@ -6,9 +6,10 @@ use std::sync::atomic::AtomicBool;
 use serde_json::Value;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
-use crate::grasp::parse_grasps;
+use crate::grasp::formats::GraspFormat;
+use crate::mesh::{MeshScale, ObjectModel};
 use crate::service::commands::{ValidateOptions, validation_document};
-use crate::sim::validate_grasps;
+use crate::sim::validate_grasps_on;
 
 /// Arguments of `holdfast validate`.
 #[derive(Debug, clap::Args)]
@@ -22,9 +23,15 @@ pub struct ValidateArgs {
     /// The object file's units.
     #[command(flatten)]
     pub object_units: super::ObjectUnitsArgs,
-    /// JSON file with a `grasps` list of grasp records (e.g. `holdfast synthesize` output).
+    /// The grasps: a JSON file with a `grasps` list of grasp records (e.g. `holdfast
+    /// synthesize` output), or a dataset's file in `--grasps-format`. Grasps with an
+    /// `object_scale` (the datasets' object scale) are validated on the object at that
+    /// multiple of its units.
     #[arg(long)]
     pub grasps: PathBuf,
+    /// Format of `--grasps`: holdfast, dexgraspnet or bodex (see `holdfast convert`).
+    #[arg(long, value_parser = super::convert::parse_format, default_value = "holdfast")]
+    pub grasps_format: GraspFormat,
     /// Protocol: a name, optionally with `/vN` [default: the current `six_axis_gravity`].
     #[arg(long, long_help = super::protocol_help())]
     pub protocol: Option<String>,
@@ -72,14 +79,61 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
         _ => e,
     })?;
     let hand = super::load_hand_to_simulate(&args.hand, args.root_link.as_deref())?;
-    let object = args.object_units.load(&args.object)?;
-    let text =
-        std::fs::read_to_string(&args.grasps).map_err(|e| HoldfastError::io(&args.grasps, &e))?;
-    let grasps = parse_grasps(&text).map_err(|e| e.in_file(&args.grasps))?;
+    let converted = super::convert::read_grasps(&hand, args.grasps_format, &args.grasps)?;
+    let grasps = converted.grasps;
+    // One object per distinct scale, in order of first use.
+    let units = args.object_units.scale()?.metres_per_unit();
+    let mut scales: Vec<f64> = Vec::new();
+    let mut object_of = Vec::with_capacity(grasps.len());
+    for (index, grasp) in grasps.iter().enumerate() {
+        let scale = grasp.object_scale.unwrap_or(1.0);
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!("grasp {index}: object_scale {scale} is not a positive number"),
+            )
+            .in_file(&args.grasps));
+        }
+        let slot = match scales.iter().position(|&s| s == scale) {
+            Some(slot) => slot,
+            None => {
+                scales.push(scale);
+                scales.len() - 1
+            }
+        };
+        object_of.push(slot);
+    }
+    if scales.is_empty() {
+        scales.push(1.0);
+    }
+    let objects = scales
+        .iter()
+        .map(|&scale| {
+            let mesh_scale = MeshScale::new(Some(units * scale), None)?;
+            ObjectModel::load_scaled(&args.object, mesh_scale)
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let object_refs: Vec<&ObjectModel> = objects.iter().collect();
     let cancel = AtomicBool::new(false);
     let bars = super::progress::PhaseProgress::on_stderr();
     let progress = |done: usize, total: usize| bars.update("validate", done, total);
-    let output = validate_grasps(&hand, &object, &grasps, &protocol, &progress, &cancel)
-        .map_err(|e| e.in_file(&args.grasps))?;
-    Ok(validation_document(&output))
+    let output = validate_grasps_on(
+        &hand,
+        &object_refs,
+        &object_of,
+        &grasps,
+        &protocol,
+        &progress,
+        &cancel,
+    )
+    .map_err(|e| e.in_file(&args.grasps))?;
+    let mut document = validation_document(&output);
+    if args.grasps_format != GraspFormat::Holdfast || scales != [1.0] {
+        document["input"] = serde_json::json!({
+            "grasps_format": args.grasps_format.name(),
+            "object_scales": scales,
+            "warnings": converted.warnings,
+        });
+    }
+    Ok(document)
 }

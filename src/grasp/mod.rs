@@ -14,6 +14,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::HandModel;
 
+pub mod formats;
+pub mod pickle;
+
 /// Pose of the hand's root link in the object frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RootPose {
@@ -100,6 +103,11 @@ pub struct GraspRecord {
     /// records carry them: `dexgraspbench` closes the hand to them.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub squeeze_joints: Option<BTreeMap<String, f64>>,
+    /// Scale factor of the object mesh this grasp was made for (dimensionless), as the
+    /// datasets record it (DexGraspNet's `scale`, DexGraspBench's `obj_scale`): validation
+    /// loads the object file at this multiple of its units. Absent: 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub object_scale: Option<f64>,
 }
 
 impl GraspRecord {

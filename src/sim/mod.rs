@@ -270,23 +270,54 @@ pub fn validate_grasps(
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<ValidationOutput> {
-    protocol.validate()?;
-    let ctx = run::Context {
+    let object_of = vec![0; grasps.len()];
+    validate_grasps_on(
         hand,
-        object: world::ObjectBody::new(object, protocol)?,
-        characteristic_length: object.characteristic_length(),
-        params: protocol,
+        &[object],
+        &object_of,
+        grasps,
+        protocol,
+        progress,
         cancel,
-    };
+    )
+}
+
+/// [`validate_grasps`] for grasps made on different objects (the datasets' differently
+/// scaled copies of one mesh): grasp `i` is validated on `objects[object_of[i]]`. One summary
+/// over all of them, results in input order.
+pub fn validate_grasps_on(
+    hand: &HandModel,
+    objects: &[&ObjectModel],
+    object_of: &[usize],
+    grasps: &[GraspRecord],
+    protocol: &ProtocolParams,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<ValidationOutput> {
+    protocol.validate()?;
+    assert_eq!(object_of.len(), grasps.len(), "one object index per grasp");
+    let contexts = objects
+        .iter()
+        .map(|object| {
+            Ok(run::Context {
+                hand,
+                object: world::ObjectBody::new(object, protocol)?,
+                characteristic_length: object.characteristic_length(),
+                params: protocol,
+                cancel,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     let done = AtomicUsize::new(0);
     let results: Vec<GraspResult> = grasps
         .par_iter()
+        .zip(object_of)
         .enumerate()
-        .map(|(i, grasp)| {
+        .map(|(i, (grasp, &object))| {
             if cancel.load(Ordering::Relaxed) {
                 return Err(cancelled());
             }
-            let result = run::validate_one(&ctx, grasp).map_err(|e| {
+            let result = run::validate_one(&contexts[object], grasp).map_err(|e| {
                 if e.kind == ErrorKind::Cancelled {
                     e
                 } else {

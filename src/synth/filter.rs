@@ -429,6 +429,7 @@ pub(crate) fn finish(
         passed_filter: Some(filter.passes(&metrics)),
         pregrasp_joints,
         squeeze_joints,
+        object_scale: None,
     };
     (record, metrics)
 }

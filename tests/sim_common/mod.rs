@@ -43,6 +43,7 @@ pub fn grasp(root: &Isometry3<f64>, joints: &[(&str, f64)]) -> GraspRecord {
         passed_filter: None,
         pregrasp_joints: None,
         squeeze_joints: None,
+        object_scale: None,
     }
 }
 

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde_json::json;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
-use crate::grasp::parse_grasps;
+use crate::grasp::{formats, parse_grasps};
 use crate::hand::{FileConfinement, HandLoadOptions, HandModel};
 use crate::mesh::{MeshFormat, ObjectModel};
 use crate::service::Limits;
@@ -33,13 +33,15 @@ pub enum FuzzTarget {
     Grasps,
     /// Job requests (`POST /v1/jobs` bodies).
     Job,
+    /// The datasets' `.npy` grasp files (`validate --grasps-format`, `convert`).
+    Npy,
     /// Every target above, one after the other.
     All,
 }
 
 impl FuzzTarget {
     /// Every target but `All`, in the order `all` runs them.
-    pub const EACH: [FuzzTarget; 7] = [
+    pub const EACH: [FuzzTarget; 8] = [
         FuzzTarget::Urdf,
         FuzzTarget::Mjcf,
         FuzzTarget::Obj,
@@ -47,6 +49,7 @@ impl FuzzTarget {
         FuzzTarget::Ply,
         FuzzTarget::Grasps,
         FuzzTarget::Job,
+        FuzzTarget::Npy,
     ];
 
     /// The targets this one stands for.
@@ -67,6 +70,7 @@ impl FuzzTarget {
             FuzzTarget::Ply => "ply",
             FuzzTarget::Grasps => "grasps",
             FuzzTarget::Job => "job",
+            FuzzTarget::Npy => "npy",
             FuzzTarget::All => "all",
         }
     }
@@ -79,13 +83,18 @@ impl FuzzTarget {
             FuzzTarget::Obj => "obj",
             FuzzTarget::Stl => "stl",
             FuzzTarget::Ply => "ply",
+            FuzzTarget::Npy => "npy",
             FuzzTarget::Grasps | FuzzTarget::Job | FuzzTarget::All => "json",
         }
     }
 
     /// Distinguishes the targets' input streams under one seed.
     pub fn salt(self) -> u64 {
-        Self::EACH.iter().position(|&t| t == self).unwrap_or(7) as u64 + 1
+        Self::EACH
+            .iter()
+            .position(|&t| t == self)
+            .unwrap_or(Self::EACH.len()) as u64
+            + 1
     }
 }
 
@@ -121,6 +130,8 @@ pub enum Harness {
     Grasps {
         /// Fixture hands.
         hands: Vec<HandModel>,
+        /// The input is a dataset's `.npy` (read as DexGraspNet's and as BODex's), not JSON.
+        npy: bool,
     },
     /// A job request body: deserialised and planned as at submission, then as the runner
     /// re-plans it from the stored request.
@@ -189,8 +200,9 @@ impl Harness {
                 },
                 max_triangles: Limits::default().max_triangles,
             },
-            FuzzTarget::Grasps => Harness::Grasps {
+            FuzzTarget::Grasps | FuzzTarget::Npy => Harness::Grasps {
                 hands: grasp_hands(&dirs.fixtures)?,
+                npy: target == FuzzTarget::Npy,
             },
             FuzzTarget::Job => Harness::Job {
                 limits: Limits::default(),
@@ -228,7 +240,26 @@ impl Harness {
                 serde_json::to_string(model.report()).expect("reports serialise");
                 Ok(())
             }
-            Harness::Grasps { hands } => {
+            Harness::Grasps { hands, npy: true } => {
+                // Accepted when one of the hands reads it in one of the formats.
+                let mut outcome = Ok(());
+                for hand in hands {
+                    for read in [formats::read_dexgraspnet, formats::read_bodex] {
+                        match read(hand, input) {
+                            Ok(converted) => {
+                                for grasp in &converted.grasps {
+                                    grasp.configuration(hand)?;
+                                    grasp.approach(hand)?;
+                                }
+                                return Ok(());
+                            }
+                            Err(e) => outcome = Err(e),
+                        }
+                    }
+                }
+                outcome
+            }
+            Harness::Grasps { hands, npy: false } => {
                 // `validate --grasps` reads the file as text, as a job's grasps are text.
                 let text = std::str::from_utf8(input)
                     .map_err(|e| HoldfastError::new(ErrorKind::Parse, format!("not UTF-8: {e}")))?;
@@ -441,6 +472,9 @@ pub fn corpus(target: FuzzTarget, dirs: &CorpusDirs) -> Result<Vec<Seed>> {
         }
         FuzzTarget::Grasps => grasp_seeds(&grasp_hands(&dirs.fixtures)?),
         FuzzTarget::Job => job_seeds(&grasp_hands(&dirs.fixtures)?),
+        FuzzTarget::Npy => file_seeds(&files(&dirs.fixtures.join("formats"), "npy"), |_| {
+            Shape::Binary
+        })?,
         FuzzTarget::All => Vec::new(),
     };
     seeds.retain(|s| !s.bytes.is_empty());
