@@ -218,16 +218,13 @@ fn assert_round_trip(hand: &HandModel, before: &[GraspRecord], after: &[GraspRec
             (&a.joints, &b.joints),
             (
                 a.pregrasp_joints.as_ref().unwrap(),
-                b.pregrasp_joints.as_ref().unwrap_or(&b.joints),
+                b.pregrasp_joints.as_ref().expect("a pregrasp"),
             ),
             (
                 a.squeeze_joints.as_ref().unwrap(),
-                b.squeeze_joints.as_ref().unwrap_or(&b.joints),
+                b.squeeze_joints.as_ref().expect("a squeeze"),
             ),
         ] {
-            if what.contains("dexgraspnet") && !std::ptr::eq(stage.0, &a.joints) {
-                continue; // DexGraspNet has no pregrasp or squeeze.
-            }
             for k in 0..hand.dof() {
                 let name = &hand.dof_joint(k).name;
                 assert!(
@@ -252,9 +249,6 @@ fn round_trips(hand: &HandModel, seed: u64) {
         &back.grasps,
         "holdfast → dexgraspnet → holdfast",
     );
-    for grasp in &back.grasps {
-        assert!(grasp.pregrasp_joints.is_none());
-    }
     let (files, warnings) = write_bodex(hand, &grasps, "objects/mug").unwrap();
     assert!(warnings.is_empty(), "{warnings:?}");
     let back: Vec<GraspRecord> = files

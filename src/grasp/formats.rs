@@ -6,7 +6,9 @@
 //! `WRJTy`, `WRJTz` in m and rotation `WRJRx`, `WRJRy`, `WRJRz` in rad: transforms3d's static
 //! `sxyz` Euler angles, R = Rz(WRJRz)·Ry(WRJRy)·Rx(WRJRx)), and energies `energy`, `E_fc`,
 //! `E_dis`, `E_pen`, `E_spen`, `E_joints`. The root pose is that of the hand description's
-//! world frame in the scaled object's frame.
+//! world frame in the scaled object's frame. holdfast also writes a record's pregrasp and
+//! squeeze as `pregrasp_qpos` and `squeeze_qpos` (joint values by name), keys DexGraspNet's
+//! tools ignore, and reads them back, so that a squeeze survives the round trip.
 //!
 //! **BODex / DexGraspBench** (`src/task/convert_format.py`, `src/util/hand_util.py`): one
 //! `.npy` per grasp, `np.save(path, dict)` with `pregrasp_qpos`, `grasp_qpos` and
@@ -253,14 +255,38 @@ fn dexgraspnet_record(hand: &HandModel, record: &PyValue) -> Result<GraspRecord>
             energy.insert(ours.to_owned(), value);
         }
     }
+    let stage = |key: &str| -> Result<Option<BTreeMap<String, f64>>> {
+        let Some(value) = record.get(key) else {
+            return Ok(None);
+        };
+        let PyValue::Dict(items) = value else {
+            return Err(invalid(format!(
+                "`{key}` is a {}, not a dict",
+                value.type_name()
+            )));
+        };
+        let values = items
+            .iter()
+            .map(|(name, value)| match name {
+                PyValue::Str(name) => Ok((
+                    name.clone(),
+                    number(Some(value), &format!("{key}['{name}']"))?,
+                )),
+                _ => Err(invalid(format!("a `{key}` key is not a string"))),
+            })
+            .collect::<Result<Vec<_>>>()?;
+        checked_joints(hand, values)
+            .map(Some)
+            .map_err(|e| invalid(format!("{key}: {}", e.message)))
+    };
     Ok(GraspRecord {
         root: root_from_frame(hand, &frame),
         joints: checked_joints(hand, joints)?,
         contacts: Vec::new(),
         energy,
         passed_filter: None,
-        pregrasp_joints: None,
-        squeeze_joints: None,
+        pregrasp_joints: stage("pregrasp_qpos")?,
+        squeeze_joints: stage("squeeze_qpos")?,
         object_scale: Some(scale),
     })
 }
@@ -297,6 +323,25 @@ pub fn write_dexgraspnet(hand: &HandModel, grasps: &[GraspRecord]) -> Result<Vec
                 if let Some(&value) = grasp.energy.get(ours) {
                     record.push((theirs, PyValue::Float(value)));
                 }
+            }
+            let approach = grasp.approach(hand).map_err(|e| in_grasp(index, e))?;
+            let by_name = |q: &[f64]| {
+                PyValue::Dict(
+                    (0..hand.dof())
+                        .map(|k| {
+                            (
+                                PyValue::Str(hand.dof_joint(k).name.clone()),
+                                PyValue::Float(q[k]),
+                            )
+                        })
+                        .collect(),
+                )
+            };
+            if let Some(pregrasp) = &approach.pregrasp {
+                record.push(("pregrasp_qpos", by_name(pregrasp)));
+            }
+            if let Some(squeeze) = &approach.squeeze {
+                record.push(("squeeze_qpos", by_name(squeeze)));
             }
             Ok(PyValue::dict(record))
         })
