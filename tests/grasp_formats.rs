@@ -357,6 +357,24 @@ fn hostile_pickles_are_errors_that_say_why() {
         "{}",
         error.message
     );
+    // Containers nested a million deep (tuples of tuples, of a list; marks in marks):
+    // refused at the 65th level, before dropping or copying them could recurse that deep.
+    for (start, step) in [
+        (b")".as_slice(), b"\x85".as_slice()),
+        (b"]", b"\x85"),
+        (b"", b"("),
+    ] {
+        let mut deep = b"\x80\x02".to_vec();
+        deep.extend(start);
+        deep.extend(std::iter::repeat_n(step, 1_000_000).flatten());
+        deep.extend(b".");
+        let error = read_pickle(&deep).unwrap_err();
+        assert!(
+            error.message.contains("nested deeper") || error.message.contains("stack too deep"),
+            "{}",
+            error.message
+        );
+    }
     // Headers nested deep (found by `holdfast fuzz --target npy`: npyz's literal parser
     // takes time exponential in the depth) are refused before they are parsed.
     let mut nested = b"\x93NUMPY\x01\x00".to_vec();

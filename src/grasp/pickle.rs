@@ -62,7 +62,7 @@ impl PyValue {
         match self {
             PyValue::Dict(items) => items
                 .iter()
-                .find(|(k, _)| matches!(k, PyValue::Str(s) if s == key))
+                .rfind(|(k, _)| matches!(k, PyValue::Str(s) if s == key))
                 .map(|(_, v)| v),
             _ => None,
         }
@@ -234,7 +234,12 @@ pub fn write_npy_objects(shape: &[usize], elements: Vec<PyValue>) -> Result<Vec<
 /// A value under construction on the machine's stack.
 #[derive(Debug, Clone)]
 enum Item {
-    Value(PyValue),
+    /// A value and its nesting depth (0 for a scalar), kept so that no container is built
+    /// deeper than [`MAX_DEPTH`]: dropping, copying and counting values recurse.
+    Value(PyValue, usize),
+    /// A tuple holding a global or a dtype: the arguments of NumPy's reduce calls and an
+    /// array's state. Never nested.
+    Tuple(Vec<Item>),
     Global(Global),
     /// `dtype(descr, ...)` before its byte order arrives by BUILD.
     Dtype {
@@ -333,8 +338,16 @@ impl Machine<'_> {
     }
 
     fn push(&mut self, value: PyValue) -> Result<()> {
+        self.push_at(value, 0)
+    }
+
+    /// Pushes a value nested `depth` deep.
+    fn push_at(&mut self, value: PyValue, depth: usize) -> Result<()> {
+        if depth > MAX_DEPTH {
+            return Err(self.error(format!("containers nested deeper than {MAX_DEPTH}")));
+        }
         self.spend(1)?;
-        self.stack.push(Item::Value(value));
+        self.stack.push(Item::Value(value, depth));
         Ok(())
     }
 
@@ -357,9 +370,9 @@ impl Machine<'_> {
             .ok_or_else(|| self.error("stack underflow"))
     }
 
-    fn pop_value(&mut self) -> Result<PyValue> {
+    fn pop_value(&mut self) -> Result<(PyValue, usize)> {
         match self.pop()? {
-            Item::Value(value) => Ok(value),
+            Item::Value(value, depth) => Ok((value, depth)),
             other => Err(self.error(format!("expected a value, found {other:?}"))),
         }
     }
@@ -372,28 +385,42 @@ impl Machine<'_> {
         Ok(self.stack.split_off(mark))
     }
 
-    fn values(&self, items: Vec<Item>) -> Result<Vec<PyValue>> {
-        items
+    /// The values of `items` and the depth of a container holding them.
+    fn values(&self, items: Vec<Item>) -> Result<(Vec<PyValue>, usize)> {
+        let mut depth = 1;
+        let values = items
             .into_iter()
             .map(|item| match item {
-                Item::Value(value) => Ok(value),
+                Item::Value(value, d) => {
+                    depth = depth.max(d + 1);
+                    Ok(value)
+                }
                 other => Err(self.error(format!("expected a value, found {other:?}"))),
             })
-            .collect()
+            .collect::<Result<_>>()?;
+        Ok((values, depth))
     }
 
-    fn top_value(&mut self) -> Result<&mut PyValue> {
+    /// The container on top of the stack, its depth raised to `depth` (that of a container
+    /// of the items about to be added).
+    fn top_container(&mut self, depth: usize) -> Result<&mut PyValue> {
+        if depth > MAX_DEPTH {
+            return Err(self.error(format!("containers nested deeper than {MAX_DEPTH}")));
+        }
         let position = self.position;
         match self.stack.last_mut() {
-            Some(Item::Value(value)) => Ok(value),
+            Some(Item::Value(value, top)) => {
+                *top = (*top).max(depth);
+                Ok(value)
+            }
             _ => Err(parse_error(format!(
                 "pickle at byte {position}: expected a container on the stack"
             ))),
         }
     }
 
-    fn extend_list(&mut self, items: Vec<PyValue>) -> Result<()> {
-        match self.top_value()? {
+    fn extend_list(&mut self, items: Vec<PyValue>, depth: usize) -> Result<()> {
+        match self.top_container(depth)? {
             PyValue::List(list) => {
                 list.extend(items);
                 Ok(())
@@ -405,7 +432,7 @@ impl Machine<'_> {
         }
     }
 
-    fn extend_dict(&mut self, items: Vec<PyValue>) -> Result<()> {
+    fn extend_dict(&mut self, items: Vec<PyValue>, depth: usize) -> Result<()> {
         if !items.len().is_multiple_of(2) {
             return Err(self.error("odd number of dict items"));
         }
@@ -414,15 +441,10 @@ impl Machine<'_> {
         while let (Some(key), Some(value)) = (items.next(), items.next()) {
             pairs.push((key, value));
         }
-        match self.top_value()? {
+        match self.top_container(depth)? {
             PyValue::Dict(dict) => {
-                for (key, value) in pairs {
-                    // Python keeps the last value of a repeated key, in its first place.
-                    match dict.iter_mut().find(|(k, _)| *k == key) {
-                        Some(entry) => entry.1 = value,
-                        None => dict.push((key, value)),
-                    }
-                }
+                // Repeated keys are kept; [`PyValue::get`] finds the last, as Python keeps it.
+                dict.extend(pairs);
                 Ok(())
             }
             other => {
@@ -453,7 +475,7 @@ impl Machine<'_> {
 
     fn memo_get(&mut self, id: u32) -> Result<()> {
         let size = match self.memo.get(&id) {
-            Some(Item::Value(value)) => count_values(value),
+            Some(Item::Value(value, _)) => count_values(value),
             Some(_) => 1,
             None => return Err(self.error(format!("memo {id} is not set"))),
         };
@@ -491,13 +513,10 @@ impl Machine<'_> {
                     self.take(8)?; // FRAME: the length of the frame that follows
                 }
                 b'.' => {
-                    let value = self.pop_value()?;
+                    let (value, _) = self.pop_value()?;
                     if !self.stack.is_empty() || !self.marks.is_empty() {
                         return Err(self.error("values left on the stack at STOP"));
                     }
-                    check_depth(&value, 0).map_err(|()| {
-                        self.error(format!("containers nested deeper than {MAX_DEPTH}"))
-                    })?;
                     return Ok(value);
                 }
                 b'(' => self.marks.push(self.stack.len()),
@@ -616,34 +635,34 @@ impl Machine<'_> {
                 b']' => self.push(PyValue::List(Vec::new()))?,
                 b'l' => {
                     let items = self.pop_mark()?;
-                    let items = self.values(items)?;
-                    self.push(PyValue::List(items))?;
+                    let (items, depth) = self.values(items)?;
+                    self.push_at(PyValue::List(items), depth)?;
                 }
                 b'a' => {
-                    let value = self.pop_value()?;
-                    self.extend_list(vec![value])?;
+                    let (value, depth) = self.pop_value()?;
+                    self.extend_list(vec![value], depth + 1)?;
                 }
                 b'e' => {
                     let items = self.pop_mark()?;
-                    let items = self.values(items)?;
-                    self.extend_list(items)?;
+                    let (items, depth) = self.values(items)?;
+                    self.extend_list(items, depth)?;
                 }
                 b'}' => self.push(PyValue::Dict(Vec::new()))?,
                 b'd' => {
                     let items = self.pop_mark()?;
-                    let items = self.values(items)?;
+                    let (items, depth) = self.values(items)?;
                     self.push(PyValue::Dict(Vec::new()))?;
-                    self.extend_dict(items)?;
+                    self.extend_dict(items, depth)?;
                 }
                 b's' => {
-                    let value = self.pop_value()?;
-                    let key = self.pop_value()?;
-                    self.extend_dict(vec![key, value])?;
+                    let (value, value_depth) = self.pop_value()?;
+                    let (key, key_depth) = self.pop_value()?;
+                    self.extend_dict(vec![key, value], value_depth.max(key_depth) + 1)?;
                 }
                 b'u' => {
                     let items = self.pop_mark()?;
-                    let items = self.values(items)?;
-                    self.extend_dict(items)?;
+                    let (items, depth) = self.values(items)?;
+                    self.extend_dict(items, depth)?;
                 }
                 b'c' => {
                     let module = self.line()?;
@@ -652,8 +671,8 @@ impl Machine<'_> {
                     self.stack.push(Item::Global(global));
                 }
                 0x93 => {
-                    let name = self.pop_value()?;
-                    let module = self.pop_value()?;
+                    let (name, _) = self.pop_value()?;
+                    let (module, _) = self.pop_value()?;
                     let (PyValue::Str(module), PyValue::Str(name)) = (module, name) else {
                         return Err(self.error("STACK_GLOBAL of non-strings"));
                     };
@@ -661,16 +680,13 @@ impl Machine<'_> {
                     self.stack.push(Item::Global(global));
                 }
                 b'R' => {
-                    let arguments = self.pop_value()?;
+                    let arguments = self.pop_tuple("REDUCE")?;
                     let callable = self.pop()?;
-                    let PyValue::Tuple(arguments) = arguments else {
-                        return Err(self.error("REDUCE without an argument tuple"));
-                    };
                     let item = self.reduce(callable, arguments)?;
                     self.stack.push(item);
                 }
                 b'b' => {
-                    let state = self.pop_value()?;
+                    let state = self.pop_tuple("BUILD")?;
                     let object = self.pop()?;
                     let item = self.build(object, state)?;
                     self.stack.push(item);
@@ -685,88 +701,95 @@ impl Machine<'_> {
         }
     }
 
-    /// A tuple of plain values; the argument tuples of NumPy's reduce calls may also hold a
-    /// global (the `ndarray` class) or a dtype, which stay items.
+    /// A tuple of plain values, or of items where NumPy's reduce arguments and array states
+    /// hold the `ndarray` class or a dtype.
     fn push_tuple(&mut self, items: Vec<Item>) -> Result<()> {
-        if items.iter().all(|i| matches!(i, Item::Value(_))) {
-            let values = self.values(items)?;
-            return self.push(PyValue::Tuple(values));
+        if items.iter().all(|i| matches!(i, Item::Value(..))) {
+            let (values, depth) = self.values(items)?;
+            return self.push_at(PyValue::Tuple(values), depth);
         }
-        // (ndarray, (0,), b'b') or (dtype, bytes): kept as a tuple of items in a list.
+        if items.iter().any(|i| matches!(i, Item::Tuple(_))) {
+            return Err(self.error("a tuple of NumPy objects inside another"));
+        }
         self.spend(items.len())?;
-        self.stack.push(Item::Value(PyValue::Tuple(
-            items
-                .into_iter()
-                .map(|item| match item {
-                    Item::Value(value) => value,
-                    Item::Global(Global::NdarrayClass) => PyValue::Str("<numpy.ndarray>".into()),
-                    Item::Dtype { descr, byte_order } => {
-                        PyValue::Str(format!("<dtype {byte_order}{descr}>"))
-                    }
-                    _ => PyValue::Str("<object>".into()),
-                })
-                .collect(),
-        )));
+        self.stack.push(Item::Tuple(items));
         Ok(())
     }
 
-    fn reduce(&self, callable: Item, arguments: Vec<PyValue>) -> Result<Item> {
-        match callable {
-            Item::Global(Global::Reconstruct) => Ok(Item::ArrayStub),
-            Item::Global(Global::DtypeClass) => match arguments.first() {
-                Some(PyValue::Str(descr)) => Ok(Item::Dtype {
-                    descr: descr.clone(),
-                    byte_order: '=',
-                }),
-                _ => Err(self.error("dtype() without a type string")),
-            },
-            Item::Global(Global::Scalar) => {
-                let (Some(PyValue::Str(dtype)), Some(PyValue::Bytes(bytes))) =
-                    (arguments.first(), arguments.get(1))
-                else {
-                    return Err(self.error("numpy scalar() without a dtype and its bytes"));
-                };
-                let (descr, byte_order) = parse_dtype_label(dtype)
-                    .ok_or_else(|| self.error("numpy scalar() of an unknown dtype"))?;
-                let values = decode_numbers(&descr, byte_order, bytes)
-                    .map_err(|message| self.error(message))?;
-                match (values.as_slice(), descr.as_bytes()[0]) {
-                    ([value], b'f') => Ok(Item::Value(PyValue::Float(*value))),
-                    ([value], b'b') => Ok(Item::Value(PyValue::Bool(*value != 0.0))),
-                    ([value], _) => Ok(Item::Value(PyValue::Int(*value as i64))),
-                    _ => Err(self.error("numpy scalar() of more than one element")),
-                }
-            }
-            Item::Global(Global::Encode) => match arguments.first() {
-                // Protocol 2 writes bytes as _codecs.encode(latin-1 text, 'latin1').
-                Some(PyValue::Str(text)) => Ok(Item::Value(PyValue::Bytes(
-                    text.chars().map(|c| c as u32 as u8).collect(),
-                ))),
-                _ => Err(self.error("_codecs.encode() without text")),
-            },
-            other => Err(self.error(format!("REDUCE of {other:?}"))),
+    /// The items of the tuple on top of the stack (REDUCE's arguments, BUILD's state).
+    fn pop_tuple(&mut self, opcode: &str) -> Result<Vec<Item>> {
+        match self.pop()? {
+            Item::Tuple(items) => Ok(items),
+            Item::Value(PyValue::Tuple(values), depth) => Ok(values
+                .into_iter()
+                .map(|v| Item::Value(v, depth.saturating_sub(1)))
+                .collect()),
+            other => Err(self.error(format!("{opcode} of {other:?}, not a tuple"))),
         }
     }
 
-    fn build(&self, object: Item, state: PyValue) -> Result<Item> {
+    fn reduce(&self, callable: Item, arguments: Vec<Item>) -> Result<Item> {
+        match (callable, arguments.as_slice()) {
+            (Item::Global(Global::Reconstruct), _) => Ok(Item::ArrayStub),
+            (Item::Global(Global::DtypeClass), [Item::Value(PyValue::Str(descr), _), ..]) => {
+                Ok(Item::Dtype {
+                    descr: descr.clone(),
+                    byte_order: '=',
+                })
+            }
+            (
+                Item::Global(Global::Scalar),
+                [
+                    Item::Dtype { descr, byte_order },
+                    Item::Value(PyValue::Bytes(bytes), _),
+                ],
+            ) => {
+                let values = decode_numbers(descr, *byte_order, bytes)
+                    .map_err(|message| self.error(message))?;
+                let value = match (values.as_slice(), descr.as_bytes()[0]) {
+                    ([value], b'f') => PyValue::Float(*value),
+                    ([value], b'b') => PyValue::Bool(*value != 0.0),
+                    ([value], _) => PyValue::Int(*value as i64),
+                    _ => return Err(self.error("numpy scalar() of more than one element")),
+                };
+                Ok(Item::Value(value, 0))
+            }
+            // Protocol 2 writes bytes as _codecs.encode(latin-1 text, 'latin1').
+            (Item::Global(Global::Encode), [Item::Value(PyValue::Str(text), _), ..]) => {
+                Ok(Item::Value(
+                    PyValue::Bytes(text.chars().map(|c| c as u32 as u8).collect()),
+                    0,
+                ))
+            }
+            (callable, arguments) => Err(self.error(format!(
+                "REDUCE of {callable:?} with arguments {arguments:?}"
+            ))),
+        }
+    }
+
+    fn build(&self, object: Item, state: Vec<Item>) -> Result<Item> {
         match object {
             Item::Dtype { descr, .. } => {
-                let byte_order = match &state {
-                    PyValue::Tuple(fields) => match fields.get(1) {
-                        Some(PyValue::Str(order)) => order.chars().next().unwrap_or('='),
-                        _ => '=',
-                    },
-                    _ => return Err(self.error("dtype state is not a tuple")),
+                // (version, byte order, ...)
+                let byte_order = match state.get(1) {
+                    Some(Item::Value(PyValue::Str(order), _)) => {
+                        order.chars().next().unwrap_or('=')
+                    }
+                    _ => '=',
                 };
                 Ok(Item::Dtype { descr, byte_order })
             }
             Item::ArrayStub => {
-                let PyValue::Tuple(fields) = state else {
-                    return Err(self.error("array state is not a tuple"));
-                };
                 // (version, shape, dtype, is_fortran, data)
-                let [_, PyValue::Tuple(shape), PyValue::Str(dtype), fortran, data] =
-                    fields.as_slice()
+                let Ok(
+                    [
+                        _,
+                        Item::Value(PyValue::Tuple(shape), _),
+                        Item::Dtype { descr, byte_order },
+                        Item::Value(fortran, _),
+                        Item::Value(data, depth),
+                    ],
+                ) = <[Item; 5]>::try_from(state)
                 else {
                     return Err(
                         self.error("array state is not (version, shape, dtype, order, data)")
@@ -784,9 +807,7 @@ impl Machine<'_> {
                     .try_fold(1usize, |n, &d| n.checked_mul(d))
                     .filter(|&n| n <= MAX_PICKLE_VALUES)
                     .ok_or_else(|| self.error("array too large"))?;
-                let fortran = matches!(fortran, PyValue::Bool(true));
-                let (descr, byte_order) = parse_dtype_label(dtype)
-                    .ok_or_else(|| self.error("array of an unknown dtype"))?;
+                let fortran = fortran == PyValue::Bool(true);
                 let elements = if descr.starts_with('O') {
                     let PyValue::List(objects) = data else {
                         return Err(self.error("object array data is not a list"));
@@ -794,12 +815,12 @@ impl Machine<'_> {
                     if objects.len() != count {
                         return Err(self.error("object array data does not fill its shape"));
                     }
-                    Elements::Objects(c_order(objects.clone(), &shape, fortran))
+                    Elements::Objects(c_order(objects, &shape, fortran))
                 } else {
                     let PyValue::Bytes(bytes) = data else {
                         return Err(self.error("numeric array data is not bytes"));
                     };
-                    let values = decode_numbers(&descr, byte_order, bytes)
+                    let values = decode_numbers(&descr, byte_order, &bytes)
                         .map_err(|message| self.error(message))?;
                     if values.len() != count {
                         return Err(self.error(format!(
@@ -809,19 +830,15 @@ impl Machine<'_> {
                     }
                     Elements::Numbers(c_order(values, &shape, fortran))
                 };
-                Ok(Item::Value(PyValue::Array(NdArray { shape, elements })))
+                // The array stands where its data list stood: the same depth.
+                Ok(Item::Value(
+                    PyValue::Array(NdArray { shape, elements }),
+                    depth,
+                ))
             }
             other => Err(self.error(format!("BUILD of {other:?}"))),
         }
     }
-}
-
-/// The dtype label that [`Machine::push_tuple`] left in an argument tuple, `<dtype {order}{descr}>`.
-fn parse_dtype_label(label: &str) -> Option<(String, char)> {
-    let inner = label.strip_prefix("<dtype ")?.strip_suffix('>')?;
-    let mut chars = inner.chars();
-    let order = chars.next()?;
-    Some((chars.as_str().to_owned(), order))
 }
 
 /// Decodes `bytes` as numbers of NumPy type string `descr` (`f8`, `i4`, `u1`, `b1`, ...).
@@ -929,25 +946,6 @@ fn count_values(value: &PyValue) -> usize {
         }) => values.len(),
         _ => 0,
     }
-}
-
-fn check_depth(value: &PyValue, depth: usize) -> std::result::Result<(), ()> {
-    if depth > MAX_DEPTH {
-        return Err(());
-    }
-    let children: Box<dyn Iterator<Item = &PyValue>> = match value {
-        PyValue::List(items) | PyValue::Tuple(items) => Box::new(items.iter()),
-        PyValue::Dict(items) => Box::new(items.iter().flat_map(|(k, v)| [k, v])),
-        PyValue::Array(NdArray {
-            elements: Elements::Objects(items),
-            ..
-        }) => Box::new(items.iter()),
-        _ => Box::new(std::iter::empty()),
-    };
-    for child in children {
-        check_depth(child, depth + 1)?;
-    }
-    Ok(())
 }
 
 /// Writes `value` as a protocol-3 pickle, as NumPy's `np.save` writes object arrays: arrays
