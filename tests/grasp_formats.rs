@@ -375,6 +375,15 @@ fn hostile_pickles_are_errors_that_say_why() {
             error.message
         );
     }
+    // A NumPy scalar of a 16-byte dtype (found by `holdfast fuzz --target npy`: it sliced
+    // past an 8-byte word).
+    let mut wide =
+        b"\x80\x02cnumpy.core.multiarray\nscalar\ncnumpy\ndtype\nX\x03\x00\x00\x00f16".to_vec();
+    wide.extend(b"\x89\x88\x87RC\x10");
+    wide.extend([0u8; 16]);
+    wide.extend(b"\x86R.");
+    let error = read_pickle(&wide).unwrap_err();
+    assert!(error.message.contains("f16"), "{}", error.message);
     // Headers nested deep (found by `holdfast fuzz --target npy`: npyz's literal parser
     // takes time exponential in the depth) are refused before they are parsed.
     let mut nested = b"\x93NUMPY\x01\x00".to_vec();

@@ -852,7 +852,12 @@ fn decode_numbers(
     let size: usize = size
         .parse()
         .map_err(|_| format!("dtype {descr} is not a numeric type"))?;
-    if size == 0 || !bytes.len().is_multiple_of(size) {
+    if ![1, 2, 4, 8].contains(&size) {
+        return Err(format!(
+            "dtype {descr} is not read (elements of 1, 2, 4 or 8 bytes)"
+        ));
+    }
+    if !bytes.len().is_multiple_of(size) {
         return Err(format!(
             "{} bytes are not whole {descr} elements",
             bytes.len()
