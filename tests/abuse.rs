@@ -2,8 +2,9 @@
 //! parser's stack, includes of devices and secrets, mesh paths out of the upload; protocols
 //! that would simulate for days; XML entity and gzip bombs, enormous names and element
 //! counts, 1 000 half-open connections, 500 event subscribers, 60 MB JSON jobs, absurd
-//! numbers and names that are not UTF-8. After each the answer is a 4xx problem that names
-//! the problem and reveals nothing of the server's files, and the server still answers
+//! numbers, names that are not UTF-8 and hostile dataset files (pickles). After each the
+//! answer is a 4xx problem that names the problem and reveals nothing of the server's
+//! files, and the server still answers
 //! (for the later ones: alive, `/healthz` within 100 ms, and a job accepted before them
 //! completes).
 
@@ -1573,4 +1574,67 @@ fn large_json_bodies_are_parsed_off_the_async_runtime() {
         worst_best < std::time::Duration::from_millis(100),
         "/healthz took {worst_best:?} (best of 3) while two large bodies were parsed"
     );
+}
+
+/// `pickle` as the body of an object-array `.npy` of shape `()` (what `np.save` of a dict
+/// writes), base64 as a validate job's `grasp_files` take it.
+fn npy_base64(pickle: &[u8]) -> String {
+    use base64::Engine as _;
+    let header = "{'descr': '|O', 'fortran_order': False, 'shape': (), }";
+    let padded = format!("{header:<117}\n");
+    let mut file = b"\x93NUMPY\x01\x00".to_vec();
+    file.extend((padded.len() as u16).to_le_bytes());
+    file.extend(padded.as_bytes());
+    file.extend(pickle);
+    base64::engine::general_purpose::STANDARD.encode(file)
+}
+
+/// Hostile dataset files in a validate job: a pickle that would run `os.system`, a memo
+/// bomb doubling to gigabytes, tuples nested a million deep, ten million values, and
+/// 70 000 empty files. Each is a 4xx that says why; the server stays small and serving.
+#[test]
+fn hostile_grasp_files_are_refused_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut server = Server::start(dir.path(), &JSON_AS_LARGE_AS_BODIES);
+    let witness = server.submit(&witness_job());
+    let baseline = server.peak_rss_mib().unwrap_or(0);
+    let job = |files: serde_json::Value| {
+        json!({"kind": "validate", "hand": "three_finger", "object": "sphere",
+            "grasps_format": "bodex", "grasp_files": files})
+    };
+    let os_system = b"\x80\x02cos\nsystem\nq\x00X\x02\x00\x00\x00lsq\x01\x85q\x02Rq\x03.".to_vec();
+    let mut memo_bomb = b"\x80\x02]q\x00(".to_vec();
+    memo_bomb.extend(std::iter::repeat_n(b"K\x01".as_slice(), 1000).flatten());
+    memo_bomb.extend(b"e");
+    for _ in 0..24 {
+        memo_bomb.extend(b"q\x00](h\x00h\x00e");
+    }
+    memo_bomb.extend(b"0.");
+    let mut deep = b"\x80\x02)".to_vec();
+    deep.extend(std::iter::repeat_n(b'\x85', 1_000_000));
+    deep.extend(b".");
+    let mut many = b"\x80\x02](".to_vec();
+    many.extend(std::iter::repeat_n(b"K\x01".as_slice(), 10_000_000).flatten());
+    many.extend(b"e.");
+    for (what, pickle, needle) in [
+        ("os.system", os_system, "os.system"),
+        ("a memo bomb", memo_bomb, "expands"),
+        ("tuples a million deep", deep, "nested deeper"),
+        ("ten million values", many, "values"),
+    ] {
+        let p = server
+            .post_json("/v1/jobs", &job(json!([npy_base64(&pickle)])))
+            .problem(422);
+        assert_eq!(p["file"], "grasp_files[0]", "{what}: {p}");
+        assert!(detail(&p).contains(needle), "{what}: {p}");
+        server.assert_alive_and_fast(what);
+    }
+    let empties = vec![""; 70_000];
+    let p = server
+        .post_json("/v1/jobs", &job(json!(empties)))
+        .problem(422);
+    assert!(detail(&p).contains("more than 65536 grasp files"), "{p}");
+    server.assert_alive_and_fast("70 000 empty files");
+    assert_peak_memory_under(&server, baseline + 512, "hostile grasp files");
+    assert_witness_completes(&server, &witness);
 }

@@ -177,6 +177,26 @@ fn cli(args: &[&str]) -> Value {
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
+/// `holdfast validate` of `grasps` with `extra` arguments: its document.
+fn cli_validate(
+    hand: &std::path::Path,
+    object: &std::path::Path,
+    grasps: &std::path::Path,
+    extra: &[&str],
+) -> Value {
+    let mut args = vec![
+        "validate",
+        "--hand",
+        hand.to_str().unwrap(),
+        "--object",
+        object.to_str().unwrap(),
+        "--grasps",
+        grasps.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    cli(&args)
+}
+
 /// Timing fields differ between runs.
 fn without_timings(mut doc: Value) -> Value {
     if let Some(stats) = doc.get_mut("stats").and_then(Value::as_object_mut) {
@@ -184,6 +204,139 @@ fn without_timings(mut doc: Value) -> Value {
         stats.remove("grasps_per_second");
     }
     doc
+}
+
+/// Validate jobs take the datasets' `.npy` files (base64 in `grasp_files`) and give the
+/// document `holdfast validate --grasps-format` gives on the same files, each grasp on the
+/// object at its dataset scale; files for another hand, bad base64, and both lists at once
+/// are 422s that say what is wrong, by file.
+#[test]
+fn validate_jobs_take_the_datasets_files_as_the_cli_does() {
+    use base64::Engine as _;
+    let b64 = |bytes: &[u8]| base64::engine::general_purpose::STANDARD.encode(bytes);
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &["--max-grasps-per-job", "8"]);
+    let hand = fixture("hands/three_finger.urdf");
+    let object = fixture("objects/sphere.obj");
+    let local = |format: &str, grasps: &std::path::Path| {
+        cli_validate(
+            &hand,
+            &object,
+            grasps,
+            &["--grasps-format", format, "--protocol", "drop/v1"],
+        )
+    };
+    let job = |format: &str, files: &[Vec<u8>]| {
+        json!({"kind": "validate", "hand": "three_finger", "object": "sphere",
+            "grasps_format": format, "protocol": "drop/v1",
+            "grasp_files": files.iter().map(|f| b64(f)).collect::<Vec<_>>()})
+    };
+
+    // DexGraspNet: one file of five records at the scales the file gives.
+    let dexgraspnet = fixture_bytes("formats/dexgraspnet_three_finger.npy");
+    let id = server.submit(&job("dexgraspnet", std::slice::from_ref(&dexgraspnet)));
+    let status = server.wait_for(&id, &["succeeded"], Duration::from_secs(120));
+    assert_eq!(status["progress"]["total"], 5, "{status}");
+    let served = server.get(&format!("/v1/jobs/{id}/result")).json();
+    let expected = local(
+        "dexgraspnet",
+        &fixture("formats/dexgraspnet_three_finger.npy"),
+    );
+    assert_eq!(served, expected);
+    assert_eq!(served["results"].as_array().unwrap().len(), 5);
+    assert_eq!(
+        served["input"]["grasps_format"], "dexgraspnet",
+        "{}",
+        served["input"]
+    );
+    let scales = served["input"]["object_scales"].as_array().unwrap();
+    assert!(
+        !scales.is_empty() && !scales.contains(&json!(1.0)),
+        "{}",
+        served["input"]
+    );
+
+    // BODex: DexGraspBench's per-grasp files (protocols 4 and 2) and BODex's raw output,
+    // in order; the CLI reads the same files as a directory.
+    let names = [
+        "dexgraspbench_three_finger.npy",
+        "dexgraspbench_three_finger_protocol2.npy",
+        "bodex_raw_three_finger.npy",
+    ];
+    let files: Vec<Vec<u8>> = names
+        .iter()
+        .map(|n| fixture_bytes(&format!("formats/{n}")))
+        .collect();
+    let bodex_dir = dir.path().join("bodex");
+    std::fs::create_dir(&bodex_dir).unwrap();
+    for (k, bytes) in files.iter().enumerate() {
+        std::fs::write(bodex_dir.join(format!("{k}.npy")), bytes).unwrap();
+    }
+    let id = server.submit(&job("bodex", &files));
+    let status = server.wait_for(&id, &["succeeded"], Duration::from_secs(120));
+    assert_eq!(status["progress"]["total"], 6, "{status}");
+    let served = server.get(&format!("/v1/jobs/{id}/result")).json();
+    assert_eq!(served, local("bodex", &bodex_dir));
+    assert_eq!(served["results"].as_array().unwrap().len(), 6);
+
+    // A file for another hand: the joints it lacks and the ones it has too many, at once.
+    let p = server
+        .post_json(
+            "/v1/jobs",
+            &json!({"kind": "validate", "hand": "parallel_jaw", "object": "sphere",
+                "grasps_format": "dexgraspnet", "grasp_files": [b64(&dexgraspnet)]}),
+        )
+        .problem(422);
+    assert_eq!(p["file"], "grasp_files[0]", "{p}");
+    let detail = p["detail"].as_str().unwrap();
+    for needle in ["unknown finger_a_distal_joint", "missing left_finger_joint"] {
+        assert!(detail.contains(needle), "{needle}: {p}");
+    }
+    // Not base64; not a .npy; more grasps than the limit; both lists; files without a
+    // format; a format without files.
+    let mut bad = job("bodex", &files);
+    bad["grasp_files"][1] = json!("not base64!");
+    let p = server.post_json("/v1/jobs", &bad).problem(422);
+    assert!(
+        p["detail"]
+            .as_str()
+            .unwrap()
+            .contains("grasp_files[1] is not base64"),
+        "{p}"
+    );
+    let p = server
+        .post_json(
+            "/v1/jobs",
+            &job("dexgraspnet", &[b"{\"grasps\": []}".to_vec()]),
+        )
+        .problem(422);
+    assert_eq!(p["file"], "grasp_files[0]", "{p}");
+    let p = server
+        .post_json(
+            "/v1/jobs",
+            &job("dexgraspnet", &[dexgraspnet.clone(), dexgraspnet.clone()]),
+        )
+        .problem(422);
+    assert_eq!(p["limit"], "max_grasps_per_job", "{p}");
+    assert!(
+        p["detail"].as_str().unwrap().contains("grasp_files[1]"),
+        "{p}"
+    );
+    let mut both = job("dexgraspnet", std::slice::from_ref(&dexgraspnet));
+    both["grasps"] = json!([]);
+    let p = server.post_json("/v1/jobs", &both).problem(422);
+    assert!(p["detail"].as_str().unwrap().contains("'grasps'"), "{p}");
+    let mut unformatted = job("dexgraspnet", std::slice::from_ref(&dexgraspnet));
+    unformatted.as_object_mut().unwrap().remove("grasps_format");
+    server.post_json("/v1/jobs", &unformatted).problem(422);
+    let mut empty = job("bodex", &files);
+    empty.as_object_mut().unwrap().remove("grasp_files");
+    let p = server.post_json("/v1/jobs", &empty).problem(422);
+    assert!(
+        p["detail"].as_str().unwrap().contains("'grasp_files'"),
+        "{p}"
+    );
+    server.assert_healthy();
 }
 
 #[test]
@@ -223,19 +376,12 @@ fn job_results_are_the_documents_the_cli_writes() {
     let served = server.get(&format!("/v1/jobs/{id}/result")).json();
     let grasps_file = dir.path().join("grasps.json");
     std::fs::write(&grasps_file, json!({"grasps": grasps}).to_string()).unwrap();
-    let local = cli(&[
-        "validate",
-        "--hand",
-        hand.to_str().unwrap(),
-        "--object",
-        object.to_str().unwrap(),
-        "--grasps",
-        grasps_file.to_str().unwrap(),
-        "--protocol",
-        "drop/v1",
-        "--mu",
-        "0.8",
-    ]);
+    let local = cli_validate(
+        &hand,
+        &object,
+        &grasps_file,
+        &["--protocol", "drop/v1", "--mu", "0.8"],
+    );
     assert_eq!(served, local);
     assert_eq!(served["protocol"]["name"], "drop");
     // `/v1` selects v1's integration settings, not just the protocol kind.

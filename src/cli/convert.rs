@@ -7,7 +7,6 @@ use serde_json::{Value, json};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::formats::{self, Converted, GraspFormat};
-use crate::grasp::{GraspRecord, parse_grasps};
 use crate::hand::HandModel;
 
 /// Arguments of `holdfast convert`.
@@ -124,32 +123,19 @@ fn read_grasps_unnamed(hand: &HandModel, format: GraspFormat, path: &Path) -> Re
                 format!("{} holds no .npy files", path.display()),
             ));
         }
-        let mut all = Converted::default();
-        for file in files {
-            let converted = read_grasps(hand, format, &file)?;
-            all.grasps.extend(converted.grasps);
-            for warning in converted.warnings {
-                if !all.warnings.contains(&warning) {
-                    all.warnings.push(warning);
-                }
-            }
-        }
-        return Ok(all);
+        let contents = files
+            .iter()
+            .map(|file| std::fs::read(file).map_err(|e| HoldfastError::io(file, &e)))
+            .collect::<Result<Vec<_>>>()?;
+        return formats::read_files(
+            hand,
+            format,
+            files
+                .iter()
+                .zip(&contents)
+                .map(|(file, bytes)| (file.display().to_string(), &bytes[..])),
+        );
     }
     let bytes = std::fs::read(path).map_err(|e| HoldfastError::io(path, &e))?;
-    let converted = match format {
-        GraspFormat::Holdfast => {
-            let text = String::from_utf8(bytes).map_err(|_| {
-                HoldfastError::new(ErrorKind::Parse, "a holdfast grasp file is UTF-8 JSON")
-            })?;
-            let grasps: Vec<GraspRecord> = parse_grasps(&text)?;
-            Converted {
-                grasps,
-                warnings: Vec::new(),
-            }
-        }
-        GraspFormat::Dexgraspnet => formats::read_dexgraspnet(hand, &bytes)?,
-        GraspFormat::Bodex => formats::read_bodex(hand, &bytes)?,
-    };
-    Ok(converted)
+    formats::read(hand, format, &bytes)
 }

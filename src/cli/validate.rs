@@ -1,15 +1,15 @@
 //! `validate`: grasps from a file through a physics protocol.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use serde_json::Value;
 
-use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::error::{ErrorKind, Result};
 use crate::grasp::formats::GraspFormat;
 use crate::mesh::{MeshScale, ObjectModel};
-use crate::service::commands::{ValidateOptions, validation_document};
-use crate::sim::validate_grasps_on;
+use crate::service::commands::{GraspsInput, ValidateOptions, validate_at_object_scales};
 
 /// Arguments of `holdfast validate`.
 #[derive(Debug, clap::Args)]
@@ -80,60 +80,27 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
     })?;
     let hand = super::load_hand_to_simulate(&args.hand, args.root_link.as_deref())?;
     let converted = super::convert::read_grasps(&hand, args.grasps_format, &args.grasps)?;
-    let grasps = converted.grasps;
-    // One object per distinct scale, in order of first use.
     let units = args.object_units.scale()?.metres_per_unit();
-    let mut scales: Vec<f64> = Vec::new();
-    let mut object_of = Vec::with_capacity(grasps.len());
-    for (index, grasp) in grasps.iter().enumerate() {
-        let scale = grasp.object_scale.unwrap_or(1.0);
-        if !(scale.is_finite() && scale > 0.0) {
-            return Err(HoldfastError::new(
-                ErrorKind::InvalidArgument,
-                format!("grasp {index}: object_scale {scale} is not a positive number"),
-            )
-            .in_file(&args.grasps));
-        }
-        let slot = match scales.iter().position(|&s| s == scale) {
-            Some(slot) => slot,
-            None => {
-                scales.push(scale);
-                scales.len() - 1
-            }
-        };
-        object_of.push(slot);
-    }
-    if scales.is_empty() {
-        scales.push(1.0);
-    }
-    let objects = scales
-        .iter()
-        .map(|&scale| {
-            let mesh_scale = MeshScale::new(Some(units * scale), None)?;
-            ObjectModel::load_scaled(&args.object, mesh_scale)
-        })
-        .collect::<Result<Vec<_>>>()?;
-    let object_refs: Vec<&ObjectModel> = objects.iter().collect();
+    let object_at = |scale: f64| {
+        let mesh_scale = MeshScale::new(Some(units * scale), None)?;
+        ObjectModel::load_scaled(&args.object, mesh_scale).map(Arc::new)
+    };
     let cancel = AtomicBool::new(false);
     let bars = super::progress::PhaseProgress::on_stderr();
     let progress = |done: usize, total: usize| bars.update("validate", done, total);
-    let output = validate_grasps_on(
+    let validated = validate_at_object_scales(
         &hand,
-        &object_refs,
-        &object_of,
-        &grasps,
+        &object_at,
+        &GraspsInput {
+            grasps: &converted.grasps,
+            format: args.grasps_format,
+            warnings: &converted.warnings,
+        },
         &protocol,
         &progress,
         &cancel,
     )
+    // the object's own errors name the mesh file already
     .map_err(|e| e.in_file(&args.grasps))?;
-    let mut document = validation_document(&output);
-    if args.grasps_format != GraspFormat::Holdfast || scales != [1.0] {
-        document["input"] = serde_json::json!({
-            "grasps_format": args.grasps_format.name(),
-            "object_scales": scales,
-            "warnings": converted.warnings,
-        });
-    }
-    Ok(document)
+    Ok(validated.document)
 }

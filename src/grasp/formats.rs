@@ -97,6 +97,83 @@ pub struct Converted {
     pub warnings: Vec<String>,
 }
 
+/// Grasps in `bytes` of `format`, read with `hand`; errors say what is wrong but not where
+/// the bytes came from (see [`read_files`]).
+pub fn read(hand: &HandModel, format: GraspFormat, bytes: &[u8]) -> Result<Converted> {
+    match format {
+        GraspFormat::Holdfast => {
+            let text = std::str::from_utf8(bytes).map_err(|_| {
+                HoldfastError::new(ErrorKind::Parse, "a holdfast grasp file is UTF-8 JSON")
+            })?;
+            Ok(Converted {
+                grasps: super::parse_grasps(text)?,
+                warnings: Vec::new(),
+            })
+        }
+        GraspFormat::Dexgraspnet => read_dexgraspnet(hand, bytes),
+        GraspFormat::Bodex => read_bodex(hand, bytes),
+    }
+}
+
+/// The grasps of several files of one format (a directory of BODex's per-grasp files, a
+/// job's `grasp_files`), in the order given; errors name the file, and each warning is
+/// kept once.
+pub fn read_files<'a>(
+    hand: &HandModel,
+    format: GraspFormat,
+    files: impl IntoIterator<Item = (String, &'a [u8])>,
+) -> Result<Converted> {
+    let mut all = Converted::default();
+    for (name, bytes) in files {
+        let converted = read(hand, format, bytes).map_err(|e| e.in_file(&name))?;
+        all.grasps.extend(converted.grasps);
+        for warning in converted.warnings {
+            if !all.warnings.contains(&warning) {
+                all.warnings.push(warning);
+            }
+        }
+    }
+    Ok(all)
+}
+
+/// How many grasps a dataset's `.npy` holds, from its layout alone (no hand needed), so
+/// that a request can be bounded before it is converted.
+pub fn count_grasps(format: GraspFormat, bytes: &[u8]) -> Result<usize> {
+    let array = read_npy_objects(bytes)?;
+    let Elements::Objects(objects) = &array.elements else {
+        unreachable!("read_npy_objects returns object arrays");
+    };
+    match format {
+        GraspFormat::Holdfast => Err(invalid("holdfast grasps are JSON, not .npy")),
+        GraspFormat::Dexgraspnet => Ok(objects.len()),
+        GraspFormat::Bodex => {
+            let [dict] = &objects[..] else {
+                return Err(invalid(format!(
+                    "a BODex record file holds one dict (np.save of a dict); this holds an \
+                     array of shape {:?}",
+                    array.shape
+                )));
+            };
+            let (key, axis) = match dict.get("robot_pose") {
+                Some(_) => ("robot_pose", 1),
+                None => ("grasp_qpos", 0),
+            };
+            match dict.get(key) {
+                Some(PyValue::Array(NdArray { shape, .. })) => match shape.len() {
+                    1 if key == "grasp_qpos" => Ok(1),
+                    n if n > axis => Ok(shape[axis]),
+                    _ => Err(invalid(format!("`{key}` has shape {shape:?}"))),
+                },
+                Some(other) => Err(invalid(format!(
+                    "`{key}` is a {}, not a numeric array",
+                    other.type_name()
+                ))),
+                None => Err(invalid("no `grasp_qpos` (nor BODex's `robot_pose`)")),
+            }
+        }
+    }
+}
+
 /// The hand's joints that a record must give: the movable ones that no coupling determines.
 fn independent_joints(hand: &HandModel) -> Vec<&str> {
     let followers: BTreeSet<usize> = hand

@@ -449,6 +449,25 @@ impl Catalog {
         Ok(model)
     }
 
+    /// The object model `id` at `factor` times its upload's scale (a dataset's object scale;
+    /// loaded once per factor, then shared).
+    pub fn object_at_scale(&self, id: &str, factor: f64) -> Result<Arc<ObjectModel>> {
+        if factor == 1.0 {
+            return self.object(id);
+        }
+        let key = format!("{id}@{factor:e}");
+        if let Some(model) = self.cached(&self.objects, &key) {
+            return Ok(model);
+        }
+        let source = self
+            .source(AssetKind::Object, id)?
+            .ok_or_else(|| Self::not_found(AssetKind::Object, id))?;
+        let scale = MeshScale::new(Some(source.scale.metres_per_unit() * factor), None)?;
+        let model = Arc::new(ObjectModel::load_scaled(&source.path, scale)?);
+        self.remember(&self.objects, &key, &model);
+        Ok(model)
+    }
+
     /// The hand model `id` (loaded once, then shared).
     pub fn hand(&self, id: &str) -> Result<Arc<HandModel>> {
         if let Some(model) = self.cached(&self.hands, id) {

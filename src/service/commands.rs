@@ -2,6 +2,7 @@
 //! and the service: the library parameters built from the CLI's options, and the JSON
 //! document each writes (the service's job result is byte for byte the CLI's output document).
 
+use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
 
 use serde::{Deserialize, Serialize};
@@ -10,10 +11,13 @@ use utoipa::ToSchema;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;
+use crate::grasp::formats::GraspFormat;
 use crate::hand::HandModel;
 use crate::mesh::ObjectModel;
 use crate::quality::{ContactsInput, QualityParams, WrenchScaling, evaluate_contacts};
-use crate::sim::{ProtocolParams, ValidationOutput, validate_grasps, while_preparing_object};
+use crate::sim::{
+    ProtocolParams, ValidationOutput, validate_grasps, validate_grasps_on, while_preparing_object,
+};
 use crate::synth::{SynthOutput, SynthParams, synthesize};
 
 /// The synthesis options the CLI takes (`--count`, `--seed`, `--contacts`, `--steps`,
@@ -119,6 +123,99 @@ pub fn synthesis_document(
 /// The `holdfast validate` document: `{"protocol", "summary", "results"}`.
 pub fn validation_document(output: &ValidationOutput) -> Value {
     serde_json::to_value(output).expect("validation outputs serialise")
+}
+
+/// Most distinct object scales in one validation: each is a model of its own to build
+/// (DexGraspNet's files use five).
+pub const MAX_OBJECT_SCALES: usize = 16;
+
+/// Grasps to validate as read from a file in `format` (see [`crate::grasp::formats`]).
+#[derive(Debug, Clone)]
+pub struct GraspsInput<'a> {
+    /// The grasps; each with an `object_scale` is validated on the object at that multiple.
+    pub grasps: &'a [GraspRecord],
+    /// The format they were read from.
+    pub format: GraspFormat,
+    /// What their conversion could not carry.
+    pub warnings: &'a [String],
+}
+
+/// Validates each grasp on the object at its `object_scale` (1 without one): `object_at`
+/// gives the object at a scale, called once per distinct scale in order of first use. The
+/// document is [`validation_document`]'s, with an `input` entry (`grasps_format`,
+/// `object_scales`, `warnings`) when the grasps came from a dataset's format or at another
+/// scale.
+pub fn validate_at_object_scales(
+    hand: &HandModel,
+    object_at: &dyn Fn(f64) -> Result<Arc<ObjectModel>>,
+    input: &GraspsInput<'_>,
+    protocol: &ProtocolParams,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<ValidationOutputDocument> {
+    let mut scales: Vec<f64> = Vec::new();
+    let mut object_of = Vec::with_capacity(input.grasps.len());
+    for (index, grasp) in input.grasps.iter().enumerate() {
+        let scale = grasp.object_scale.unwrap_or(1.0);
+        if !(scale.is_finite() && scale > 0.0) {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!("grasp {index}: object_scale {scale} is not a positive number"),
+            ));
+        }
+        let slot = match scales.iter().position(|&s| s == scale) {
+            Some(slot) => slot,
+            None if scales.len() == MAX_OBJECT_SCALES => {
+                return Err(HoldfastError::new(
+                    ErrorKind::InvalidArgument,
+                    format!(
+                        "grasp {index}: more than {MAX_OBJECT_SCALES} distinct object_scale \
+                         values in one validation; split the grasps by scale"
+                    ),
+                ));
+            }
+            None => {
+                scales.push(scale);
+                scales.len() - 1
+            }
+        };
+        object_of.push(slot);
+    }
+    if scales.is_empty() {
+        scales.push(1.0);
+    }
+    let objects = scales
+        .iter()
+        .map(|&scale| object_at(scale))
+        .collect::<Result<Vec<_>>>()?;
+    let object_refs: Vec<&ObjectModel> = objects.iter().map(Arc::as_ref).collect();
+    let output = validate_grasps_on(
+        hand,
+        &object_refs,
+        &object_of,
+        input.grasps,
+        protocol,
+        progress,
+        cancel,
+    )?;
+    let mut document = validation_document(&output);
+    if input.format != GraspFormat::Holdfast || scales != [1.0] {
+        document["input"] = json!({
+            "grasps_format": input.format.name(),
+            "object_scales": scales,
+            "warnings": input.warnings,
+        });
+    }
+    Ok(ValidationOutputDocument { output, document })
+}
+
+/// A validation's output and its document.
+#[derive(Debug)]
+pub struct ValidationOutputDocument {
+    /// What the protocol found.
+    pub output: ValidationOutput,
+    /// [`validation_document`] of it, with the `input` entry.
+    pub document: Value,
 }
 
 /// A cancelled-run error (what [`synthesize`] signals with `stats.cancelled`).

@@ -10,7 +10,9 @@ use serde_json::Value;
 use utoipa::ToSchema;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp::formats::{self, Converted, GraspFormat};
 use crate::grasp::{GraspRecord, parse_grasps};
+use crate::hand::HandModel;
 use crate::sim::ProtocolParams;
 use crate::synth::SynthParams;
 
@@ -18,8 +20,8 @@ use super::Limits;
 use super::auth::Tenant;
 use super::catalog::Catalog;
 use super::commands::{
-    HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis, synthesize_and_validate,
-    synthesize_until_held, validation_document,
+    GraspsInput, HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis,
+    synthesize_and_validate, synthesize_until_held, validate_at_object_scales,
 };
 use super::metrics::Metrics;
 use super::problem::Problem;
@@ -95,10 +97,27 @@ pub struct JobRequest {
     /// Object mass (kg, default 0.1).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mass: Option<f64>,
-    /// Grasp records to validate (kind `validate` only).
+    /// Grasp records to validate (kind `validate` with `grasps_format` `holdfast`, the
+    /// default).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Vec<Object>>)]
     pub grasps: Option<Vec<Value>>,
+    /// Format of the grasps to validate: `holdfast` (the default: records in `grasps`),
+    /// `dexgraspnet` or `bodex` (`.npy` files in `grasp_files`; see `holdfast convert`).
+    /// Joints are matched by name (BODex's vectors: in the hand file's order); each grasp
+    /// is validated on the object at its dataset scale.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<String>, example = "dexgraspnet")]
+    pub grasps_format: Option<GraspFormat>,
+    /// The dataset's `.npy` files, each as base64 (standard alphabet, padded): one
+    /// DexGraspNet file of records, or BODex's per-grasp files (or a batched one), in
+    /// order. At most `max_grasps_per_job` files.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "at_most_max_grasp_files"
+    )]
+    pub grasp_files: Option<Vec<String>>,
     /// Any synthesis parameter (`SynthParams` as JSON).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
@@ -124,6 +143,45 @@ pub struct JobRequest {
     /// (`deadline_exceeded`) with the progress it made.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub deadline_s: Option<f64>,
+}
+
+/// Most entries of `grasp_files` a request may hold before it is refused as it is read
+/// (each holds at least one grasp; the plan then checks `max_grasps_per_job`).
+const MAX_GRASP_FILES: usize = 1 << 16;
+
+/// `grasp_files`, refused past [`MAX_GRASP_FILES`] entries while it is read.
+fn at_most_max_grasp_files<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<Vec<String>>, D::Error> {
+    struct Files;
+    impl<'de> serde::de::Visitor<'de> for Files {
+        type Value = Vec<String>;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "a list of at most {MAX_GRASP_FILES} base64 strings")
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(
+            self,
+            mut seq: A,
+        ) -> std::result::Result<Vec<String>, A::Error> {
+            let mut files = Vec::new();
+            while let Some(file) = seq.next_element::<String>()? {
+                if files.len() == MAX_GRASP_FILES {
+                    return Err(serde::de::Error::custom(format!(
+                        "more than {MAX_GRASP_FILES} grasp files"
+                    )));
+                }
+                files.push(file);
+            }
+            Ok(files)
+        }
+    }
+    struct Optional(Vec<String>);
+    impl<'de> Deserialize<'de> for Optional {
+        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+            d.deserialize_seq(Files).map(Optional)
+        }
+    }
+    Ok(Option::<Optional>::deserialize(deserializer)?.map(|f| f.0))
 }
 
 /// A list of link names, refused as soon as it holds more than [`crate::hand::MAX_LINKS`]
@@ -285,12 +343,42 @@ pub struct Plan {
     pub synth: Option<SynthParams>,
     /// Validation parameters (validation kinds).
     pub protocol: Option<ProtocolParams>,
-    /// Grasps to validate (kind `validate`).
+    /// Grasps to validate (kind `validate`, format `holdfast`).
     pub grasps: Vec<GraspRecord>,
+    /// Format of the grasps to validate.
+    pub grasps_format: GraspFormat,
+    /// The dataset files to validate, decoded (kind `validate`, other formats).
+    pub grasp_files: Vec<Vec<u8>>,
     /// Progress units known up front (chains, grasps to validate, or grasps to hold).
     pub total: u64,
     /// Rounds until this many grasps held (`target: "held"`).
     pub held: Option<HeldTarget>,
+}
+
+/// How errors name the `index`th of a request's `grasp_files`.
+fn grasp_file_name(index: usize) -> String {
+    format!("grasp_files[{index}]")
+}
+
+impl Plan {
+    /// The grasps to validate, read for `hand` (dataset files are converted by joint name);
+    /// errors name the file.
+    pub fn grasps_for(&self, hand: &HandModel) -> Result<Converted> {
+        if self.grasps_format == GraspFormat::Holdfast {
+            return Ok(Converted {
+                grasps: self.grasps.clone(),
+                warnings: Vec::new(),
+            });
+        }
+        formats::read_files(
+            hand,
+            self.grasps_format,
+            self.grasp_files
+                .iter()
+                .enumerate()
+                .map(|(index, bytes)| (grasp_file_name(index), &bytes[..])),
+        )
+    }
 }
 
 fn invalid(message: impl Into<String>) -> Rejection {
@@ -331,12 +419,38 @@ impl JobRequest {
                 "'{field}' is a validation parameter; use kind synthesize_and_validate"
             )));
         }
-        if (self.kind == JobKind::Validate) != self.grasps.is_some() {
-            return Err(invalid(if self.grasps.is_some() {
-                "'grasps' is only for validate jobs"
-            } else {
-                "a validate job needs 'grasps': a list of grasp records"
+        let grasps_format = self.grasps_format.unwrap_or(GraspFormat::Holdfast);
+        let (needed, stray_field) = match grasps_format {
+            GraspFormat::Holdfast => (("grasps", self.grasps.is_some()), "grasp_files"),
+            _ => (("grasp_files", self.grasp_files.is_some()), "grasps"),
+        };
+        if self.kind != JobKind::Validate {
+            if let Some(field) = stray(&[
+                ("grasps", self.grasps.is_some()),
+                ("grasps_format", self.grasps_format.is_some()),
+                ("grasp_files", self.grasp_files.is_some()),
+            ]) {
+                return Err(invalid(format!("'{field}' is only for validate jobs")));
+            }
+        } else if !needed.1 {
+            return Err(invalid(match grasps_format {
+                GraspFormat::Holdfast => {
+                    "a validate job needs 'grasps': a list of grasp records (or 'grasp_files' \
+                     with a 'grasps_format' of dexgraspnet or bodex)"
+                        .to_owned()
+                }
+                format => format!(
+                    "a validate job of grasps_format {} needs 'grasp_files': its .npy files \
+                     as base64",
+                    format.name()
+                ),
             }));
+        } else if self.grasps.is_some() && self.grasp_files.is_some() {
+            return Err(invalid(format!(
+                "'{stray_field}' is not for grasps_format {}; send '{}' only",
+                grasps_format.name(),
+                needed.0
+            )));
         }
         let max_grasps = limits.max_grasps_per_job;
         let synth = synthesizes
@@ -377,20 +491,60 @@ impl JobRequest {
             Some(list) => parse_grasps(&serde_json::json!({ "grasps": list }).to_string())?,
             None => Vec::new(),
         };
+        let (grasp_files, file_grasps) = self.decoded_grasp_files(grasps_format, max_grasps)?;
         let held = self.held_target(synth.as_ref(), limits)?;
         self.time_limit(limits)?;
         let total = match (&held, &synth) {
             (Some(target), _) => target.count,
             (None, Some(p)) => p.count,
-            (None, None) => grasps.len(),
+            (None, None) => grasps.len() + file_grasps,
         } as u64;
         Ok(Plan {
             synth,
             protocol,
             grasps,
+            grasps_format,
+            grasp_files,
             total,
             held,
         })
+    }
+
+    /// `grasp_files` decoded, and how many grasps they hold, at most `max_grasps` in all;
+    /// errors name the file by its index.
+    fn decoded_grasp_files(
+        &self,
+        format: GraspFormat,
+        max_grasps: usize,
+    ) -> std::result::Result<(Vec<Vec<u8>>, usize), Rejection> {
+        use base64::Engine as _;
+        let Some(files) = &self.grasp_files else {
+            return Ok((Vec::new(), 0));
+        };
+        if files.is_empty() {
+            return Err(invalid("'grasp_files' is empty"));
+        }
+        let mut decoded = Vec::with_capacity(files.len().min(max_grasps));
+        let mut count = 0usize;
+        for (index, text) in files.iter().enumerate() {
+            let name = grasp_file_name(index);
+            let bytes = base64::engine::general_purpose::STANDARD
+                .decode(text)
+                .map_err(|e| invalid(format!("{name} is not base64: {e}")))?;
+            count += formats::count_grasps(format, &bytes).map_err(|e| e.in_file(&name))?;
+            if count > max_grasps {
+                return Err(Rejection::Limit {
+                    name: "max_grasps_per_job",
+                    value: max_grasps as u64,
+                    detail: format!(
+                        "the grasp files hold more than {max_grasps} grasps to validate (the \
+                         limit per job) by {name}"
+                    ),
+                });
+            }
+            decoded.push(bytes);
+        }
+        Ok((decoded, count))
     }
 
     /// How long one run may take: `deadline_s`, else the server's `max_job_seconds`; a
@@ -574,7 +728,12 @@ impl Runner {
             }
         })?;
         let hand = self.catalog.hand(&request.hand)?;
-        let object = self.catalog.object(&request.object)?;
+        // A validate job loads the object at the scales its grasps name.
+        let object = match request.kind {
+            JobKind::Validate => None,
+            _ => Some(self.catalog.object(&request.object)?),
+        };
+        let object = || object.as_deref().expect("synthesis kinds load the object");
         let mut counts = RunCounts::default();
         let doc = match request.kind {
             JobKind::Synthesize => {
@@ -584,7 +743,7 @@ impl Runner {
                     &request.hand,
                     &request.object,
                     &hand,
-                    &object,
+                    object(),
                     params,
                     &|done, total| progress.set(done as u64, total as u64),
                     cancel,
@@ -594,23 +753,30 @@ impl Runner {
             }
             JobKind::Validate => {
                 progress.phase("validate");
-                let output = crate::sim::validate_grasps(
+                let converted = plan.grasps_for(&hand)?;
+                let object_at = |scale: f64| self.catalog.object_at_scale(&request.object, scale);
+                let validated = validate_at_object_scales(
                     &hand,
-                    &object,
-                    &plan.grasps,
+                    &object_at,
+                    &GraspsInput {
+                        grasps: &converted.grasps,
+                        format: plan.grasps_format,
+                        warnings: &converted.warnings,
+                    },
                     plan.protocol.as_ref().expect("validation plan"),
                     &|done, total| progress.set(done as u64, total as u64),
                     cancel,
                 )?;
-                counts.validated = output.results.len();
-                counts.held = output.results.iter().filter(|r| r.success).count();
-                validation_document(&output)
+                let results = &validated.output.results;
+                counts.validated = results.len();
+                counts.held = results.iter().filter(|r| r.success).count();
+                validated.document
             }
             JobKind::SynthesizeAndValidate if plan.held.is_some() => {
                 let target = plan.held.expect("a held target");
                 let mut doc = synthesize_until_held(
                     &hand,
-                    &object,
+                    object(),
                     plan.synth.as_ref().expect("synthesis plan"),
                     plan.protocol.as_ref().expect("validation plan"),
                     target,
@@ -637,7 +803,7 @@ impl Runner {
                     &request.hand,
                     &request.object,
                     &hand,
-                    &object,
+                    object(),
                     synth,
                     plan.protocol.as_ref().expect("validation plan"),
                     &|phase, done, total| {

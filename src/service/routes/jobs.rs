@@ -16,6 +16,7 @@ use serde::Serialize;
 use serde_json::Value;
 use utoipa::ToSchema;
 
+use crate::grasp::formats::GraspFormat;
 use crate::service::auth::Tenant;
 use crate::service::catalog::new_id;
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
@@ -182,7 +183,7 @@ fn rejection_problem(r: Rejection) -> Problem {
         (status = 400, description = "Malformed JSON", body = ProblemDocument, content_type = "application/problem+json"),
         (status = 415, description = "Not application/json", body = ProblemDocument, content_type = "application/problem+json"),
         (status = 413, description = "Over max_body_bytes", body = ProblemDocument, content_type = "application/problem+json"),
-        (status = 422, description = "Invalid parameters, unknown hand or object, or over max_grasps_per_job / max_sampler_steps", body = ProblemDocument, content_type = "application/problem+json"),
+        (status = 422, description = "Invalid parameters, unknown hand or object, grasp files whose joints the hand does not have (the problem lists the unknown and the missing ones), or over max_grasps_per_job / max_sampler_steps", body = ProblemDocument, content_type = "application/problem+json"),
         (status = 429, description = "max_queued_jobs jobs are waiting", body = ProblemDocument, content_type = "application/problem+json"),
         (status = 503, description = "Shutting down", body = ProblemDocument, content_type = "application/problem+json"),
     )
@@ -198,6 +199,11 @@ pub async fn create(
             // Planning parses the grasps of a validate job: CPU work, off the runtime too.
             let plan = job.plan(&s.limits).map_err(rejection_problem)?;
             check_references(&job, &s.catalog, &tenant)?;
+            if plan.grasps_format != GraspFormat::Holdfast {
+                // Joint names are checked against the hand now, so that a file for another
+                // hand is a 422 naming the joints rather than a failed job.
+                plan.grasps_for(&*s.catalog.hand(&job.hand)?)?;
+            }
             let row = JobRow::queued(
                 tenant.name(),
                 new_id(),
