@@ -11,6 +11,7 @@ pub mod hand;
 pub mod math;
 pub mod mesh;
 pub mod quality;
+pub mod render;
 pub mod service;
 pub mod sim;
 pub mod synth;

@@ -1052,3 +1052,114 @@ fn validate_applies_each_grasps_object_scale() {
         "{doc}"
     );
 }
+
+/// `render` and `export` of a synthesized, validated grasp: a PNG of four views with the
+/// object's colour in it and the arrows' colour (one per measured contact), a GLB with one
+/// node per link and per contact; a grasp index past the file is an error naming the count.
+#[test]
+fn render_and_export_draw_a_validated_grasp() {
+    let dir = tempfile::tempdir().unwrap();
+    let doc = dir.path().join("jaw.json");
+    let written = holdfast(&[
+        "synthesize",
+        "--hand",
+        "fixtures/hands/parallel_jaw.urdf",
+        "--object",
+        "fixtures/objects/box.stl",
+        "--count",
+        "4",
+        "--validate",
+        "--out",
+        doc.to_str().unwrap(),
+    ]);
+    assert!(written.status.success());
+    let document: Value = serde_json::from_slice(&std::fs::read(&doc).unwrap()).unwrap();
+    let set = &document["contact_sets"][0];
+    let index = set["grasp"]
+        .as_u64()
+        .expect("a validated grasp")
+        .to_string();
+    let contacts = set["contacts"].as_array().unwrap().len();
+    let args = |command: &str, out: &Path| -> Vec<String> {
+        [
+            command,
+            "--hand",
+            "fixtures/hands/parallel_jaw.urdf",
+            "--object",
+            "fixtures/objects/box.stl",
+            "--grasps",
+            doc.to_str().unwrap(),
+            "--index",
+            &index,
+            "--out",
+            out.to_str().unwrap(),
+        ]
+        .map(str::to_owned)
+        .to_vec()
+    };
+    let png_path = dir.path().join("grasp.png");
+    let mut render = args("render", &png_path);
+    render.extend(["--tile".to_owned(), "64".to_owned()]);
+    let out = holdfast_owned(&render);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(summary["contacts"], contacts, "{summary}");
+    let decoder = png::Decoder::new(std::io::Cursor::new(std::fs::read(&png_path).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut rgb = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut rgb).unwrap();
+    assert_eq!((info.width, info.height), (130, 130));
+    let count_of = |base: [u8; 3]| {
+        rgb.chunks_exact(3)
+            .filter(|p| {
+                let k = (p[0] as f64 + p[1] as f64 + p[2] as f64)
+                    / (base[0] as f64 + base[1] as f64 + base[2] as f64);
+                (0..3).all(|i| (p[i] as f64 - k * base[i] as f64).abs() <= 3.0)
+            })
+            .count()
+    };
+    let object = count_of(holdfast::render::MeshRole::Object.color());
+    let hand = count_of(holdfast::render::MeshRole::HandLink.color());
+    let arrows = count_of(holdfast::render::MeshRole::Contact.color());
+    assert!(
+        object > 200 && hand > 200,
+        "object {object}, hand {hand} pixels"
+    );
+    assert_eq!(
+        arrows > 0,
+        contacts > 0,
+        "{arrows} arrow pixels for {contacts} contacts"
+    );
+
+    let glb_path = dir.path().join("grasp.glb");
+    let out = holdfast_owned(&args("export", &glb_path));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let gltf = gltf::Gltf::open(&glb_path).unwrap();
+    let names: Vec<&str> = gltf.nodes().filter_map(|n| n.name()).collect();
+    for link in ["palm", "left_finger", "right_finger", "object"] {
+        assert!(names.contains(&link), "{link} not in {names:?}");
+    }
+    let arrows = names.iter().filter(|n| n.starts_with("contact_")).count();
+    assert_eq!(arrows, contacts, "{names:?}");
+
+    let mut past = args("render", &png_path);
+    past[8] = "4".to_owned();
+    let out = holdfast_owned(&past);
+    assert_eq!(out.status.code(), Some(2));
+    let error: Value = serde_json::from_slice(&out.stderr).unwrap();
+    assert!(
+        error["error"]["message"]
+            .as_str()
+            .unwrap()
+            .contains("holds 4 grasps"),
+        "{error}"
+    );
+}

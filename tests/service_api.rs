@@ -255,6 +255,11 @@ fn validate_jobs_take_the_datasets_files_as_the_cli_does() {
         "{}",
         served["input"]
     );
+    // Its report draws the request's grasps (a validate result does not repeat them), each
+    // on the object at its dataset scale.
+    let page = server.get(&format!("/v1/jobs/{id}/report"));
+    assert_eq!(page.status, 200, "{}", page.body);
+    assert_eq!(page.body.matches("<img class=\"thumbnail\"").count(), 5);
 
     // BODex: DexGraspBench's per-grasp files (protocols 4 and 2) and BODex's raw output,
     // in order; the CLI reads the same files as a directory.

@@ -71,7 +71,12 @@ fn every_operation_has_a_unique_id_and_every_body_a_schema() {
     }
     assert_eq!(seen["create_object"], "post /v1/objects");
     assert_eq!(seen["create_hand"], "post /v1/hands");
-    assert_eq!(seen.len(), 20);
+    assert_eq!(
+        seen["get_job_grasp_picture"],
+        "get /v1/jobs/{id}/grasps/{file}"
+    );
+    assert_eq!(seen["get_job_report"], "get /v1/jobs/{id}/report");
+    assert_eq!(seen.len(), 22);
     let parts = &doc["components"]["schemas"]["HandUploadForm"];
     assert_eq!(parts["required"], serde_json::json!(["description"]));
     assert_eq!(doc["components"]["schemas"]["FileBody"]["format"], "binary");

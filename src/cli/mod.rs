@@ -7,6 +7,7 @@ mod bench;
 mod convert;
 mod fuzz;
 mod inspect;
+mod picture;
 mod progress;
 mod quality;
 mod serve;
@@ -109,6 +110,13 @@ pub enum Command {
     /// Convert grasp records between holdfast's JSON and the datasets' formats (DexGraspNet's
     /// and BODex/DexGraspBench's .npy).
     Convert(convert::ConvertArgs),
+    /// Draw one grasp as a PNG: the posed hand's collision shapes and the object from the
+    /// front, the side, the top and along the approach, contacts as arrows (scaled by force
+    /// with `--validation`). No GPU or display needed.
+    Render(picture::RenderArgs),
+    /// Write one grasp's scene as a 3-D file: `--format glb` (binary glTF 2.0, hand links as
+    /// named nodes, the object, contact arrows), which Blender and web viewers open.
+    Export(picture::ExportArgs),
     /// Run the HTTP service (jobs, uploads, quality, metrics) until SIGTERM or Ctrl-C.
     Serve(serve::ServeArgs),
     /// Write the service's OpenAPI 3.1 document (as checked in at `api/openapi.json`).
@@ -279,6 +287,8 @@ pub fn run(cli: Cli) -> i32 {
                 .and_then(|scale| quality::contact_points(&object, scale, count, seed, mu)),
             Command::GenerateFixtures { out } => inspect::generate_fixtures(&out),
             Command::Convert(args) => convert::convert(&args),
+            Command::Render(args) => picture::render(&args),
+            Command::Export(args) => picture::export(&args),
         };
     exit_code(outcome.and_then(|doc| write_json(&doc, None)))
 }

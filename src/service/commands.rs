@@ -15,8 +15,10 @@ use crate::grasp::formats::GraspFormat;
 use crate::hand::HandModel;
 use crate::mesh::ObjectModel;
 use crate::quality::{ContactsInput, QualityParams, WrenchScaling, evaluate_contacts};
+use crate::render::Measured;
 use crate::sim::{
-    ProtocolParams, ValidationOutput, validate_grasps, validate_grasps_on, while_preparing_object,
+    GraspResult, ProtocolParams, SimContact, ValidationOutput, validate_grasps, validate_grasps_on,
+    while_preparing_object,
 };
 use crate::synth::{SynthOutput, SynthParams, synthesize};
 
@@ -216,6 +218,111 @@ pub struct ValidationOutputDocument {
     pub output: ValidationOutput,
     /// [`validation_document`] of it, with the `input` entry.
     pub document: Value,
+}
+
+/// One grasp of a result document as its picture and the report show it.
+#[derive(Debug, Clone)]
+pub struct ShownGrasp {
+    /// The grasp record.
+    pub grasp: GraspRecord,
+    /// The validation's full result, where the document has it (validate documents and
+    /// `synthesize_and_validate`'s validated grasps).
+    pub result: Option<GraspResult>,
+    /// The contacts the validation measured (also from a `target: "held"` contact set).
+    pub contacts: Vec<SimContact>,
+    /// Whether it held, when validated.
+    pub success: Option<bool>,
+}
+
+impl ShownGrasp {
+    /// What the validation measured, for [`crate::render::Scene::of_grasp`].
+    pub fn measured(&self) -> Option<Measured<'_>> {
+        self.success.map(|_| Measured {
+            contacts: &self.contacts,
+            squeezed_joints: self
+                .result
+                .as_ref()
+                .map_or(&[][..], |r| &r.squeezed_joints[..]),
+        })
+    }
+}
+
+/// The grasps of any result document this module writes, in document order: a
+/// `synthesize` document's grasps; a validate document's `results` beside `validated` (the
+/// grasps it validated, which the document does not repeat); `synthesize_and_validate`'s
+/// synthesized grasps with the results of those it validated; a `target: "held"`
+/// document's held grasps with their contact sets.
+pub fn shown_grasps(document: &Value, validated: &[GraspRecord]) -> Result<Vec<ShownGrasp>> {
+    fn parse<T: serde::de::DeserializeOwned>(value: &Value, what: &str) -> Result<T> {
+        T::deserialize(value)
+            .map_err(|e| HoldfastError::new(ErrorKind::Parse, format!("the result's {what}: {e}")))
+    }
+    let plain = |grasp: GraspRecord| ShownGrasp {
+        grasp,
+        result: None,
+        contacts: Vec::new(),
+        success: None,
+    };
+    let with_result = |grasp: GraspRecord, result: GraspResult| ShownGrasp {
+        grasp,
+        contacts: result.contacts.clone(),
+        success: Some(result.success),
+        result: Some(result),
+    };
+    if let Some(synthesis) = document.get("synthesis") {
+        let grasps: Vec<GraspRecord> = parse(&synthesis["grasps"], "synthesis.grasps")?;
+        let indices: Vec<usize> = parse(&document["validated_grasps"], "validated_grasps")?;
+        let results: Vec<GraspResult> =
+            parse(&document["validation"]["results"], "validation.results")?;
+        let mut shown: Vec<ShownGrasp> = grasps.into_iter().map(plain).collect();
+        for (index, result) in indices.into_iter().zip(results) {
+            let entry = shown.get_mut(index).ok_or_else(|| {
+                HoldfastError::new(
+                    ErrorKind::Parse,
+                    format!("validated grasp {index} is not a synthesized grasp"),
+                )
+            })?;
+            *entry = with_result(entry.grasp.clone(), result);
+        }
+        return Ok(shown);
+    }
+    if let Some(results) = document.get("results") {
+        let results: Vec<GraspResult> = parse(results, "results")?;
+        if results.len() != validated.len() {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!(
+                    "{} results for {} grasps: the validation is of other grasps",
+                    results.len(),
+                    validated.len()
+                ),
+            ));
+        }
+        return Ok(validated
+            .iter()
+            .cloned()
+            .zip(results)
+            .map(|(g, r)| with_result(g, r))
+            .collect());
+    }
+    let grasps: Vec<GraspRecord> = parse(&document["grasps"], "grasps")?;
+    let sets: Vec<Value> = match document.get("contact_sets") {
+        Some(sets) => parse(sets, "contact_sets")?,
+        None => Vec::new(),
+    };
+    Ok(grasps
+        .into_iter()
+        .enumerate()
+        .map(|(k, grasp)| match sets.get(k) {
+            Some(set) => ShownGrasp {
+                grasp,
+                result: None,
+                contacts: parse(&set["contacts"], "contact set").unwrap_or_default(),
+                success: set["success"].as_bool(),
+            },
+            None => plain(grasp),
+        })
+        .collect())
 }
 
 /// A cancelled-run error (what [`synthesize`] signals with `stats.cancelled`).

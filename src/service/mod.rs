@@ -16,6 +16,7 @@ pub mod isolation;
 pub mod metrics;
 pub mod problem;
 pub mod queue;
+pub mod report;
 pub mod routes;
 pub mod store;
 pub mod work;
@@ -265,6 +266,8 @@ impl AppState {
         routes::jobs::cancel,
         routes::jobs::result,
         routes::jobs::events,
+        routes::pictures::grasp_picture,
+        routes::pictures::report,
         routes::quality::quality,
         routes::limits::get,
         routes::health::healthz,

@@ -79,8 +79,8 @@ pub fn agent() -> ureq::Agent {
         .into()
 }
 
-fn reply(result: Result<ureq::http::Response<ureq::Body>, ureq::Error>) -> Reply {
-    let mut response = result.expect("request failed at the transport level");
+/// A response's headers and its content type ("" without one).
+fn headers_of(response: &ureq::http::Response<ureq::Body>) -> (Vec<(String, String)>, String) {
     let headers = response
         .headers()
         .iter()
@@ -92,6 +92,12 @@ fn reply(result: Result<ureq::http::Response<ureq::Body>, ureq::Error>) -> Reply
         .and_then(|v| v.to_str().ok())
         .unwrap_or("")
         .to_string();
+    (headers, content_type)
+}
+
+fn reply(result: Result<ureq::http::Response<ureq::Body>, ureq::Error>) -> Reply {
+    let mut response = result.expect("request failed at the transport level");
+    let (headers, content_type) = headers_of(&response);
     let body = response
         .body_mut()
         .with_config()
@@ -161,6 +167,23 @@ impl Server {
     /// GET.
     pub fn get(&self, path: &str) -> Reply {
         reply(self.agent.get(&self.url(path)).call())
+    }
+
+    /// `GET path` of a binary body: status, content type and bytes.
+    pub fn get_bytes(&self, path: &str) -> (u16, String, Vec<u8>) {
+        let mut response = self
+            .agent
+            .get(&self.url(path))
+            .call()
+            .expect("request failed at the transport level");
+        let (_, content_type) = headers_of(&response);
+        let bytes = response
+            .body_mut()
+            .with_config()
+            .limit(256 << 20)
+            .read_to_vec()
+            .unwrap_or_default();
+        (response.status().as_u16(), content_type, bytes)
     }
 
     /// DELETE.

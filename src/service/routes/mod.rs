@@ -6,6 +6,7 @@ pub mod health;
 pub mod jobs;
 pub mod limits;
 pub mod objects;
+pub mod pictures;
 pub mod quality;
 
 use axum::Router;
@@ -36,6 +37,8 @@ pub fn routes() -> Router<SharedState> {
         .route("/v1/jobs/{id}", get(jobs::get).delete(jobs::cancel))
         .route("/v1/jobs/{id}/result", get(jobs::result))
         .route("/v1/jobs/{id}/events", get(jobs::events))
+        .route("/v1/jobs/{id}/grasps/{file}", get(pictures::grasp_picture))
+        .route("/v1/jobs/{id}/report", get(pictures::report))
         .route("/v1/quality", post(quality::quality))
         .route("/v1/limits", get(limits::get))
         .route("/healthz", get(health::healthz))
