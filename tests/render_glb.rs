@@ -137,17 +137,40 @@ fn child<'a>(document: &'a gltf::Document, name: &str) -> gltf::Node<'a> {
 type Corners = [Point3<f64>; 3];
 type CornerNormals = [Vector3<f64>; 3];
 
+/// The document and its buffers, as a viewer loads a `.glb`: parsed and validated, each
+/// buffer the file's BIN chunk, at least as long as the document says (what `gltf`'s
+/// `import` checks, without the image codecs its `import` feature builds).
+fn import(glb: &[u8]) -> (gltf::Document, Vec<Vec<u8>>) {
+    let gltf = gltf::Gltf::from_slice(glb).expect("parses and validates");
+    let blob = gltf.blob.clone();
+    let document = gltf.document;
+    let buffers: Vec<Vec<u8>> = document
+        .buffers()
+        .map(|buffer| {
+            assert!(
+                matches!(buffer.source(), gltf::buffer::Source::Bin),
+                "buffer {} is not the BIN chunk",
+                buffer.index()
+            );
+            let data = blob.clone().expect("a BIN chunk");
+            assert!(
+                data.len() >= buffer.length(),
+                "BIN chunk shorter than its buffer"
+            );
+            data
+        })
+        .collect();
+    (document, buffers)
+}
+
 /// The corners of each triangle of the node's mesh (node-local), and each corner's normal.
-fn triangles(
-    node: &gltf::Node,
-    buffers: &[gltf::buffer::Data],
-) -> (Vec<Corners>, Vec<CornerNormals>) {
+fn triangles(node: &gltf::Node, buffers: &[Vec<u8>]) -> (Vec<Corners>, Vec<CornerNormals>) {
     let mesh = node.mesh().expect("a mesh");
     let primitives: Vec<_> = mesh.primitives().collect();
     assert_eq!(primitives.len(), 1);
     let primitive = &primitives[0];
     assert_eq!(primitive.mode(), Mode::Triangles);
-    let reader = primitive.reader(|b| Some(&buffers[b.index()]));
+    let reader = primitive.reader(|b| Some(&buffers[b.index()][..]));
     let positions: Vec<[f32; 3]> = reader.read_positions().expect("positions").collect();
     let normals: Vec<[f32; 3]> = reader.read_normals().expect("normals").collect();
     assert_eq!(positions.len(), normals.len());
@@ -180,7 +203,7 @@ fn the_file_parses_and_has_one_named_child_per_mesh_in_order() {
     let scene = scene();
     let glb = scene_glb(&scene).unwrap();
     gltf::Gltf::from_slice(&glb).expect("parses and validates");
-    let (document, buffers, _) = gltf::import_slice(&glb).expect("imports");
+    let (document, buffers) = import(&glb);
     assert_eq!(buffers.len(), 1);
     assert_eq!(document.scenes().count(), 1);
     let root = root_node(&document);
@@ -205,7 +228,7 @@ fn the_file_parses_and_has_one_named_child_per_mesh_in_order() {
 fn positions_are_the_scene_vertices_and_normals_follow_the_winding() {
     let scene = scene();
     let glb = scene_glb(&scene).unwrap();
-    let (document, buffers, _) = gltf::import_slice(&glb).unwrap();
+    let (document, buffers) = import(&glb);
     for mesh in &scene.meshes {
         let node = child(&document, &mesh.name);
         let transform = matrix(&node);
@@ -259,7 +282,7 @@ fn positions_are_the_scene_vertices_and_normals_follow_the_winding() {
 fn materials_are_the_linearised_role_colours() {
     let scene = scene();
     let glb = scene_glb(&scene).unwrap();
-    let (document, _, _) = gltf::import_slice(&glb).unwrap();
+    let (document, _) = import(&glb);
     // One per role present.
     assert_eq!(document.materials().count(), 3);
     for mesh in &scene.meshes {
@@ -302,7 +325,7 @@ fn materials_are_the_linearised_role_colours() {
 fn the_root_turns_z_up_into_y_up() {
     let scene = scene();
     let glb = scene_glb(&scene).unwrap();
-    let (document, buffers, _) = gltf::import_slice(&glb).unwrap();
+    let (document, buffers) = import(&glb);
     let root = matrix(&root_node(&document));
     for mesh in &scene.meshes {
         let node = child(&document, &mesh.name);
@@ -411,7 +434,7 @@ fn meshes_without_triangles_are_left_out() {
         },
     );
     let glb = scene_glb(&scene).unwrap();
-    let (document, _, _) = gltf::import_slice(&glb).unwrap();
+    let (document, _) = import(&glb);
     let names: Vec<_> = root_node(&document)
         .children()
         .map(|n| n.name().unwrap().to_owned())
@@ -421,7 +444,7 @@ fn meshes_without_triangles_are_left_out() {
     // A scene with nothing to draw is still a valid file (no buffer, no BIN chunk).
     scene.meshes.retain(|m| m.triangles.is_empty());
     let glb = scene_glb(&scene).unwrap();
-    let (document, buffers, _) = gltf::import_slice(&glb).unwrap();
+    let (document, buffers) = import(&glb);
     assert!(buffers.is_empty());
     assert_eq!(root_node(&document).name(), Some("grasp"));
     assert_eq!(root_node(&document).children().count(), 0);

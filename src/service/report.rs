@@ -147,6 +147,10 @@ pub fn job_report_html(
                 ),
             ),
             (Some(false), None) => "<p class=\"verdict failed\">failed</p>".to_owned(),
+            (None, _) if shown.grasp.passed_filter == Some(false) => {
+                "<p class=\"verdict\">not validated: it did not pass the synthesis filter</p>"
+                    .to_owned()
+            }
             (None, _) => "<p class=\"verdict\">not validated</p>".to_owned(),
         };
         page.push_str(&verdict);
