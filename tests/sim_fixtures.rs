@@ -20,6 +20,9 @@ fn parallel_jaw_squeezing_the_box_holds_with_mimic_honoured() {
     let out = run(&h, &o, &[g], &ProtocolParams::default());
     let r = &out.results[0];
     assert_holds(r, "jaw/box");
+    // Two jaws pressing alike: the squeeze's forces on the held box nearly cancel.
+    let imbalance = r.squeeze_imbalance.expect("measured after the squeeze");
+    assert!(imbalance < 0.05, "squeeze imbalance {imbalance}");
     assert_contact_links(r, &["left_finger", "right_finger"], &["palm"]);
     assert_force_balance(r, 9.81, "jaw/box");
     // The follower (right) joint tracks the leader through its coupled motor target.
@@ -103,6 +106,9 @@ fn single_fingertip_touching_slips() {
         "{:?}",
         r.contacts
     );
+    // One finger's forces all push one way: the imbalance the release frees it into.
+    let imbalance = r.squeeze_imbalance.expect("measured after the squeeze");
+    assert!(imbalance > 0.9, "squeeze imbalance {imbalance}");
 }
 
 #[test]

@@ -157,7 +157,7 @@ impl Scene {
                 .iter()
                 .map(|c| {
                     let normal = Vector3::from(c.normal);
-                    let force = normal * c.normal_force_n + Vector3::from(c.friction_force_n);
+                    let force = c.force();
                     let magnitude = force.norm();
                     ContactArrow {
                         link: c.link.clone(),

@@ -179,6 +179,29 @@ pub struct GraspResult {
     /// Where the squeeze targets came from (absent when the protocol does not squeeze).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub squeeze_source: Option<SqueezeSource>,
+    /// How unbalanced the squeeze left the held object: |Σ fᵢ| / Σ |fᵢ| over the hand's
+    /// contact forces at the end of the squeeze, the object still fixed (dimensionless, 0 for
+    /// forces that cancel, 1 for forces all one way). The release frees the object into that
+    /// net force. Absent when the protocol holds no squeeze or it ends without contact.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub squeeze_imbalance: Option<f64>,
+}
+
+impl SimContact {
+    /// The contact's force on the object (N): normal plus friction.
+    pub fn force(&self) -> nalgebra::Vector3<f64> {
+        nalgebra::Vector3::from(self.normal) * self.normal_force_n
+            + nalgebra::Vector3::from(self.friction_force_n)
+    }
+}
+
+/// |Σ fᵢ| / Σ |fᵢ| of `contacts`' forces; `None` when they carry no force.
+pub fn net_force_ratio(contacts: &[SimContact]) -> Option<f64> {
+    let total: f64 = contacts.iter().map(|c| c.force().norm()).sum();
+    let net = contacts
+        .iter()
+        .fold(nalgebra::Vector3::zeros(), |sum, c| sum + c.force());
+    (total > 0.0).then(|| net.norm() / total)
 }
 
 /// Where a result's squeeze targets came from.
@@ -448,5 +471,42 @@ pub fn summarize(results: &[GraspResult], protocol: &ProtocolParams) -> BatchSum
             results.iter().map(|r| r.contacts.len()).sum::<usize>() as f64 / count as f64
         },
         total_steps: results.iter().map(|r| r.steps).sum(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn contact(normal: [f64; 3], force_n: f64, friction: [f64; 3]) -> SimContact {
+        SimContact {
+            link: "l".into(),
+            point: [0.0; 3],
+            normal,
+            normal_force_n: force_n,
+            friction_force_n: friction,
+            torsional_moment_nm: None,
+        }
+    }
+
+    #[test]
+    fn net_force_ratio_is_zero_for_opposed_forces_and_one_for_aligned_ones() {
+        let opposed = [
+            contact([1.0, 0.0, 0.0], 2.0, [0.0; 3]),
+            contact([-1.0, 0.0, 0.0], 2.0, [0.0; 3]),
+        ];
+        assert!(net_force_ratio(&opposed).unwrap() < 1e-15);
+        let alone = [contact([0.0, 1.0, 0.0], 3.0, [0.0, 0.0, 0.5])];
+        assert!((net_force_ratio(&alone).unwrap() - 1.0).abs() < 1e-15);
+        // 3 N along x and 4 N along y: |(3, 4)| / (3 + 4) = 5 / 7.
+        let right_angle = [
+            contact([1.0, 0.0, 0.0], 3.0, [0.0; 3]),
+            contact([0.0, 1.0, 0.0], 4.0, [0.0; 3]),
+        ];
+        assert!((net_force_ratio(&right_angle).unwrap() - 5.0 / 7.0).abs() < 1e-15);
+        assert_eq!(
+            net_force_ratio(&[contact([1.0, 0.0, 0.0], 0.0, [0.0; 3])]),
+            None
+        );
     }
 }

@@ -101,6 +101,7 @@ pub(crate) fn validate_one(ctx: &Context, grasp: &GraspRecord) -> Result<GraspRe
         steps: 0,
         stand_ins: Vec::new(),
         squeeze_source: None,
+        squeeze_imbalance: None,
     };
     // The anchors' protocols squeeze to the record's squeeze where it has one (the rule
     // stands in otherwise); `six_axis_gravity` and `drop` do from v9 on.
@@ -181,6 +182,7 @@ fn squeeze_and_release(
     if result.contacts.is_empty() {
         return Ok(Err(Failure::without_phase(FailureReason::LostContact)));
     }
+    result.squeeze_imbalance = crate::sim::net_force_ratio(&result.contacts);
     if let Err(failure) = release(&mut scene, pipeline, params, &mut result.steps, ctx.cancel)? {
         return Ok(Err(failure));
     }
