@@ -151,7 +151,14 @@ fn grasp_pictures_and_the_report_page() {
     assert_eq!(page.content_type, "text/html; charset=utf-8");
     assert_eq!(page.body.matches("<img class=\"thumbnail\"").count(), 4);
     assert!(!page.body.contains("<script"), "no scripts");
-    for needle in ["parallel_jaw", "box", "grasp 3", "trial", "ε (Q1)"] {
+    for needle in [
+        "parallel_jaw",
+        "box",
+        "grasp 3",
+        "trial",
+        "ε (Q1)",
+        "squeeze imbalance",
+    ] {
         assert!(page.body.contains(needle), "{needle}");
     }
     in_chromium(&server.url(&format!("/v1/jobs/{id}/report")), 4);

@@ -182,13 +182,15 @@ pub fn job_report_html(
                 let _ = write!(
                     page,
                     "<table class=\"metrics\"><tr><th>contacts</th><th>force closure</th>\
-                     <th>margin</th><th>ε (Q1)</th><th>least μ</th></tr><tr><td>{}</td>\
-                     <td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr></table>",
+                     <th>margin</th><th>ε (Q1)</th><th>least μ</th>\
+                     <th>squeeze imbalance</th></tr><tr><td>{}</td><td>{}</td><td>{}</td>\
+                     <td>{}</td><td>{}</td><td>{}</td></tr></table>",
                     result.contacts.len(),
                     if metrics.force_closure { "yes" } else { "no" },
                     number(Some(metrics.margin), 4),
                     number(Some(metrics.epsilon_q1), 4),
                     number(metrics.min_friction, 3),
+                    number(result.squeeze_imbalance, 3),
                 );
             }
         }
