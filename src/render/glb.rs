@@ -21,8 +21,7 @@ use gltf_json as json;
 use json::validation::{Checked::Valid, USize64};
 use json::{Index, accessor, buffer, material, mesh};
 use nalgebra::{Point3, Vector3};
-use serde::de::DeserializeOwned;
-use serde_json::{Value, json};
+use serde_json::json;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::render::scene::{MeshRole, Scene, SceneMesh};
@@ -68,14 +67,12 @@ pub fn scene_glb(scene: &Scene) -> Result<Vec<u8>> {
         },
         ..Default::default()
     };
-    let mut names = Names::default();
 
     let roles = [MeshRole::HandLink, MeshRole::Object, MeshRole::Contact];
     let mut materials = BTreeMap::new();
     for role in roles {
         if meshes.iter().any(|m| m.role == role) {
             let index = root.push(role_material(role));
-            names.materials.push(role_name(role).to_owned());
             materials.insert(role_name(role), index);
         }
     }
@@ -90,12 +87,15 @@ pub fn scene_glb(scene: &Scene) -> Result<Vec<u8>> {
         };
         let mesh_index = root.push(json::Mesh {
             primitives: vec![primitive],
-            ..with_defaults(json!({ "primitives": [] }))?
+            name: Some(mesh.name.clone()),
+            weights: None,
+            extensions: None,
+            extras: Default::default(),
         });
-        names.meshes.push(mesh.name.clone());
         let t = mesh.pose.translation.vector;
         let q = mesh.pose.rotation.coords; // (i, j, k, w): glTF's (x, y, z, w)
         children.push(root.push(json::Node {
+            name: Some(mesh.name.clone()),
             mesh: Some(mesh_index),
             translation: Some([t.x as f32, t.y as f32, t.z as f32]),
             rotation: Some(json::scene::UnitQuaternion([
@@ -103,35 +103,35 @@ pub fn scene_glb(scene: &Scene) -> Result<Vec<u8>> {
             ])),
             ..Default::default()
         }));
-        names.nodes.push(mesh.name.clone());
     }
     debug_assert_eq!(bin.len(), bin_len);
 
     let grasp = root.push(json::Node {
+        name: Some("grasp".to_owned()),
         // glTF forbids an empty `children` array.
         children: (!children.is_empty()).then_some(children),
         rotation: Some(json::scene::UnitQuaternion(Z_UP_TO_Y_UP)),
         ..Default::default()
     });
-    names.nodes.push("grasp".to_owned());
     let scene_index = root.push(json::Scene {
         nodes: vec![grasp],
-        ..with_defaults(json!({ "nodes": [] }))?
+        name: Some("grasp".to_owned()),
+        extensions: None,
+        extras: Default::default(),
     });
-    names.scenes.push("grasp".to_owned());
     root.scene = Some(scene_index);
     // A buffer of no bytes is invalid: an empty scene has none, and no BIN chunk.
     if !bin.is_empty() {
         root.push(json::Buffer {
             byte_length: USize64::from(bin.len()),
+            name: None,
             uri: None,
-            ..with_defaults(json!({}))?
+            extensions: None,
+            extras: Default::default(),
         });
     }
 
-    let mut document = serde_json::to_value(&root).map_err(json_error)?;
-    names.write(&mut document);
-    let mut json_chunk = serde_json::to_vec(&document).map_err(json_error)?;
+    let mut json_chunk = serde_json::to_vec(&root).map_err(json_error)?;
     pad(&mut json_chunk, b' ');
     pad(&mut bin, 0);
 
@@ -154,46 +154,6 @@ pub fn scene_glb(scene: &Scene) -> Result<Vec<u8>> {
         glb.extend_from_slice(&bin);
     }
     Ok(glb)
-}
-
-/// The names of the document's nodes, meshes, materials and scenes, in the order they were
-/// pushed.
-///
-/// gltf-json declares its `name` fields only under its `names` feature, which the tests'
-/// `gltf` turns on and the library's own build does not: code that sets them compiles in one
-/// build and not the other. So the names go into the serialised document instead.
-#[derive(Default)]
-struct Names {
-    nodes: Vec<String>,
-    meshes: Vec<String>,
-    materials: Vec<String>,
-    scenes: Vec<String>,
-}
-
-impl Names {
-    fn write(&self, document: &mut Value) {
-        for (key, names) in [
-            ("nodes", &self.nodes),
-            ("meshes", &self.meshes),
-            ("materials", &self.materials),
-            ("scenes", &self.scenes),
-        ] {
-            if let Some(Value::Array(items)) = document.get_mut(key) {
-                for (item, name) in items.iter_mut().zip(names) {
-                    if let Value::Object(fields) = item {
-                        fields.insert("name".to_owned(), Value::String(name.clone()));
-                    }
-                }
-            }
-        }
-    }
-}
-
-/// A gltf-json value built from the JSON of its required fields, the rest at their defaults:
-/// for the types without `Default`, whose struct literals would have to name `name` in one
-/// build and not in the other (see [`Names`]).
-fn with_defaults<T: DeserializeOwned>(required: Value) -> Result<T> {
-    serde_json::from_value(required).map_err(json_error)
 }
 
 fn json_error(err: serde_json::Error) -> HoldfastError {
@@ -322,9 +282,10 @@ fn write_primitive(
             min: bounds.map(|(min, _)| json!(min)),
             max: bounds.map(|(_, max)| json!(max)),
             normalized: false,
-            ..with_defaults(
-                json!({ "count": 0, "componentType": accessor::FLOAT, "type": "VEC3" }),
-            )?
+            name: None,
+            sparse: None,
+            extensions: None,
+            extras: Default::default(),
         })
     };
     let position_accessor = root.push(vec3(position_view, Some((min, max)))?);
@@ -338,9 +299,10 @@ fn write_primitive(
         min: None,
         max: None,
         normalized: false,
-        ..with_defaults(
-            json!({ "count": 0, "componentType": accessor::UNSIGNED_INT, "type": "SCALAR" }),
-        )?
+        name: None,
+        sparse: None,
+        extensions: None,
+        extras: Default::default(),
     });
 
     Ok(mesh::Primitive {
@@ -391,7 +353,9 @@ fn push_view(
         byte_offset: Some(USize64::from(offset)),
         byte_stride: None,
         target: Some(Valid(target)),
-        ..with_defaults(json!({ "buffer": 0, "byteLength": 0 }))?
+        name: None,
+        extensions: None,
+        extras: Default::default(),
     }))
 }
 
@@ -421,6 +385,7 @@ fn role_material(role: MeshRole) -> json::Material {
             roughness_factor: material::StrengthFactor(ROUGHNESS),
             ..Default::default()
         },
+        name: Some(role_name(role).to_owned()),
         ..Default::default()
     }
 }
