@@ -306,23 +306,23 @@ pub fn shown_grasps(document: &Value, validated: &[GraspRecord]) -> Result<Vec<S
             .collect());
     }
     let grasps: Vec<GraspRecord> = parse(&document["grasps"], "grasps")?;
-    let sets: Vec<Value> = match document.get("contact_sets") {
+    let sets: Vec<ContactSet> = match document.get("contact_sets") {
         Some(sets) => parse(sets, "contact_sets")?,
         None => Vec::new(),
     };
-    Ok(grasps
-        .into_iter()
-        .enumerate()
-        .map(|(k, grasp)| match sets.get(k) {
-            Some(set) => ShownGrasp {
-                grasp,
-                result: None,
-                contacts: parse(&set["contacts"], "contact set").unwrap_or_default(),
-                success: set["success"].as_bool(),
-            },
-            None => plain(grasp),
-        })
-        .collect())
+    let mut shown: Vec<ShownGrasp> = grasps.into_iter().map(plain).collect();
+    for set in sets {
+        let count = shown.len();
+        let entry = shown.get_mut(set.grasp).ok_or_else(|| {
+            HoldfastError::new(
+                ErrorKind::Parse,
+                format!("contact set of grasp {} of {count}", set.grasp),
+            )
+        })?;
+        entry.contacts = set.contacts;
+        entry.success = Some(set.success);
+    }
+    Ok(shown)
 }
 
 /// A cancelled-run error (what [`synthesize`] signals with `stats.cancelled`).
@@ -356,7 +356,7 @@ pub fn run_synthesis(
 pub const VALIDATED_GRASPS: &str = "passed_filter";
 
 /// One validated grasp's contact set in a `synthesize_and_validate` result.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ContactSet {
     /// Index of the grasp in `synthesis.grasps`.
     pub grasp: usize,

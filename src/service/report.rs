@@ -133,18 +133,8 @@ pub fn job_report_html(
             (Some(true), _) => "<p class=\"verdict held\">held</p>".to_owned(),
             (Some(false), Some(result)) => format!(
                 "<p class=\"verdict failed\">failed: {} ({})</p>",
-                escape(
-                    &serde_json::to_value(result.failure_reason)
-                        .ok()
-                        .and_then(|v| v.as_str().map(str::to_owned))
-                        .unwrap_or_else(|| "unknown".to_owned())
-                ),
-                escape(
-                    &serde_json::to_value(result.failed_trial)
-                        .ok()
-                        .and_then(|v| v.as_str().map(str::to_owned))
-                        .unwrap_or_else(|| "–".to_owned())
-                ),
+                result.failure_reason.map_or("unknown", |r| r.as_str()),
+                result.failed_trial.map_or("–", |p| p.as_str()),
             ),
             (Some(false), None) => "<p class=\"verdict failed\">failed</p>".to_owned(),
             (None, _) if shown.grasp.passed_filter == Some(false) => {
@@ -161,15 +151,11 @@ pub fn job_report_html(
                      <th>displacement (mm)</th><th>rotation (°)</th><th>steps</th></tr>",
                 );
                 for trial in &result.trials {
-                    let direction = serde_json::to_value(trial.direction)
-                        .ok()
-                        .and_then(|v| v.as_str().map(str::to_owned))
-                        .unwrap_or_default();
                     let _ = write!(
                         page,
                         "<tr><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td>\
                          <td>{}</td></tr>",
-                        escape(&direction),
+                        trial.direction.as_str(),
                         if trial.held { "yes" } else { "no" },
                         number(Some(1000.0 * trial.displacement_m), 2),
                         number(Some(trial.rotation_deg), 2),

@@ -160,6 +160,44 @@ fn load_status(state: &AppState, id: &str, tenant: &Tenant) -> ApiResult<JobStat
     Ok(status_of(state, row))
 }
 
+/// `tenant`'s job `id` once it has succeeded: its row and result document (404 for an
+/// unknown id or another tenant's; 409, with the reason it failed if it did, before then).
+pub(super) fn succeeded_job(
+    state: &AppState,
+    id: &str,
+    tenant: &Tenant,
+) -> ApiResult<(JobRow, String)> {
+    let row = match state.queue.running_row(id) {
+        Some(row) => row,
+        None => state
+            .catalog
+            .store()
+            .job(id)?
+            .ok_or_else(|| Problem::not_found("job", id))?,
+    };
+    if row.tenant != tenant.name() {
+        return Err(Problem::not_found("job", id));
+    }
+    if row.status != "succeeded" {
+        let why = row
+            .error
+            .as_deref()
+            .and_then(|e| serde_json::from_str::<Value>(e).ok())
+            .and_then(|e| e["detail"].as_str().map(|d| format!(": {d}")))
+            .unwrap_or_default();
+        return Err(Problem::conflict(format!(
+            "job {id} is {}{why}; no result",
+            row.status
+        )));
+    }
+    let text = state
+        .catalog
+        .store()
+        .job_result(id)?
+        .ok_or_else(|| Problem::internal(format!("job {id} succeeded but has no result")))?;
+    Ok((row, text))
+}
+
 fn rejection_problem(r: Rejection) -> Problem {
     match r {
         Rejection::Invalid(e) => e.into(),
@@ -354,25 +392,7 @@ pub async fn result(
     Path(id): Path<String>,
 ) -> ApiResult<Response> {
     let text = state
-        .blocking(move |s| {
-            let status = load_status(s, &id, &tenant)?;
-            if status.status != "succeeded" {
-                let why = status
-                    .error
-                    .as_ref()
-                    .and_then(|e| e["detail"].as_str())
-                    .map(|d| format!(": {d}"))
-                    .unwrap_or_default();
-                return Err(Problem::conflict(format!(
-                    "job {id} is {}{why}; no result",
-                    status.status
-                )));
-            }
-            s.catalog
-                .store()
-                .job_result(&id)?
-                .ok_or_else(|| Problem::internal(format!("job {id} succeeded but has no result")))
-        })
+        .blocking(move |s| succeeded_job(s, &id, &tenant).map(|(_, text)| text))
         .await?;
     Ok((
         [(

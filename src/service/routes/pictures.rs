@@ -30,26 +30,9 @@ pub struct PictureQuery {
     pub tile: Option<u32>,
 }
 
-/// `tenant`'s succeeded job `id`: its row and result document (404 for another tenant's or
-/// an unknown id, 409 before it succeeded).
+/// `tenant`'s succeeded job `id`: its row and parsed result document.
 fn succeeded_job(state: &AppState, id: &str, tenant: &Tenant) -> ApiResult<(JobRow, Value)> {
-    let row = state
-        .catalog
-        .store()
-        .job(id)?
-        .filter(|row| row.tenant == tenant.name())
-        .ok_or_else(|| Problem::not_found("job", id))?;
-    if row.status != "succeeded" {
-        return Err(Problem::conflict(format!(
-            "job {id} is {}; its grasps are drawn once it has succeeded",
-            row.status
-        )));
-    }
-    let text = state
-        .catalog
-        .store()
-        .job_result(id)?
-        .ok_or_else(|| Problem::internal(format!("job {id} succeeded but has no result")))?;
+    let (row, text) = super::jobs::succeeded_job(state, id, tenant)?;
     let document = serde_json::from_str(&text)
         .map_err(|e| Problem::internal(format!("job {id}'s result does not parse: {e}")))?;
     Ok((row, document))
