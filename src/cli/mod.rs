@@ -20,6 +20,7 @@ use std::path::PathBuf;
 use clap::{Parser, Subcommand};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp;
 use crate::hand::{HandLoadOptions, HandModel};
 use crate::mesh::{MeshScale, MeshUnits, ObjectModel};
 
@@ -172,6 +173,50 @@ impl ObjectUnitsArgs {
     /// The object mesh at `path`, read at these units.
     pub fn load(&self, path: &std::path::Path) -> Result<ObjectModel> {
         ObjectModel::load_scaled(path, self.scale()?)
+    }
+}
+
+/// A hand, an object and a file of grasps for them: what `validate`, `render` and `export`
+/// read.
+#[derive(Debug, clap::Args)]
+pub struct GraspsOnObjectArgs {
+    /// Hand description (URDF or MJCF).
+    #[arg(long)]
+    pub hand: PathBuf,
+    /// Object mesh.
+    #[arg(long)]
+    pub object: PathBuf,
+    /// The object file's units.
+    #[command(flatten)]
+    pub object_units: ObjectUnitsArgs,
+    /// The grasps: a JSON file with a `grasps` list of grasp records (e.g. `holdfast
+    /// synthesize` output; `render` and `export` also read a `synthesize --validate`
+    /// document, with the contacts its validation measured), or a dataset's file in
+    /// `--grasps-format`. Grasps with an `object_scale` (the datasets' object scale) are
+    /// placed on the object at that multiple of its units.
+    #[arg(long)]
+    pub grasps: PathBuf,
+    /// Format of `--grasps`: holdfast, dexgraspnet or bodex (see `holdfast convert`).
+    #[arg(long, value_parser = convert::parse_format, default_value = "holdfast")]
+    pub grasps_format: grasp::formats::GraspFormat,
+    /// Cut the hand out of a larger description at this link.
+    #[arg(long)]
+    pub root_link: Option<String>,
+}
+
+impl GraspsOnObjectArgs {
+    /// The hand, loaded to be simulated or drawn (no synthesis samples).
+    pub fn load_hand(&self) -> Result<HandModel> {
+        load_hand_to_simulate(&self.hand, self.root_link.as_deref())
+    }
+
+    /// The object at `object_scale` times its file units (a grasp's dataset scale).
+    pub fn object_at(&self, object_scale: f64) -> Result<ObjectModel> {
+        let units = self.object_units.scale()?.metres_per_unit();
+        ObjectModel::load_scaled(
+            &self.object,
+            MeshScale::new(Some(units * object_scale), None)?,
+        )
     }
 }
 

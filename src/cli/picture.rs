@@ -7,7 +7,6 @@ use serde_json::{Value, json};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::formats::GraspFormat;
-use crate::mesh::{MeshScale, ObjectModel};
 use crate::render::raster::{self, View};
 use crate::render::{Scene, glb};
 use crate::service::commands::{ShownGrasp, shown_grasps};
@@ -15,22 +14,9 @@ use crate::service::commands::{ShownGrasp, shown_grasps};
 /// What both commands take: the hand, the object and one grasp.
 #[derive(Debug, clap::Args)]
 pub struct PictureArgs {
-    /// Hand description (URDF or MJCF).
-    #[arg(long)]
-    pub hand: PathBuf,
-    /// Object mesh.
-    #[arg(long)]
-    pub object: PathBuf,
-    /// The object file's units.
+    /// The hand, the object and the grasps.
     #[command(flatten)]
-    pub object_units: super::ObjectUnitsArgs,
-    /// The grasps: as `validate --grasps` takes them, or a result document of `synthesize
-    /// --validate` (its grasps with the contacts the validation measured).
-    #[arg(long)]
-    pub grasps: PathBuf,
-    /// Format of `--grasps`: holdfast, dexgraspnet or bodex.
-    #[arg(long, value_parser = super::convert::parse_format, default_value = "holdfast")]
-    pub grasps_format: GraspFormat,
+    pub input: super::GraspsOnObjectArgs,
     /// Which grasp (0-based, in file order).
     #[arg(long, default_value_t = 0)]
     pub index: usize,
@@ -38,9 +24,6 @@ pub struct PictureArgs {
     /// squeezed it, with the contacts it measured as arrows scaled by force.
     #[arg(long)]
     pub validation: Option<PathBuf>,
-    /// Cut the hand out of a larger description at this link.
-    #[arg(long)]
-    pub root_link: Option<String>,
     /// The file to write.
     #[arg(long)]
     pub out: PathBuf,
@@ -109,10 +92,11 @@ fn write(args: &PictureArgs, scene: &Scene, shown: &ShownGrasp, bytes: Vec<u8>) 
 
 /// The scene of `--index`, with what the validation measured when it is known.
 fn scene_of(args: &PictureArgs) -> Result<(Scene, ShownGrasp)> {
-    let hand = super::load_hand_to_simulate(&args.hand, args.root_link.as_deref())?;
-    let mut shown = match result_document(&args.grasps, args.grasps_format)? {
-        Some(document) => shown_grasps(&document, &[]).map_err(|e| e.in_file(&args.grasps))?,
-        None => super::convert::read_grasps(&hand, args.grasps_format, &args.grasps)?
+    let input = &args.input;
+    let hand = input.load_hand()?;
+    let mut shown = match result_document(&input.grasps, input.grasps_format)? {
+        Some(document) => shown_grasps(&document, &[]).map_err(|e| e.in_file(&input.grasps))?,
+        None => super::convert::read_grasps(&hand, input.grasps_format, &input.grasps)?
             .grasps
             .into_iter()
             .map(|grasp| ShownGrasp {
@@ -134,11 +118,9 @@ fn scene_of(args: &PictureArgs) -> Result<(Scene, ShownGrasp)> {
             ErrorKind::InvalidArgument,
             format!("--index {} but the file holds {count} grasps", args.index),
         )
-        .in_file(&args.grasps)
+        .in_file(&input.grasps)
     })?;
-    let units = args.object_units.scale()?.metres_per_unit();
-    let scale = MeshScale::new(Some(units * shown.grasp.object_scale.unwrap_or(1.0)), None)?;
-    let object = ObjectModel::load_scaled(&args.object, scale)?;
+    let object = input.object_at(shown.grasp.object_scale.unwrap_or(1.0))?;
     let scene = Scene::of_grasp(&hand, &object, &shown.grasp, shown.measured())?;
     Ok((scene, shown))
 }

@@ -7,31 +7,14 @@ use std::sync::atomic::AtomicBool;
 use serde_json::Value;
 
 use crate::error::{ErrorKind, Result};
-use crate::grasp::formats::GraspFormat;
-use crate::mesh::{MeshScale, ObjectModel};
 use crate::service::commands::{GraspsInput, ValidateOptions, validate_at_object_scales};
 
 /// Arguments of `holdfast validate`.
 #[derive(Debug, clap::Args)]
 pub struct ValidateArgs {
-    /// Hand description (URDF or MJCF).
-    #[arg(long)]
-    pub hand: PathBuf,
-    /// Object mesh.
-    #[arg(long)]
-    pub object: PathBuf,
-    /// The object file's units.
+    /// The hand, the object and the grasps.
     #[command(flatten)]
-    pub object_units: super::ObjectUnitsArgs,
-    /// The grasps: a JSON file with a `grasps` list of grasp records (e.g. `holdfast
-    /// synthesize` output), or a dataset's file in `--grasps-format`. Grasps with an
-    /// `object_scale` (the datasets' object scale) are validated on the object at that
-    /// multiple of its units.
-    #[arg(long)]
-    pub grasps: PathBuf,
-    /// Format of `--grasps`: holdfast, dexgraspnet or bodex (see `holdfast convert`).
-    #[arg(long, value_parser = super::convert::parse_format, default_value = "holdfast")]
-    pub grasps_format: GraspFormat,
+    pub input: super::GraspsOnObjectArgs,
     /// Protocol: a name, optionally with `/vN` [default: the current `six_axis_gravity`].
     #[arg(long, long_help = super::protocol_help())]
     pub protocol: Option<String>,
@@ -47,9 +30,6 @@ pub struct ValidateArgs {
     /// `--mass` override).
     #[arg(long)]
     pub params: Option<PathBuf>,
-    /// Cut the hand out of a larger description at this link.
-    #[arg(long)]
-    pub root_link: Option<String>,
     /// Write the result here instead of stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -78,13 +58,10 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
         Some(path) if e.kind == ErrorKind::Parse => e.in_file(path),
         _ => e,
     })?;
-    let hand = super::load_hand_to_simulate(&args.hand, args.root_link.as_deref())?;
-    let converted = super::convert::read_grasps(&hand, args.grasps_format, &args.grasps)?;
-    let units = args.object_units.scale()?.metres_per_unit();
-    let object_at = |scale: f64| {
-        let mesh_scale = MeshScale::new(Some(units * scale), None)?;
-        ObjectModel::load_scaled(&args.object, mesh_scale).map(Arc::new)
-    };
+    let input = &args.input;
+    let hand = input.load_hand()?;
+    let converted = super::convert::read_grasps(&hand, input.grasps_format, &input.grasps)?;
+    let object_at = |scale: f64| input.object_at(scale).map(Arc::new);
     let cancel = AtomicBool::new(false);
     let bars = super::progress::PhaseProgress::on_stderr();
     let progress = |done: usize, total: usize| bars.update("validate", done, total);
@@ -93,7 +70,7 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
         &object_at,
         &GraspsInput {
             grasps: &converted.grasps,
-            format: args.grasps_format,
+            format: input.grasps_format,
             warnings: &converted.warnings,
         },
         &protocol,
@@ -101,6 +78,6 @@ pub fn validate(args: &ValidateArgs) -> Result<Value> {
         &cancel,
     )
     // the object's own errors name the mesh file already
-    .map_err(|e| e.in_file(&args.grasps))?;
+    .map_err(|e| e.in_file(&input.grasps))?;
     Ok(validated.document)
 }

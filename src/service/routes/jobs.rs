@@ -146,6 +146,12 @@ fn status_of(state: &AppState, row: JobRow) -> JobStatus {
 /// The status of `tenant`'s job `id`; 404 for another tenant's. A running job's comes from
 /// memory, others' from the store (blocking).
 fn load_status(state: &AppState, id: &str, tenant: &Tenant) -> ApiResult<JobStatus> {
+    Ok(status_of(state, owned_row(state, id, tenant)?))
+}
+
+/// `tenant`'s job `id`: a running job's row from memory, others' from the store (blocking);
+/// 404 for an unknown id or another tenant's.
+fn owned_row(state: &AppState, id: &str, tenant: &Tenant) -> ApiResult<JobRow> {
     let row = match state.queue.running_row(id) {
         Some(row) => row,
         None => state
@@ -157,7 +163,7 @@ fn load_status(state: &AppState, id: &str, tenant: &Tenant) -> ApiResult<JobStat
     if row.tenant != tenant.name() {
         return Err(Problem::not_found("job", id));
     }
-    Ok(status_of(state, row))
+    Ok(row)
 }
 
 /// `tenant`'s job `id` once it has succeeded: its row and result document (404 for an
@@ -167,17 +173,7 @@ pub(super) fn succeeded_job(
     id: &str,
     tenant: &Tenant,
 ) -> ApiResult<(JobRow, String)> {
-    let row = match state.queue.running_row(id) {
-        Some(row) => row,
-        None => state
-            .catalog
-            .store()
-            .job(id)?
-            .ok_or_else(|| Problem::not_found("job", id))?,
-    };
-    if row.tenant != tenant.name() {
-        return Err(Problem::not_found("job", id));
-    }
+    let row = owned_row(state, id, tenant)?;
     if row.status != "succeeded" {
         let why = row
             .error
