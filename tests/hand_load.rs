@@ -258,13 +258,17 @@ fn report_has_exactly_the_inspect_hand_keys() {
             "format",
             "joints",
             "links",
+            "loops",
+            "movable_joints",
             "name",
             "self_collision_pairs",
             "warnings"
         ]
     );
     assert_eq!(json["format"], "urdf");
-    assert_eq!(json["dof"], 2);
+    // Two joints, one a mimic of the other: one degree of freedom.
+    assert_eq!(json["movable_joints"], 2);
+    assert_eq!(json["dof"], 1);
     assert_eq!(json["couplings"][0]["type"], "mimic");
     assert_eq!(json["couplings"][0]["follower"], "right_finger_joint");
     assert_eq!(json["contact_candidates"]["total"], 48);

@@ -440,3 +440,63 @@ fn a_pinched_sphere_turns_with_point_contacts_and_holds_with_soft_fingers() {
     }
     assert!(v8.contacts.iter().all(|c| c.torsional_moment_nm.is_some()));
 }
+
+/// The linkage gripper's pads (inner faces 57 mm − 60 mm · sin θ off the centre plane) on the
+/// box's faces y = ±2 cm: the drivers at θ = asin(37/60). Only the drivers are given; the
+/// loops set the fingers and the rockers.
+fn linkage_pinch(opening_m: f64) -> holdfast::grasp::GraspRecord {
+    let driver = ((0.057 - opening_m) / 0.06_f64).asin();
+    // The pads' centres 30 mm past the drivers' tips, on the box's centre.
+    let root = Isometry3::translation(0.0, 0.0, -(0.03 + 0.06 * driver.cos() + 0.03));
+    grasp(
+        &root,
+        &[
+            ("left_driver_joint", driver),
+            ("right_driver_joint", driver),
+        ],
+    )
+}
+
+/// A known-good pinch of the box by the four-bar linkage gripper holds every trial with both
+/// loops held by the simulation within 0.1 mm, the pads the only contacts and the mechanism
+/// still a parallelogram after the squeeze (each finger turned back by its driver's angle).
+/// Opened 2 cm wider the same gripper touches nothing and loses contact.
+#[test]
+fn linkage_gripper_pinching_the_box_holds_with_its_loops_closed() {
+    let h = hand("linkage_gripper.xml");
+    let o = object("box.stl");
+    let g = linkage_pinch(0.02);
+    assert_touching(&h, &o, &g);
+    let out = run(&h, &o, &[g], &ProtocolParams::default());
+    let r = &out.results[0];
+    assert_holds(r, "linkage/box");
+    let gap = r
+        .max_loop_gap_m
+        .expect("a hand with loops reports their gap");
+    assert!(gap < 1e-4, "loop gap {gap} m");
+    assert_contact_links(r, &["left_finger", "right_finger"], &["palm"]);
+    assert_force_balance(r, 9.81, "linkage/box");
+    let joint =
+        |name: &str| r.squeezed_joints[h.joints[h.joint_index(name).unwrap()].dof_index.unwrap()];
+    for side in ["left", "right"] {
+        let driver = joint(&format!("{side}_driver_joint"));
+        let finger = joint(&format!("{side}_finger_joint"));
+        let rocker = joint(&format!("{side}_rocker_joint"));
+        assert!(
+            (finger + driver).abs() < 2e-3,
+            "{side}: finger {finger}, driver {driver}"
+        );
+        assert!(
+            (rocker - driver).abs() < 2e-3,
+            "{side}: rocker {rocker}, driver {driver}"
+        );
+    }
+
+    let open = run(&h, &o, &[linkage_pinch(0.04)], &ProtocolParams::default());
+    assert_eq!(
+        open.results[0].failure_reason,
+        Some(FailureReason::LostContact),
+        "{:?}",
+        open.results[0]
+    );
+}

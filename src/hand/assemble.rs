@@ -6,13 +6,13 @@
 use std::collections::{HashMap, HashSet};
 use std::path::PathBuf;
 
-use nalgebra::{Isometry3, Unit, Vector3};
+use nalgebra::{Isometry3, Point3, Unit, Vector3};
 
 use crate::error::Result;
 
 use super::{
     CollisionShape, Coupling, HandFormat, HandLoadOptions, HandModel, Inertial, Joint, JointKind,
-    Link, invalid, rigid_groups, surface,
+    Link, LoopConstraint, LoopKind, invalid, rigid_groups, surface,
 };
 
 /// A link as a loader reads it.
@@ -59,6 +59,7 @@ impl RawJoint {
                 velocity: None,
                 armature: None,
                 damping: None,
+                spring: None,
                 dof_index: None,
             },
         }
@@ -114,6 +115,19 @@ pub(crate) enum RawCoupling {
     },
 }
 
+/// A closed loop as a loader reads it (links by name; fields as in [`LoopConstraint`]).
+pub(crate) struct RawLoop {
+    pub name: Option<String>,
+    pub kind: LoopKind,
+    pub link_a: String,
+    /// `None`: the world, i.e. the root link the hand is held by.
+    pub link_b: Option<String>,
+    /// In `link_a`'s frame (m).
+    pub anchor_a: Point3<f64>,
+    /// For a weld, the pose of `link_b` in `link_a`'s frame the file gives.
+    pub relative: Option<Isometry3<f64>>,
+}
+
 /// Everything a loader extracts from a file.
 pub(crate) struct RawHand {
     pub name: String,
@@ -122,6 +136,7 @@ pub(crate) struct RawHand {
     pub links: Vec<RawLink>,
     pub joints: Vec<RawJoint>,
     pub couplings: Vec<RawCoupling>,
+    pub loops: Vec<RawLoop>,
     /// Link pairs the file excludes from collision (MJCF `<contact><exclude>`).
     pub excluded_pairs: Vec<(String, String)>,
     /// MJCF joint reference positions by joint name (rad or m), for joint equalities.
@@ -141,6 +156,7 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
         links: raw_links,
         joints: raw_joints,
         couplings: raw_couplings,
+        loops: raw_loops,
         excluded_pairs,
         joint_refs,
         root_offsets,
@@ -322,17 +338,116 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
         topological_order,
         movable_joints,
         couplings,
+        loops: Vec::new(),
         self_collision_pairs,
         contact_candidates: Vec::new(),
         penetration_keypoints: Vec::new(),
         warnings,
         link_chains,
     };
+    let (loops, loop_warnings) = resolve_loops(&model, raw_loops, &joint_refs, opts)?;
+    model.loops = loops;
+    model.warnings.extend(loop_warnings);
+    if let Some(Err(reason)) = model.build_loop_closure() {
+        if !opts.allow_unsupported {
+            return Err(invalid(format!(
+                "{reason}; the mechanism cannot be built (allow_unsupported drops its loops)"
+            )));
+        }
+        model
+            .warnings
+            .push(format!("{reason}; every loop dropped (allow_unsupported)"));
+        model.loops.clear();
+    }
     model.contact_candidates =
         surface::automatic_candidates(&model, &rigid_groups, opts.candidates_per_link, opts.seed);
     model.penetration_keypoints =
         surface::penetration_keypoints(&model, &rigid_groups, opts.keypoints_per_link, opts.seed);
     Ok(model)
+}
+
+/// Loops by link index, closed at the file's reference configuration (every joint at its
+/// `ref`, followers from their leaders), and the warnings they gave. A loop between two links
+/// the hand does not contain (both cut off by `root_link`) is irrelevant to it: a warning. One
+/// that names a single absent link, or ties a link to itself, cannot be honoured: an error
+/// unless `allow_unsupported`, then a warning and dropped.
+fn resolve_loops(
+    model: &HandModel,
+    raw: Vec<RawLoop>,
+    joint_refs: &HashMap<String, f64>,
+    opts: &HandLoadOptions,
+) -> Result<(Vec<LoopConstraint>, Vec<String>)> {
+    let ids: HashMap<&str, usize> = model
+        .links
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (l.name.as_str(), i))
+        .collect();
+    let mut reference: Vec<f64> = model
+        .movable_joints
+        .iter()
+        .map(|&j| {
+            joint_refs
+                .get(&model.joints[j].name)
+                .copied()
+                .unwrap_or(0.0)
+        })
+        .collect();
+    model.apply_couplings(&mut reference);
+    let mut poses = Vec::new();
+    model.forward_kinematics(&Isometry3::identity(), &reference, &mut poses)?;
+    let mut loops = Vec::new();
+    let mut warnings = Vec::new();
+    for l in raw {
+        let label = format!(
+            "{} equality {}between '{}' and '{}'",
+            l.kind.as_str(),
+            l.name
+                .as_deref()
+                .map(|n| format!("'{n}' "))
+                .unwrap_or_default(),
+            l.link_a,
+            l.link_b.as_deref().unwrap_or("the world")
+        );
+        let a = ids.get(l.link_a.as_str()).copied();
+        let b = match &l.link_b {
+            Some(name) => ids.get(name.as_str()).copied(),
+            None => Some(model.root),
+        };
+        let problem = match (a, b) {
+            (None, None) => {
+                warnings.push(format!(
+                    "{label}: neither body is part of the hand; the loop is ignored"
+                ));
+                continue;
+            }
+            (Some(a), Some(b)) if a == b => format!("{label} ties a body to itself"),
+            (Some(a), Some(b)) => {
+                loops.push(LoopConstraint::closed_at(
+                    l.name,
+                    l.kind,
+                    (a, b),
+                    l.anchor_a,
+                    l.relative,
+                    &poses,
+                ));
+                continue;
+            }
+            (None, _) => format!("{label}: body '{}' is not part of the hand", l.link_a),
+            (_, None) => format!(
+                "{label}: body '{}' is not part of the hand",
+                l.link_b.as_deref().unwrap_or_default()
+            ),
+        };
+        if !opts.allow_unsupported {
+            return Err(invalid(format!(
+                "{problem}; the mechanism cannot be built without it (allow_unsupported \
+                 drops it)"
+            )));
+        }
+        warnings.push(format!("{problem}; dropped (allow_unsupported)"));
+    }
+    Ok((loops, warnings))
 }
 
 /// Name → index, rejecting duplicates.

@@ -10,7 +10,16 @@
 //!   penalises.
 //! - Fixed tendons (`a·q ∈ [lo, hi]`) are enforced by projecting the free joints onto the slab
 //!   after every step, and any remaining violation is penalised by the `joints` energy term.
+//! - Closed loops ([`super::LoopConstraint`]) make some joints dependent: they are not free,
+//!   every projection ends by closing the loops over them (the others held), and their
+//!   gradient entries are chained into the other joints through the loops' Jacobian, so a
+//!   step in the free joints moves the mechanism along its constraint manifold.
 
+use std::sync::Arc;
+
+use nalgebra::DMatrix;
+
+use super::loops::{LoopClosure, numerical_rank};
 use super::{Coupling, HandModel};
 
 /// A fixed tendon as a slab constraint on the joint vector.
@@ -29,6 +38,10 @@ pub struct JointSpace {
     pub limits: Vec<[f64; 2]>,
     couplings: Vec<Coupling>,
     tendons: Vec<Tendon>,
+    /// The hand's loops and how they close (`None` without loops).
+    loops: Option<(Arc<HandModel>, LoopClosure)>,
+    /// Independent degrees of freedom.
+    mobility: usize,
 }
 
 impl JointSpace {
@@ -47,12 +60,67 @@ impl JointSpace {
                 range,
             })
             .collect();
-        Self {
+        let mut space = Self {
             free,
             limits: hand.joint_limits(),
             couplings: hand.couplings.clone(),
             tendons,
+            loops: None,
+            mobility: 0,
+        };
+        let at = hand.canonical_pose();
+        if let Some(closure) = hand.loop_closure() {
+            for &k in &closure.dependent {
+                space.free[k] = false;
+            }
+            space.loops = Some((Arc::new(hand.clone()), closure));
         }
+        space.mobility = space.free_count_without_loops() - space.loop_rank(hand, &at);
+        space
+    }
+
+    /// Free joints before the loops take their dependents.
+    fn free_count_without_loops(&self) -> usize {
+        let dependent = self.loops.as_ref().map_or(0, |(_, c)| c.dependent.len());
+        self.free.iter().filter(|&&f| f).count() + dependent
+    }
+
+    /// The rank of the loops' Jacobian over the joints couplings leave free, at `q`.
+    fn loop_rank(&self, hand: &HandModel, q: &[f64]) -> usize {
+        if hand.loops.is_empty() {
+            return 0;
+        }
+        let mut state = hand.new_state();
+        hand.update_state(&nalgebra::Isometry3::identity(), q, &mut state)
+            .expect("the configuration has the hand's dof");
+        let c = hand.loop_jacobian(&state);
+        let mut over_free = DMatrix::zeros(c.nrows(), c.ncols());
+        for (i, mut row) in over_free.row_iter_mut().enumerate() {
+            let mut entries: Vec<f64> = c.row(i).iter().copied().collect();
+            self.chain_couplings(q, &mut entries, 0);
+            row.copy_from_slice(&entries);
+        }
+        numerical_rank(&over_free)
+    }
+
+    /// Independent degrees of freedom of the mechanism: free joints (not coupling followers)
+    /// less the rank of the loops' constraints on them. Fixed tendons with a range bound the
+    /// motion without removing a freedom.
+    pub fn mobility(&self) -> usize {
+        self.mobility
+    }
+
+    /// The dependent joints of the loops (configuration indices; empty without loops).
+    pub fn loop_dependent(&self) -> &[usize] {
+        self.loops.as_ref().map_or(&[], |(_, c)| &c.dependent)
+    }
+
+    /// Closes the loops over their dependent joints (others held); the largest anchor
+    /// separation left (m; 0 without loops).
+    pub fn close_loops(&self, q: &mut [f64]) -> f64 {
+        self.loops
+            .as_ref()
+            .map_or(0.0, |(hand, closure)| closure.close(hand, q))
     }
 
     /// Number of joints.
@@ -99,12 +167,22 @@ impl JointSpace {
             }
         }
         self.apply_couplings(q);
+        self.close_loops(q);
     }
 
     /// Turns a gradient over every joint (entries `offset..offset + dof` of `grad`) into the
-    /// gradient over the free joints: follower entries are chained into their leaders
-    /// (reverse coupling order) and zeroed.
+    /// gradient over the free joints: loop dependents' entries are chained into the other
+    /// joints, then follower entries into their leaders (reverse coupling order); both are
+    /// zeroed.
     pub fn chain_gradient(&self, q: &[f64], grad: &mut [f64], offset: usize) {
+        if let Some((hand, closure)) = &self.loops {
+            closure.chain_gradient(hand, q, grad, offset);
+        }
+        self.chain_couplings(q, grad, offset);
+    }
+
+    /// The coupling part of [`JointSpace::chain_gradient`].
+    fn chain_couplings(&self, q: &[f64], grad: &mut [f64], offset: usize) {
         for c in self.couplings.iter().rev() {
             let Some((follower, leader, slope)) = c.follower_slope(q) else {
                 continue;

@@ -178,19 +178,51 @@ impl HandModel {
     }
 
     /// The canonical open pose: every joint at 0 clamped into its limits (rad or m), then
-    /// coupling followers computed from their leaders (clamped into their own limits).
+    /// coupling followers computed from their leaders (clamped into their own limits), then
+    /// closed loops closed over their dependent joints.
     pub fn canonical_pose(&self) -> Vec<f64> {
-        let mut q: Vec<f64> = self
-            .movable_joints
-            .iter()
-            .map(|&j| 0.0_f64.clamp(self.joints[j].lower, self.joints[j].upper))
-            .collect();
+        let mut q = self.zero_pose();
         self.apply_couplings(&mut q);
         for (k, v) in q.iter_mut().enumerate() {
             let j = self.dof_joint(k);
             *v = v.clamp(j.lower, j.upper);
         }
+        self.close_loops(&mut q);
         q
+    }
+
+    /// Every joint at 0 clamped into its limits (rad or m).
+    fn zero_pose(&self) -> Vec<f64> {
+        self.movable_joints
+            .iter()
+            .map(|&j| 0.0_f64.clamp(self.joints[j].lower, self.joints[j].upper))
+            .collect()
+    }
+
+    /// How the loops close: dependents chosen at the zero pose with followers from their
+    /// leaders. `None` without loops; the reason when they cannot be closed.
+    pub(crate) fn build_loop_closure(
+        &self,
+    ) -> Option<std::result::Result<super::loops::LoopClosure, String>> {
+        if self.loops.is_empty() {
+            return None;
+        }
+        let mut at = self.zero_pose();
+        self.apply_couplings(&mut at);
+        super::loops::LoopClosure::new(self, &at)
+    }
+
+    /// [`HandModel::build_loop_closure`] where it succeeds (the loader refuses or drops
+    /// loops that cannot be closed).
+    pub(crate) fn loop_closure(&self) -> Option<super::loops::LoopClosure> {
+        self.build_loop_closure()?.ok()
+    }
+
+    /// Closes the loops over their dependent joints, the others held; the largest anchor
+    /// separation left (m; 0 without loops).
+    pub fn close_loops(&self, q: &mut [f64]) -> f64 {
+        self.loop_closure()
+            .map_or(0.0, |closure| closure.close(self, q))
     }
 
     /// Sets every coupling follower (mimic, joint equality) from its leader, leaders first.
@@ -211,14 +243,12 @@ impl HandModel {
 
     /// Configuration vector from joint values by name (rad or m). Joints not named take
     /// their canonical value, except coupling followers, which follow their leaders; a
-    /// follower named explicitly keeps the given value. Unknown or fixed joint names and
-    /// non-finite values are errors naming the joint.
+    /// follower named explicitly keeps the given value. Closed loops are then closed: their
+    /// dependent joints take the values the other joints imply (a tool that knows no loops
+    /// may have written them apart). Unknown or fixed joint names and non-finite values are
+    /// errors naming the joint.
     pub fn joint_vector(&self, values: &HashMap<String, f64>) -> Result<Vec<f64>> {
-        let mut q: Vec<f64> = self
-            .movable_joints
-            .iter()
-            .map(|&j| 0.0_f64.clamp(self.joints[j].lower, self.joints[j].upper))
-            .collect();
+        let mut q = self.zero_pose();
         let mut given = HashSet::new();
         for (name, &value) in values {
             let k = self
@@ -247,6 +277,7 @@ impl HandModel {
             given.insert(k);
         }
         self.apply_couplings_except(&mut q, &given);
+        self.close_loops(&mut q);
         Ok(q)
     }
 

@@ -18,10 +18,13 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::math::from_parry_pose;
 
-use super::assemble::{JointSpec, RawCoupling, RawHand, RawJoint, RawLink, assemble};
+use super::assemble::{JointSpec, RawCoupling, RawHand, RawJoint, RawLink, RawLoop, assemble};
 use super::geometry::{CollisionShape, ShapeKind, ellipsoid_points, load_mesh_hull};
 use super::source::{FileAccess, check_mjcf};
-use super::{HandFormat, HandLoadOptions, HandModel, Inertial, JointKind, invalid, unit_axis};
+use super::{
+    HandFormat, HandLoadOptions, HandModel, Inertial, JointKind, JointSpring, LoopKind, invalid,
+    unit_axis,
+};
 
 /// Loads an MJCF document; `<include>`s and meshes resolve against `base_dir`.
 pub(super) fn load(
@@ -201,6 +204,10 @@ pub(super) fn load(
             );
             raw.joint.armature = nonzero(j.armature);
             raw.joint.damping = nonzero(j.damping);
+            raw.joint.spring = nonzero(j.stiffness).map(|stiffness| JointSpring {
+                stiffness,
+                reference: j.springref,
+            });
             joints.push(raw);
         }
 
@@ -246,7 +253,12 @@ pub(super) fn load(
             range: tendon_ranges.get(i).copied().flatten(),
         });
     }
+    let mut loops = Vec::new();
     for e in &model.equality {
+        if let Some(raw_loop) = body_loop(e, &mut warnings) {
+            loops.push(raw_loop);
+            continue;
+        }
         if let mjcf_rs::equality::Equality::Joint(eq) = e {
             if !eq.common.active {
                 warnings.push(format!(
@@ -320,6 +332,7 @@ pub(super) fn load(
             links,
             joints,
             couplings,
+            loops,
             excluded_pairs: model
                 .contact
                 .excludes
@@ -332,6 +345,54 @@ pub(super) fn load(
         },
         opts,
     )
+}
+
+/// The loop a `connect` or `weld` equality closes (`None` for other equalities and, with a
+/// warning, for inactive ones). A weld's gap is measured at body1's origin.
+fn body_loop(e: &mjcf_rs::equality::Equality, warnings: &mut Vec<String>) -> Option<RawLoop> {
+    use mjcf_rs::equality::Equality;
+    let (kind, common, body1, body2, anchor, relative) = match e {
+        Equality::Connect(c) => (
+            LoopKind::Connect,
+            &c.common,
+            &c.body1,
+            &c.body2,
+            Point3::from(c.anchor),
+            None,
+        ),
+        Equality::Weld(w) => {
+            // MuJoCo: a relpose whose quaternion is zero means "as at qpos0".
+            let relative = w
+                .relpose
+                .filter(|p| p.rotation.length_squared() > 0.0)
+                .map(|p| from_parry_pose(&p));
+            (
+                LoopKind::Weld,
+                &w.common,
+                &w.body1,
+                &w.body2,
+                Point3::origin(),
+                relative,
+            )
+        }
+        _ => return None,
+    };
+    if !common.active {
+        warnings.push(format!(
+            "{} equality '{}' is inactive; ignored",
+            kind.as_str(),
+            common.name.as_deref().unwrap_or(body1)
+        ));
+        return None;
+    }
+    Some(RawLoop {
+        name: common.name.clone(),
+        kind,
+        link_a: body1.clone(),
+        link_b: body2.clone(),
+        anchor_a: anchor,
+        relative,
+    })
 }
 
 /// The collision shape of geom `g` and its pose in the body frame (`None`: skipped with a

@@ -21,6 +21,7 @@ mod assemble;
 mod geometry;
 mod joint_space;
 mod kinematics;
+mod loops;
 mod mjcf;
 mod report;
 mod source;
@@ -37,6 +38,7 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 pub use geometry::{CollisionShape, ShapeKind};
 pub use joint_space::JointSpace;
 pub use kinematics::KinematicState;
+pub use loops::{LoopConstraint, LoopKind};
 pub use report::{HandReport, JointReport, LinkReport};
 pub use source::{
     FileConfinement, MAX_INCLUDES, MAX_XML_DEPTH, MAX_XML_ELEMENTS, MAX_XML_TEXT_ATTRIBUTE_BYTES,
@@ -102,6 +104,9 @@ pub struct HandLoadOptions {
     /// Confine every file the description names to one directory, with byte caps (a
     /// client's upload); `None`: read local files freely (the command line).
     pub confinement: Option<FileConfinement>,
+    /// Load descriptions whose mechanism (loops, couplings, actuation) has parts the loaders
+    /// cannot honour, dropping those parts with a warning each, instead of refusing them.
+    pub allow_unsupported: bool,
 }
 
 impl Default for HandLoadOptions {
@@ -113,6 +118,7 @@ impl Default for HandLoadOptions {
             keypoints_per_link: 4,
             seed: 0,
             confinement: None,
+            allow_unsupported: false,
         }
     }
 }
@@ -199,8 +205,19 @@ pub struct Joint {
     pub armature: Option<f64>,
     /// Damping (N·m·s/rad or N·s/m), if given.
     pub damping: Option<f64>,
+    /// Joint spring (MJCF `stiffness` and `springref`), if the file gives one.
+    pub spring: Option<JointSpring>,
     /// Index of this joint's entry in the configuration vector (`None` for fixed joints).
     pub dof_index: Option<usize>,
+}
+
+/// A passive spring on a joint: torque (or force) −stiffness · (q − reference).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct JointSpring {
+    /// Stiffness (N·m/rad or N/m, > 0).
+    pub stiffness: f64,
+    /// The joint value the spring pulls towards (rad or m, configuration units).
+    pub reference: f64,
 }
 
 /// A coupling between joints, kept as the file states it. Joint references are indices into
@@ -385,6 +402,8 @@ pub struct HandModel {
     pub movable_joints: Vec<usize>,
     /// Couplings between joints.
     pub couplings: Vec<Coupling>,
+    /// Closed kinematic loops (MJCF `connect` and `weld` equalities between bodies).
+    pub loops: Vec<LoopConstraint>,
     /// Link index pairs `(a, b)`, `a < b`, that may collide with each other.
     pub self_collision_pairs: Vec<(usize, usize)>,
     /// Contact candidates on the collision surface (automatic or user-supplied).

@@ -8,7 +8,8 @@ use serde_json::{Value, json};
 use super::{Coupling, HandFormat, HandModel, JointKind};
 
 /// Summary of a hand; serialises with exactly the keys `name`, `format`, `links`, `joints`,
-/// `dof`, `couplings`, `contact_candidates`, `self_collision_pairs`, `warnings`.
+/// `movable_joints`, `dof`, `couplings`, `loops`, `contact_candidates`,
+/// `self_collision_pairs`, `warnings`.
 #[derive(Debug, Clone, Serialize)]
 pub struct HandReport {
     /// Model name.
@@ -19,12 +20,19 @@ pub struct HandReport {
     pub links: Vec<LinkReport>,
     /// Every joint (fixed ones included).
     pub joints: Vec<JointReport>,
-    /// Number of movable joints.
+    /// Number of movable joints (the length of the configuration vector).
+    pub movable_joints: usize,
+    /// Independent degrees of freedom: movable joints less coupling followers and the rank
+    /// of the closed loops' constraints.
     pub dof: usize,
     /// Couplings with joints by name (`{"type": "mimic" | "fixed_tendon" | "joint_equality", ...}`).
     pub couplings: Vec<Value>,
     /// `{"total": n, "per_link": {link: count}}` for links with candidates.
     pub contact_candidates: Value,
+    /// Closed loops: `{"constraints": [{"type": "connect" | "weld", "name", "link_a",
+    /// "link_b", "anchor_a"}], "dependent_joints": [...]}` (anchors in `link_a`'s frame, m;
+    /// the dependent joints are those the loops set from the others).
+    pub loops: Value,
     /// Link name pairs that may collide with each other.
     pub self_collision_pairs: Vec<[String; 2]>,
     /// Problems that did not stop loading.
@@ -66,6 +74,7 @@ impl HandModel {
     /// The `inspect-hand` summary.
     pub fn report(&self) -> HandReport {
         let link_name = |l: usize| self.links[l].name.clone();
+        let space = super::JointSpace::new(self);
         let dof_name = |k: usize| self.dof_joint(k).name.clone();
         let mut per_link = BTreeMap::new();
         for c in &self.contact_candidates {
@@ -97,7 +106,8 @@ impl HandModel {
                     child: link_name(j.child),
                 })
                 .collect(),
-            dof: self.dof(),
+            movable_joints: self.dof(),
+            dof: space.mobility(),
             couplings: self
                 .couplings
                 .iter()
@@ -123,6 +133,16 @@ impl HandModel {
                         "polycoef": polycoef, "refs": refs}),
                 })
                 .collect(),
+            loops: json!({
+                "constraints": self.loops.iter().map(|l| json!({
+                    "type": l.kind.as_str(),
+                    "name": l.name,
+                    "link_a": link_name(l.link_a),
+                    "link_b": link_name(l.link_b),
+                    "anchor_a": [l.anchor_a.x, l.anchor_a.y, l.anchor_a.z],
+                })).collect::<Vec<_>>(),
+                "dependent_joints": space.loop_dependent().iter().map(|&k| dof_name(k)).collect::<Vec<_>>(),
+            }),
             contact_candidates: json!({
                 "total": self.contact_candidates.len(),
                 "per_link": per_link,

@@ -151,6 +151,7 @@ pub(super) fn load(
             links,
             joints,
             couplings,
+            loops: Vec::new(),
             excluded_pairs: Vec::new(),
             joint_refs: Default::default(),
             root_offsets: Default::default(),

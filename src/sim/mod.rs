@@ -185,6 +185,11 @@ pub struct GraspResult {
     /// net force. Absent when the protocol holds no squeeze or it ends without contact.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub squeeze_imbalance: Option<f64>,
+    /// The largest separation of the anchors of the hand's closed loops over every simulated
+    /// step of the protocol, trials included (m). Absent for hands without loops and when
+    /// nothing was simulated.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_loop_gap_m: Option<f64>,
 }
 
 impl SimContact {

@@ -102,6 +102,7 @@ pub(crate) fn validate_one(ctx: &Context, grasp: &GraspRecord) -> Result<GraspRe
         stand_ins: Vec::new(),
         squeeze_source: None,
         squeeze_imbalance: None,
+        max_loop_gap_m: None,
     };
     // The anchors' protocols squeeze to the record's squeeze where it has one (the rule
     // stands in otherwise); `six_axis_gravity` and `drop` do from v9 on.
@@ -170,7 +171,9 @@ fn squeeze_and_release(
         &posed.squeeze,
         params,
     )?;
-    if let Err(failure) = squeeze(&mut scene, pipeline, params, &mut result.steps, ctx.cancel)? {
+    let squeezed = squeeze(&mut scene, pipeline, params, &mut result.steps, ctx.cancel)?;
+    note_loop_gap(result, &scene);
+    if let Err(failure) = squeezed {
         return Ok(Err(failure));
     }
     // Evidence if the release fails; replaced by the released contact set otherwise.
@@ -183,7 +186,9 @@ fn squeeze_and_release(
         return Ok(Err(Failure::without_phase(FailureReason::LostContact)));
     }
     result.squeeze_imbalance = crate::sim::net_force_ratio(&result.contacts);
-    if let Err(failure) = release(&mut scene, pipeline, params, &mut result.steps, ctx.cancel)? {
+    let released = release(&mut scene, pipeline, params, &mut result.steps, ctx.cancel)?;
+    note_loop_gap(result, &scene);
+    if let Err(failure) = released {
         return Ok(Err(failure));
     }
     Ok(Ok(Start {
@@ -226,14 +231,16 @@ fn approach_free_object(
     scene.release_object(false);
     let reference = (scene.object_com(), scene.object_rotation());
     let legs = [(&pregrasp, &posed.q), (&posed.q, &posed.squeeze)];
-    if let Err(failure) = approach(
+    let approached = approach(
         &mut scene,
         pipeline,
         &legs,
         params,
         &mut result.steps,
         ctx.cancel,
-    )? {
+    )?;
+    note_loop_gap(result, &scene);
+    if let Err(failure) = approached {
         return Ok(Err(failure));
     }
     Ok(Ok(Start {
@@ -313,6 +320,7 @@ fn run_trials(ctx: &Context, start: &Start, result: &mut GraspResult) -> Result<
     for &direction in trial_directions(params) {
         let trial = run_trial(&start.scene, direction, params, &frame, ctx.cancel)?;
         result.steps += trial.steps;
+        note_loop_gap(result, &trial.end);
         if !trial.result.held && result.failure_reason.is_none() {
             let phase = Phase::Trial(direction);
             let failure = if trial.unstable {
@@ -345,6 +353,17 @@ fn penetration_check(
         Err(Failure::without_phase(FailureReason::Penetration))
     } else {
         Ok(())
+    }
+}
+
+/// Folds the largest loop gap `scene` has seen into `result` (hands with loops only).
+fn note_loop_gap(result: &mut GraspResult, scene: &Scene) {
+    if !scene.loops.is_empty() {
+        let gap = result
+            .max_loop_gap_m
+            .unwrap_or(0.0)
+            .max(scene.max_loop_gap_m);
+        result.max_loop_gap_m = Some(gap);
     }
 }
 

@@ -67,14 +67,16 @@ pub(crate) fn squeeze_targets(
 }
 
 /// `targets` with coupling followers following their leaders (with `enforce_tendons`,
-/// projected onto the tendons' ranges) and every joint within its limits.
+/// projected onto the tendons' ranges), every joint within its limits, and closed loops
+/// closed over their dependent joints.
 pub(crate) fn honour_couplings_and_limits(
     hand: &HandModel,
     targets: &mut [f64],
     params: &ProtocolParams,
 ) {
+    let space = JointSpace::new(hand);
     if params.motors.enforce_tendons {
-        JointSpace::new(hand).project(targets);
+        space.project(targets);
     } else {
         hand.apply_couplings(targets);
     }
@@ -82,6 +84,8 @@ pub(crate) fn honour_couplings_and_limits(
         let j = hand.dof_joint(k);
         *t = t.clamp(j.lower, j.upper);
     }
+    // Motors on a loop's joints aim at a pose the loop admits, or they fight its joint.
+    space.close_loops(targets);
 }
 
 /// The squeeze: `settle_steps` steps of the motors pressing towards their targets, the object

@@ -5,7 +5,7 @@ use nalgebra::Isometry3;
 use rapier3d_f64::prelude::*;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
-use crate::hand::{Coupling, HandModel, JointKind};
+use crate::hand::{Coupling, HandModel, JointKind, LoopKind};
 use crate::math::{to_parry_pose, to_parry_vector};
 use crate::sim::protocol::ProtocolParams;
 
@@ -226,6 +226,8 @@ pub(super) fn insert_joints(
         Vec::new()
     };
     let shared_groups = shared_subtree_groups(hand, hosts, &exact_couplings);
+    let space = crate::hand::JointSpace::new(hand);
+    let loop_dependent = space.loop_dependent();
     let mut group_anchors: Vec<Option<(RigidBodyHandle, usize)>> = vec![None; hand.dof()];
     let mut joint_handles = vec![None; hand.joints.len()];
     for &ji in &hand.topological_order {
@@ -258,7 +260,12 @@ pub(super) fn insert_joints(
         } else {
             (link_bodies[joint.parent], offsets[joint.parent])
         };
-        let data = multibody_joint(hand, ji, &parent_offset, targets, params);
+        let mut data = multibody_joint(hand, ji, &parent_offset, targets, params);
+        if joint.dof_index.is_some_and(|k| loop_dependent.contains(&k)) {
+            // A joint a loop sets is carried by the mechanism, not driven: a motor of its
+            // own would fight the loop's joint wherever the fingers are held off their targets.
+            data.set_motor_max_force(joint_axis(joint.kind).0, 0.0);
+        }
         let handle = sets
             .multibody_joints
             .insert(parent_body, link_bodies[joint.child], data, true)
@@ -314,6 +321,74 @@ pub(super) fn insert_joints(
         );
     }
     Ok(motors)
+}
+
+/// Closes the hand's loops ([`crate::hand::LoopConstraint`]): an impulse joint between the
+/// two links' bodies, spherical for a connect (the anchors coincide, the links turn freely
+/// about them) and fixed for a weld (link b keeps its pose in link a's frame). A multibody is
+/// a tree and cannot close a loop itself; an impulse joint between two of its links (or two
+/// multibodies' links) is solved with the contacts, the links stay reduced-coordinate.
+/// `offsets`: every link's pose in its body's frame. Returns each loop's anchors as bodies
+/// see them, to measure how well the joints hold.
+pub(super) fn insert_loops(
+    sets: &mut Sets,
+    hand: &HandModel,
+    offsets: &[Isometry3<f64>],
+    link_bodies: &[RigidBodyHandle],
+) -> Vec<LoopAnchors> {
+    hand.loops
+        .iter()
+        .map(|l| {
+            let (mask, frame_a, frame_b) = match l.kind {
+                LoopKind::Connect => (
+                    JointAxesMask::LOCKED_SPHERICAL_AXES,
+                    offsets[l.link_a] * nalgebra::Translation3::from(l.anchor_a.coords),
+                    offsets[l.link_b] * nalgebra::Translation3::from(l.anchor_b.coords),
+                ),
+                LoopKind::Weld => (
+                    JointAxesMask::LOCKED_FIXED_AXES,
+                    offsets[l.link_a]
+                        * Isometry3::from_parts(l.anchor_a.coords.into(), l.rotation_ab),
+                    offsets[l.link_b] * nalgebra::Translation3::from(l.anchor_b.coords),
+                ),
+            };
+            let data = GenericJointBuilder::new(mask)
+                .local_frame1(to_parry_pose(&frame_a))
+                .local_frame2(to_parry_pose(&frame_b))
+                .contacts_enabled(false)
+                .build();
+            let (body_a, body_b) = (link_bodies[l.link_a], link_bodies[l.link_b]);
+            sets.impulse_joints.insert(body_a, body_b, data, true);
+            LoopAnchors {
+                body_a,
+                body_b,
+                anchor_a: offsets[l.link_a] * l.anchor_a,
+                anchor_b: offsets[l.link_b] * l.anchor_b,
+            }
+        })
+        .collect()
+}
+
+/// A loop's two anchors, each in its body's frame (m).
+#[derive(Clone, Copy)]
+pub(crate) struct LoopAnchors {
+    pub body_a: RigidBodyHandle,
+    pub body_b: RigidBodyHandle,
+    pub anchor_a: nalgebra::Point3<f64>,
+    pub anchor_b: nalgebra::Point3<f64>,
+}
+
+impl Scene {
+    /// The largest separation of a loop's anchors now (m; 0 without loops).
+    pub fn loop_gap(&self) -> f64 {
+        let world = |body: RigidBodyHandle, anchor: &nalgebra::Point3<f64>| {
+            crate::math::from_parry_pose(self.sets.bodies[body].position()) * anchor
+        };
+        self.loops
+            .iter()
+            .map(|l| (world(l.body_a, &l.anchor_a) - world(l.body_b, &l.anchor_b)).norm())
+            .fold(0.0, f64::max)
+    }
 }
 
 #[cfg(test)]

@@ -54,6 +54,10 @@ pub(crate) struct Scene {
     /// Torsional friction at the hand–object patches (none unless
     /// `ProtocolParams::torsional_friction_m` > 0).
     pub soft_contacts: SoftContacts,
+    /// The hand's closed loops, held by impulse joints (none for a static hand).
+    pub loops: Vec<LoopAnchors>,
+    /// The largest separation of a loop's anchors after any step so far (m).
+    pub max_loop_gap_m: f64,
 }
 
 impl Scene {
@@ -78,17 +82,21 @@ impl Scene {
             offsets,
             link_bodies,
         } = insert_hand_bodies(&mut sets, hand, &link_poses, static_hand, params);
-        let motors = if static_hand {
-            Vec::new()
+        let (motors, loops) = if static_hand {
+            (Vec::new(), Vec::new())
         } else {
-            insert_joints(
+            let motors = insert_joints(
                 &mut sets,
                 hand,
                 &link_poses,
                 (&hosts, &offsets, &link_bodies),
                 targets,
                 params,
-            )?
+            )?;
+            (
+                motors,
+                insert_loops(&mut sets, hand, &offsets, &link_bodies),
+            )
         };
 
         let link_reach_m = link_bodies
@@ -111,6 +119,8 @@ impl Scene {
                 Vec::new()
             },
             soft_contacts: SoftContacts::new(params),
+            loops,
+            max_loop_gap_m: 0.0,
         };
         scene.set_configuration(q);
         Ok(scene)
@@ -194,7 +204,11 @@ impl Scene {
                 params,
             );
         }
-        self.sets.step(pipeline, gravity) && self.within_bounds(params)
+        let stable = self.sets.step(pipeline, gravity) && self.within_bounds(params);
+        if !self.loops.is_empty() {
+            self.max_loop_gap_m = self.max_loop_gap_m.max(self.loop_gap());
+        }
+        stable
     }
 
     /// Whether the object and every hand link are within `bounds_radius_m` of the origin, the
