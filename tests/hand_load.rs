@@ -252,6 +252,8 @@ fn report_has_exactly_the_inspect_hand_keys() {
     assert_eq!(
         keys,
         [
+            "actuated_dof",
+            "actuators",
             "contact_candidates",
             "couplings",
             "dof",
@@ -262,6 +264,7 @@ fn report_has_exactly_the_inspect_hand_keys() {
             "movable_joints",
             "name",
             "self_collision_pairs",
+            "springs",
             "warnings"
         ]
     );

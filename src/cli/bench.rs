@@ -168,7 +168,7 @@ fn run_case(
     params: &SynthParams,
     protocols: &[ProtocolParams],
 ) -> Result<Value> {
-    let hand = super::load_hand(hand_file, None)?;
+    let hand = super::load_hand(hand_file, &super::HandReadingArgs::default())?;
     let object = ObjectModel::load(object_file)?;
     let cancel = AtomicBool::new(false);
     let bars = super::progress::PhaseProgress::on_stderr();

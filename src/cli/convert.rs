@@ -27,9 +27,9 @@ pub struct ConvertArgs {
     /// The object mesh, written as BODex's `obj_path`.
     #[arg(long)]
     pub object: Option<PathBuf>,
-    /// Cut the hand out of a larger description at this link.
-    #[arg(long)]
-    pub root_link: Option<String>,
+    /// How to read the hand's description.
+    #[command(flatten)]
+    pub reading: super::HandReadingArgs,
     /// The grasps to convert.
     pub input: PathBuf,
     /// Where to write them.
@@ -42,7 +42,7 @@ pub(crate) fn parse_format(name: &str) -> std::result::Result<GraspFormat, Strin
 
 /// Converts IN to OUT; the summary names the count, the formats and what was dropped.
 pub fn convert(args: &ConvertArgs) -> Result<Value> {
-    let hand = super::load_hand_to_simulate(&args.hand, args.root_link.as_deref())?;
+    let hand = super::load_hand_to_simulate(&args.hand, &args.reading)?;
     let Converted {
         grasps,
         mut warnings,

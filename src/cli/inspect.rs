@@ -18,15 +18,14 @@ pub fn inspect_object(file: &Path, scale: MeshScale) -> Result<Value> {
 /// The hand report of `file`.
 pub fn inspect_hand(
     file: &Path,
-    root_link: Option<String>,
+    reading: &super::HandReadingArgs,
     mesh_dir: Option<PathBuf>,
     candidates_per_link: usize,
 ) -> Result<Value> {
     let opts = HandLoadOptions {
-        root_link,
         mesh_dir,
         candidates_per_link,
-        ..HandLoadOptions::default()
+        ..reading.options()
     };
     let hand = HandModel::load(file, &opts)?;
     Ok(serde_json::to_value(hand.report()).expect("reports serialise"))

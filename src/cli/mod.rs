@@ -57,9 +57,9 @@ pub enum Command {
     InspectHand {
         /// The URDF or MJCF file.
         file: PathBuf,
-        /// Cut the hand out of a larger description: the subtree rooted at this link.
-        #[arg(long)]
-        root_link: Option<String>,
+        /// How to read the description.
+        #[command(flatten)]
+        reading: HandReadingArgs,
         /// Directory searched first for mesh files (`package://` and relative paths).
         #[arg(long)]
         mesh_dir: Option<PathBuf>,
@@ -199,15 +199,39 @@ pub struct GraspsOnObjectArgs {
     /// Format of `--grasps`: holdfast, dexgraspnet or bodex (see `holdfast convert`).
     #[arg(long, value_parser = convert::parse_format, default_value = "holdfast")]
     pub grasps_format: grasp::formats::GraspFormat,
-    /// Cut the hand out of a larger description at this link.
+    /// How to read the hand's description.
+    #[command(flatten)]
+    pub reading: HandReadingArgs,
+}
+
+/// How a command reads a hand description.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct HandReadingArgs {
+    /// Cut the hand out of a larger description: the subtree rooted at this link.
     #[arg(long)]
     pub root_link: Option<String>,
+    /// Load a description whose mechanism has parts holdfast cannot honour (a spatial
+    /// tendon, a tendon equality, a site actuator, a differential transmission, a loop to a
+    /// missing body), dropping each with a warning instead of refusing the file.
+    #[arg(long)]
+    pub allow_unsupported: bool,
+}
+
+impl HandReadingArgs {
+    /// The load options these arguments give.
+    pub fn options(&self) -> HandLoadOptions {
+        HandLoadOptions {
+            root_link: self.root_link.clone(),
+            allow_unsupported: self.allow_unsupported,
+            ..HandLoadOptions::default()
+        }
+    }
 }
 
 impl GraspsOnObjectArgs {
     /// The hand, loaded to be simulated or drawn (no synthesis samples).
     pub fn load_hand(&self) -> Result<HandModel> {
-        load_hand_to_simulate(&self.hand, self.root_link.as_deref())
+        load_hand_to_simulate(&self.hand, &self.reading)
     }
 
     /// The object at `object_scale` times its file units (a grasp's dataset scale).
@@ -224,28 +248,24 @@ fn parse_units(name: &str) -> std::result::Result<MeshUnits, String> {
     MeshUnits::parse(name).map_err(|e| e.message)
 }
 
-/// Loads the hand of a command, cut at `root_link` if given.
-pub fn load_hand(path: &std::path::Path, root_link: Option<&str>) -> Result<HandModel> {
-    HandModel::load(
-        path,
-        &HandLoadOptions {
-            root_link: root_link.map(str::to_owned),
-            ..HandLoadOptions::default()
-        },
-    )
+/// Loads the hand of a command as `reading` says.
+pub fn load_hand(path: &std::path::Path, reading: &HandReadingArgs) -> Result<HandModel> {
+    HandModel::load(path, &reading.options())
 }
 
 /// Loads the hand of a command that only simulates it: without the surface samples only
 /// synthesis uses (contact candidates, penetration keypoints), a twentieth of the work of
 /// validating one Allegro grasp.
-pub fn load_hand_to_simulate(path: &std::path::Path, root_link: Option<&str>) -> Result<HandModel> {
+pub fn load_hand_to_simulate(
+    path: &std::path::Path,
+    reading: &HandReadingArgs,
+) -> Result<HandModel> {
     HandModel::load(
         path,
         &HandLoadOptions {
-            root_link: root_link.map(str::to_owned),
             candidates_per_link: 0,
             keypoints_per_link: 0,
-            ..HandLoadOptions::default()
+            ..reading.options()
         },
     )
 }
@@ -308,10 +328,10 @@ pub fn run(cli: Cli) -> i32 {
                 .and_then(|scale| inspect::inspect_object(&file, scale)),
             Command::InspectHand {
                 file,
-                root_link,
+                reading,
                 mesh_dir,
                 candidates_per_link,
-            } => inspect::inspect_hand(&file, root_link, mesh_dir, candidates_per_link),
+            } => inspect::inspect_hand(&file, &reading, mesh_dir, candidates_per_link),
             Command::Quality {
                 contacts,
                 object,

@@ -43,9 +43,9 @@ pub struct SynthesizeArgs {
     /// `--count`, `--seed`, `--contacts`, `--steps` and `--contact-links` override it).
     #[arg(long)]
     pub params: Option<PathBuf>,
-    /// Cut the hand out of a larger description at this link.
-    #[arg(long)]
-    pub root_link: Option<String>,
+    /// How to read the hand's description.
+    #[command(flatten)]
+    pub reading: super::HandReadingArgs,
     /// Write the result here instead of stdout.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -71,7 +71,7 @@ pub struct SynthesizeArgs {
 /// Runs synthesis; the document holds the hand and object files, the seed, the grasps (with
 /// their energy terms, contacts and filter verdicts), per-grasp metrics, warnings and stats.
 pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
-    let hand = super::load_hand(&args.hand, args.root_link.as_deref())?;
+    let hand = super::load_hand(&args.hand, &args.reading)?;
     let object = args.object_units.load(&args.object)?;
     let params = SynthOptions {
         count: Some(args.count),

@@ -11,8 +11,8 @@ use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use crate::error::Result;
 
 use super::{
-    CollisionShape, Coupling, HandFormat, HandLoadOptions, HandModel, Inertial, Joint, JointKind,
-    Link, LoopConstraint, LoopKind, invalid, rigid_groups, surface,
+    Actuator, CollisionShape, Coupling, HandFormat, HandLoadOptions, HandModel, Inertial, Joint,
+    JointKind, Link, LoopConstraint, LoopKind, Transmission, invalid, rigid_groups, surface,
 };
 
 /// A link as a loader reads it.
@@ -128,6 +128,20 @@ pub(crate) struct RawLoop {
     pub relative: Option<Isometry3<f64>>,
 }
 
+/// An actuator as a loader reads it (its joint or tendon by name; fields as in
+/// [`Actuator`]).
+pub(crate) struct RawActuator {
+    pub name: Option<String>,
+    pub kind: &'static str,
+    pub joint: Option<String>,
+    pub tendon: Option<String>,
+    pub gear: f64,
+    pub gain: f64,
+    pub bias: [f64; 3],
+    pub ctrl_range: Option<[f64; 2]>,
+    pub force_range: Option<[f64; 2]>,
+}
+
 /// Everything a loader extracts from a file.
 pub(crate) struct RawHand {
     pub name: String,
@@ -137,6 +151,7 @@ pub(crate) struct RawHand {
     pub joints: Vec<RawJoint>,
     pub couplings: Vec<RawCoupling>,
     pub loops: Vec<RawLoop>,
+    pub actuators: Vec<RawActuator>,
     /// Link pairs the file excludes from collision (MJCF `<contact><exclude>`).
     pub excluded_pairs: Vec<(String, String)>,
     /// MJCF joint reference positions by joint name (rad or m), for joint equalities.
@@ -157,6 +172,7 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
         joints: raw_joints,
         couplings: raw_couplings,
         loops: raw_loops,
+        actuators: raw_actuators,
         excluded_pairs,
         joint_refs,
         root_offsets,
@@ -296,6 +312,7 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
         .map(|j| (j.name.as_str(), j.dof_index))
         .collect();
     let couplings = resolve_couplings(raw_couplings, &dof_by_name, &joint_refs, &mut warnings)?;
+    let actuators = resolve_actuators(raw_actuators, &dof_by_name, &couplings, &mut warnings);
 
     let mut link_chains: Vec<Vec<usize>> = vec![Vec::new(); links.len()];
     for j in &joints {
@@ -339,6 +356,7 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
         movable_joints,
         couplings,
         loops: Vec::new(),
+        actuators,
         self_collision_pairs,
         contact_candidates: Vec::new(),
         penetration_keypoints: Vec::new(),
@@ -448,6 +466,68 @@ fn resolve_loops(
         warnings.push(format!("{problem}; dropped (allow_unsupported)"));
     }
     Ok((loops, warnings))
+}
+
+/// Actuators by configuration index. One whose joint or tendon the hand does not have (a
+/// joint cut off by `root_link`, a name the file does not define) drives nothing here: a
+/// warning, and dropped.
+fn resolve_actuators(
+    raw: Vec<RawActuator>,
+    dof_by_name: &HashMap<&str, Option<usize>>,
+    couplings: &[Coupling],
+    warnings: &mut Vec<String>,
+) -> Vec<Actuator> {
+    let mut actuators = Vec::new();
+    for a in raw {
+        let label = format!("actuator '{}'", a.name.as_deref().unwrap_or("(unnamed)"));
+        let transmission = match (&a.joint, &a.tendon) {
+            (Some(joint), _) => match dof_by_name.get(joint.as_str()) {
+                Some(Some(k)) => Transmission::Joint(*k),
+                _ => {
+                    warnings.push(format!(
+                        "{label} names joint '{joint}', which the hand does not contain or \
+                         cannot move; ignored"
+                    ));
+                    continue;
+                }
+            },
+            (None, Some(tendon)) => {
+                let found = couplings.iter().find_map(|c| match c {
+                    Coupling::FixedTendon { name, terms, .. }
+                        if name.as_deref() == Some(tendon.as_str()) =>
+                    {
+                        Some(terms.clone())
+                    }
+                    _ => None,
+                });
+                match found {
+                    Some(terms) => Transmission::Tendon {
+                        name: Some(tendon.clone()),
+                        terms,
+                    },
+                    None => {
+                        warnings.push(format!(
+                            "{label} names tendon '{tendon}', which the hand does not contain; \
+                             ignored"
+                        ));
+                        continue;
+                    }
+                }
+            }
+            (None, None) => continue, // the loader refused or dropped it
+        };
+        actuators.push(Actuator {
+            name: a.name,
+            kind: a.kind,
+            transmission,
+            gear: a.gear,
+            gain: a.gain,
+            bias: a.bias,
+            ctrl_range: a.ctrl_range,
+            force_range: a.force_range,
+        });
+    }
+    actuators
 }
 
 /// Name → index, rejecting duplicates.

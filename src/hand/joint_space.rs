@@ -42,6 +42,8 @@ pub struct JointSpace {
     loops: Option<(Arc<HandModel>, LoopClosure)>,
     /// Independent degrees of freedom.
     mobility: usize,
+    /// Degrees of freedom the file's actuators drive (`None`: it declares none).
+    actuated: Option<usize>,
 }
 
 impl JointSpace {
@@ -67,6 +69,7 @@ impl JointSpace {
             tendons,
             loops: None,
             mobility: 0,
+            actuated: None,
         };
         let at = hand.canonical_pose();
         if let Some(closure) = hand.loop_closure() {
@@ -76,7 +79,29 @@ impl JointSpace {
             space.loops = Some((Arc::new(hand.clone()), closure));
         }
         space.mobility = space.free_count_without_loops() - space.loop_rank(hand, &at);
+        space.actuated = (!hand.actuators.is_empty()).then(|| space.actuated_rank(hand, &at));
         space
+    }
+
+    /// The rank of the actuators' moment arms over the free joints at `q` (loops and
+    /// couplings chained): how many independent motions they drive.
+    fn actuated_rank(&self, hand: &HandModel, q: &[f64]) -> usize {
+        let mut arms = DMatrix::zeros(hand.actuators.len(), hand.dof());
+        for (i, a) in hand.actuators.iter().enumerate() {
+            let mut row = vec![0.0; hand.dof()];
+            for (k, arm) in a.moment_arms() {
+                row[k] += arm;
+            }
+            self.chain_gradient(q, &mut row, 0);
+            arms.row_mut(i).copy_from_slice(&row);
+        }
+        numerical_rank(&arms)
+    }
+
+    /// Degrees of freedom the file's actuators drive (`None` when it declares no actuator:
+    /// the protocol then drives every joint).
+    pub fn actuated(&self) -> Option<usize> {
+        self.actuated
     }
 
     /// Free joints before the loops take their dependents.

@@ -173,7 +173,8 @@ const RANK_TOLERANCE: f64 = 1e-9;
 
 /// The rank of `m` (singular values above [`RANK_TOLERANCE`] × the largest, or 1).
 pub(crate) fn numerical_rank(m: &DMatrix<f64>) -> usize {
-    if m.is_empty() {
+    // (nalgebra's SVD does not converge on NaN)
+    if m.is_empty() || !m.iter().all(|v| v.is_finite()) {
         return 0;
     }
     let values = m.clone().svd(false, false).singular_values;
@@ -208,6 +209,11 @@ impl LoopClosure {
         hand.update_state(&Isometry3::identity(), at, &mut state)
             .expect("the configuration has the hand's dof");
         let c = hand.loop_jacobian(&state);
+        if !c.iter().all(|v| v.is_finite()) {
+            return Some(Err(
+                "the loops' Jacobian is not finite at the hand's zero pose".to_string(),
+            ));
+        }
         let full_rank = numerical_rank(&c);
         let mut dependent: Vec<usize> = Vec::new();
         for &k in &preference {
@@ -291,4 +297,19 @@ impl LoopClosure {
 fn state_at(hand: &HandModel, q: &[f64], state: &mut KinematicState) {
     hand.update_state(&Isometry3::identity(), q, state)
         .expect("the configuration has the hand's dof");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A Jacobian with a NaN (a body pose gone non-finite) has rank 0 at once: nalgebra's SVD
+    /// would iterate on it forever.
+    #[test]
+    fn the_rank_of_a_non_finite_matrix_is_zero() {
+        let mut m = DMatrix::identity(3, 3);
+        assert_eq!(numerical_rank(&m), 3);
+        m[(1, 2)] = f64::NAN;
+        assert_eq!(numerical_rank(&m), 0);
+    }
 }

@@ -18,9 +18,12 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::math::from_parry_pose;
 
-use super::assemble::{JointSpec, RawCoupling, RawHand, RawJoint, RawLink, RawLoop, assemble};
+use super::assemble::{
+    JointSpec, RawActuator, RawCoupling, RawHand, RawJoint, RawLink, RawLoop, assemble,
+};
 use super::geometry::{CollisionShape, ShapeKind, ellipsoid_points, load_mesh_hull};
 use super::source::{FileAccess, check_mjcf};
+use super::unmodelled::Audit;
 use super::{
     HandFormat, HandLoadOptions, HandModel, Inertial, JointKind, JointSpring, LoopKind, invalid,
     unit_axis,
@@ -40,10 +43,19 @@ pub(super) fn load(
         ));
     }
     let access = FileAccess::new(opts.confinement.as_ref());
-    check_mjcf(text, base_dir, &access)?;
+    let included = check_mjcf(text, base_dir, &access)?;
     let model = Model::from_str(text, base_dir).map_err(|e| parse_error(e, text))?;
     let tendon_ranges = tendon_ranges(text, model.compiler.autolimits);
-    let mut warnings = Vec::new();
+    let mut audit = Audit::default();
+    let document = file
+        .and_then(|f| f.file_name())
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "the description".into());
+    audit.mjcf(&document, text);
+    for (name, included_text) in &included {
+        audit.mjcf(name, included_text);
+    }
+    let mut warnings = audit.finish(opts.allow_unsupported)?;
 
     let body_name = |i: usize| {
         model.bodies[i]
@@ -75,6 +87,11 @@ pub(super) fn load(
         let name = body_name(id);
         let parent_is_world = entry.parent == Some(0);
         let body_pose = from_parry_pose(&body.pose);
+        if !(body_pose.translation.vector.iter().all(|c| c.is_finite())
+            && body_pose.rotation.coords.iter().all(|c| c.is_finite()))
+        {
+            return Err(invalid(format!("body '{name}': its pose is not finite")));
+        }
         let movable: Vec<_> = body
             .joints
             .iter()
@@ -276,28 +293,51 @@ pub(super) fn load(
             });
         }
     }
-    // MuJoCo clamps an actuator's force to `forcerange` when it is force-limited; the joint
-    // feels gear × force. A joint's effort is the sum over its actuators, unlimited when any
-    // of them is.
-    let mut joint_efforts: HashMap<&str, Option<f64>> = HashMap::new();
-    for a in &model.actuators {
-        let Some(j) = &a.joint else { continue };
-        if !known_joints.contains(j) {
-            warnings.push(format!(
-                "actuator '{}' names joint '{j}', which the file does not contain; ignored",
-                a.name.as_deref().unwrap_or("(unnamed)")
-            ));
-            continue;
-        }
-        let limited = a
-            .force_limited
-            .resolve(model.compiler.autolimits, a.force_range.is_some());
-        let limit = match (limited, a.force_range) {
-            (true, Some([lo, hi])) => Some(lo.abs().max(hi.abs()) * a.gear[0].abs()),
-            _ => None,
+    let actuators = model
+        .actuators
+        .iter()
+        .map(|a| {
+            raw_actuator(
+                a,
+                model.compiler.autolimits,
+                &known_joints,
+                opts,
+                &mut warnings,
+            )
+        })
+        .collect::<Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect::<Vec<_>>();
+    // A joint's effort is what its actuators may exert on it, |gear × moment arm| × the
+    // force limit, summed; unlimited when any of them is.
+    let tendon_terms = |name: &str| {
+        model
+            .tendons
+            .iter()
+            .find(|t| t.name.as_deref() == Some(name))
+            .map(|t| {
+                t.joints
+                    .iter()
+                    .map(|tj| (tj.joint.clone(), tj.coef))
+                    .collect::<Vec<_>>()
+            })
+            .unwrap_or_default()
+    };
+    let mut joint_efforts: HashMap<String, Option<f64>> = HashMap::new();
+    for a in &actuators {
+        let arms: Vec<(String, f64)> = match (&a.joint, &a.tendon) {
+            (Some(j), _) => vec![(j.clone(), 1.0)],
+            (None, Some(t)) => tendon_terms(t),
+            (None, None) => Vec::new(),
         };
-        let effort = joint_efforts.entry(j.as_str()).or_insert(Some(0.0));
-        *effort = effort.zip(limit).map(|(sum, l)| sum + l);
+        let limit = a
+            .force_range
+            .map(|[lo, hi]| lo.abs().max(hi.abs()) * a.gear.abs());
+        for (joint, arm) in arms {
+            let effort = joint_efforts.entry(joint).or_insert(Some(0.0));
+            *effort = effort.zip(limit).map(|(sum, l)| sum + l * arm.abs());
+        }
     }
     for raw in &mut joints {
         if let Some(&effort) = joint_efforts.get(raw.joint.name.as_str()) {
@@ -333,6 +373,7 @@ pub(super) fn load(
             joints,
             couplings,
             loops,
+            actuators,
             excluded_pairs: model
                 .contact
                 .excludes
@@ -345,6 +386,104 @@ pub(super) fn load(
         },
         opts,
     )
+}
+
+/// An actuator in MuJoCo's affine form ([`super::Actuator`]). Those the model cannot honour
+/// (integrated-velocity, damper, cylinder, muscle, adhesion and plugin actuators, non-fixed
+/// gains, site or body transmissions) are an error, or with `allow_unsupported` a warning and
+/// `None`; one on a joint the file does not contain is a warning and `None`.
+fn raw_actuator(
+    a: &mjcf_rs::extras::Actuator,
+    autolimits: bool,
+    known_joints: &std::collections::HashSet<String>,
+    opts: &HandLoadOptions,
+    warnings: &mut Vec<String>,
+) -> Result<Option<RawActuator>> {
+    use mjcf_rs::extras::ActuatorKind;
+    let label = format!("actuator '{}'", a.name.as_deref().unwrap_or("(unnamed)"));
+    let first = |v: &[f64], default: f64| v.first().copied().unwrap_or(default);
+    let affine = |v: &[f64]| [0, 1, 2].map(|i| v.get(i).copied().unwrap_or(0.0));
+    let kp = a.kp.unwrap_or(1.0);
+    let shape = match a.kind {
+        ActuatorKind::Motor => Ok(("motor", first(&a.gainprm, 1.0), [0.0; 3])),
+        ActuatorKind::Position => Ok(("position", kp, [0.0, -kp, -a.kv.unwrap_or(0.0)])),
+        ActuatorKind::Velocity => {
+            let kv = a.kv.unwrap_or(1.0);
+            Ok(("velocity", kv, [0.0, 0.0, -kv]))
+        }
+        ActuatorKind::General => {
+            let gain_fixed = a.gain_type.as_deref().is_none_or(|t| t == "fixed");
+            let bias = match a.bias_type.as_deref() {
+                None | Some("none") => Some([0.0; 3]),
+                Some("affine") => Some(affine(&a.biasprm)),
+                _ => None,
+            };
+            match (gain_fixed, bias, a.dyn_type.as_deref()) {
+                (true, Some(bias), None | Some("none")) => {
+                    Ok(("general", first(&a.gainprm, 1.0), bias))
+                }
+                _ => Err(format!(
+                    "gaintype '{}', biastype '{}', dyntype '{}' (holdfast models fixed gains, \
+                     affine biases and no activation dynamics)",
+                    a.gain_type.as_deref().unwrap_or("fixed"),
+                    a.bias_type.as_deref().unwrap_or("none"),
+                    a.dyn_type.as_deref().unwrap_or("none")
+                )),
+            }
+        }
+        ActuatorKind::IntVelocity | ActuatorKind::Damper | ActuatorKind::Other => {
+            Err(format!("its kind {:?} is not modelled", a.kind))
+        }
+    };
+    let shape = shape.and_then(|shape| match (&a.joint, &a.tendon) {
+        (Some(_), _) | (None, Some(_)) => Ok(shape),
+        _ => Err(format!(
+            "it drives {} (holdfast models joint and tendon transmissions)",
+            a.site
+                .as_ref()
+                .map(|s| format!("site '{s}'"))
+                .or(a.body.as_ref().map(|b| format!("body '{b}'")))
+                .unwrap_or_else(|| "nothing".into())
+        )),
+    });
+    let (kind, gain, bias) = match shape {
+        Ok(shape) => shape,
+        Err(reason) => {
+            let message = format!("{label}: {reason}");
+            if !opts.allow_unsupported {
+                return Err(invalid(format!(
+                    "{message}; the hand cannot be driven as the file says (allow_unsupported \
+                     drops the actuator)"
+                )));
+            }
+            warnings.push(format!("{message}; dropped (allow_unsupported)"));
+            return Ok(None);
+        }
+    };
+    if let Some(j) = &a.joint
+        && !known_joints.contains(j)
+    {
+        warnings.push(format!(
+            "{label} names joint '{j}', which the file does not contain; ignored"
+        ));
+        return Ok(None);
+    }
+    let limited = |flag: &mjcf_rs::types::Tristate, range: Option<[f64; 2]>| {
+        flag.resolve(autolimits, range.is_some())
+            .then_some(range)
+            .flatten()
+    };
+    Ok(Some(RawActuator {
+        name: a.name.clone(),
+        kind,
+        joint: a.joint.clone(),
+        tendon: a.tendon.clone(),
+        gear: a.gear[0],
+        gain,
+        bias,
+        ctrl_range: limited(&a.ctrl_limited, a.ctrl_range),
+        force_range: limited(&a.force_limited, a.force_range),
+    }))
 }
 
 /// The loop a `connect` or `weld` equality closes (`None` for other equalities and, with a

@@ -26,6 +26,7 @@ mod mjcf;
 mod report;
 mod source;
 mod surface;
+mod unmodelled;
 mod urdf;
 
 use std::path::{Path, PathBuf};
@@ -220,6 +221,60 @@ pub struct JointSpring {
     pub reference: f64,
 }
 
+/// What an actuator pulls on: a joint, or a fixed tendon's length Σ cₖ qₖ.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Transmission {
+    /// One joint (configuration index).
+    Joint(usize),
+    /// A fixed tendon: its name and (configuration index, coefficient) terms (m or rad per
+    /// unit of the joint).
+    Tendon {
+        /// The tendon's name in the file.
+        name: Option<String>,
+        /// Its terms.
+        terms: Vec<(usize, f64)>,
+    },
+}
+
+/// An actuator as the file states it, in MuJoCo's affine form: along its length
+/// L = gear · (joint value or tendon length), it exerts
+/// F = gain · ctrl + bias[0] + bias[1] · L + bias[2] · L̇, clamped to `force_range`, and the
+/// joints feel gear · ∂(length)/∂q · F. A `<position>` servo is gain kp and bias
+/// [0, −kp, −kv]; a `<motor>` gain 1 and no bias; a `<velocity>` gain kv and bias [0, 0, −kv].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Actuator {
+    /// Name in the file.
+    pub name: Option<String>,
+    /// `motor`, `position`, `velocity` or `general`, as the file wrote it.
+    pub kind: &'static str,
+    /// What it drives.
+    pub transmission: Transmission,
+    /// Gear (dimensionless: length per unit of the transmission).
+    pub gear: f64,
+    /// Gain on the control (N or N·m per unit of ctrl).
+    pub gain: f64,
+    /// Bias terms: constant (N), per unit of length (N/m or N·m/rad), per unit of length
+    /// rate (N·s/m or N·m·s/rad).
+    pub bias: [f64; 3],
+    /// Range of the control, when limited.
+    pub ctrl_range: Option<[f64; 2]>,
+    /// Range of the force (N or N·m along the length), when limited.
+    pub force_range: Option<[f64; 2]>,
+}
+
+impl Actuator {
+    /// Its moment arms: ∂L/∂q per configuration index, (index, arm).
+    pub fn moment_arms(&self) -> Vec<(usize, f64)> {
+        match &self.transmission {
+            Transmission::Joint(k) => vec![(*k, self.gear)],
+            Transmission::Tendon { terms, .. } => {
+                terms.iter().map(|&(k, c)| (k, c * self.gear)).collect()
+            }
+        }
+    }
+}
+
 /// A coupling between joints, kept as the file states it. Joint references are indices into
 /// the configuration vector (see [`HandModel::movable_joints`]).
 ///
@@ -404,6 +459,8 @@ pub struct HandModel {
     pub couplings: Vec<Coupling>,
     /// Closed kinematic loops (MJCF `connect` and `weld` equalities between bodies).
     pub loops: Vec<LoopConstraint>,
+    /// The actuators the file declares (empty for URDF, whose joints the protocol drives).
+    pub actuators: Vec<Actuator>,
     /// Link index pairs `(a, b)`, `a < b`, that may collide with each other.
     pub self_collision_pairs: Vec<(usize, usize)>,
     /// Contact candidates on the collision surface (automatic or user-supplied).

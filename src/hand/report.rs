@@ -5,11 +5,11 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 use serde_json::{Value, json};
 
-use super::{Coupling, HandFormat, HandModel, JointKind};
+use super::{Coupling, HandFormat, HandModel, JointKind, Transmission};
 
 /// Summary of a hand; serialises with exactly the keys `name`, `format`, `links`, `joints`,
-/// `movable_joints`, `dof`, `couplings`, `loops`, `contact_candidates`,
-/// `self_collision_pairs`, `warnings`.
+/// `movable_joints`, `dof`, `actuated_dof`, `actuators`, `springs`, `couplings`, `loops`,
+/// `contact_candidates`, `self_collision_pairs`, `warnings`.
 #[derive(Debug, Clone, Serialize)]
 pub struct HandReport {
     /// Model name.
@@ -25,6 +25,14 @@ pub struct HandReport {
     /// Independent degrees of freedom: movable joints less coupling followers and the rank
     /// of the closed loops' constraints.
     pub dof: usize,
+    /// Degrees of freedom the file's actuators drive (the rank of their moment arms over the
+    /// independent joints); `null` when the file declares no actuator.
+    pub actuated_dof: Option<usize>,
+    /// The actuators: `{"name", "kind", "joint" | "tendon", "gear", "gain", "bias",
+    /// "ctrl_range", "force_range"}` (MuJoCo's affine form, see [`super::Actuator`]).
+    pub actuators: Vec<Value>,
+    /// Joint springs: `{"joint", "stiffness", "reference"}` (N·m/rad or N/m; rad or m).
+    pub springs: Vec<Value>,
     /// Couplings with joints by name (`{"type": "mimic" | "fixed_tendon" | "joint_equality", ...}`).
     pub couplings: Vec<Value>,
     /// `{"total": n, "per_link": {link: count}}` for links with candidates.
@@ -108,6 +116,32 @@ impl HandModel {
                 .collect(),
             movable_joints: self.dof(),
             dof: space.mobility(),
+            actuated_dof: space.actuated(),
+            actuators: self
+                .actuators
+                .iter()
+                .map(|a| {
+                    let drives = match &a.transmission {
+                        Transmission::Joint(k) => json!({"joint": dof_name(*k)}),
+                        Transmission::Tendon { name, .. } => json!({"tendon": name}),
+                    };
+                    let mut entry = json!({"name": a.name, "kind": a.kind, "gear": a.gear,
+                        "gain": a.gain, "bias": a.bias, "ctrl_range": a.ctrl_range,
+                        "force_range": a.force_range});
+                    if let (Some(entry), Value::Object(drives)) = (entry.as_object_mut(), drives) {
+                        entry.extend(drives);
+                    }
+                    entry
+                })
+                .collect(),
+            springs: self
+                .joints
+                .iter()
+                .filter_map(|j| {
+                    j.spring.map(|s| json!({"joint": j.name, "stiffness": s.stiffness,
+                        "reference": s.reference}))
+                })
+                .collect(),
             couplings: self
                 .couplings
                 .iter()

@@ -180,7 +180,13 @@ impl<'a> FileAccess<'a> {
 /// `assetdir` and `texturedir` inside the upload however the parser combines them (against
 /// the naming document's directory and the main one, with and without each directory
 /// attribute) and every included file admitted (a regular file within the byte caps).
-pub(crate) fn check_mjcf(text: &str, base_dir: &Path, access: &FileAccess<'_>) -> Result<()> {
+/// Returns each included file as (the name the including document gave it, its text).
+pub(crate) fn check_mjcf(
+    text: &str,
+    base_dir: &Path,
+    access: &FileAccess<'_>,
+) -> Result<Vec<(String, String)>> {
+    let mut included_texts = Vec::new();
     // (directory of the document, its path attributes, how it was named)
     let first = scan_counting(text)?;
     let mut elements = first.elements;
@@ -227,10 +233,11 @@ pub(crate) fn check_mjcf(text: &str, base_dir: &Path, access: &FileAccess<'_>) -
                 )));
             }
             documents.push((path.parent().unwrap_or(&dir).to_path_buf(), scanned.paths));
+            included_texts.push((named, included));
         }
     }
     if !access.confined() {
-        return Ok(());
+        return Ok(included_texts);
     }
     let directories: Vec<&str> = documents
         .iter()
@@ -250,7 +257,7 @@ pub(crate) fn check_mjcf(text: &str, base_dir: &Path, access: &FileAccess<'_>) -
             }
         }
     }
-    Ok(())
+    Ok(included_texts)
 }
 
 /// A path-like attribute of an element, as [`scan`] reports it.

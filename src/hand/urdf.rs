@@ -32,7 +32,13 @@ pub(super) fn load(
     let robot = urdf_rs::read_from_string(text).map_err(|e| {
         HoldfastError::new(ErrorKind::Parse, format!("the URDF does not parse: {e}"))
     })?;
-    let mut warnings = Vec::new();
+    let mut audit = super::unmodelled::Audit::default();
+    let document = file
+        .and_then(|f| f.file_name())
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "the description".into());
+    audit.urdf(&document, text);
+    let mut warnings = audit.finish(opts.allow_unsupported)?;
     let resolver = MeshResolver {
         base_dir,
         mesh_dir: opts.mesh_dir.as_deref(),
@@ -152,6 +158,7 @@ pub(super) fn load(
             joints,
             couplings,
             loops: Vec::new(),
+            actuators: Vec::new(),
             excluded_pairs: Vec::new(),
             joint_refs: Default::default(),
             root_offsets: Default::default(),

@@ -378,7 +378,7 @@ fn grasp_hands(fixtures: &Path) -> Result<Vec<HandModel>> {
         "hands/five_finger.xml",
     ]
     .iter()
-    .map(|file| super::super::load_hand_to_simulate(&fixtures.join(file), None))
+    .map(|file| super::super::load_hand_to_simulate(&fixtures.join(file), &Default::default()))
     .collect()
 }
 
