@@ -678,7 +678,7 @@ fn xml_entity_bombs_and_enormous_descriptions_are_refused() {
     assert_peak_memory_under(&server, baseline + 512, "enormous descriptions");
     server.assert_alive_and_fast("includes of 60 000 elements each");
     // Nothing of the refused uploads is kept.
-    assert_eq!(server.get("/v1/hands").json().as_array().unwrap().len(), 4);
+    assert_eq!(server.get("/v1/hands").json().as_array().unwrap().len(), 5);
     assert_witness_completes(&server, &witness);
 }
 
@@ -1337,7 +1337,7 @@ fn names_that_are_not_utf8_are_replaced_or_refused() {
         server.get("/v1/objects").json().as_array().unwrap().len(),
         12
     );
-    assert_eq!(server.get("/v1/hands").json().as_array().unwrap().len(), 5);
+    assert_eq!(server.get("/v1/hands").json().as_array().unwrap().len(), 6);
     assert_witness_completes(&server, &witness);
 }
 

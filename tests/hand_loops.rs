@@ -183,3 +183,68 @@ fn a_loop_to_a_missing_body_is_refused_unless_allowed() {
         allowed.warnings
     );
 }
+
+/// Synthesis moves on the constraint manifold: every record's joints, squeeze and pregrasp,
+/// read as written (not re-closed), keep both loops closed within 1e-9 m, and the passing
+/// grasps touch the box with both pads.
+#[test]
+fn synthesized_grasps_satisfy_the_loops() {
+    use holdfast::synth::{SynthParams, synthesize};
+    let hand = gripper();
+    let object = holdfast::mesh::ObjectModel::load(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/objects/box.stl"),
+    )
+    .unwrap();
+    let params = SynthParams {
+        count: 8,
+        ..SynthParams::default()
+    };
+    let out = synthesize(
+        &hand,
+        &object,
+        &params,
+        &|_, _| {},
+        &std::sync::atomic::AtomicBool::new(false),
+    )
+    .unwrap();
+    // As written: each joint's value by name, no coupling or loop applied.
+    let as_written = |joints: &std::collections::BTreeMap<String, f64>| {
+        let mut q = vec![f64::NAN; hand.dof()];
+        for (name, value) in joints {
+            q[dof(&hand, name)] = *value;
+        }
+        assert!(q.iter().all(|v| v.is_finite()), "every joint is written");
+        q
+    };
+    let mut state = hand.new_state();
+    let mut passed = 0;
+    for (i, g) in out.grasps.iter().enumerate() {
+        let mut written = vec![("joints", as_written(&g.joints))];
+        written.extend(
+            g.squeeze_joints
+                .as_ref()
+                .map(|j| ("squeeze", as_written(j))),
+        );
+        written.extend(
+            g.pregrasp_joints
+                .as_ref()
+                .map(|j| ("pregrasp", as_written(j))),
+        );
+        for (what, q) in written {
+            hand.update_state(&Isometry3::identity(), &q, &mut state)
+                .unwrap();
+            let gap = hand.loop_gap(&state);
+            assert!(gap < 1e-9, "grasp {i} {what}: loop gap {gap} m");
+        }
+        if g.passed_filter == Some(true) {
+            passed += 1;
+            let links: std::collections::BTreeSet<&str> =
+                g.contacts.iter().map(|c| c.link.as_str()).collect();
+            assert!(
+                links.contains("left_finger") && links.contains("right_finger"),
+                "grasp {i}: {links:?}"
+            );
+        }
+    }
+    assert!(passed >= 1, "no grasp passed the filter");
+}

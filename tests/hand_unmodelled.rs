@@ -202,3 +202,37 @@ fn actuators_and_springs_are_kept_as_the_file_states_them() {
     .unwrap();
     assert_eq!(jaw.report().actuated_dof, None);
 }
+
+/// The underactuated tendon gripper: six hinges and no loop (six degrees of freedom), one
+/// motor on the flexor tendon over all of them (one actuated), a spring on every joint, and
+/// each joint's effort the motor's 30 N on its pulley radius.
+#[test]
+fn an_underactuated_tendon_gripper_has_six_freedoms_and_one_actuator() {
+    let hand = HandModel::load(
+        fixtures().join("tendon_gripper.xml"),
+        &HandLoadOptions::default(),
+    )
+    .unwrap();
+    let report = hand.report();
+    assert_eq!((report.dof, report.actuated_dof), (6, Some(1)));
+    assert_eq!(report.springs.len(), 6);
+    let flexor = &hand.actuators[0];
+    assert_eq!(
+        (flexor.kind, flexor.gain, flexor.bias),
+        ("motor", 1.0, [0.0; 3])
+    );
+    let Transmission::Tendon { terms, .. } = &flexor.transmission else {
+        panic!("{:?}", flexor.transmission)
+    };
+    assert_eq!(terms.len(), 6);
+    for (joint, radius) in [("proximal", 0.012), ("middle", 0.009), ("distal", 0.006)] {
+        for side in ["left", "right"] {
+            let j = &hand.joints[hand.joint_index(&format!("{side}_{joint}_joint")).unwrap()];
+            let effort = j.effort.unwrap();
+            assert!(
+                (effort - 30.0 * radius).abs() < 1e-12,
+                "{side} {joint}: {effort}"
+            );
+        }
+    }
+}
