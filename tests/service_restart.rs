@@ -448,3 +448,53 @@ fn a_kill_during_uploads_and_a_running_job_loses_nothing_accepted() {
         assert_eq!(job["attempts"], 1, "{job}");
     }
 }
+
+/// A hand uploaded with `allow_unsupported` (its spatial tendon dropped with a warning; without
+/// the option the upload is a 422 naming it) is read the same way after a restart: a job on it
+/// loads it again from the store and succeeds.
+#[test]
+fn a_hand_loaded_with_allow_unsupported_is_read_the_same_way_after_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &[]);
+    let jaw = std::fs::read_to_string(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures/hands/tendon_gripper.xml"),
+    )
+    .unwrap()
+    .replace(
+        "<tendon>",
+        "<tendon><spatial name=\"cable\"><site site=\"tip\"/></spatial>",
+    );
+    let refused = server
+        .post(
+            "/v1/hands?name=cable.xml",
+            "application/xml",
+            jaw.as_bytes(),
+        )
+        .problem(422);
+    assert!(
+        refused["detail"].as_str().unwrap().contains("<spatial>"),
+        "{refused}"
+    );
+    let r = server.post(
+        "/v1/hands?name=cable.xml&allow_unsupported=true",
+        "application/xml",
+        jaw.as_bytes(),
+    );
+    assert_eq!(r.status, 201, "{}", r.body);
+    let hand = r.json();
+    let warnings = hand["report"]["warnings"].as_array().unwrap();
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.as_str().unwrap().contains("dropped (allow_unsupported)")),
+        "{warnings:?}"
+    );
+    server.kill();
+
+    let server = Server::start(dir.path(), &[]);
+    let id = server.submit(
+        &json!({"kind": "synthesize", "hand": hand["id"], "object": "sphere",
+        "count": 1, "steps": 50, "seed": 1}),
+    );
+    server.wait_for(&id, &["succeeded"], Duration::from_secs(60));
+}

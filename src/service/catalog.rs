@@ -47,6 +47,8 @@ struct Source {
     asset: Asset,
     path: PathBuf,
     root_link: Option<String>,
+    /// Load the hand with what it cannot honour dropped.
+    allow_unsupported: bool,
     /// The units an object upload is read at (1 for hands and built-ins).
     scale: MeshScale,
 }
@@ -316,6 +318,7 @@ impl Catalog {
             return Ok(Some(Source {
                 path: self.store.data_dir().join(&row.file),
                 root_link: row.root_link.clone(),
+                allow_unsupported: row.allow_unsupported,
                 scale: stored_scale(&row.report),
                 asset: asset_of_row(&row, None),
             }));
@@ -340,6 +343,7 @@ impl Catalog {
             },
             path: path.clone(),
             root_link: None,
+            allow_unsupported: false,
             scale: MeshScale::default(),
         }))
     }
@@ -481,6 +485,7 @@ impl Catalog {
             &source.path,
             &HandLoadOptions {
                 root_link: source.root_link,
+                allow_unsupported: source.allow_unsupported,
                 // A client's upload reads only its own files; the built-ins are ours.
                 confinement: upload_dir
                     .as_ref()
@@ -575,6 +580,7 @@ impl Catalog {
             format: format.name().to_string(),
             file,
             root_link: None,
+            allow_unsupported: false,
             report: serde_json::to_string(&report).expect("reports serialise"),
             created_at: now(),
             tenant: tenant.name().to_string(),
@@ -598,6 +604,7 @@ impl Catalog {
         description: &[u8],
         meshes: &[UploadedFile],
         root_link: Option<String>,
+        allow_unsupported: bool,
     ) -> Result<Asset> {
         let text = std::str::from_utf8(description).map_err(|e| {
             HoldfastError::new(
@@ -637,6 +644,7 @@ impl Catalog {
                 &path,
                 &HandLoadOptions {
                     root_link: root_link.clone(),
+                    allow_unsupported,
                     mesh_dir: Some(dir.clone()),
                     confinement: Some(FileConfinement::new(&dir)),
                     ..HandLoadOptions::default()
@@ -659,6 +667,7 @@ impl Catalog {
             format: hand_format(&path).to_string(),
             file: format!("{dir_rel}/{}", file_name.display()),
             root_link,
+            allow_unsupported,
             report: serde_json::to_string(&report).expect("reports serialise"),
             created_at: now(),
             tenant: tenant.name().to_string(),
@@ -765,7 +774,14 @@ mod tests {
             .unwrap();
         let urdf = std::fs::read(fixtures.join("hands/three_finger.urdf")).unwrap();
         let hand = catalog
-            .add_hand(&Tenant::anonymous(), "three_finger.urdf", &urdf, &[], None)
+            .add_hand(
+                &Tenant::anonymous(),
+                "three_finger.urdf",
+                &urdf,
+                &[],
+                None,
+                false,
+            )
             .unwrap();
         let orphans = [
             data.path().join("objects/0123.stl"),

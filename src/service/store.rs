@@ -35,7 +35,8 @@ CREATE TABLE IF NOT EXISTS hands (
     root_link TEXT,
     report TEXT NOT NULL,
     created_at REAL NOT NULL,
-    tenant TEXT NOT NULL DEFAULT ''
+    tenant TEXT NOT NULL DEFAULT '',
+    allow_unsupported INTEGER NOT NULL DEFAULT 0
 );
 CREATE TABLE IF NOT EXISTS jobs (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
@@ -73,6 +74,9 @@ pub struct AssetRow {
     pub file: String,
     /// Cut applied when loading a hand (`HandLoadOptions::root_link`); `None` for objects.
     pub root_link: Option<String>,
+    /// Whether the hand loads with the parts of its mechanism holdfast cannot honour dropped
+    /// (`HandLoadOptions::allow_unsupported`); false for objects.
+    pub allow_unsupported: bool,
     /// The inspect report (JSON text).
     pub report: String,
     /// Upload time (Unix time, s).
@@ -212,6 +216,7 @@ fn asset_row(row: &Row<'_>) -> rusqlite::Result<AssetRow> {
         report: row.get(5)?,
         created_at: row.get(6)?,
         tenant: row.get(7)?,
+        allow_unsupported: row.get(8)?,
     })
 }
 
@@ -254,18 +259,21 @@ impl AssetKind {
         }
     }
 
-    fn root_link_column(self) -> &'static str {
+    /// The columns of how a hand is read (root link, allow_unsupported); constants for
+    /// objects.
+    fn reading_columns(self) -> [&'static str; 2] {
         match self {
-            AssetKind::Object => "NULL",
-            AssetKind::Hand => "root_link",
+            AssetKind::Object => ["NULL", "0"],
+            AssetKind::Hand => ["root_link", "allow_unsupported"],
         }
     }
 
     /// `SELECT` of the columns [`asset_row`] reads, from this kind's table.
     fn select(self) -> String {
+        let [root_link, allow_unsupported] = self.reading_columns();
         format!(
-            "SELECT id, name, format, file, {}, report, created_at, tenant FROM {}",
-            self.root_link_column(),
+            "SELECT id, name, format, file, {root_link}, report, created_at, tenant, \
+             {allow_unsupported} FROM {}",
             self.table()
         )
     }
@@ -307,6 +315,7 @@ impl Store {
             ("jobs", "tenant", "TEXT NOT NULL DEFAULT ''"),
             ("objects", "tenant", "TEXT NOT NULL DEFAULT ''"),
             ("hands", "tenant", "TEXT NOT NULL DEFAULT ''"),
+            ("hands", "allow_unsupported", "INTEGER NOT NULL DEFAULT 0"),
         ] {
             add_missing_column(&conn, table, column, declaration).map_err(db_error)?;
         }
@@ -349,7 +358,7 @@ impl Store {
             ),
             AssetKind::Hand => c.execute(
                 "INSERT INTO hands (id, name, format, file, root_link, report, created_at, \
-                 tenant) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+                 tenant, allow_unsupported) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)",
                 params![
                     row.id,
                     row.name,
@@ -358,7 +367,8 @@ impl Store {
                     row.root_link,
                     row.report,
                     row.created_at,
-                    row.tenant
+                    row.tenant,
+                    row.allow_unsupported
                 ],
             ),
         })
@@ -711,12 +721,20 @@ mod tests {
             let conn = Connection::open(dir.path().join(DATABASE_FILE)).unwrap();
             let old_schema = SCHEMA
                 .replace("    crashes INTEGER NOT NULL DEFAULT 0,\n", "")
+                .replace(",\n    allow_unsupported INTEGER NOT NULL DEFAULT 0", "")
                 .replace(",\n    tenant TEXT NOT NULL DEFAULT ''", "");
             assert!(!old_schema.contains("tenant"));
+            assert!(!old_schema.contains("allow_unsupported"));
             conn.execute_batch(&old_schema).unwrap();
             conn.execute(
                 "INSERT INTO objects (id, name, format, file, report, created_at) \
                  VALUES ('o1', 'cup.stl', 'stl', 'objects/o1.stl', '{}', 1.0)",
+                [],
+            )
+            .unwrap();
+            conn.execute(
+                "INSERT INTO hands (id, name, format, file, root_link, report, created_at) \
+                 VALUES ('h1', 'jaw', 'urdf', 'hands/h1/jaw.urdf', NULL, '{}', 1.0)",
                 [],
             )
             .unwrap();
@@ -736,6 +754,8 @@ mod tests {
         assert_eq!(store.recover("{}").unwrap(), (vec!["a".to_string()], 0));
         let object = store.asset(AssetKind::Object, "o1").unwrap().unwrap();
         assert_eq!(object.tenant, "");
+        let hand = store.asset(AssetKind::Hand, "h1").unwrap().unwrap();
+        assert!(!hand.allow_unsupported);
         assert_eq!(store.job("a").unwrap().unwrap().tenant, "");
     }
 
@@ -749,6 +769,7 @@ mod tests {
             format: "urdf".into(),
             file: "hands/h1/gripper.urdf".into(),
             root_link: Some("palm".into()),
+            allow_unsupported: true,
             report: "{}".into(),
             created_at: 1.5,
             tenant: "lab-a".into(),
@@ -805,6 +826,7 @@ mod tests {
                         format: "stl".into(),
                         file: format!("objects/o{i}.stl"),
                         root_link: None,
+                        allow_unsupported: false,
                         report: "{}".into(),
                         // Equal times: the id breaks the tie.
                         created_at: (i / 2) as f64,

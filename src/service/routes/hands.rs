@@ -28,6 +28,10 @@ pub struct HandQuery {
     pub name: Option<String>,
     /// Cut the hand out of a larger description: the subtree rooted at this link.
     pub root_link: Option<String>,
+    /// Load a description whose mechanism has parts holdfast cannot honour (a spatial tendon,
+    /// a tendon equality, a site actuator, a loop to a missing body, ...), each dropped with a
+    /// warning in the report, instead of refusing it (422). Default false.
+    pub allow_unsupported: Option<bool>,
 }
 
 /// `hand.urdf` for a `<robot>` document, else `hand.xml`.
@@ -126,10 +130,17 @@ pub async fn create(
     let (name, bytes) = description
         .ok_or_else(|| Problem::invalid("the multipart body has no 'description' part"))?;
     let root_link = query.root_link;
+    let allow_unsupported = query.allow_unsupported.unwrap_or(false);
     let asset = state
         .compute(move |s| {
-            Ok(s.catalog
-                .add_hand(&tenant, &name, &bytes, &meshes, root_link)?)
+            Ok(s.catalog.add_hand(
+                &tenant,
+                &name,
+                &bytes,
+                &meshes,
+                root_link,
+                allow_unsupported,
+            )?)
         })
         .await?;
     tracing::info!(hand = %asset.id, name = %asset.name, "hand stored");
