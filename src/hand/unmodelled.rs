@@ -23,27 +23,15 @@ enum Rule {
     Mechanism(&'static str),
 }
 
-const BODY: &[&str] = &[
-    "name",
-    "childclass",
-    "pos",
-    "quat",
-    "euler",
-    "axisangle",
-    "xyaxes",
-    "zaxis",
-];
-const INERTIAL: &[&str] = &[
-    "pos",
-    "quat",
-    "euler",
-    "axisangle",
-    "xyaxes",
-    "zaxis",
-    "mass",
-    "diaginertia",
-    "fullinertia",
-];
+/// A placement: position and any of MJCF's rotation alternatives (modelled wherever an
+/// element is placed: bodies, frames, inertials, geoms).
+const POSE: &[&str] = &["pos", "quat", "euler", "axisangle", "xyaxes", "zaxis"];
+
+/// Elements that take a [`POSE`].
+const PLACED: &[&str] = &["body", "frame", "inertial", "geom"];
+
+const BODY: &[&str] = &["name", "childclass"];
+const INERTIAL: &[&str] = &["mass", "diaginertia", "fullinertia"];
 const JOINT: &[&str] = &[
     "name",
     "class",
@@ -63,12 +51,6 @@ const GEOM: &[&str] = &[
     "class",
     "type",
     "size",
-    "pos",
-    "quat",
-    "euler",
-    "axisangle",
-    "xyaxes",
-    "zaxis",
     "fromto",
     "mesh",
     "contype",
@@ -320,7 +302,8 @@ impl Audit {
             };
             for attribute in node.attributes() {
                 let a = attribute.name();
-                if attribute.namespace().is_some() || attributes.contains(&a) {
+                let placed = PLACED.contains(&name) && POSE.contains(&a);
+                if attribute.namespace().is_some() || attributes.contains(&a) || placed {
                     continue;
                 }
                 self.note(
