@@ -244,13 +244,21 @@ pub(crate) struct Audit {
 }
 
 impl Audit {
-    fn note(&mut self, what: String, at: String, note: &'static str, mechanism: bool) {
+    /// Counts `what`; `at` says where only for its first occurrence (it costs a line
+    /// lookup).
+    fn note(
+        &mut self,
+        what: String,
+        at: impl FnOnce() -> String,
+        note: &'static str,
+        mechanism: bool,
+    ) {
         self.findings
             .entry(what)
             .and_modify(|f| f.count += 1)
-            .or_insert(Finding {
+            .or_insert_with(|| Finding {
                 count: 1,
-                first: at,
+                first: at(),
                 note,
                 mechanism,
             });
@@ -272,12 +280,17 @@ impl Audit {
         let Ok(doc) = roxmltree::Document::parse(text) else {
             return; // the parser reports malformed markup
         };
+        // Byte offsets where lines start: a node's line by binary search (roxmltree's own
+        // lookup scans the text from its start, quadratic over a long description).
+        let line_starts: Vec<usize> = std::iter::once(0)
+            .chain(text.match_indices('\n').map(|(i, _)| i + 1))
+            .collect();
         let mut stack = vec![(doc.root_element(), "")];
         while let Some((node, parent)) = stack.pop() {
             let name = node.tag_name().name();
             let in_default = parent == "default";
-            let line = doc.text_pos_at(node.range().start).row;
             let at = || {
+                let line = line_starts.partition_point(|&start| start <= node.range().start);
                 let named = node
                     .attribute("name")
                     .map(|n| format!(" '{n}'"))
@@ -289,13 +302,13 @@ impl Audit {
                 Rule::Container => &[],
                 Rule::Ignored(note) => {
                     if !in_default {
-                        self.note(format!("<{name}>"), at(), note, false);
+                        self.note(format!("<{name}>"), at, note, false);
                     }
                     continue;
                 }
                 Rule::Mechanism(note) => {
                     if !in_default {
-                        self.note(format!("<{name}> in <{parent}>"), at(), note, true);
+                        self.note(format!("<{name}> in <{parent}>"), at, note, true);
                     }
                     continue;
                 }
@@ -308,7 +321,7 @@ impl Audit {
                 }
                 self.note(
                     format!("attribute '{a}' of <{name}>"),
-                    at(),
+                    at,
                     attribute_note(name, a),
                     false,
                 );

@@ -107,6 +107,12 @@ pub struct MotorParams {
     /// follower's motor alone. Set it together with `solver_pgs_iterations` ≥ 4: the coupled
     /// loop (finger, object, finger, coupling) converges poorly at two passes.
     pub constrain_couplings: bool,
+    /// Drive the hand as its file says: each declared actuator (on a joint or a fixed
+    /// tendon, with its gain, bias and ranges) instead of the protocol's motor on every joint;
+    /// joints no actuator drives are passive, held by their springs and the file's damping
+    /// (coupling followers keep following their leaders). Hands whose file declares no
+    /// actuator keep the protocol's motors. See `sim/world/actuation.rs`.
+    pub file_actuation: bool,
 }
 
 /// Pre-check, squeeze and release.

@@ -315,6 +315,7 @@ fn gravity_v1(kind: ProtocolKind) -> ProtocolParams {
             prismatic_joint_damping_ns_per_m: 0.0,
             enforce_tendons: false,
             constrain_couplings: false,
+            file_actuation: false,
         },
         squeeze: SqueezeParams {
             max_penetration_m: 0.005,

@@ -141,8 +141,12 @@ pub(super) fn multibody_joint(
 }
 
 impl Scene {
-    /// Aims every motor at `targets` (rad or m, configuration order) from the next step on.
+    /// Aims every motor at `targets` (rad or m, configuration order) from the next step on
+    /// (through the file's actuators when they drive the hand).
     pub fn set_motor_targets(&mut self, targets: &[f64]) {
+        if self.aim_file_drive(targets) {
+            return;
+        }
         for (motor, &target) in self.motors.iter().zip(targets) {
             let (mb, id) = self
                 .sets

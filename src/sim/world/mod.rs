@@ -11,6 +11,7 @@ use crate::math::{from_parry_vector, to_parry_vector};
 
 use super::protocol::{ProtocolParams, Sequence};
 
+mod actuation;
 mod bodies;
 mod contacts;
 mod joints;
@@ -20,6 +21,7 @@ mod sets;
 mod soft_contact;
 mod tendons;
 
+use actuation::FileDrive;
 use bodies::*;
 pub(crate) use contacts::{RawContact, merge_contacts};
 use joints::*;
@@ -58,6 +60,8 @@ pub(crate) struct Scene {
     pub loops: Vec<LoopAnchors>,
     /// The largest separation of a loop's anchors after any step so far (m).
     pub max_loop_gap_m: f64,
+    /// The file's actuators, when they drive the hand (`MotorParams::file_actuation`).
+    pub file_drive: Option<FileDrive>,
 }
 
 impl Scene {
@@ -121,7 +125,15 @@ impl Scene {
             soft_contacts: SoftContacts::new(params),
             loops,
             max_loop_gap_m: 0.0,
+            file_drive: if static_hand {
+                None
+            } else {
+                FileDrive::new(hand, q, targets, params)
+            },
         };
+        if let Some(drive) = &scene.file_drive {
+            drive.apply_motors(&mut scene.sets.multibody_joints, &scene.motors);
+        }
         scene.set_configuration(q);
         Ok(scene)
     }
@@ -146,6 +158,22 @@ impl Scene {
     pub fn joint_values(&self) -> Vec<f64> {
         (0..self.motors.len())
             .map(|k| self.joint_value(k))
+            .collect()
+    }
+
+    /// Current rates of the configuration entries (rad/s or m/s).
+    pub fn joint_rates(&self) -> Vec<f64> {
+        self.motors
+            .iter()
+            .map(|motor| {
+                let (mb, id) = self
+                    .sets
+                    .multibody_joints
+                    .get(motor.handle)
+                    .expect("motor joints exist");
+                let link = mb.link(id).expect("motor links exist");
+                mb.joint_velocity(link)[0]
+            })
             .collect()
     }
 
@@ -193,6 +221,7 @@ impl Scene {
         params: &ProtocolParams,
     ) -> bool {
         self.limit_tendons();
+        self.apply_tendon_torques();
         if self.soft_contacts.enabled() {
             let patches = merge_contacts(&self.solver_contacts(), params);
             self.soft_contacts.update(
