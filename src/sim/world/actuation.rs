@@ -8,7 +8,8 @@
 //!   motor is that PD: stiffness −Σ b₁ gear² + k, damping −Σ b₂ gear² + the file's damping,
 //!   and the target where the force vanishes; its force limit is the sum of the actuators'
 //!   (unlimited when one is). Constant-force actuators alone (b₁ = 0, no spring) push with
-//!   their force through a velocity motor saturated at it.
+//!   their force through a spring so soft that its far target, re-aimed every step, leaves the
+//!   force constant.
 //! - An actuator on a fixed tendon pulls its length L = gear Σ cₖ qₖ: its force
 //!   F = clamp(gain·ctrl + b₀ + b₁ L + b₂ L̇, force range) is recomputed every step and its
 //!   joint torques gear cₖ F are added to the joints' motors (a shift of the target by τ/K
@@ -52,6 +53,7 @@ struct JointMotor {
 /// How the file drives the hand.
 #[derive(Debug, Clone)]
 pub(crate) struct FileDrive {
+    /// The hand (a copy per world built; trials share it through the clone of their world).
     hand: Arc<HandModel>,
     actuators: Vec<Actuator>,
     /// The control of every actuator, from the current targets.
@@ -309,9 +311,9 @@ mod tests {
 
     /// The tendon gripper in the air, its motor pulling the flexor with the force F that
     /// matches the protocol's torques towards targets 2 mrad past the grasp (F ≈ 0.41 N; the
-    /// fingertips stay 2 cm apart): every joint
-    /// settles where its spring balances the tendon, k (q − 0) = r F, so q = r F / k for the
-    /// pulley radii r of 12, 9 and 6 mm and k = 0.02 N·m/rad.
+    /// fingertips stay 2 cm apart): every joint settles where its spring balances the tendon,
+    /// k (q − 0) = r F, so q = r F / k for the pulley radii r of 12, 9 and 6 mm and
+    /// k = 0.02 N·m/rad.
     #[test]
     fn a_tendon_motor_curls_a_sprung_finger_to_its_closed_form_pose() {
         let hand = fixture_hand("tendon_gripper.xml");
