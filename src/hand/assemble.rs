@@ -356,6 +356,7 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
         movable_joints,
         couplings,
         loops: Vec::new(),
+        loop_closure: None,
         actuators,
         self_collision_pairs,
         contact_candidates: Vec::new(),
@@ -366,16 +367,20 @@ pub(crate) fn assemble(raw: RawHand, opts: &HandLoadOptions) -> Result<HandModel
     let (loops, loop_warnings) = resolve_loops(&model, raw_loops, &joint_refs, opts)?;
     model.loops = loops;
     model.warnings.extend(loop_warnings);
-    if let Some(Err(reason)) = model.build_loop_closure() {
-        if !opts.allow_unsupported {
-            return Err(invalid(format!(
-                "{reason}; the mechanism cannot be built (allow_unsupported drops its loops)"
-            )));
+    match model.build_loop_closure() {
+        Some(Ok(closure)) => model.loop_closure = Some(closure),
+        Some(Err(reason)) => {
+            if !opts.allow_unsupported {
+                return Err(invalid(format!(
+                    "{reason}; the mechanism cannot be built (allow_unsupported drops its loops)"
+                )));
+            }
+            model
+                .warnings
+                .push(format!("{reason}; every loop dropped (allow_unsupported)"));
+            model.loops.clear();
         }
-        model
-            .warnings
-            .push(format!("{reason}; every loop dropped (allow_unsupported)"));
-        model.loops.clear();
+        None => {}
     }
     model.contact_candidates =
         surface::automatic_candidates(&model, &rigid_groups, opts.candidates_per_link, opts.seed);

@@ -76,7 +76,7 @@ impl JointSpace {
             for &k in &closure.dependent {
                 space.free[k] = false;
             }
-            space.loops = Some((Arc::new(hand.clone()), closure));
+            space.loops = Some((Arc::new(hand.clone()), closure.clone()));
         }
         space.mobility = space.free_count_without_loops() - space.loop_rank(hand, &at);
         space.actuated = (!hand.actuators.is_empty()).then(|| space.actuated_rank(hand, &at));
@@ -133,11 +133,6 @@ impl JointSpace {
     /// motion without removing a freedom.
     pub fn mobility(&self) -> usize {
         self.mobility
-    }
-
-    /// The dependent joints of the loops (configuration indices; empty without loops).
-    pub fn loop_dependent(&self) -> &[usize] {
-        self.loops.as_ref().map_or(&[], |(_, c)| &c.dependent)
     }
 
     /// Closes the loops over their dependent joints (others held); the largest anchor

@@ -212,10 +212,15 @@ impl HandModel {
         super::loops::LoopClosure::new(self, &at)
     }
 
-    /// [`HandModel::build_loop_closure`] where it succeeds (the loader refuses or drops
-    /// loops that cannot be closed).
-    pub(crate) fn loop_closure(&self) -> Option<super::loops::LoopClosure> {
-        self.build_loop_closure()?.ok()
+    /// The joints the loops set from the others (configuration indices; empty without
+    /// loops).
+    pub fn loop_dependent(&self) -> &[usize] {
+        self.loop_closure().map_or(&[], |c| &c.dependent)
+    }
+
+    /// How the loops close, as the loader chose it once (`None` without loops).
+    pub(crate) fn loop_closure(&self) -> Option<&super::loops::LoopClosure> {
+        self.loop_closure.as_ref()
     }
 
     /// Closes the loops over their dependent joints, the others held; the largest anchor

@@ -459,6 +459,8 @@ pub struct HandModel {
     pub couplings: Vec<Coupling>,
     /// Closed kinematic loops (MJCF `connect` and `weld` equalities between bodies).
     pub loops: Vec<LoopConstraint>,
+    /// Their dependent joints, chosen once when the hand is assembled.
+    pub(crate) loop_closure: Option<loops::LoopClosure>,
     /// The actuators the file declares (empty for URDF, whose joints the protocol drives).
     pub actuators: Vec<Actuator>,
     /// Link index pairs `(a, b)`, `a < b`, that may collide with each other.

@@ -175,7 +175,7 @@ impl HandModel {
                     "link_b": link_name(l.link_b),
                     "anchor_a": [l.anchor_a.x, l.anchor_a.y, l.anchor_a.z],
                 })).collect::<Vec<_>>(),
-                "dependent_joints": space.loop_dependent().iter().map(|&k| dof_name(k)).collect::<Vec<_>>(),
+                "dependent_joints": self.loop_dependent().iter().map(|&k| dof_name(k)).collect::<Vec<_>>(),
             }),
             contact_candidates: json!({
                 "total": self.contact_candidates.len(),

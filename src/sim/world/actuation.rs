@@ -83,7 +83,7 @@ impl FileDrive {
             return None;
         }
         let space = JointSpace::new(hand);
-        let dependent = space.loop_dependent();
+        let dependent = hand.loop_dependent();
         let driven: Vec<bool> = (0..hand.dof())
             .map(|k| {
                 hand.actuators

@@ -230,8 +230,7 @@ pub(super) fn insert_joints(
         Vec::new()
     };
     let shared_groups = shared_subtree_groups(hand, hosts, &exact_couplings);
-    let space = crate::hand::JointSpace::new(hand);
-    let loop_dependent = space.loop_dependent();
+    let loop_dependent = hand.loop_dependent();
     let mut group_anchors: Vec<Option<(RigidBodyHandle, usize)>> = vec![None; hand.dof()];
     let mut joint_handles = vec![None; hand.joints.len()];
     for &ji in &hand.topological_order {
