@@ -19,7 +19,7 @@ use std::sync::Arc;
 
 use nalgebra::DMatrix;
 
-use super::loops::{LoopClosure, numerical_rank};
+use super::loops::numerical_rank;
 use super::{Coupling, HandModel};
 
 /// A fixed tendon as a slab constraint on the joint vector.
@@ -38,8 +38,8 @@ pub struct JointSpace {
     pub limits: Vec<[f64; 2]>,
     couplings: Vec<Coupling>,
     tendons: Vec<Tendon>,
-    /// The hand's loops and how they close (`None` without loops).
-    loops: Option<(Arc<HandModel>, LoopClosure)>,
+    /// The hand, kept to close its loops (`None` without loops).
+    loops: Option<Arc<HandModel>>,
     /// Independent degrees of freedom.
     mobility: usize,
     /// Degrees of freedom the file's actuators drive (`None`: it declares none).
@@ -76,7 +76,7 @@ impl JointSpace {
             for &k in &closure.dependent {
                 space.free[k] = false;
             }
-            space.loops = Some((Arc::new(hand.clone()), closure.clone()));
+            space.loops = Some(Arc::new(hand.clone()));
         }
         space.mobility = space.free_count_without_loops() - space.loop_rank(hand, &at);
         space.actuated = (!hand.actuators.is_empty()).then(|| space.actuated_rank(hand, &at));
@@ -106,7 +106,10 @@ impl JointSpace {
 
     /// Free joints before the loops take their dependents.
     fn free_count_without_loops(&self) -> usize {
-        let dependent = self.loops.as_ref().map_or(0, |(_, c)| c.dependent.len());
+        let dependent = self
+            .loops
+            .as_ref()
+            .map_or(0, |hand| hand.loop_dependent().len());
         self.free.iter().filter(|&&f| f).count() + dependent
     }
 
@@ -135,12 +138,11 @@ impl JointSpace {
         self.mobility
     }
 
-    /// Closes the loops over their dependent joints (others held); the largest anchor
-    /// separation left (m; 0 without loops).
-    pub fn close_loops(&self, q: &mut [f64]) -> f64 {
-        self.loops
-            .as_ref()
-            .map_or(0.0, |(hand, closure)| closure.close(hand, q))
+    /// Closes the loops ([`HandModel::close_loops`]).
+    fn close_loops(&self, q: &mut [f64]) {
+        if let Some(hand) = &self.loops {
+            hand.close_loops(q);
+        }
     }
 
     /// Number of joints.
@@ -195,7 +197,11 @@ impl JointSpace {
     /// joints, then follower entries into their leaders (reverse coupling order); both are
     /// zeroed.
     pub fn chain_gradient(&self, q: &[f64], grad: &mut [f64], offset: usize) {
-        if let Some((hand, closure)) = &self.loops {
+        if let Some((hand, closure)) = self
+            .loops
+            .as_ref()
+            .and_then(|h| Some((h, h.loop_closure()?)))
+        {
             closure.chain_gradient(hand, q, grad, offset);
         }
         self.chain_couplings(q, grad, offset);

@@ -74,9 +74,8 @@ pub(crate) fn honour_couplings_and_limits(
     targets: &mut [f64],
     params: &ProtocolParams,
 ) {
-    let space = JointSpace::new(hand);
     if params.motors.enforce_tendons {
-        space.project(targets);
+        JointSpace::new(hand).project(targets);
     } else {
         hand.apply_couplings(targets);
     }
@@ -85,7 +84,7 @@ pub(crate) fn honour_couplings_and_limits(
         *t = t.clamp(j.lower, j.upper);
     }
     // Motors on a loop's joints aim at a pose the loop admits, or they fight its joint.
-    space.close_loops(targets);
+    hand.close_loops(targets);
 }
 
 /// The squeeze: `settle_steps` steps of the motors pressing towards their targets, the object
