@@ -5,10 +5,10 @@ use holdfast::ErrorKind;
 use holdfast::quality::{
     Contact, ContactsInput, MARGIN_TOLERANCE, MAX_FRICTION_SEARCHED, QualityParams, QualityReport,
     WrenchScaling, evaluate_contacts, ferrari_canny, ferrari_canny_in_frames, force_closure_margin,
-    force_closure_margin_gradient, friction_cone_frame, min_friction, simplex_force_closure,
-    wrench_hull_metrics,
+    force_closure_margin_gradient, friction_cone_frame, grasp_matrix, margin_forces,
+    margin_forces_constrained, min_friction, simplex_force_closure, wrench_hull_metrics,
 };
-use nalgebra::{Matrix3, Point3, Rotation3, Vector3, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix3, Point3, Rotation3, Vector3, Vector6};
 use proptest::prelude::*;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -829,4 +829,54 @@ fn margin_gradient_of_an_infeasible_set_is_zero() {
     assert!(
         force_closure_margin_gradient(contacts, None, 0.6, &unit_scaling(), &mut short).is_err()
     );
+}
+
+/// Further equalities on the margin programme's forces: on three contacts 120° apart on the
+/// equator, balance leaves every vertical force equal and summing to zero, so "contact 0
+/// pushes up by 0.1 N" has no solution and "by 0 N" leaves the optimum (s* = μ, normal forces
+/// 1 N); "contact 0 presses with 1.2 N" is met exactly, still balanced, at a margin below μ
+/// (the others' unequal share needs tangential force).
+#[test]
+fn margin_forces_meet_further_equalities_or_none() {
+    let contacts = latitude_triple(0.0);
+    let mu = 0.5;
+    let scaling = unit_scaling();
+    let row = |entries: &[(usize, f64)]| {
+        let mut m = DMatrix::zeros(1, 9);
+        for &(c, v) in entries {
+            m[(0, c)] = v;
+        }
+        m
+    };
+    let up = row(&[(2, 1.0)]);
+    assert!(
+        margin_forces_constrained(&contacts, mu, &scaling, &up, &[0.1])
+            .unwrap()
+            .is_none()
+    );
+    let level = margin_forces_constrained(&contacts, mu, &scaling, &up, &[0.0])
+        .unwrap()
+        .unwrap();
+    let free = margin_forces(&contacts, mu, &scaling).unwrap().unwrap();
+    assert!((level.margin - mu).abs() < 1e-6 && (free.margin - mu).abs() < 1e-6);
+    for (f, c) in level.forces.iter().zip(&contacts) {
+        assert!((f.dot(&c.normal) - 1.0).abs() < 1e-6, "{f:?}");
+    }
+    let n0 = &contacts[0].normal;
+    let pressing = row(&[(0, n0.x), (1, n0.y), (2, n0.z)]);
+    let unequal = margin_forces_constrained(&contacts, mu, &scaling, &pressing, &[1.2])
+        .unwrap()
+        .unwrap();
+    assert!((unequal.forces[0].dot(n0) - 1.2).abs() < 1e-7);
+    let stacked = DVector::from_iterator(9, unequal.forces.iter().flat_map(|f| f.iter().copied()));
+    let points: Vec<Point3<f64>> = contacts.iter().map(|c| c.point).collect();
+    let wrench = grasp_matrix(&points, &scaling) * stacked;
+    assert!(wrench.norm() < 1e-7, "net wrench {wrench:?}");
+    assert!(
+        unequal.margin > 0.0 && unequal.margin < mu - 1e-3,
+        "s* = {}",
+        unequal.margin
+    );
+    let mismatched = DMatrix::zeros(1, 6);
+    assert!(margin_forces_constrained(&contacts, mu, &scaling, &mismatched, &[0.0]).is_err());
 }

@@ -320,7 +320,9 @@ fn cold_release_keeps_squeeze_impulses_against_the_fixed_object_out_of_the_free_
         strongest.link == "th_base" && strongest.normal_force_n > 1000.0,
         "{strongest:?}"
     );
-    let cold = &run(&h, &o, &grasps, &ProtocolParams::default()).results[0];
+    // (v9: the protocol's motors, as in v5; v10 drives the hand by its own servos)
+    let v9 = ProtocolParams::named("six_axis_gravity/v9").unwrap();
+    let cold = &run(&h, &o, &grasps, &v9).results[0];
     assert_holds(cold, "allegro/box 10");
     for t in &cold.trials {
         assert!(t.displacement_m < 0.003 && t.rotation_deg < 4.0, "{t:?}");
@@ -332,9 +334,9 @@ fn cold_release_keeps_squeeze_impulses_against_the_fixed_object_out_of_the_free_
 
 /// Shadow's distal joints hang on tendons (0.00705·J0 − 0.00805·J1 within ±1 mm). In study
 /// grasp 4 on the box, v6 (tendons ignored) aims the first finger 1.6 mm past its tendon's
-/// range and the squeeze leaves it 0.75 mm past; v7 projects the targets onto every range and
-/// holds the tendons in simulation (within 0.01 mm), and the grasp holds every trial. Needs
-/// `../shared/hands`.
+/// range and the squeeze leaves it 0.75 mm past; v7 (to v9) projects the targets onto every
+/// range and holds the tendons in simulation (within 0.01 mm), and the grasp holds every
+/// trial. Needs `../shared/hands`.
 #[test]
 fn shadow_tendons_hold_from_v7() {
     let Some(h) = shared_hand("shadow_dexgraspnet/shadow_hand_wrist_free.xml") else {
@@ -358,10 +360,16 @@ fn shadow_tendons_hold_from_v7() {
     .results[0];
     assert!(tendon_excess(&v6.squeeze_targets) > 1.5e-3, "{v6:?}");
     assert!(tendon_excess(&v6.squeezed_joints) > 5e-4, "{v6:?}");
-    let v7 = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
+    let v9 = ProtocolParams::named("six_axis_gravity/v9").unwrap();
+    let v7 = &run(&h, &o, std::slice::from_ref(&g), &v9).results[0];
     assert!(tendon_excess(&v7.squeeze_targets) < 1e-12, "{v7:?}");
     assert!(tendon_excess(&v7.squeezed_joints) < 1e-5, "{v7:?}");
     assert_holds(v7, "shadow/box 4");
+    // Driven as its file says (v10), the distal joints have no actuator: each tendon carries
+    // its J0 with J1 as a coupling, which holds the length within its range too.
+    let v10 = &run(&h, &o, &[g], &ProtocolParams::default()).results[0];
+    assert!(tendon_excess(&v10.squeeze_targets) < 1e-12, "{v10:?}");
+    assert!(tendon_excess(&v10.squeezed_joints) < 1e-5, "{v10:?}");
 }
 
 /// A synthesized Shadow grasp enveloping the sphere (study grasp 5) holds every trial, the
@@ -459,58 +467,56 @@ fn linkage_pinch(opening_m: f64) -> holdfast::grasp::GraspRecord {
 
 /// A known-good pinch of the box by the four-bar linkage gripper holds every trial with both
 /// loops held by the simulation within 0.1 mm, the pads the only contacts and the mechanism
-/// still a parallelogram after the squeeze (each finger turned back by its driver's angle).
-/// Opened 2 cm wider the same gripper touches nothing and loses contact.
+/// still a parallelogram after the squeeze (each finger turned back by its driver's angle):
+/// with the protocol's motor on every joint (v9) and driven as its file says (v10: one
+/// position servo on the tendon over both drivers, the rockers on their springs, the drivers'
+/// equality a constraint). Opened 2 cm wider the same gripper touches nothing and loses
+/// contact.
 #[test]
 fn linkage_gripper_pinching_the_box_holds_with_its_loops_closed() {
     let h = hand("linkage_gripper.xml");
     let o = object("box.stl");
     let g = linkage_pinch(0.02);
     assert_touching(&h, &o, &g);
-    let out = run(&h, &o, &[g], &ProtocolParams::default());
-    let r = &out.results[0];
-    assert_holds(r, "linkage/box");
-    let gap = r
-        .max_loop_gap_m
-        .expect("a hand with loops reports their gap");
-    assert!(gap < 1e-4, "loop gap {gap} m");
-    assert_contact_links(r, &["left_finger", "right_finger"], &["palm"]);
-    assert_force_balance(r, 9.81, "linkage/box");
-    let joint =
-        |name: &str| r.squeezed_joints[h.joints[h.joint_index(name).unwrap()].dof_index.unwrap()];
-    for side in ["left", "right"] {
-        let driver = joint(&format!("{side}_driver_joint"));
-        let finger = joint(&format!("{side}_finger_joint"));
-        let rocker = joint(&format!("{side}_rocker_joint"));
-        assert!(
-            (finger + driver).abs() < 2e-3,
-            "{side}: finger {finger}, driver {driver}"
-        );
-        assert!(
-            (rocker - driver).abs() < 2e-3,
-            "{side}: rocker {rocker}, driver {driver}"
-        );
+    for version in ["six_axis_gravity/v9", "six_axis_gravity/v10"] {
+        let params = ProtocolParams::named(version).unwrap();
+        let out = run(&h, &o, std::slice::from_ref(&g), &params);
+        let r = &out.results[0];
+        assert_holds(r, &format!("linkage/box, {version}"));
+        // The grip passes through the loops' joints, which the solver holds to within its
+        // passes' residual: v10 gives hands with loops 32 passes.
+        let gap = r
+            .max_loop_gap_m
+            .expect("a hand with loops reports their gap");
+        assert!(gap < 1e-4, "loop gap {gap} m under {version}");
+        assert_contact_links(r, &["left_finger", "right_finger"], &["palm"]);
+        assert_force_balance(r, 9.81, "linkage/box");
+        let joint = |name: &str| {
+            r.squeezed_joints[h.joints[h.joint_index(name).unwrap()].dof_index.unwrap()]
+        };
+        for side in ["left", "right"] {
+            let driver = joint(&format!("{side}_driver_joint"));
+            let finger = joint(&format!("{side}_finger_joint"));
+            let rocker = joint(&format!("{side}_rocker_joint"));
+            assert!(
+                (finger + driver).abs() < 2e-3,
+                "{version} {side}: finger {finger}, driver {driver}"
+            );
+            assert!(
+                (rocker - driver).abs() < 2e-3,
+                "{version} {side}: rocker {rocker}, driver {driver}"
+            );
+        }
+        // The drivers' joint equality is a constraint under file actuation (v9's follower
+        // motor lets them differ by 5 mrad).
+        let drivers = joint("left_driver_joint") - joint("right_driver_joint");
+        if version.ends_with("v10") {
+            assert!(
+                drivers.abs() < 1e-4,
+                "{version}: drivers differ by {drivers} rad"
+            );
+        }
     }
-
-    // Driven as its file says (one position servo on the tendon over both drivers, the
-    // rockers on their springs), the same pinch holds. The grip now passes through the loops'
-    // joints, which the solver's passes hold less tightly under load: 0.13 mm here (the
-    // issue's 0.1 mm needs more passes; in the air at 0.2 N·m the gap is 0.9, 0.4 and
-    // 0.13 mm at 1, 2 and 4 passes and 0.02 mm at 32 substeps).
-    let file_driven = ProtocolParams {
-        motors: holdfast::sim::MotorParams {
-            file_actuation: true,
-            ..Default::default()
-        },
-        ..ProtocolParams::default()
-    };
-    let driven = run(&h, &o, &[linkage_pinch(0.02)], &file_driven);
-    let r = &driven.results[0];
-    assert_holds(r, "linkage/box, file actuation");
-    let gap = r
-        .max_loop_gap_m
-        .expect("a hand with loops reports their gap");
-    assert!(gap < 2e-4, "loop gap {gap} m with file actuation");
 
     let open = run(&h, &o, &[linkage_pinch(0.04)], &ProtocolParams::default());
     assert_eq!(

@@ -18,6 +18,7 @@
 //!   (and are not) applied.
 
 mod assemble;
+mod drive;
 mod geometry;
 mod joint_space;
 mod kinematics;
@@ -36,6 +37,7 @@ use serde::Serialize;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 
+pub use drive::JointDrive;
 pub use geometry::{CollisionShape, ShapeKind};
 pub use joint_space::JointSpace;
 pub use kinematics::KinematicState;

@@ -242,6 +242,21 @@ pub(crate) fn margin_forces(set: &ContactSet, mu: f64) -> Result<Option<(f64, DV
         .map(|o| (o.margin, o.forces.expect("forces were asked for"))))
 }
 
+/// The margin programme's optimum with further equalities `rows · f = rhs` on the forces
+/// (3n columns; f has mean normal force 1 N); `None` when no balanced forces in the cones'
+/// span satisfy them (or the solver does not converge).
+pub(crate) fn margin_forces_with_rows(
+    set: &ContactSet,
+    mu: f64,
+    rows: &DMatrix<f64>,
+    rhs: &[f64],
+) -> Result<Option<(f64, DVector<f64>)>> {
+    Ok(
+        margin_programme_with_rows(set, mu, Read::Forces, Some((rows, rhs)))?
+            .map(|o| (o.margin, o.forces.expect("forces were asked for"))),
+    )
+}
+
 /// s* and its gradient with respect to every contact's point (m⁻¹: N/N per m) and unit
 /// normal (N/N per unit of normal, tangent to the unit sphere), from the optimal dual
 /// variables, with no finite differences. By the envelope theorem, ds*/dθ = ∂L/∂θ at the
@@ -349,6 +364,17 @@ fn margin_programme_with_equalities(
     mu: f64,
     read: Read,
 ) -> Result<Option<MarginOptimum>> {
+    margin_programme_with_rows(set, mu, read, None)
+}
+
+/// [`margin_programme_with_equalities`] with further equalities `rows · f = rhs` on the
+/// forces (3n columns, mean normal force 1 N) when given.
+fn margin_programme_with_rows(
+    set: &ContactSet,
+    mu: f64,
+    read: Read,
+    extra: Option<(&DMatrix<f64>, &[f64])>,
+) -> Result<Option<MarginOptimum>> {
     let n = set.len();
     let forces_len = 3 * n;
     let mut triplets = (Vec::new(), Vec::new(), Vec::new());
@@ -358,11 +384,31 @@ fn margin_programme_with_equalities(
             push(&mut triplets, 6, 3 * i + a, normal[a]);
         }
     }
-    let mut cones = vec![SupportedConeT::ZeroConeT(7)];
-    cones.extend(push_cone_rows(set, mu, 7, Some(forces_len), &mut triplets));
-    let rows = 7 + forces_len;
+    let extra_rows = extra.map_or(0, |(m, _)| m.nrows());
+    if let Some((m, _)) = extra {
+        for r in 0..m.nrows() {
+            for c in 0..forces_len {
+                if m[(r, c)] != 0.0 {
+                    push(&mut triplets, 7 + r, c, m[(r, c)]);
+                }
+            }
+        }
+    }
+    let equalities = 7 + extra_rows;
+    let mut cones = vec![SupportedConeT::ZeroConeT(equalities)];
+    cones.extend(push_cone_rows(
+        set,
+        mu,
+        equalities,
+        Some(forces_len),
+        &mut triplets,
+    ));
+    let rows = equalities + forces_len;
     let mut b = vec![0.0; rows];
     b[6] = n as f64;
+    if let Some((_, rhs)) = extra {
+        b[7..equalities].copy_from_slice(rhs);
+    }
     let mut q = vec![0.0; forces_len + 1];
     q[forces_len] = -1.0;
     let p = CscMatrix::zeros((forces_len + 1, forces_len + 1));
@@ -383,11 +429,13 @@ fn margin_programme_with_equalities(
         SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Some(MarginOptimum {
             margin: solution.x[forces_len],
             forces: (read != Read::Margin).then_some(forces),
-            cone_duals: (read == Read::ForcesAndDuals).then(|| solution.z[7..].to_vec()),
+            cone_duals: (read == Read::ForcesAndDuals).then(|| solution.z[equalities..].to_vec()),
         })),
         // With the equalities solvable the programme is feasible (s unbounded below), so
         // infeasibility means no balanced forces with positive normal force exist.
         SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => Ok(None),
+        // A stall's certificate covers the grasp's equalities only.
+        _ if extra.is_some() => Ok(None),
         other => stalled_optimum(set, mu, other, forces, read != Read::Margin),
     }
 }

@@ -27,7 +27,7 @@ pub mod q1;
 #[cfg(feature = "qhull-reference")]
 pub mod qhull_reference;
 
-use nalgebra::{Matrix3, Point3, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 pub use contact_points::{ContactPointsParams, ContactPointsResult, force_closure_contact_points};
@@ -278,6 +278,20 @@ pub struct MarginForces {
     pub forces: Vec<Vector3<f64>>,
 }
 
+impl MarginForces {
+    /// From s* and the forces stacked 3 per contact.
+    fn from_stacked((margin, f): (f64, DVector<f64>)) -> Self {
+        Self {
+            margin,
+            forces: f
+                .as_slice()
+                .chunks_exact(3)
+                .map(Vector3::from_column_slice)
+                .collect(),
+        }
+    }
+}
+
 /// The forces at which the margin programme reaches s* at friction `mu`; `None` when no
 /// equilibrium with positive normal force exists (s* = −∞).
 pub fn margin_forces(
@@ -287,14 +301,33 @@ pub fn margin_forces(
 ) -> Result<Option<MarginForces>> {
     check_friction(mu)?;
     let solution = margin::margin_forces(&ContactSet::new(contacts, scaling)?, mu)?;
-    Ok(solution.map(|(margin, f)| MarginForces {
-        margin,
-        forces: f
-            .as_slice()
-            .chunks_exact(3)
-            .map(Vector3::from_column_slice)
-            .collect(),
-    }))
+    Ok(solution.map(MarginForces::from_stacked))
+}
+
+/// [`margin_forces`] with the forces also satisfying the linear equalities `rows · f = rhs`
+/// (f the contacts' forces stacked, 3 per contact, scaled to a mean normal force of 1 N; e.g.
+/// the joint torques a hand's actuators cannot exert); `None` when no balanced forces meet
+/// them.
+pub fn margin_forces_constrained(
+    contacts: &[Contact],
+    mu: f64,
+    scaling: &WrenchScaling,
+    rows: &DMatrix<f64>,
+    rhs: &[f64],
+) -> Result<Option<MarginForces>> {
+    check_friction(mu)?;
+    if rows.ncols() != 3 * contacts.len() || rows.nrows() != rhs.len() {
+        return Err(invalid(format!(
+            "constrained margin: {} contacts, rows {}×{}, {} right-hand sides",
+            contacts.len(),
+            rows.nrows(),
+            rows.ncols(),
+            rhs.len()
+        )));
+    }
+    let solution =
+        margin::margin_forces_with_rows(&ContactSet::new(contacts, scaling)?, mu, rows, rhs)?;
+    Ok(solution.map(MarginForces::from_stacked))
 }
 
 /// The minimum friction coefficient μ* (dimensionless) for force closure: the infimum of the μ

@@ -6,20 +6,31 @@
 //! ([`crate::quality::margin_forces`]); they are scaled to the requested total normal force F.
 //! A PD motor of stiffness K at rest against a blocked contact exerts τ = K (q_target − q), so
 //! the targets that produce those forces are q + K⁻¹ Jᵀ f, taken in the free coordinates u of
-//! the joint space (coupling followers move with their leaders: τ_u = Aᵀ Jᵀ f and
-//! K_u = Aᵀ K A, with A = ∂q/∂u). Contacts still apart from the surface (or in it) first
+//! the joint space (coupling followers and loop dependents move with the rest: τ_u = Aᵀ Jᵀ f
+//! and K_u = Aᵀ K A, with A = ∂q/∂u). Contacts still apart from the surface (or in it) first
 //! move onto it: the damped least-squares joint motion that changes each contact's distance
 //! along its normal by −d. F is lowered until every motor stays within its share of its effort
-//! limit; targets are then projected onto limits and tendons. The pregrasp moves every contact
-//! `pregrasp_clearance_m` off the surface along its normal the same way.
+//! limit; targets are then projected onto limits and tendons.
+//!
+//! Written for the hand's own actuators (`file_actuation`, as `six_axis_gravity/v10` drives a
+//! hand whose file declares them), K is the drive's: each actuator exerts F = wᵀ Δq at the
+//! grasp for target offsets Δq ([`crate::hand::Actuator::force_per_target`]) along its moment
+//! arms a, so T = Σ a wᵀ, and the springs' torques τ_s at the grasp are held too:
+//! (Aᵀ T A) Δu = Aᵀ (Jᵀ f − τ_s), with the two-joint tendons that carry a passive joint folded
+//! into A. Where the actuators drive fewer freedoms than u has, the forces are first sought
+//! among those they can exert (P Aᵀ (Jᵀ f − τ_s) = 0 over the directions P outside their
+//! reach, [`crate::quality::margin_forces_constrained`]); without such forces Δu is the
+//! least-squares match (pseudo-inverse). F is lowered until every actuator stays within its
+//! share of its force range. The pregrasp moves every contact `pregrasp_clearance_m` off the
+//! surface along its normal the same way.
 
 use nalgebra::{DMatrix, DVector, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspContact;
-use crate::hand::{HandModel, JointKind, JointSpace, KinematicState};
-use crate::quality::{Contact, WrenchScaling, margin_forces};
+use crate::hand::{HandModel, JointDrive, JointKind, JointSpace, KinematicState};
+use crate::quality::{Contact, WrenchScaling, margin_forces, margin_forces_constrained};
 
 /// Standard gravity (m/s²), for the object's weight.
 const GRAVITY_M_S2: f64 = 9.81;
@@ -56,6 +67,12 @@ pub struct SqueezeParams {
     /// Rigid bodies of the hand this close to the object (m) are the squeeze's contacts, each
     /// at its point closest to the surface.
     pub contact_distance_m: f64,
+    /// Write the targets for the hand's own actuators, as the validator's `file_actuation`
+    /// drives a hand whose file declares them (`six_axis_gravity/v10` and later): the forces
+    /// are those the actuators can exert through their moment arms, within their force and
+    /// control ranges, with the joints' springs. Off, or for a hand without actuators, they
+    /// are written for a motor of the stiffnesses above on every joint.
+    pub file_actuation: bool,
 }
 
 impl Default for SqueezeParams {
@@ -72,6 +89,7 @@ impl Default for SqueezeParams {
             effort_fraction: 0.8,
             pregrasp_clearance_m: 0.01,
             contact_distance_m: 0.005,
+            file_actuation: true,
         }
     }
 }
@@ -152,6 +170,11 @@ pub struct BalancedSqueeze {
     pub grip_n: f64,
     /// The friction margin s* of the contacts (N per N of mean normal force).
     pub margin: f64,
+    /// Whether the drive presses with exactly these forces: a motor on every joint, or
+    /// actuators whose reach the forces were chosen within. False where fewer actuators
+    /// than freedoms cannot balance any forces at these contacts: the targets are then the
+    /// least-squares match, and the mechanism settles elsewhere.
+    pub actuated_equilibrium: bool,
 }
 
 /// One contact as the squeeze sees it: its link, the hand point (world, m), the inward normal,
@@ -191,12 +214,27 @@ pub fn balanced_squeeze(
             })
         })
         .collect::<Option<_>>()?;
-    let solution =
-        margin_forces(&on_surface, params.friction, &WrenchScaling::default()).ok()??;
+    let coords = FreeCoordinates::new(hand, space, q);
+    let drive = SqueezeDrive::new(hand, space, q, params);
+    let requested = params.grip_weights * params.object_mass_kg * GRAVITY_M_S2;
+    let scaling = WrenchScaling::default();
+    // Through fewer actuators than freedoms, the forces must also leave no joint torque the
+    // actuators cannot exert: P (Jᵀ f − τ_springs) = 0 over the directions P they miss.
+    let actuated = drive.missed_directions(&coords).and_then(|missed| {
+        let (rows, rhs) = drive.actuation_rows(hand, state, &contacts, &missed, requested);
+        margin_forces_constrained(&on_surface, params.friction, &scaling, &rows, &rhs)
+            .ok()
+            .flatten()
+            .filter(|s| s.margin > 0.0)
+    });
+    let actuated_equilibrium = actuated.is_some() || drive.diagonal.is_some();
+    let solution = match actuated {
+        Some(solution) => solution,
+        None => margin_forces(&on_surface, params.friction, &scaling).ok()??,
+    };
     if solution.margin <= 0.0 {
         return None;
     }
-    let coords = FreeCoordinates::new(hand, space, q);
     // Joint torques per newton of grip: τ_q = Jᵀ f̂ / n (f̂ has mean normal force 1 N).
     let per_newton = 1.0 / contacts.len() as f64;
     let mut torque_q = vec![0.0; hand.jacobian_cols()];
@@ -209,28 +247,8 @@ pub fn balanced_squeeze(
             &mut torque_q,
         );
     }
-    let stiffness: Vec<f64> = (0..hand.dof())
-        .map(|k| match hand.dof_joint(k).kind {
-            JointKind::Prismatic => params.prismatic_stiffness_n_per_m,
-            _ => params.revolute_stiffness_nm_per_rad,
-        })
-        .collect();
-    let press_per_newton = coords.compliant_motion(&torque_q[6..], &stiffness)?;
-    // Each motor's torque per newton of grip, K_k (A Δu)_k, against its share of its limit.
-    let requested = params.grip_weights * params.object_mass_kg * GRAVITY_M_S2;
-    let grip_n = (0..hand.dof()).fold(requested, |grip, k| {
-        let torque = (stiffness[k] * press_per_newton[k]).abs();
-        let joint = hand.dof_joint(k);
-        let limit = joint.effort.unwrap_or(match joint.kind {
-            JointKind::Prismatic => params.prismatic_max_force_n,
-            _ => params.revolute_max_torque_nm,
-        });
-        if torque > 0.0 {
-            grip.min(params.effort_fraction * limit / torque)
-        } else {
-            grip
-        }
-    });
+    let press = drive.press(&coords, &torque_q[6..])?;
+    let grip_n = drive.grip_within_bounds(&press, requested);
     let to_surface: Vec<f64> = contacts.iter().map(|c| -c.distance).collect();
     let clearance: Vec<f64> = contacts
         .iter()
@@ -243,7 +261,7 @@ pub fn balanced_squeeze(
         space.project(&mut t);
         t
     };
-    let squeeze = targets(&|k| reach[k] + grip_n * press_per_newton[k]);
+    let squeeze = targets(&|k| reach[k] + grip_n * press.per_newton[k] + press.passive[k]);
     let pregrasp = targets(&|k| open[k]);
     Some(BalancedSqueeze {
         squeeze,
@@ -255,7 +273,256 @@ pub fn balanced_squeeze(
             .collect(),
         grip_n,
         margin: solution.margin,
+        actuated_equilibrium,
     })
+}
+
+/// A source of joint torque the squeeze's targets set: at rest at the grasp it exerts
+/// F = wᵀ Δq (N or N·m) for target offsets Δq, along moment arms a (joint torques a F),
+/// within `bounds`.
+struct DriveElement {
+    arms: Vec<(usize, f64)>,
+    per_target: Vec<(usize, f64)>,
+    bounds: [f64; 2],
+}
+
+impl DriveElement {
+    /// A joint's own motor: arm 1, stiffness `stiffness`, within ±`limit`.
+    fn joint_motor(k: usize, stiffness: f64, limit: f64) -> Self {
+        Self {
+            arms: vec![(k, 1.0)],
+            per_target: vec![(k, stiffness)],
+            bounds: [-limit, limit],
+        }
+    }
+
+    /// Its force for target offsets `motion` (N or N·m).
+    fn force(&self, motion: &[f64]) -> f64 {
+        self.per_target.iter().map(|&(k, w)| w * motion[k]).sum()
+    }
+}
+
+/// The squeeze's joint motion: per newton of grip, and at zero grip (what the springs need
+/// to be held at the grasp), rad or m per configuration entry.
+struct Press {
+    per_newton: Vec<f64>,
+    passive: Vec<f64>,
+}
+
+/// What the squeeze's targets drive: a motor of the protocol's stiffness on every joint, or
+/// the hand's own actuators ([`crate::hand::JointDrive`]).
+struct SqueezeDrive {
+    elements: Vec<DriveElement>,
+    /// The motors' stiffnesses when every joint has its own.
+    diagonal: Option<Vec<f64>>,
+    /// Two-joint limited tendons whose window joint nothing drives: the file's actuation
+    /// carries that joint with the other, `(follower, leader, coefficient, offset)`
+    /// ([`HandModel::tendon_couplings`]).
+    tendon_coupled: Vec<(usize, usize, f64, f64)>,
+    /// The springs' joint torques at the grasp (N·m or N).
+    spring_torque: Vec<f64>,
+}
+
+impl SqueezeDrive {
+    fn new(hand: &HandModel, space: &JointSpace, q: &[f64], params: &SqueezeParams) -> Self {
+        let stiffness: Vec<f64> = (0..hand.dof())
+            .map(|k| match hand.dof_joint(k).kind {
+                JointKind::Prismatic => params.prismatic_stiffness_n_per_m,
+                _ => params.revolute_stiffness_nm_per_rad,
+            })
+            .collect();
+        let limit = |k: usize| {
+            let joint = hand.dof_joint(k);
+            joint.effort.unwrap_or(match joint.kind {
+                JointKind::Prismatic => params.prismatic_max_force_n,
+                _ => params.revolute_max_torque_nm,
+            })
+        };
+        let share = |[lo, hi]: [f64; 2]| [lo * params.effort_fraction, hi * params.effort_fraction];
+        if !(params.file_actuation && hand.drives_itself()) {
+            let elements = (0..hand.dof())
+                .map(|k| {
+                    let mut motor = DriveElement::joint_motor(k, stiffness[k], limit(k));
+                    motor.bounds = share(motor.bounds);
+                    motor
+                })
+                .collect();
+            return Self {
+                elements,
+                diagonal: Some(stiffness),
+                tendon_coupled: Vec::new(),
+                spring_torque: vec![0.0; hand.dof()],
+            };
+        }
+        let drives = hand.joint_drives(space);
+        let mut elements: Vec<DriveElement> = hand
+            .actuators
+            .iter()
+            .map(|a| DriveElement {
+                arms: a.moment_arms(),
+                per_target: a.force_per_target(&stiffness),
+                bounds: share(a.force_bounds()),
+            })
+            .collect();
+        for (k, drive) in drives.iter().enumerate() {
+            if *drive == JointDrive::FollowerMotor {
+                let mut motor = DriveElement::joint_motor(k, stiffness[k], limit(k));
+                motor.bounds = share(motor.bounds);
+                elements.push(motor);
+            }
+        }
+        Self {
+            elements,
+            diagonal: None,
+            tendon_coupled: hand.tendon_couplings(&drives),
+            spring_torque: (0..hand.dof())
+                .map(|k| {
+                    hand.dof_joint(k)
+                        .spring
+                        .map_or(0.0, |s| -s.stiffness * (q[k] - s.reference))
+                })
+                .collect(),
+        }
+    }
+
+    /// The joint motion whose drive torques, at rest against the blocked contacts, are the
+    /// joint torques `torque` per newton of grip (and hold the springs at zero grip). With a
+    /// motor on every joint it is exact; through fewer actuators than free coordinates it is
+    /// the least-squares match over the motions they can drive (the fingers then settle
+    /// where the mechanism balances). `None` when nothing drives the contacts.
+    fn press(&self, coords: &FreeCoordinates, torque: &[f64]) -> Option<Press> {
+        if let Some(stiffness) = &self.diagonal {
+            return Some(Press {
+                per_newton: coords.compliant_motion(torque, stiffness)?,
+                passive: vec![0.0; torque.len()],
+            });
+        }
+        let (t_u, a) = self.coordinate_stiffness(coords);
+        let largest = t_u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if t_u.is_empty() || largest == 0.0 {
+            return None;
+        }
+        let inverse = t_u.svd(true, true).pseudo_inverse(1e-9 * largest).ok()?;
+        let motion = |joint_torque: DVector<f64>| {
+            (&a * (&inverse * (a.transpose() * joint_torque)))
+                .as_slice()
+                .to_vec()
+        };
+        let per_newton = motion(DVector::from_column_slice(torque));
+        let passive = motion(-DVector::from_column_slice(&self.spring_torque));
+        Some(Press {
+            per_newton,
+            passive,
+        })
+    }
+
+    /// The coordinates the drive moves in, A′ = ∂q/∂u′ (the free coordinates less the
+    /// tendon-coupled followers, which move with their leaders), and the drive torques per
+    /// target offset in them, A′ᵀ T A′: returns (A′ᵀ T A′, A′).
+    fn coordinate_stiffness(&self, coords: &FreeCoordinates) -> (DMatrix<f64>, DMatrix<f64>) {
+        let followers: Vec<usize> = self.tendon_coupled.iter().map(|c| c.0).collect();
+        let columns: Vec<usize> = (0..coords.free.len())
+            .filter(|&c| !followers.contains(&coords.free[c]))
+            .collect();
+        let mut a = coords.a.select_columns(&columns);
+        for &(follower, leader, coefficient, _) in &self.tendon_coupled {
+            let row = a.row(leader) * coefficient;
+            a.row_mut(follower).copy_from(&row);
+        }
+        // T = Σ a wᵀ: drive torques per target offset.
+        let dof = coords.a.nrows();
+        let mut t = DMatrix::zeros(dof, dof);
+        for e in &self.elements {
+            for &(i, arm) in &e.arms {
+                for &(j, w) in &e.per_target {
+                    t[(i, j)] += arm * w;
+                }
+            }
+        }
+        (a.transpose() * t * &a, a)
+    }
+
+    /// Pᵀ A′ᵀ (directions × dof): the joint-torque directions, over the coordinates u′, that
+    /// the drive cannot exert (an orthonormal basis of the complement of the range of
+    /// A′ᵀ T A′); `None` when it exerts every one (a motor on every joint, or as many
+    /// actuated freedoms as free ones).
+    fn missed_directions(&self, coords: &FreeCoordinates) -> Option<DMatrix<f64>> {
+        if self.diagonal.is_some() {
+            return None;
+        }
+        let (t_u, a) = self.coordinate_stiffness(coords);
+        let largest = t_u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if t_u.is_empty() || largest == 0.0 {
+            return None;
+        }
+        let svd = t_u.clone().svd(true, false);
+        let u = svd.u?;
+        let missed: Vec<usize> = (0..t_u.nrows())
+            .filter(|&i| svd.singular_values[i] <= 1e-9 * largest)
+            .collect();
+        if missed.is_empty() {
+            return None;
+        }
+        Some(u.select_columns(&missed).transpose() * a.transpose())
+    }
+
+    /// The equalities `rows · f = rhs` on the margin programme's forces (mean normal force
+    /// 1 N, so the springs' torques scale by n / `grip_n`) that leave no torque along the
+    /// `missed` directions: P A′ᵀ (Jᵀ f − τ_springs) = 0, each row scaled to unit norm.
+    fn actuation_rows(
+        &self,
+        hand: &HandModel,
+        state: &KinematicState,
+        contacts: &[SqueezeContact],
+        missed: &DMatrix<f64>,
+        grip_n: f64,
+    ) -> (DMatrix<f64>, Vec<f64>) {
+        let mut jt = DMatrix::zeros(hand.dof(), 3 * contacts.len());
+        for (i, c) in contacts.iter().enumerate() {
+            for axis in 0..3 {
+                let mut column = vec![0.0; hand.jacobian_cols()];
+                hand.add_jacobian_transpose(
+                    state,
+                    c.link,
+                    &c.hand_point,
+                    &Vector3::ith(axis, 1.0),
+                    &mut column,
+                );
+                jt.column_mut(3 * i + axis).copy_from_slice(&column[6..]);
+            }
+        }
+        let mut rows = missed * jt;
+        let spring = missed * DVector::from_column_slice(&self.spring_torque);
+        let mut rhs: Vec<f64> = spring
+            .iter()
+            .map(|t| t * contacts.len() as f64 / grip_n)
+            .collect();
+        for (r, value) in rhs.iter_mut().enumerate() {
+            let norm = rows.row(r).norm();
+            if norm > 0.0 {
+                rows.row_mut(r).scale_mut(1.0 / norm);
+                *value /= norm;
+            }
+        }
+        (rows, rhs)
+    }
+
+    /// The largest grip (N) up to `requested` at which every element stays within its
+    /// bounds (never below 0).
+    fn grip_within_bounds(&self, press: &Press, requested: f64) -> f64 {
+        self.elements.iter().fold(requested, |grip, e| {
+            let per_newton = e.force(&press.per_newton);
+            let passive = e.force(&press.passive);
+            let bound = if per_newton > 0.0 {
+                (e.bounds[1] - passive) / per_newton
+            } else if per_newton < 0.0 {
+                (e.bounds[0] - passive) / per_newton
+            } else {
+                return grip;
+            };
+            grip.min(bound.max(0.0))
+        })
+    }
 }
 
 /// The free coordinates u of the joint space at `q` (coupling leaders and uncoupled joints)
@@ -328,7 +595,7 @@ impl FreeCoordinates {
 mod tests {
     use super::*;
     use crate::hand::HandLoadOptions;
-    use nalgebra::Isometry3;
+    use nalgebra::{Isometry3, Point3, Vector3};
 
     /// The jaw fixture with both fingers `opening` m from the centre plane: the hand, its
     /// joint space, its kinematics and its joint values.
@@ -427,6 +694,161 @@ mod tests {
         );
         let net: Vector3<f64> = limited.forces.iter().sum();
         assert!(net.norm() < 1e-6, "net force {net:?}");
+    }
+
+    /// Through the linkage gripper's one tendon servo (arms 0.5 on each driver, kp 2, force
+    /// ±1 N·m), the squeeze's servo force F does the contacts' and the rocker springs'
+    /// virtual work along the mechanism's one freedom, F δL = Σ fᵢ·δxᵢ + Σ k (q − q₀) δq
+    /// (loops closed, drivers tied), and the grip falls until F is 0.8 of its force range.
+    #[test]
+    fn through_a_tendon_servo_the_squeeze_does_the_contacts_virtual_work() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/fixtures/hands/linkage_gripper.xml"
+        );
+        let hand = HandModel::load(path, &HandLoadOptions::default()).unwrap();
+        let space = JointSpace::new(&hand);
+        let drivers: Vec<usize> = ["left_driver_joint", "right_driver_joint"]
+            .iter()
+            .map(|n| hand.joints[hand.joint_index(n).unwrap()].dof_index.unwrap())
+            .collect();
+        let pose_at = |driver: f64| {
+            let mut q = vec![0.0; hand.dof()];
+            for &k in &drivers {
+                q[k] = driver;
+            }
+            hand.close_loops(&mut q);
+            q
+        };
+        let q = pose_at(0.3);
+        let mut state = hand.new_state();
+        hand.update_state(&Isometry3::identity(), &q, &mut state)
+            .unwrap();
+        let on_pad = Point3::new(0.0, -0.004, 0.03);
+        let points_at = |q: &[f64]| {
+            let mut poses = Vec::new();
+            hand.forward_kinematics(&Isometry3::identity(), q, &mut poses)
+                .unwrap();
+            ["right_finger", "left_finger"]
+                .map(|name| poses[hand.link_index(name).unwrap()] * on_pad)
+        };
+        let points = points_at(&q);
+        let contacts: Vec<GraspContact> = ["right_finger", "left_finger"]
+            .iter()
+            .zip(&points)
+            .map(|(link, p)| GraspContact {
+                link: link.to_string(),
+                point: [p.x, p.y, p.z],
+                normal: [0.0, p.y.signum(), 0.0],
+                distance: 0.0,
+            })
+            .collect();
+        let params = SqueezeParams::default();
+        assert!(params.file_actuation);
+        let b = balanced_squeeze(&hand, &space, &state, &q, &contacts, &params).unwrap();
+        let servo = &hand.actuators[0];
+        let force = servo.force_towards(&q, &b.squeeze, &vec![2.0; hand.dof()]);
+        assert!(
+            (force.abs() - 0.8).abs() < 1e-9,
+            "servo force {force} N·m, grip {} N",
+            b.grip_n
+        );
+        let step = 1e-6;
+        let moved = pose_at(0.3 + step);
+        let along = servo.length(&moved) - servo.length(&q);
+        let work: f64 = points_at(&moved)
+            .iter()
+            .zip(&points)
+            .zip(&b.forces)
+            .map(|((after, before), f)| f.dot(&(after - before)))
+            .sum::<f64>()
+            + (0..hand.dof())
+                .filter_map(|k| {
+                    let spring = hand.dof_joint(k).spring?;
+                    Some(spring.stiffness * (q[k] - spring.reference) * (moved[k] - q[k]))
+                })
+                .sum::<f64>();
+        assert!(
+            (force * along - work).abs() < 1e-5 * work.abs(),
+            "F δL = {} J, Σ f·δx = {work} J",
+            force * along
+        );
+    }
+
+    /// The tendon gripper has six freedoms and one motor: the squeeze's motor force is the
+    /// least-squares match, F = aᵀ (Jᵀ f − τ_springs) / aᵀa over the flexor's moment arms a,
+    /// of the joint torques its contact forces need; where no balanced forces at these
+    /// contacts lie in the motor's reach, the record says so.
+    #[test]
+    fn through_one_tendon_motor_the_squeeze_is_the_least_squares_match() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/fixtures/hands/tendon_gripper.xml"
+        );
+        let hand = HandModel::load(path, &HandLoadOptions::default()).unwrap();
+        let space = JointSpace::new(&hand);
+        let q = vec![0.1; hand.dof()];
+        let mut state = hand.new_state();
+        hand.update_state(&Isometry3::identity(), &q, &mut state)
+            .unwrap();
+        let mut poses = Vec::new();
+        hand.forward_kinematics(&Isometry3::identity(), &q, &mut poses)
+            .unwrap();
+        // Each finger's middle and distal phalanx touch, on their inner sides (local −y).
+        let contacts: Vec<GraspContact> =
+            ["right_middle", "right_distal", "left_middle", "left_distal"]
+                .iter()
+                .map(|link| {
+                    let pose = poses[hand.link_index(link).unwrap()];
+                    let p = pose * Point3::new(0.0, -0.008, 0.012);
+                    let outward = pose.rotation * Vector3::y();
+                    GraspContact {
+                        link: link.to_string(),
+                        point: [p.x, p.y, p.z],
+                        normal: [outward.x, outward.y, outward.z],
+                        distance: 0.0,
+                    }
+                })
+                .collect();
+        let b = balanced_squeeze(
+            &hand,
+            &space,
+            &state,
+            &q,
+            &contacts,
+            &SqueezeParams::default(),
+        )
+        .unwrap();
+        let mut torque = vec![0.0; hand.jacobian_cols()];
+        for (c, f) in contacts.iter().zip(&b.forces) {
+            let link = hand.link_index(&c.link).unwrap();
+            hand.add_jacobian_transpose(&state, link, &Point3::from(c.point), f, &mut torque);
+        }
+        let needed: Vec<f64> = (0..hand.dof())
+            .map(|k| {
+                let spring = hand.dof_joint(k).spring.unwrap();
+                torque[6 + k] + spring.stiffness * (q[k] - spring.reference)
+            })
+            .collect();
+        let motor = &hand.actuators[0];
+        let arms = motor.moment_arms();
+        let norm2: f64 = arms.iter().map(|(_, a)| a * a).sum();
+        let matched: f64 = arms.iter().map(|&(k, a)| a * needed[k]).sum::<f64>() / norm2;
+        let force = motor.force_towards(&q, &b.squeeze, &vec![2.0; hand.dof()]);
+        assert!(
+            (force - matched).abs() < 1e-6 * matched.abs().max(1.0),
+            "motor {force} N, least squares {matched} N"
+        );
+        let residual: f64 = arms
+            .iter()
+            .map(|&(k, a)| (needed[k] - a * force).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert_eq!(
+            b.actuated_equilibrium,
+            residual < 1e-6,
+            "residual {residual} N·m"
+        );
     }
 
     /// One finger alone cannot balance: no squeeze (the validator's rule stands in).

@@ -70,6 +70,11 @@ pub struct IntegrationParams {
     /// Projected Gauss–Seidel passes over the constraints per substep
     /// (`num_internal_pgs_iterations`; dimensionless, ≥ 1).
     pub solver_pgs_iterations: usize,
+    /// Passes per substep for a hand with closed loops (0: `solver_pgs_iterations`). A loop's
+    /// joint carries the grip between two multibody links, and the passes' residual opens
+    /// it under load: the pinch of the fixture box by the linkage gripper (file actuation)
+    /// opens its loops by 0.16 mm (median) at 4 passes, 0.017 mm at 16 and 0.005 mm at 32.
+    pub loop_pgs_iterations: usize,
 }
 
 /// The hand's joints: one force-based PD motor per movable joint, and its couplings.

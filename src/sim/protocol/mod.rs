@@ -224,7 +224,7 @@ pub const DENSITY_RANGE_KG_M3: [f64; 2] = [1.0, 1e5];
 pub const MAX_GRAVITY_M_S2: f64 = 1000.0;
 
 /// The version [`ProtocolParams::default`] follows: `six_axis_gravity`'s newest.
-pub const CURRENT_VERSION: u32 = 9;
+pub const CURRENT_VERSION: u32 = 10;
 
 /// Every parameter of a validation run. `Default` is the current version of
 /// `six_axis_gravity`. In JSON the groups are flattened into one object (`{"friction": 0.6,
@@ -534,6 +534,12 @@ impl ProtocolParams {
                     "protocol parameter {name} = {value} must be within 1..={MAX_SOLVER_ITERATIONS}"
                 )));
             }
+        }
+        if i.loop_pgs_iterations > MAX_SOLVER_ITERATIONS {
+            return Err(invalid(format!(
+                "protocol parameter loop_pgs_iterations = {} must be within 0..={MAX_SOLVER_ITERATIONS}",
+                i.loop_pgs_iterations
+            )));
         }
         if !self.protocol.shape().six_directions && !(1..=MAX_DROP_STEPS).contains(&t.drop_steps) {
             return Err(invalid(format!(

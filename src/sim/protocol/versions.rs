@@ -275,6 +275,15 @@ const GRAVITY_VERSIONS: &[Version] = &[
         apply: |p| p.squeeze.record_squeeze = true,
         marks: |p| p.squeeze.record_squeeze,
     },
+    Version {
+        number: 10,
+        change: "the hand is driven as its file says (file_actuation): its actuators, springs and damping, linear couplings held as constraints; 32 solver passes for hands with loops",
+        apply: |p| {
+            p.motors.file_actuation = true;
+            p.integration.loop_pgs_iterations = 32;
+        },
+        marks: |p| p.motors.file_actuation,
+    },
 ];
 
 /// Every parameter of `six_axis_gravity/v1` (or `drop/v1`).
@@ -302,6 +311,7 @@ fn gravity_v1(kind: ProtocolKind) -> ProtocolParams {
             dt_s,
             solver_iterations,
             solver_pgs_iterations: 1,
+            loop_pgs_iterations: 0,
         },
         motors: MotorParams {
             revolute_stiffness_nm_per_rad: 2.0,

@@ -16,19 +16,21 @@
 //!   where the motor has stiffness K, else a constant force), since one PD per joint cannot
 //!   couple the joints as the tendon does.
 //! - Joints no actuator drives are passive: their spring, if any, and the file's damping.
-//!   Coupling followers keep the protocol's motor aimed at their leaders' targets (that motor
-//!   is how a follower follows), and a loop's dependent joints are carried by the loop.
+//!   Followers of linear couplings are held to their leaders by the coupling, a constraint
+//!   between the two coordinates (actuators on them still pull); followers of non-linear
+//!   joint equalities keep the protocol's motor aimed at their leaders' targets; a loop's
+//!   dependent joints are carried by the loop ([`JointDrive`]).
 //! - Controls. The protocol's phases give joint targets (the squeeze's, the approach's
-//!   waypoints); a servo's control is the one whose zero-force length is the targets' (within
-//!   its control range); a constant-force actuator's is the force that best matches, along
-//!   its moment arms, the torques the protocol's motors would exert from the grasp towards the
-//!   targets.
+//!   waypoints); every actuator takes the control that makes it exert, at the grasp, the
+//!   force `crate::hand`'s drive rule gives towards the targets ([`Actuator::force_towards`]):
+//!   a servo's zero-force length is then the targets', a constant-force actuator matches the
+//!   protocol's motor torques along its moment arms.
 
 use std::sync::Arc;
 
 use rapier3d_f64::prelude::*;
 
-use crate::hand::{Actuator, HandModel, JointKind, JointSpace, Transmission};
+use crate::hand::{Actuator, HandModel, JointDrive, JointKind, Transmission};
 use crate::sim::protocol::ProtocolParams;
 
 use super::Scene;
@@ -71,28 +73,18 @@ pub(crate) struct FileDrive {
 }
 
 impl FileDrive {
-    /// The drive of `hand` under `params` at the grasp `q` aiming at `targets`; `None` when
-    /// the protocol drives the hand itself (`file_actuation` off, or no actuator in the file).
+    /// The drive of `hand` under `params` at the grasp `q` aiming at `targets`, each joint
+    /// held as `drives` says (call it when [`drives_by_file`]).
     pub fn new(
         hand: &HandModel,
+        drives: &[JointDrive],
         q: &[f64],
         targets: &[f64],
         params: &ProtocolParams,
-    ) -> Option<FileDrive> {
-        if !params.motors.file_actuation || hand.actuators.is_empty() {
-            return None;
-        }
-        let space = JointSpace::new(hand);
-        let dependent = hand.loop_dependent();
-        let driven: Vec<bool> = (0..hand.dof())
-            .map(|k| {
-                hand.actuators
-                    .iter()
-                    .any(|a| a.moment_arms().iter().any(|&(j, arm)| j == k && arm != 0.0))
-            })
-            .collect();
-        let protocol_motor = (0..hand.dof())
-            .map(|k| !space.free[k] && !dependent.contains(&k) && !driven[k])
+    ) -> FileDrive {
+        let protocol_motor = drives
+            .iter()
+            .map(|d| *d == JointDrive::FollowerMotor)
             .collect();
         let (damping, protocol_stiffness) = (0..hand.dof())
             .map(|k| {
@@ -124,30 +116,15 @@ impl FileDrive {
             targets: targets.to_vec(),
         };
         drive.aim(targets);
-        Some(drive)
+        drive
     }
 
     /// Every actuator's control for the joint `targets` (see the module documentation).
     fn aim(&mut self, targets: &[f64]) {
         self.targets = targets.to_vec();
         for (a, control) in self.actuators.iter().zip(&mut self.controls) {
-            let arms = a.moment_arms();
-            let wanted = if a.bias[1] != 0.0 {
-                // zero force at L(targets): gain·ctrl + b₀ + b₁ L = 0
-                let length: f64 = arms.iter().map(|&(k, arm)| arm * targets[k]).sum();
-                -(a.bias[0] + a.bias[1] * length) / a.gain
-            } else {
-                let (along, norm2) = arms.iter().fold((0.0, 0.0), |(s, n), &(k, arm)| {
-                    let torque = self.protocol_stiffness[k] * (targets[k] - self.grasp[k]);
-                    (s + arm * torque, n + arm * arm)
-                });
-                let force = if norm2 > 0.0 { along / norm2 } else { 0.0 };
-                (force - a.bias[0]) / a.gain
-            };
-            *control = match a.ctrl_range {
-                Some([lo, hi]) => wanted.clamp(lo, hi),
-                None => wanted,
-            };
+            let force = a.force_towards(&self.grasp, targets, &self.protocol_stiffness);
+            *control = a.control_for(force, &self.grasp);
         }
     }
 
@@ -277,6 +254,12 @@ impl FileDrive {
         }
         torques
     }
+}
+
+/// Whether the file's actuators drive `hand` under `params` (`file_actuation` on and the
+/// file declares actuators); linear couplings are then held as constraints.
+pub(crate) fn drives_by_file(hand: &HandModel, params: &ProtocolParams) -> bool {
+    params.motors.file_actuation && hand.drives_itself()
 }
 
 impl Scene {

@@ -5,7 +5,7 @@ use nalgebra::Isometry3;
 use rapier3d_f64::prelude::*;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
-use crate::hand::{Coupling, HandModel, JointKind, LoopKind};
+use crate::hand::{HandModel, JointKind, LoopKind};
 use crate::math::{to_parry_pose, to_parry_vector};
 use crate::sim::protocol::ProtocolParams;
 
@@ -211,7 +211,10 @@ impl Scene {
 
 /// Inserts every movable joint of `hand` as a multibody joint (a multibody per subtree on the
 /// fixed root, on a fixed anchor at its parent's pose; subtrees tied by couplings held as
-/// constraints share one), the couplings, and the protocol's passive damping. `bodies`: the
+/// constraints share one), the couplings, and the protocol's passive damping.
+/// `file_couplings`: when the file's actuators drive the hand, its two-joint tendons held as
+/// couplings (`(follower, leader, coefficient, offset)`); its linear couplings are then
+/// constraints too. `bodies`: the
 /// links' weld hosts, poses in their hosts' frames and Rapier bodies. The motor of every
 /// configuration entry.
 pub(super) fn insert_joints(
@@ -221,14 +224,20 @@ pub(super) fn insert_joints(
     (hosts, offsets, link_bodies): (&[usize], &[Isometry3<f64>], &[RigidBodyHandle]),
     targets: &[f64],
     params: &ProtocolParams,
+    file_couplings: Option<&[(usize, usize, f64, f64)]>,
 ) -> Result<Vec<DofMotor>> {
     // Linear couplings (mimic, linear joint equality) held as constraints between two
-    // coordinates of one multibody (`constrain_couplings`): the subtrees they tie share one.
-    let exact_couplings: Vec<(usize, usize, f64, f64)> = if params.motors.constrain_couplings {
-        hand.couplings.iter().filter_map(Coupling::linear).collect()
-    } else {
-        Vec::new()
-    };
+    // coordinates of one multibody (`constrain_couplings`, or the file's actuators drive the
+    // hand: its followers then have no motor of their own): the subtrees they tie share one.
+    let mut exact_couplings: Vec<(usize, usize, f64, f64)> =
+        if params.motors.constrain_couplings || file_couplings.is_some() {
+            hand.linear_couplings()
+        } else {
+            Vec::new()
+        };
+    if let Some(tendons) = file_couplings {
+        exact_couplings.extend_from_slice(tendons);
+    }
     let shared_groups = shared_subtree_groups(hand, hosts, &exact_couplings);
     let loop_dependent = hand.loop_dependent();
     let mut group_anchors: Vec<Option<(RigidBodyHandle, usize)>> = vec![None; hand.dof()];

@@ -78,7 +78,10 @@ impl Scene {
         let mut link_poses = Vec::new();
         hand.forward_kinematics(root, q, &mut link_poses)?;
         let self_contacts = SelfContactFilter::new(hand, &link_poses);
-        let mut sets = Sets::new(integration_parameters(params), self_contacts);
+        let mut sets = Sets::new(
+            integration_parameters(params, !hand.loops.is_empty()),
+            self_contacts,
+        );
         let (object_body, object_collider) = insert_object(&mut sets, object, params);
         let static_hand = params.protocol.shape().sequence == Sequence::StaticHand;
         let HandBodies {
@@ -86,6 +89,16 @@ impl Scene {
             offsets,
             link_bodies,
         } = insert_hand_bodies(&mut sets, hand, &link_poses, static_hand, params);
+        let file_drives = (!static_hand && actuation::drives_by_file(hand, params))
+            .then(|| hand.joint_drives(&crate::hand::JointSpace::new(hand)));
+        // Each tendon coupling keeps the tendon at its length in the grasp (within its range).
+        let tendon_couplings: Option<Vec<(usize, usize, f64, f64)>> =
+            file_drives.as_deref().map(|drives| {
+                hand.tendon_couplings(drives)
+                    .into_iter()
+                    .map(|(f, l, c, _)| (f, l, c, q[f] - c * q[l]))
+                    .collect()
+            });
         let (motors, loops) = if static_hand {
             (Vec::new(), Vec::new())
         } else {
@@ -96,6 +109,7 @@ impl Scene {
                 (&hosts, &offsets, &link_bodies),
                 targets,
                 params,
+                tendon_couplings.as_deref(),
             )?;
             (
                 motors,
@@ -118,18 +132,23 @@ impl Scene {
             motors,
             // (a static hand has no joints to limit)
             tendon_windows: if params.motors.enforce_tendons && !static_hand {
+                // (a tendon the file's actuation holds as a coupling needs no window)
+                let coupled: Vec<usize> = tendon_couplings
+                    .as_deref()
+                    .map_or(Vec::new(), |t| t.iter().map(|c| c.0).collect());
                 tendon_windows(hand)
+                    .into_iter()
+                    .filter(|w| !coupled.contains(&w.joint))
+                    .collect()
             } else {
                 Vec::new()
             },
             soft_contacts: SoftContacts::new(params),
             loops,
             max_loop_gap_m: 0.0,
-            file_drive: if static_hand {
-                None
-            } else {
-                FileDrive::new(hand, q, targets, params)
-            },
+            file_drive: file_drives
+                .as_deref()
+                .map(|drives| FileDrive::new(hand, drives, q, targets, params)),
         };
         if let Some(drive) = &scene.file_drive {
             drive.apply_motors(&mut scene.sets.multibody_joints, &scene.motors);

@@ -109,12 +109,20 @@ pub(super) fn quiet_rapier_panics() {
 }
 
 /// Integration parameters of the protocol: stiff contacts for centimetre-scale grasps and
-/// no contact recycling, so that manifold distances stay fresh for reporting.
-pub(crate) fn integration_parameters(params: &ProtocolParams) -> IntegrationParameters {
+/// no contact recycling, so that manifold distances stay fresh for reporting; a hand with
+/// closed loops (`looped`) takes the protocol's passes for loops.
+pub(crate) fn integration_parameters(
+    params: &ProtocolParams,
+    looped: bool,
+) -> IntegrationParameters {
+    let passes = match params.integration.loop_pgs_iterations {
+        n if looped && n > 0 => n,
+        _ => params.integration.solver_pgs_iterations,
+    };
     let mut p = IntegrationParameters {
         dt: params.integration.dt_s,
         num_solver_iterations: params.integration.solver_iterations,
-        num_internal_pgs_iterations: params.integration.solver_pgs_iterations,
+        num_internal_pgs_iterations: passes,
         contact_recycling: false,
         // Per-point Coulomb friction for contacts with fixed hand links too (multibody links
         // always use it): the reported friction forces are read per contact point.
@@ -146,6 +154,7 @@ mod tests {
                 dt_s: 1.0 / 100.0,
                 solver_iterations: 5,
                 solver_pgs_iterations: 3,
+                loop_pgs_iterations: 32,
             },
             contacts: ContactParams {
                 prediction_distance_m: 0.004,
@@ -154,7 +163,7 @@ mod tests {
             },
             ..ProtocolParams::default()
         };
-        let rapier = integration_parameters(&params);
+        let rapier = integration_parameters(&params, false);
         assert_eq!(rapier.dt, 0.01);
         assert_eq!(
             (
@@ -167,5 +176,7 @@ mod tests {
         assert_eq!(rapier.normalized_max_corrective_velocity, 0.5);
         assert_eq!(rapier.length_unit, 1.0);
         assert!(!rapier.contact_recycling);
+        let looped = integration_parameters(&params, true);
+        assert_eq!(looped.num_internal_pgs_iterations, 32);
     }
 }

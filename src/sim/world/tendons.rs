@@ -45,17 +45,10 @@ impl TendonWindow {
 /// The tendon windows of `hand`: one per limited fixed tendon, on its joint with a non-zero
 /// coefficient that comes last in the kinematic tree's topological order.
 pub(crate) fn tendon_windows(hand: &HandModel) -> Vec<TendonWindow> {
-    let depth = |k: usize| {
-        let ji = hand.movable_joints[k];
-        hand.topological_order.iter().position(|&j| j == ji)
-    };
     hand.limited_tendons()
         .filter_map(|(terms, range)| {
-            let (chosen, &(joint, coef)) = terms
-                .iter()
-                .enumerate()
-                .filter(|(_, (_, a))| *a != 0.0)
-                .max_by_key(|(_, (k, _))| depth(*k))?;
+            let chosen = hand.tendon_window_term(terms)?;
+            let (joint, coef) = terms[chosen];
             let limited = hand.dof_joint(joint);
             Some(TendonWindow {
                 joint,
