@@ -12,7 +12,7 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;
 use crate::mesh::ObjectModel;
 use crate::service::catalog::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
-use crate::service::commands::SynthOptions;
+use crate::service::commands::{SynthOptions, squeeze_written_for};
 use crate::sim::{ProtocolParams, validate_grasps, while_preparing_object};
 use crate::synth::{SynthParams, summarize_run, synthesize};
 
@@ -181,6 +181,10 @@ fn run_case(
         )
     };
     let synthesis_label = label("synthesize");
+    // (written for the first protocol's drive; the others press the same records)
+    let params = &protocols
+        .first()
+        .map_or_else(|| params.clone(), |p| squeeze_written_for(params, p));
     let output = while_preparing_object(&object, || {
         synthesize(
             &hand,

@@ -351,6 +351,17 @@ pub fn run_synthesis(
     ))
 }
 
+/// `synth` with its balanced squeeze written for the drive `protocol` validates with: the
+/// hand's own actuators where the protocol drives the hand as its file says
+/// (`file_actuation`, `six_axis_gravity/v10` on), else the protocol's per-joint motors. A
+/// squeeze written for one drive and pressed by the other gives other forces (v9 with
+/// records written for file actuation: Allegro held 80 of 171 grasps, 129 with its own).
+pub fn squeeze_written_for(synth: &SynthParams, protocol: &ProtocolParams) -> SynthParams {
+    let mut params = synth.clone();
+    params.squeeze.file_actuation = protocol.motors.file_actuation;
+    params
+}
+
 /// Which synthesized grasps `synthesize_and_validate` validates: those that passed the
 /// synthesis filter (the others are known not to be grasps).
 pub const VALIDATED_GRASPS: &str = "passed_filter";
@@ -382,6 +393,7 @@ pub fn synthesize_and_validate(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<Value> {
+    let synth = &squeeze_written_for(synth, protocol);
     let (synthesis, output) = while_preparing_object(object, || {
         run_synthesis(
             hand_label,
@@ -513,7 +525,7 @@ pub fn synthesize_until_held(
         let params = SynthParams {
             count: batch,
             seed: round_seed(synth.seed, rounds.len()),
-            ..synth.clone()
+            ..squeeze_written_for(synth, protocol)
         };
         let output = while_preparing_object(object, || {
             synthesize(hand, object, &params, &|_, _| {}, cancel)
@@ -606,6 +618,67 @@ mod tests {
 
     fn fields(doc: Value) -> serde_json::Map<String, Value> {
         doc.as_object().expect("an object").clone()
+    }
+
+    /// A job that synthesizes and validates writes each record's squeeze for the drive its
+    /// protocol presses with: the five-finger fixture's own servos under v10, v9's motor on
+    /// every joint under v9 (its DIP followers then have motors of their own, so the two
+    /// squeezes differ).
+    #[test]
+    fn a_validating_job_writes_the_squeeze_for_its_protocols_drive() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures");
+        let hand = HandModel::load(
+            format!("{dir}/hands/five_finger.xml"),
+            &crate::hand::HandLoadOptions::default(),
+        )
+        .unwrap();
+        let object =
+            ObjectModel::load(std::path::Path::new(&format!("{dir}/objects/sphere.obj"))).unwrap();
+        let synth = SynthParams {
+            count: 3,
+            ..SynthParams::default()
+        };
+        let cancel = AtomicBool::new(false);
+        let squeezes = |doc: &Value| -> Vec<Value> {
+            doc["synthesis"]["grasps"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|g| g["squeeze_joints"].clone())
+                .collect()
+        };
+        let mut by_version = Vec::new();
+        for version in ["six_axis_gravity/v9", "six_axis_gravity/v10"] {
+            let protocol = ProtocolParams::named(version).unwrap();
+            let doc = synthesize_and_validate(
+                "h",
+                "o",
+                &hand,
+                &object,
+                &synth,
+                &protocol,
+                &|_, _, _| {},
+                &cancel,
+            )
+            .unwrap();
+            let written = synthesize(
+                &hand,
+                &object,
+                &squeeze_written_for(&synth, &protocol),
+                &|_, _| {},
+                &cancel,
+            )
+            .unwrap();
+            let expected: Vec<Value> = written
+                .grasps
+                .iter()
+                .map(|g| serde_json::to_value(&g.squeeze_joints).unwrap())
+                .collect();
+            assert_eq!(squeezes(&doc), expected, "{version}");
+            by_version.push(expected);
+        }
+        assert!(by_version[0].iter().any(|s| !s.is_null()));
+        assert_ne!(by_version[0], by_version[1]);
     }
 
     /// Fields not given take the named version's defaults, not the current version's; the name

@@ -71,7 +71,9 @@ pub struct SqueezeParams {
     /// drives a hand whose file declares them (`six_axis_gravity/v10` and later): the forces
     /// are those the actuators can exert through their moment arms, within their force and
     /// control ranges, with the joints' springs. Off, or for a hand without actuators, they
-    /// are written for a motor of the stiffnesses above on every joint.
+    /// are written for a motor of the stiffnesses above on every joint. A job that
+    /// validates what it synthesizes sets this from its protocol
+    /// (`service::commands::squeeze_written_for`).
     pub file_actuation: bool,
 }
 
