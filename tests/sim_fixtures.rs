@@ -484,7 +484,7 @@ fn linkage_gripper_pinching_the_box_holds_with_its_loops_closed() {
         let r = &out.results[0];
         assert_holds(r, &format!("linkage/box, {version}"));
         // The grip passes through the loops' joints, which the solver holds to within its
-        // passes' residual: v10 gives hands with loops 32 passes.
+        // residual: v10 integrates hands with loops in 20 substeps of 8 passes.
         let gap = r
             .max_loop_gap_m
             .expect("a hand with loops reports their gap");

@@ -127,6 +127,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
                 ..v10.motors.clone()
             },
             integration: IntegrationParams {
+                loop_solver_iterations: 0,
                 loop_pgs_iterations: 0,
                 ..v10.integration.clone()
             },

@@ -70,10 +70,14 @@ pub struct IntegrationParams {
     /// Projected Gauss–Seidel passes over the constraints per substep
     /// (`num_internal_pgs_iterations`; dimensionless, ≥ 1).
     pub solver_pgs_iterations: usize,
-    /// Passes per substep for a hand with closed loops (0: `solver_pgs_iterations`). A loop's
-    /// joint carries the grip between two multibody links, and the passes' residual opens
-    /// it under load: the pinch of the fixture box by the linkage gripper (file actuation)
-    /// opens its loops by 0.16 mm (median) at 4 passes, 0.017 mm at 16 and 0.005 mm at 32.
+    /// Substeps per step for a hand with closed loops (0: `solver_iterations`), and passes per
+    /// substep (`loop_pgs_iterations`, 0: `solver_pgs_iterations`). A loop's joint carries
+    /// the grip between two multibody links, and the solver's residual opens it under load
+    /// and in impacts: the linkage gripper's grasps of four fixture objects (file actuation,
+    /// 95 grasps) open their loops by up to 0.58 mm at 5 × 4, 0.75 mm (an impact; 0.080 mm
+    /// otherwise) at 5 × 32, 0.13 mm at 10 × 16 and 0.072 mm at 20 × 8.
+    pub loop_solver_iterations: usize,
+    /// See `loop_solver_iterations`.
     pub loop_pgs_iterations: usize,
 }
 

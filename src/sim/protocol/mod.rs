@@ -212,7 +212,8 @@ pub const MAX_SOLVER_ITERATIONS: usize = 64;
 pub const MAX_DROP_STEPS: usize = 100_000;
 
 /// Most solver substeps one grasp's protocol may take, all phases and trials run to their
-/// ends (the current six_axis_gravity takes 4 310, dexgraspbench/v1 13 152): the work a
+/// ends (the current six_axis_gravity takes 4 310, 17 240 for a hand with loops;
+/// dexgraspbench/v1 13 152): the work a
 /// protocol's settings can ask for per grasp, bounded before any simulation.
 pub const MAX_SUBSTEPS_PER_GRASP: usize = 1_000_000;
 
@@ -535,11 +536,15 @@ impl ProtocolParams {
                 )));
             }
         }
-        if i.loop_pgs_iterations > MAX_SOLVER_ITERATIONS {
-            return Err(invalid(format!(
-                "protocol parameter loop_pgs_iterations = {} must be within 0..={MAX_SOLVER_ITERATIONS}",
-                i.loop_pgs_iterations
-            )));
+        for (name, value) in [
+            ("loop_solver_iterations", i.loop_solver_iterations),
+            ("loop_pgs_iterations", i.loop_pgs_iterations),
+        ] {
+            if value > MAX_SOLVER_ITERATIONS {
+                return Err(invalid(format!(
+                    "protocol parameter {name} = {value} must be within 0..={MAX_SOLVER_ITERATIONS}"
+                )));
+            }
         }
         if !self.protocol.shape().six_directions && !(1..=MAX_DROP_STEPS).contains(&t.drop_steps) {
             return Err(invalid(format!(
@@ -570,13 +575,15 @@ impl ProtocolParams {
         if substeps > MAX_SUBSTEPS_PER_GRASP {
             return Err(invalid(format!(
                 "the protocol takes {substeps} solver substeps per grasp (phases × steps × \
-                 solver_iterations); at most {MAX_SUBSTEPS_PER_GRASP}"
+                 solver_iterations, or loop_solver_iterations if larger); at most \
+                 {MAX_SUBSTEPS_PER_GRASP}"
             )));
         }
         Ok(())
     }
 
-    /// Solver substeps of one grasp's protocol at most: every phase and trial run to its end.
+    /// Solver substeps of one grasp's protocol at most: every phase and trial run to its end, for
+    /// a hand with loops if they take more.
     pub fn substeps_per_grasp(&self) -> usize {
         let directions = if self.protocol.shape().six_directions {
             6
@@ -586,7 +593,12 @@ impl ProtocolParams {
         let approach = 2 * self.squeeze.approach_waypoints * self.waypoint_steps();
         let steps =
             approach + self.settle_steps() + self.release_steps() + directions * self.trial_steps();
-        steps.saturating_mul(self.integration.solver_iterations)
+        // (a hand with loops may take more)
+        let substeps = self
+            .integration
+            .solver_iterations
+            .max(self.integration.loop_solver_iterations);
+        steps.saturating_mul(substeps)
     }
 
     /// Steps of `seconds` at `dt_s`, rounded.
@@ -733,7 +745,8 @@ mod tests {
     use super::*;
 
     /// The bounds refuse absurd requests, not the protocols themselves: every version of every
-    /// protocol validates and takes under a fiftieth of the per-grasp substep budget.
+    /// protocol validates and takes under a fortieth of the per-grasp substep budget (v10's
+    /// drop of a hand with loops, 20 substeps a step, takes the most: 22 840).
     #[test]
     fn every_version_is_within_the_bounds() {
         for protocol in PROTOCOLS {
@@ -745,12 +758,13 @@ mod tests {
                     .unwrap_or_else(|e| panic!("{name}: {}", e.message));
                 let substeps = params.substeps_per_grasp();
                 assert!(
-                    substeps <= MAX_SUBSTEPS_PER_GRASP / 50,
+                    substeps <= MAX_SUBSTEPS_PER_GRASP / 40,
                     "{name}: {substeps}"
                 );
             }
         }
+        // 4 310 for a hand without loops, 17 240 with (20 substeps a step instead of 5)
         let current = ProtocolParams::default().substeps_per_grasp();
-        assert!((2_000..8_000).contains(&current), "{current}");
+        assert!((8_000..30_000).contains(&current), "{current}");
     }
 }

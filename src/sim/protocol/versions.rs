@@ -277,10 +277,11 @@ const GRAVITY_VERSIONS: &[Version] = &[
     },
     Version {
         number: 10,
-        change: "the hand is driven as its file says (file_actuation): its actuators, springs and damping, linear couplings held as constraints; 32 solver passes for hands with loops",
+        change: "the hand is driven as its file says (file_actuation): its actuators, springs and damping, linear couplings held as constraints; hands with loops in 20 substeps of 8 passes",
         apply: |p| {
             p.motors.file_actuation = true;
-            p.integration.loop_pgs_iterations = 32;
+            p.integration.loop_solver_iterations = 20;
+            p.integration.loop_pgs_iterations = 8;
         },
         marks: |p| p.motors.file_actuation,
     },
@@ -311,6 +312,7 @@ fn gravity_v1(kind: ProtocolKind) -> ProtocolParams {
             dt_s,
             solver_iterations,
             solver_pgs_iterations: 1,
+            loop_solver_iterations: 0,
             loop_pgs_iterations: 0,
         },
         motors: MotorParams {

@@ -115,13 +115,13 @@ pub(crate) fn integration_parameters(
     params: &ProtocolParams,
     looped: bool,
 ) -> IntegrationParameters {
-    let passes = match params.integration.loop_pgs_iterations {
-        n if looped && n > 0 => n,
-        _ => params.integration.solver_pgs_iterations,
-    };
+    let for_loops = |own: usize, protocol: usize| if looped && own > 0 { own } else { protocol };
+    let i = &params.integration;
+    let substeps = for_loops(i.loop_solver_iterations, i.solver_iterations);
+    let passes = for_loops(i.loop_pgs_iterations, i.solver_pgs_iterations);
     let mut p = IntegrationParameters {
         dt: params.integration.dt_s,
-        num_solver_iterations: params.integration.solver_iterations,
+        num_solver_iterations: substeps,
         num_internal_pgs_iterations: passes,
         contact_recycling: false,
         // Per-point Coulomb friction for contacts with fixed hand links too (multibody links
@@ -154,7 +154,8 @@ mod tests {
                 dt_s: 1.0 / 100.0,
                 solver_iterations: 5,
                 solver_pgs_iterations: 3,
-                loop_pgs_iterations: 32,
+                loop_solver_iterations: 20,
+                loop_pgs_iterations: 8,
             },
             contacts: ContactParams {
                 prediction_distance_m: 0.004,
@@ -177,6 +178,12 @@ mod tests {
         assert_eq!(rapier.length_unit, 1.0);
         assert!(!rapier.contact_recycling);
         let looped = integration_parameters(&params, true);
-        assert_eq!(looped.num_internal_pgs_iterations, 32);
+        assert_eq!(
+            (
+                looped.num_solver_iterations,
+                looped.num_internal_pgs_iterations
+            ),
+            (20, 8)
+        );
     }
 }
