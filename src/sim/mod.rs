@@ -322,7 +322,7 @@ pub fn validate_grasps_on(
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<ValidationOutput> {
-    protocol.validate()?;
+    protocol.validate_for_hand(!hand.loops.is_empty())?;
     assert_eq!(object_of.len(), grasps.len(), "one object index per grasp");
     let contexts = objects
         .iter()

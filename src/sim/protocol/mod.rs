@@ -571,20 +571,45 @@ impl ProtocolParams {
                 i.dt_s
             )));
         }
-        let substeps = self.substeps_per_grasp();
+        self.check_substeps(false)
+    }
+
+    /// [`ProtocolParams::validate`] for a hand with closed loops (`looped`) or without: a
+    /// hand with loops takes `loop_solver_iterations` substeps a step, which must fit the
+    /// per-grasp budget too.
+    pub fn validate_for_hand(&self, looped: bool) -> Result<()> {
+        self.validate()?;
+        if looped {
+            self.check_substeps(true)?;
+        }
+        Ok(())
+    }
+
+    fn check_substeps(&self, looped: bool) -> Result<()> {
+        let substeps = self.substeps_per_grasp_of(looped);
         if substeps > MAX_SUBSTEPS_PER_GRASP {
+            let per_step = if looped {
+                "loop_solver_iterations, for a hand with loops"
+            } else {
+                "solver_iterations"
+            };
             return Err(invalid(format!(
                 "the protocol takes {substeps} solver substeps per grasp (phases × steps × \
-                 solver_iterations, or loop_solver_iterations if larger); at most \
-                 {MAX_SUBSTEPS_PER_GRASP}"
+                 {per_step}); at most {MAX_SUBSTEPS_PER_GRASP}"
             )));
         }
         Ok(())
     }
 
-    /// Solver substeps of one grasp's protocol at most: every phase and trial run to its end, for
-    /// a hand with loops if they take more.
+    /// Solver substeps of one grasp's protocol at most: every phase and trial run to its end
+    /// (a hand without loops; see [`ProtocolParams::substeps_per_grasp_of`]).
     pub fn substeps_per_grasp(&self) -> usize {
+        self.substeps_per_grasp_of(false)
+    }
+
+    /// [`ProtocolParams::substeps_per_grasp`] for a hand with closed loops (`looped`) or
+    /// without.
+    pub fn substeps_per_grasp_of(&self, looped: bool) -> usize {
         let directions = if self.protocol.shape().six_directions {
             6
         } else {
@@ -593,11 +618,12 @@ impl ProtocolParams {
         let approach = 2 * self.squeeze.approach_waypoints * self.waypoint_steps();
         let steps =
             approach + self.settle_steps() + self.release_steps() + directions * self.trial_steps();
-        // (a hand with loops may take more)
-        let substeps = self
-            .integration
-            .solver_iterations
-            .max(self.integration.loop_solver_iterations);
+        let i = &self.integration;
+        let substeps = if looped && i.loop_solver_iterations > 0 {
+            i.loop_solver_iterations
+        } else {
+            i.solver_iterations
+        };
         steps.saturating_mul(substeps)
     }
 
@@ -756,15 +782,38 @@ mod tests {
                 params
                     .validate()
                     .unwrap_or_else(|e| panic!("{name}: {}", e.message));
-                let substeps = params.substeps_per_grasp();
+                params
+                    .validate_for_hand(true)
+                    .unwrap_or_else(|e| panic!("{name}: {}", e.message));
+                let substeps = params.substeps_per_grasp_of(true);
                 assert!(
                     substeps <= MAX_SUBSTEPS_PER_GRASP / 40,
                     "{name}: {substeps}"
                 );
             }
         }
-        // 4 310 for a hand without loops, 17 240 with (20 substeps a step instead of 5)
-        let current = ProtocolParams::default().substeps_per_grasp();
-        assert!((8_000..30_000).contains(&current), "{current}");
+        // 20 substeps a step for a hand with loops instead of 5
+        let current = ProtocolParams::default();
+        assert_eq!(current.substeps_per_grasp(), 4_310);
+        assert_eq!(current.substeps_per_grasp_of(true), 17_240);
+        // A budget a jaw's request fits can be too much for a hand with loops.
+        let long = ProtocolParams {
+            trials: TrialParams {
+                trial_s: 30.0,
+                ..current.trials.clone()
+            },
+            integration: IntegrationParams {
+                dt_s: 0.001,
+                ..current.integration.clone()
+            },
+            ..current.clone()
+        };
+        long.validate().unwrap();
+        let refused = long.validate_for_hand(true).unwrap_err();
+        assert!(
+            refused.message.contains("loop_solver_iterations"),
+            "{}",
+            refused.message
+        );
     }
 }
