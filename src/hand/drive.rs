@@ -14,7 +14,7 @@
 //!
 //! Both are clamped where the file says: the control to its range, the force to its range.
 
-use super::{Actuator, Coupling, HandModel, JointSpace};
+use super::{Actuator, Coupling, HandModel};
 
 /// What holds one configuration entry when the file's actuators drive the hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -62,15 +62,13 @@ impl HandModel {
     }
 
     /// What holds every configuration entry under the file's actuation (see [`JointDrive`]).
-    pub fn joint_drives(&self, space: &JointSpace) -> Vec<JointDrive> {
-        let dependent = self.loop_dependent();
+    pub fn joint_drives(&self) -> Vec<JointDrive> {
         let mut drives = vec![JointDrive::Passive; self.dof()];
-        for (k, drive) in drives.iter_mut().enumerate() {
-            if dependent.contains(&k) {
-                *drive = JointDrive::LoopDependent;
-            } else if !space.free[k] {
-                *drive = JointDrive::FollowerMotor;
-            }
+        for &k in self.loop_dependent() {
+            drives[k] = JointDrive::LoopDependent;
+        }
+        for f in self.couplings.iter().filter_map(Coupling::follower) {
+            drives[f] = JointDrive::FollowerMotor;
         }
         for c in &self.couplings {
             if let Some((follower, ..)) = c.linear() {
@@ -102,26 +100,20 @@ impl HandModel {
 
     /// The limited fixed tendons over two joints whose window joint nothing else drives
     /// (`drives`, [`JointDrive::TendonHeld`]), as linear couplings `(follower, leader,
-    /// coefficient, offset)`, the offset keeping the tendon's length at the middle of its
-    /// range (the simulation keeps the grasp's length instead): how the file's actuation
-    /// holds such a joint (the tendon passes its load to the other
-    /// joint, as a tendon does, where a limit on the distal joint alone would not).
-    pub fn tendon_couplings(&self, drives: &[JointDrive]) -> Vec<(usize, usize, f64, f64)> {
+    /// coefficient)` that keep the tendon's length (a_f q_f + a_l q_l constant: the
+    /// coefficient is −a_l / a_f; the length is the grasp's): how the file's actuation holds
+    /// such a joint (the tendon passes its load to the other joint, as a tendon does, where a
+    /// limit on the distal joint alone would not).
+    pub fn tendon_couplings(&self, drives: &[JointDrive]) -> Vec<(usize, usize, f64)> {
         self.limited_tendons()
-            .filter_map(|(terms, [lo, hi])| {
+            .filter_map(|(terms, _)| {
                 let held = self.tendon_window_term(terms)?;
                 let (follower, a_follower) = terms[held];
                 if terms.len() != 2 || drives[follower] != JointDrive::TendonHeld {
                     return None;
                 }
                 let (leader, a_leader) = terms[1 - held];
-                // a_f q_f + a_l q_l = (lo + hi) / 2
-                Some((
-                    follower,
-                    leader,
-                    -a_leader / a_follower,
-                    0.5 * (lo + hi) / a_follower,
-                ))
+                Some((follower, leader, -a_leader / a_follower))
             })
             .collect()
     }
@@ -232,7 +224,7 @@ mod tests {
     #[test]
     fn joint_drives_name_what_holds_each_joint() {
         let hand = fixture("linkage_gripper.xml");
-        let drives = hand.joint_drives(&JointSpace::new(&hand));
+        let drives = hand.joint_drives();
         for (k, drive) in drives.iter().enumerate() {
             let name = &hand.dof_joint(k).name;
             let expected = if name.contains("driver") {
@@ -243,7 +235,7 @@ mod tests {
             assert_eq!(*drive, expected, "{name}");
         }
         let tendon = fixture("tendon_gripper.xml");
-        let drives = tendon.joint_drives(&JointSpace::new(&tendon));
+        let drives = tendon.joint_drives();
         assert!(
             drives.iter().all(|d| *d == JointDrive::Actuated),
             "{drives:?}"

@@ -50,10 +50,8 @@ impl JointSpace {
     /// The joint space of `hand`.
     pub fn new(hand: &HandModel) -> Self {
         let mut free = vec![true; hand.dof()];
-        for c in &hand.couplings {
-            if let Some((f, _)) = c.follower_value(&hand.canonical_pose()) {
-                free[f] = false;
-            }
+        for f in hand.couplings.iter().filter_map(Coupling::follower) {
+            free[f] = false;
         }
         let tendons = hand
             .limited_tendons()

@@ -329,6 +329,17 @@ pub enum Coupling {
 }
 
 impl Coupling {
+    /// The joint the coupling determines (mimic and joint-equality followers); `None` for
+    /// fixed tendons.
+    pub fn follower(&self) -> Option<usize> {
+        match self {
+            Coupling::Mimic { follower, .. } | Coupling::JointEquality { follower, .. } => {
+                Some(*follower)
+            }
+            Coupling::FixedTendon { .. } => None,
+        }
+    }
+
     /// The follower this coupling determines and its value from `q`, if it determines one.
     pub fn follower_value(&self, q: &[f64]) -> Option<(usize, f64)> {
         match self {

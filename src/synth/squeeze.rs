@@ -217,13 +217,17 @@ pub fn balanced_squeeze(
         })
         .collect::<Option<_>>()?;
     let coords = FreeCoordinates::new(hand, space, q);
-    let drive = SqueezeDrive::new(hand, space, q, params);
+    let drive = SqueezeDrive::new(hand, q, params);
+    let actuated_coordinates = drive.actuated_coordinates(&coords);
     let requested = params.grip_weights * params.object_mass_kg * GRAVITY_M_S2;
     let scaling = WrenchScaling::default();
     // Through fewer actuators than freedoms, the forces must also leave no joint torque the
     // actuators cannot exert: P (Jᵀ f − τ_springs) = 0 over the directions P they miss.
-    let actuated = drive.missed_directions(&coords).and_then(|missed| {
-        let (rows, rhs) = drive.actuation_rows(hand, state, &contacts, &missed, requested);
+    let missed = actuated_coordinates
+        .as_ref()
+        .and_then(|c| c.missed.as_ref());
+    let actuated = missed.and_then(|missed| {
+        let (rows, rhs) = drive.actuation_rows(hand, state, &contacts, missed, requested);
         margin_forces_constrained(&on_surface, params.friction, &scaling, &rows, &rhs)
             .ok()
             .flatten()
@@ -249,7 +253,7 @@ pub fn balanced_squeeze(
             &mut torque_q,
         );
     }
-    let press = drive.press(&coords, &torque_q[6..])?;
+    let press = drive.press(&coords, actuated_coordinates.as_ref(), &torque_q[6..])?;
     let grip_n = drive.grip_within_bounds(&press, requested);
     let to_surface: Vec<f64> = contacts.iter().map(|c| -c.distance).collect();
     let clearance: Vec<f64> = contacts
@@ -289,19 +293,20 @@ struct DriveElement {
 }
 
 impl DriveElement {
-    /// A joint's own motor: arm 1, stiffness `stiffness`, within ±`limit`.
-    fn joint_motor(k: usize, stiffness: f64, limit: f64) -> Self {
-        Self {
-            arms: vec![(k, 1.0)],
-            per_target: vec![(k, stiffness)],
-            bounds: [-limit, limit],
-        }
-    }
-
     /// Its force for target offsets `motion` (N or N·m).
     fn force(&self, motion: &[f64]) -> f64 {
         self.per_target.iter().map(|&(k, w)| w * motion[k]).sum()
     }
+}
+
+/// The coordinates the actuators move the hand in ([`SqueezeDrive::actuated_coordinates`]).
+struct ActuatedCoordinates {
+    /// A′ = ∂q/∂u′ (dof × u′).
+    a: DMatrix<f64>,
+    /// (A′ᵀ T A′)⁺ (u′ × u′).
+    inverse: DMatrix<f64>,
+    /// Pᵀ A′ᵀ (directions × dof), when the actuators miss some directions.
+    missed: Option<DMatrix<f64>>,
 }
 
 /// The squeeze's joint motion: per newton of grip, and at zero grip (what the springs need
@@ -318,15 +323,15 @@ struct SqueezeDrive {
     /// The motors' stiffnesses when every joint has its own.
     diagonal: Option<Vec<f64>>,
     /// Two-joint limited tendons whose window joint nothing drives: the file's actuation
-    /// carries that joint with the other, `(follower, leader, coefficient, offset)`
+    /// carries that joint with the other, `(follower, leader, coefficient)`
     /// ([`HandModel::tendon_couplings`]).
-    tendon_coupled: Vec<(usize, usize, f64, f64)>,
+    tendon_coupled: Vec<(usize, usize, f64)>,
     /// The springs' joint torques at the grasp (N·m or N).
     spring_torque: Vec<f64>,
 }
 
 impl SqueezeDrive {
-    fn new(hand: &HandModel, space: &JointSpace, q: &[f64], params: &SqueezeParams) -> Self {
+    fn new(hand: &HandModel, q: &[f64], params: &SqueezeParams) -> Self {
         let stiffness: Vec<f64> = (0..hand.dof())
             .map(|k| match hand.dof_joint(k).kind {
                 JointKind::Prismatic => params.prismatic_stiffness_n_per_m,
@@ -341,14 +346,14 @@ impl SqueezeDrive {
             })
         };
         let share = |[lo, hi]: [f64; 2]| [lo * params.effort_fraction, hi * params.effort_fraction];
+        // A joint's own motor: arm 1, the protocol's stiffness, its share of ±its limit.
+        let joint_motor = |k: usize| DriveElement {
+            arms: vec![(k, 1.0)],
+            per_target: vec![(k, stiffness[k])],
+            bounds: share([-limit(k), limit(k)]),
+        };
         if !(params.file_actuation && hand.drives_itself()) {
-            let elements = (0..hand.dof())
-                .map(|k| {
-                    let mut motor = DriveElement::joint_motor(k, stiffness[k], limit(k));
-                    motor.bounds = share(motor.bounds);
-                    motor
-                })
-                .collect();
+            let elements = (0..hand.dof()).map(joint_motor).collect();
             return Self {
                 elements,
                 diagonal: Some(stiffness),
@@ -356,7 +361,7 @@ impl SqueezeDrive {
                 spring_torque: vec![0.0; hand.dof()],
             };
         }
-        let drives = hand.joint_drives(space);
+        let drives = hand.joint_drives();
         let mut elements: Vec<DriveElement> = hand
             .actuators
             .iter()
@@ -368,9 +373,7 @@ impl SqueezeDrive {
             .collect();
         for (k, drive) in drives.iter().enumerate() {
             if *drive == JointDrive::FollowerMotor {
-                let mut motor = DriveElement::joint_motor(k, stiffness[k], limit(k));
-                motor.bounds = share(motor.bounds);
-                elements.push(motor);
+                elements.push(joint_motor(k));
             }
         }
         Self {
@@ -392,21 +395,21 @@ impl SqueezeDrive {
     /// motor on every joint it is exact; through fewer actuators than free coordinates it is
     /// the least-squares match over the motions they can drive (the fingers then settle
     /// where the mechanism balances). `None` when nothing drives the contacts.
-    fn press(&self, coords: &FreeCoordinates, torque: &[f64]) -> Option<Press> {
+    fn press(
+        &self,
+        coords: &FreeCoordinates,
+        actuated: Option<&ActuatedCoordinates>,
+        torque: &[f64],
+    ) -> Option<Press> {
         if let Some(stiffness) = &self.diagonal {
             return Some(Press {
                 per_newton: coords.compliant_motion(torque, stiffness)?,
                 passive: vec![0.0; torque.len()],
             });
         }
-        let (t_u, a) = self.coordinate_stiffness(coords);
-        let largest = t_u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        if t_u.is_empty() || largest == 0.0 {
-            return None;
-        }
-        let inverse = t_u.svd(true, true).pseudo_inverse(1e-9 * largest).ok()?;
+        let ActuatedCoordinates { a, inverse, .. } = actuated?;
         let motion = |joint_torque: DVector<f64>| {
-            (&a * (&inverse * (a.transpose() * joint_torque)))
+            (a * (inverse * (a.transpose() * joint_torque)))
                 .as_slice()
                 .to_vec()
         };
@@ -418,20 +421,25 @@ impl SqueezeDrive {
         })
     }
 
-    /// The coordinates the drive moves in, A′ = ∂q/∂u′ (the free coordinates less the
-    /// tendon-coupled followers, which move with their leaders), and the drive torques per
-    /// target offset in them, A′ᵀ T A′: returns (A′ᵀ T A′, A′).
-    fn coordinate_stiffness(&self, coords: &FreeCoordinates) -> (DMatrix<f64>, DMatrix<f64>) {
+    /// The coordinates the actuators move the hand in (`None` with a motor on every joint, or
+    /// when no actuator moves any): A′ = ∂q/∂u′, the free coordinates less the
+    /// tendon-coupled followers, which move with their leaders; the pseudo-inverse of the
+    /// drive torques per target offset in them, (A′ᵀ T A′)⁺ with T = Σ a wᵀ; and Pᵀ A′ᵀ, the
+    /// joint-torque directions over u′ that the drive cannot exert (an orthonormal basis of
+    /// the complement of the range of A′ᵀ T A′; `None` when it exerts every one).
+    fn actuated_coordinates(&self, coords: &FreeCoordinates) -> Option<ActuatedCoordinates> {
+        if self.diagonal.is_some() {
+            return None;
+        }
         let followers: Vec<usize> = self.tendon_coupled.iter().map(|c| c.0).collect();
         let columns: Vec<usize> = (0..coords.free.len())
             .filter(|&c| !followers.contains(&coords.free[c]))
             .collect();
         let mut a = coords.a.select_columns(&columns);
-        for &(follower, leader, coefficient, _) in &self.tendon_coupled {
+        for &(follower, leader, coefficient) in &self.tendon_coupled {
             let row = a.row(leader) * coefficient;
             a.row_mut(follower).copy_from(&row);
         }
-        // T = Σ a wᵀ: drive torques per target offset.
         let dof = coords.a.nrows();
         let mut t = DMatrix::zeros(dof, dof);
         for e in &self.elements {
@@ -441,31 +449,22 @@ impl SqueezeDrive {
                 }
             }
         }
-        (a.transpose() * t * &a, a)
-    }
-
-    /// Pᵀ A′ᵀ (directions × dof): the joint-torque directions, over the coordinates u′, that
-    /// the drive cannot exert (an orthonormal basis of the complement of the range of
-    /// A′ᵀ T A′); `None` when it exerts every one (a motor on every joint, or as many
-    /// actuated freedoms as free ones).
-    fn missed_directions(&self, coords: &FreeCoordinates) -> Option<DMatrix<f64>> {
-        if self.diagonal.is_some() {
-            return None;
-        }
-        let (t_u, a) = self.coordinate_stiffness(coords);
+        let t_u = a.transpose() * t * &a;
         let largest = t_u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         if t_u.is_empty() || largest == 0.0 {
             return None;
         }
-        let svd = t_u.clone().svd(true, false);
-        let u = svd.u?;
-        let missed: Vec<usize> = (0..t_u.nrows())
-            .filter(|&i| svd.singular_values[i] <= 1e-9 * largest)
+        let tolerance = 1e-9 * largest;
+        let svd = t_u.svd(true, true);
+        let missed_columns: Vec<usize> = (0..svd.singular_values.len())
+            .filter(|&i| svd.singular_values[i] <= tolerance)
             .collect();
-        if missed.is_empty() {
-            return None;
-        }
-        Some(u.select_columns(&missed).transpose() * a.transpose())
+        let missed = match (&svd.u, missed_columns.is_empty()) {
+            (Some(u), false) => Some(u.select_columns(&missed_columns).transpose() * a.transpose()),
+            _ => None,
+        };
+        let inverse = svd.pseudo_inverse(tolerance).ok()?;
+        Some(ActuatedCoordinates { a, inverse, missed })
     }
 
     /// The equalities `rows · f = rhs` on the margin programme's forces (mean normal force

@@ -26,11 +26,9 @@
 //!   a servo's zero-force length is then the targets', a constant-force actuator matches the
 //!   protocol's motor torques along its moment arms.
 
-use std::sync::Arc;
-
 use rapier3d_f64::prelude::*;
 
-use crate::hand::{Actuator, HandModel, JointDrive, JointKind, Transmission};
+use crate::hand::{Actuator, HandModel, JointDrive, JointKind, JointSpring, Transmission};
 use crate::sim::protocol::ProtocolParams;
 
 use super::Scene;
@@ -55,8 +53,8 @@ struct JointMotor {
 /// How the file drives the hand.
 #[derive(Debug, Clone)]
 pub(crate) struct FileDrive {
-    /// The hand (a copy per world built; trials share it through the clone of their world).
-    hand: Arc<HandModel>,
+    /// Per configuration index: the joint's kind and spring.
+    joints: Vec<(JointKind, Option<JointSpring>)>,
     actuators: Vec<Actuator>,
     /// The control of every actuator, from the current targets.
     controls: Vec<f64>,
@@ -106,7 +104,9 @@ impl FileDrive {
             })
             .unzip();
         let mut drive = FileDrive {
-            hand: Arc::new(hand.clone()),
+            joints: (0..hand.dof())
+                .map(|k| (hand.dof_joint(k).kind, hand.dof_joint(k).spring))
+                .collect(),
             actuators: hand.actuators.clone(),
             controls: vec![0.0; hand.actuators.len()],
             grasp: q.to_vec(),
@@ -162,7 +162,7 @@ impl FileDrive {
                 lo.abs().max(hi.abs()) * gear.abs()
             });
         }
-        if let Some(spring) = self.hand.dof_joint(k).spring {
+        if let Some(spring) = self.joints[k].1 {
             motor.stiffness += spring.stiffness;
             pull += spring.stiffness * spring.reference;
             motor.max_force = f64::INFINITY;
@@ -191,7 +191,7 @@ impl FileDrive {
         q: &[f64],
     ) {
         for (k, motor) in motors.iter().enumerate() {
-            let kind = self.hand.dof_joint(k).kind;
+            let kind = self.joints[k].0;
             let (axis, _) = joint_axis(kind);
             let (mb, id) = joints.get_mut(motor.handle).expect("motor joints exist");
             let link = mb.link_mut(id).expect("motor links exist");

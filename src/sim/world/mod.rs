@@ -89,14 +89,14 @@ impl Scene {
             offsets,
             link_bodies,
         } = insert_hand_bodies(&mut sets, hand, &link_poses, static_hand, params);
-        let file_drives = (!static_hand && actuation::drives_by_file(hand, params))
-            .then(|| hand.joint_drives(&crate::hand::JointSpace::new(hand)));
+        let file_drives =
+            (!static_hand && actuation::drives_by_file(hand, params)).then(|| hand.joint_drives());
         // Each tendon coupling keeps the tendon at its length in the grasp (within its range).
         let tendon_couplings: Option<Vec<(usize, usize, f64, f64)>> =
             file_drives.as_deref().map(|drives| {
                 hand.tendon_couplings(drives)
                     .into_iter()
-                    .map(|(f, l, c, _)| (f, l, c, q[f] - c * q[l]))
+                    .map(|(f, l, c)| (f, l, c, q[f] - c * q[l]))
                     .collect()
             });
         let (motors, loops) = if static_hand {
