@@ -3,10 +3,11 @@
 
 use holdfast::ErrorKind;
 use holdfast::quality::{
-    Contact, ContactsInput, MARGIN_TOLERANCE, MAX_FRICTION_SEARCHED, QualityParams, QualityReport,
-    WrenchScaling, evaluate_contacts, ferrari_canny, ferrari_canny_in_frames, force_closure_margin,
-    force_closure_margin_gradient, friction_cone_frame, grasp_matrix, margin_forces,
-    margin_forces_constrained, min_friction, simplex_force_closure, wrench_hull_metrics,
+    Contact, ContactsInput, ForceEqualities, MARGIN_TOLERANCE, MAX_FRICTION_SEARCHED,
+    QualityParams, QualityReport, WrenchScaling, evaluate_contacts, ferrari_canny,
+    ferrari_canny_in_frames, force_closure_margin, force_closure_margin_gradient,
+    friction_cone_frame, grasp_matrix, margin_forces, margin_forces_constrained, min_friction,
+    simplex_force_closure, wrench_hull_metrics,
 };
 use nalgebra::{DMatrix, DVector, Matrix3, Point3, Rotation3, Vector3, Vector6};
 use proptest::prelude::*;
@@ -850,11 +851,11 @@ fn margin_forces_meet_further_equalities_or_none() {
     };
     let up = row(&[(2, 1.0)]);
     assert!(
-        margin_forces_constrained(&contacts, mu, &scaling, &up, &[0.1])
+        margin_forces_constrained(&contacts, mu, &scaling, &on(&up, 0.1))
             .unwrap()
             .is_none()
     );
-    let level = margin_forces_constrained(&contacts, mu, &scaling, &up, &[0.0])
+    let (level, _) = margin_forces_constrained(&contacts, mu, &scaling, &on(&up, 0.0))
         .unwrap()
         .unwrap();
     let free = margin_forces(&contacts, mu, &scaling).unwrap().unwrap();
@@ -864,7 +865,7 @@ fn margin_forces_meet_further_equalities_or_none() {
     }
     let n0 = &contacts[0].normal;
     let pressing = row(&[(0, n0.x), (1, n0.y), (2, n0.z)]);
-    let unequal = margin_forces_constrained(&contacts, mu, &scaling, &pressing, &[1.2])
+    let (unequal, _) = margin_forces_constrained(&contacts, mu, &scaling, &on(&pressing, 1.2))
         .unwrap()
         .unwrap();
     assert!((unequal.forces[0].dot(n0) - 1.2).abs() < 1e-7);
@@ -878,5 +879,82 @@ fn margin_forces_meet_further_equalities_or_none() {
         unequal.margin
     );
     let mismatched = DMatrix::zeros(1, 6);
-    assert!(margin_forces_constrained(&contacts, mu, &scaling, &mismatched, &[0.0]).is_err());
+    assert!(margin_forces_constrained(&contacts, mu, &scaling, &on(&mismatched, 0.0)).is_err());
+}
+
+/// Extra unknowns in the equalities: "contact 0's normal force plus x is 1.2 N" with x ≥ 0
+/// only bounds that force by 1.2 N, so the free optimum stands (s* = μ, 1 N each) with
+/// x = 0.2; with x ≤ 0 (its column negated) the force is held at 1.2 N or more, and the best
+/// margin is the one of exactly 1.2 N; "contact 0 pushes up by 0.1 N plus a free x" is
+/// feasible, with x = 0.1.
+#[test]
+fn further_equalities_with_signed_unknowns() {
+    let contacts = latitude_triple(0.0);
+    let mu = 0.5;
+    let scaling = unit_scaling();
+    let n0 = contacts[0].normal;
+    let mut pressing = DMatrix::zeros(1, 9);
+    for a in 0..3 {
+        pressing[(0, a)] = n0[a];
+    }
+    let with_unknown =
+        |forces: &DMatrix<f64>, column: f64, nonnegative: bool, rhs: f64| ForceEqualities {
+            forces: forces.clone(),
+            unknowns: DMatrix::from_element(1, 1, column),
+            nonnegative: vec![nonnegative],
+            rhs: vec![rhs],
+        };
+    let (at_most, x) = margin_forces_constrained(
+        &contacts,
+        mu,
+        &scaling,
+        &with_unknown(&pressing, 1.0, true, 1.2),
+    )
+    .unwrap()
+    .unwrap();
+    assert!(
+        (at_most.margin - mu).abs() < 1e-6,
+        "s* = {}",
+        at_most.margin
+    );
+    assert!((x[0] - 0.2).abs() < 1e-6, "x = {x:?}");
+    let (at_least, x) = margin_forces_constrained(
+        &contacts,
+        mu,
+        &scaling,
+        &with_unknown(&pressing, -1.0, true, 1.2),
+    )
+    .unwrap()
+    .unwrap();
+    let (exactly, _) = margin_forces_constrained(&contacts, mu, &scaling, &on(&pressing, 1.2))
+        .unwrap()
+        .unwrap();
+    assert!(at_least.forces[0].dot(&n0) >= 1.2 - 1e-7);
+    assert!(
+        (at_least.margin - exactly.margin).abs() < 1e-6 && exactly.margin < mu - 1e-3,
+        "s* {} against {} at exactly 1.2 N",
+        at_least.margin,
+        exactly.margin
+    );
+    assert!(x[0] >= -1e-9);
+    let mut up = DMatrix::zeros(1, 9);
+    up[(0, 2)] = 1.0;
+    let (free, x) =
+        margin_forces_constrained(&contacts, mu, &scaling, &with_unknown(&up, 1.0, false, 0.1))
+            .unwrap()
+            .unwrap();
+    assert!(
+        (free.margin - mu).abs() < 1e-6 && (x[0] - 0.1).abs() < 1e-6,
+        "{x:?}"
+    );
+    let unsigned = ForceEqualities {
+        nonnegative: vec![],
+        ..with_unknown(&up, 1.0, false, 0.1)
+    };
+    assert!(margin_forces_constrained(&contacts, mu, &scaling, &unsigned).is_err());
+}
+
+/// Equalities on the forces alone: `row · f = rhs`.
+fn on(row: &DMatrix<f64>, rhs: f64) -> ForceEqualities {
+    ForceEqualities::on_forces(row.clone(), vec![rhs])
 }

@@ -242,18 +242,25 @@ pub(crate) fn margin_forces(set: &ContactSet, mu: f64) -> Result<Option<(f64, DV
         .map(|o| (o.margin, o.forces.expect("forces were asked for"))))
 }
 
-/// The margin programme's optimum with further equalities `rows · f = rhs` on the forces
-/// (3n columns; f has mean normal force 1 N); `None` when no balanced forces in the cones'
-/// span satisfy them (or the solver does not converge).
-pub(crate) fn margin_forces_with_rows(
+/// s*, the forces stacked and the further equalities' unknowns at the optimum.
+pub(crate) type ConstrainedOptimum = (f64, DVector<f64>, Vec<f64>);
+
+/// The margin programme's optimum with further equalities on the forces and on extra
+/// unknowns ([`super::ForceEqualities`]); `None` when no balanced forces in the cones' span
+/// satisfy them (or the solver does not converge). Also gives the unknowns' values.
+pub(crate) fn margin_forces_with_equalities(
     set: &ContactSet,
     mu: f64,
-    rows: &DMatrix<f64>,
-    rhs: &[f64],
-) -> Result<Option<(f64, DVector<f64>)>> {
+    equalities: &super::ForceEqualities,
+) -> Result<Option<ConstrainedOptimum>> {
     Ok(
-        margin_programme_with_rows(set, mu, Read::Forces, Some((rows, rhs)))?
-            .map(|o| (o.margin, o.forces.expect("forces were asked for"))),
+        margin_programme_with_rows(set, mu, Read::Forces, Some(equalities))?.map(|o| {
+            (
+                o.margin,
+                o.forces.expect("forces were asked for"),
+                o.unknowns,
+            )
+        }),
     )
 }
 
@@ -338,6 +345,8 @@ struct MarginOptimum {
     forces: Option<DVector<f64>>,
     /// The cone duals y (3n, Clarabel's z) when asked for and the solver converged.
     cone_duals: Option<Vec<f64>>,
+    /// The further equalities' extra unknowns x (empty without them).
+    unknowns: Vec<f64>,
 }
 
 /// From this many contacts on, the margin programme keeps its equalities
@@ -367,16 +376,20 @@ fn margin_programme_with_equalities(
     margin_programme_with_rows(set, mu, read, None)
 }
 
-/// [`margin_programme_with_equalities`] with further equalities `rows · f = rhs` on the
-/// forces (3n columns, mean normal force 1 N) when given.
+/// [`margin_programme_with_equalities`] with further equalities `forces · f + unknowns · x =
+/// rhs` when given (f: 3n columns, mean normal force 1 N; x: extra unknowns, each free or
+/// ≥ 0). Variables are (f, s, x); the sign conditions on x are a nonnegative cone after the
+/// friction cones.
 fn margin_programme_with_rows(
     set: &ContactSet,
     mu: f64,
     read: Read,
-    extra: Option<(&DMatrix<f64>, &[f64])>,
+    extra: Option<&super::ForceEqualities>,
 ) -> Result<Option<MarginOptimum>> {
     let n = set.len();
     let forces_len = 3 * n;
+    let unknowns_len = extra.map_or(0, |e| e.unknowns.ncols());
+    let vars = forces_len + 1 + unknowns_len;
     let mut triplets = (Vec::new(), Vec::new(), Vec::new());
     push_grasp_rows(set, 0, &mut triplets);
     for (i, normal) in set.normals.iter().enumerate() {
@@ -384,12 +397,17 @@ fn margin_programme_with_rows(
             push(&mut triplets, 6, 3 * i + a, normal[a]);
         }
     }
-    let extra_rows = extra.map_or(0, |(m, _)| m.nrows());
-    if let Some((m, _)) = extra {
-        for r in 0..m.nrows() {
+    let extra_rows = extra.map_or(0, |e| e.rhs.len());
+    if let Some(e) = extra {
+        for r in 0..extra_rows {
             for c in 0..forces_len {
-                if m[(r, c)] != 0.0 {
-                    push(&mut triplets, 7 + r, c, m[(r, c)]);
+                if e.forces[(r, c)] != 0.0 {
+                    push(&mut triplets, 7 + r, c, e.forces[(r, c)]);
+                }
+            }
+            for c in 0..unknowns_len {
+                if e.unknowns[(r, c)] != 0.0 {
+                    push(&mut triplets, 7 + r, forces_len + 1 + c, e.unknowns[(r, c)]);
                 }
             }
         }
@@ -403,16 +421,27 @@ fn margin_programme_with_rows(
         Some(forces_len),
         &mut triplets,
     ));
-    let rows = equalities + forces_len;
+    let mut rows = equalities + forces_len;
+    // x_j ≥ 0 as the slack b − A x = x_j of a row −e_j.
+    let nonnegative: Vec<usize> = extra.map_or(Vec::new(), |e| {
+        (0..unknowns_len).filter(|&j| e.nonnegative[j]).collect()
+    });
+    for (r, &j) in nonnegative.iter().enumerate() {
+        push(&mut triplets, rows + r, forces_len + 1 + j, -1.0);
+    }
+    if !nonnegative.is_empty() {
+        cones.push(SupportedConeT::NonnegativeConeT(nonnegative.len()));
+    }
+    rows += nonnegative.len();
     let mut b = vec![0.0; rows];
     b[6] = n as f64;
-    if let Some((_, rhs)) = extra {
-        b[7..equalities].copy_from_slice(rhs);
+    if let Some(e) = extra {
+        b[7..equalities].copy_from_slice(&e.rhs);
     }
-    let mut q = vec![0.0; forces_len + 1];
+    let mut q = vec![0.0; vars];
     q[forces_len] = -1.0;
-    let p = CscMatrix::zeros((forces_len + 1, forces_len + 1));
-    let a = CscMatrix::new_from_triplets(rows, forces_len + 1, triplets.0, triplets.1, triplets.2);
+    let p = CscMatrix::zeros((vars, vars));
+    let a = CscMatrix::new_from_triplets(rows, vars, triplets.0, triplets.1, triplets.2);
     let mut solver =
         DefaultSolver::new(&p, &q, &a, &b, &cones, solver_settings()).map_err(|e| {
             HoldfastError::new(
@@ -429,7 +458,9 @@ fn margin_programme_with_rows(
         SolverStatus::Solved | SolverStatus::AlmostSolved => Ok(Some(MarginOptimum {
             margin: solution.x[forces_len],
             forces: (read != Read::Margin).then_some(forces),
-            cone_duals: (read == Read::ForcesAndDuals).then(|| solution.z[equalities..].to_vec()),
+            cone_duals: (read == Read::ForcesAndDuals)
+                .then(|| solution.z[equalities..equalities + forces_len].to_vec()),
+            unknowns: solution.x[forces_len + 1..].to_vec(),
         })),
         // With the equalities solvable the programme is feasible (s unbounded below), so
         // infeasibility means no balanced forces with positive normal force exist.
@@ -454,6 +485,7 @@ fn stalled_optimum(
             margin: s,
             forces: want_forces.then_some(forces),
             cone_duals: None,
+            unknowns: Vec::new(),
         })
         .inspect(|o| {
             tracing::debug!(
@@ -527,6 +559,7 @@ fn margin_programme_null_space(
             margin: x[free],
             forces: want_forces.then(forces),
             cone_duals: duals,
+            unknowns: Vec::new(),
         })),
         // Only the cone constraints remain, and (z, s) = (0, −large) satisfies them: the
         // programme is always feasible, so an infeasibility verdict is a numerical failure.

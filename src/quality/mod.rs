@@ -304,30 +304,80 @@ pub fn margin_forces(
     Ok(solution.map(MarginForces::from_stacked))
 }
 
-/// [`margin_forces`] with the forces also satisfying the linear equalities `rows · f = rhs`
-/// (f the contacts' forces stacked, 3 per contact, scaled to a mean normal force of 1 N; e.g.
-/// the joint torques a hand's actuators cannot exert); `None` when no balanced forces meet
-/// them.
+/// Linear equalities on a margin programme's forces beyond balance, `forces · f + unknowns · x
+/// = rhs`: f the contacts' forces stacked (3 per contact, scaled to a mean normal force of
+/// 1 N), x further unknowns, each free or ≥ 0. E.g. a hand's joint equilibrium, where x are
+/// its actuators' forces and the reactions of joints at their limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ForceEqualities {
+    /// Coefficients of f (rows × 3n).
+    pub forces: DMatrix<f64>,
+    /// Coefficients of x (rows × unknowns).
+    pub unknowns: DMatrix<f64>,
+    /// Per unknown, whether it is held ≥ 0 (else free).
+    pub nonnegative: Vec<bool>,
+    /// Right-hand sides (one per row).
+    pub rhs: Vec<f64>,
+}
+
+impl ForceEqualities {
+    /// Equalities on the forces alone, `forces · f = rhs`.
+    pub fn on_forces(forces: DMatrix<f64>, rhs: Vec<f64>) -> Self {
+        let rows = forces.nrows();
+        Self {
+            forces,
+            unknowns: DMatrix::zeros(rows, 0),
+            nonnegative: Vec::new(),
+            rhs,
+        }
+    }
+}
+
+/// [`margin_forces`] with the forces also satisfying `equalities` (for some values of their
+/// unknowns); `None` when no balanced forces meet them. With the forces, the unknowns' values
+/// at the optimum.
 pub fn margin_forces_constrained(
     contacts: &[Contact],
     mu: f64,
     scaling: &WrenchScaling,
-    rows: &DMatrix<f64>,
-    rhs: &[f64],
-) -> Result<Option<MarginForces>> {
+    equalities: &ForceEqualities,
+) -> Result<Option<(MarginForces, Vec<f64>)>> {
     check_friction(mu)?;
-    if rows.ncols() != 3 * contacts.len() || rows.nrows() != rhs.len() {
+    let e = equalities;
+    let rows = e.rhs.len();
+    if e.forces.ncols() != 3 * contacts.len()
+        || e.forces.nrows() != rows
+        || e.unknowns.nrows() != rows
+        || e.nonnegative.len() != e.unknowns.ncols()
+    {
         return Err(invalid(format!(
-            "constrained margin: {} contacts, rows {}×{}, {} right-hand sides",
+            "constrained margin: {} contacts, force rows {}×{}, unknown rows {}×{}, {} signs, \
+             {} right-hand sides",
             contacts.len(),
-            rows.nrows(),
-            rows.ncols(),
-            rhs.len()
+            e.forces.nrows(),
+            e.forces.ncols(),
+            e.unknowns.nrows(),
+            e.unknowns.ncols(),
+            e.nonnegative.len(),
+            rows
         )));
     }
-    let solution =
-        margin::margin_forces_with_rows(&ContactSet::new(contacts, scaling)?, mu, rows, rhs)?;
-    Ok(solution.map(MarginForces::from_stacked))
+    if e.forces
+        .iter()
+        .chain(e.unknowns.iter())
+        .chain(&e.rhs)
+        .any(|v| !v.is_finite())
+    {
+        return Err(invalid(
+            "constrained margin: a non-finite coefficient".to_string(),
+        ));
+    }
+    let solution = margin::margin_forces_with_equalities(
+        &ContactSet::new(contacts, scaling)?,
+        mu,
+        equalities,
+    )?;
+    Ok(solution.map(|(margin, f, unknowns)| (MarginForces::from_stacked((margin, f)), unknowns)))
 }
 
 /// The minimum friction coefficient μ* (dimensionless) for force closure: the infimum of the μ

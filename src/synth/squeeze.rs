@@ -18,9 +18,12 @@
 //! arms a, so T = Σ a wᵀ, and the springs' torques τ_s at the grasp are held too:
 //! (Aᵀ T A) Δu = Aᵀ (Jᵀ f − τ_s), with the two-joint tendons that carry a passive joint folded
 //! into A. Where the actuators drive fewer freedoms than u has, the forces are first sought
-//! among those they can exert (P Aᵀ (Jᵀ f − τ_s) = 0 over the directions P outside their
-//! reach, [`crate::quality::margin_forces_constrained`]); without such forces Δu is the
-//! least-squares match (pseudo-inverse). F is lowered until every actuator stays within its
+//! among those the mechanism holds still: A′ᵀ (Jᵀ f − Σ aₑ Fₑ − τ_stops) = A′ᵀ τ_s for some
+//! actuator forces Fₑ of the signs their force ranges allow (a tendon only pulls) and
+//! reactions of the stops of joints at their limits, with the actuators exerting a real share
+//! of the torque ([`crate::quality::margin_forces_constrained`]); the drive then presses
+//! Jᵀ f − τ_stops. Without such forces Δu is the least-squares match (pseudo-inverse) and the
+//! record says so. F is lowered until every actuator stays within its
 //! share of its force range. The pregrasp moves every contact `pregrasp_clearance_m` off the
 //! surface along its normal the same way.
 
@@ -30,10 +33,25 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspContact;
 use crate::hand::{HandModel, JointDrive, JointKind, JointSpace, KinematicState};
-use crate::quality::{Contact, WrenchScaling, margin_forces, margin_forces_constrained};
+use crate::quality::{
+    Contact, ForceEqualities, MarginForces, WrenchScaling, margin_forces, margin_forces_constrained,
+};
 
 /// Standard gravity (m/s²), for the object's weight.
 const GRAVITY_M_S2: f64 = 9.81;
+
+/// A revolute joint this close to a limit (rad) rests on its stop: the stop can take joint
+/// torque towards the range (about 1°: a 25 mm phalanx moves 0.5 mm to reach it).
+pub const AT_LIMIT_RAD: f64 = 0.02;
+
+/// A prismatic joint this close to a limit (m) rests on its stop.
+pub const AT_LIMIT_M: f64 = 0.0005;
+
+/// The least share of the contacts' joint torque an underactuated drive's one-signed
+/// actuators must exert at its squeeze's forces ([`SqueezeDrive::joint_equilibrium`]):
+/// forces the stops hold alone are internal ones that rigid statics allows but nothing
+/// produces (a hand at rest on its stops does not squeeze).
+const MIN_DRIVE_SHARE: f64 = 0.1;
 
 /// Damping of the least-squares contact motions (m², i.e. m/rad squared: a 2 cm lever arm).
 const NORMAL_MOTION_DAMPING_M2: f64 = 4e-4;
@@ -173,9 +191,10 @@ pub struct BalancedSqueeze {
     /// The friction margin s* of the contacts (N per N of mean normal force).
     pub margin: f64,
     /// Whether the drive presses with exactly these forces: a motor on every joint, or
-    /// actuators whose reach the forces were chosen within. False where fewer actuators
-    /// than freedoms cannot balance any forces at these contacts: the targets are then the
-    /// least-squares match, and the mechanism settles elsewhere.
+    /// actuators (with the stops of joints at their limits) whose reach the forces were
+    /// chosen within. False where fewer actuators than freedoms cannot hold any balanced
+    /// forces at these contacts: the targets are then the least-squares match, and the
+    /// mechanism settles elsewhere.
     pub actuated_equilibrium: bool,
 }
 
@@ -186,6 +205,94 @@ struct SqueezeContact {
     hand_point: Point3<f64>,
     inward: Vector3<f64>,
     distance: f64,
+}
+
+/// A grasp as the squeeze sees it: its contacts, the free coordinates at `q`, the drive the
+/// targets are written for and the coordinates that drive moves.
+struct SqueezeProblem {
+    contacts: Vec<SqueezeContact>,
+    /// The contacts on the surface, inward normals (the margin programme's input).
+    on_surface: Vec<Contact>,
+    coords: FreeCoordinates,
+    drive: SqueezeDrive,
+    actuated_coordinates: Option<ActuatedCoordinates>,
+    /// The requested total normal force (N).
+    requested: f64,
+}
+
+impl SqueezeProblem {
+    /// `None` without contacts or when one names an unknown link.
+    fn new(
+        hand: &HandModel,
+        space: &JointSpace,
+        q: &[f64],
+        records: &[GraspContact],
+        params: &SqueezeParams,
+    ) -> Option<Self> {
+        if records.is_empty() {
+            return None;
+        }
+        let on_surface = surface_contacts(records)?;
+        let contacts: Vec<SqueezeContact> = records
+            .iter()
+            .zip(&on_surface)
+            .map(|(c, s)| {
+                Some(SqueezeContact {
+                    link: hand.link_index(&c.link)?,
+                    hand_point: Point3::from(c.point),
+                    inward: s.normal,
+                    distance: c.distance,
+                })
+            })
+            .collect::<Option<_>>()?;
+        let coords = FreeCoordinates::new(hand, space, q);
+        let drive = SqueezeDrive::new(hand, q, params);
+        let actuated_coordinates = drive.actuated_coordinates(&coords);
+        Some(Self {
+            contacts,
+            on_surface,
+            coords,
+            drive,
+            actuated_coordinates,
+            requested: params.grip_weights * params.object_mass_kg * GRAVITY_M_S2,
+        })
+    }
+
+    /// Through fewer actuators than freedoms, the balanced forces with the best margin that
+    /// the mechanism also holds still (joint torques its actuators and the stops of joints at
+    /// their limits can exert, [`SqueezeDrive::joint_equilibrium`]), with the stops' torques
+    /// per joint; `None` when the drive is not underactuated or no such forces lie strictly
+    /// inside the cones.
+    fn held_forces(
+        &self,
+        hand: &HandModel,
+        state: &KinematicState,
+        q: &[f64],
+        friction: f64,
+    ) -> Option<(MarginForces, Vec<f64>)> {
+        let coordinates = self
+            .actuated_coordinates
+            .as_ref()
+            .filter(|c| c.underactuated)?;
+        let equilibrium = self.drive.joint_equilibrium(
+            hand,
+            state,
+            q,
+            &self.contacts,
+            coordinates,
+            self.requested,
+        );
+        margin_forces_constrained(
+            &self.on_surface,
+            friction,
+            &WrenchScaling::default(),
+            &equilibrium.equalities,
+        )
+        .ok()
+        .flatten()
+        .filter(|(s, _)| s.margin > 0.0)
+        .map(|(s, unknowns)| (s, equilibrium.stop_torques(&unknowns)))
+    }
 }
 
 /// The balanced squeeze of a grasp at joint values `q` (`state` its kinematics) with the
@@ -200,48 +307,34 @@ pub fn balanced_squeeze(
     records: &[GraspContact],
     params: &SqueezeParams,
 ) -> Option<BalancedSqueeze> {
-    if records.is_empty() {
-        return None;
-    }
-    let on_surface = surface_contacts(records)?;
-    let contacts: Vec<SqueezeContact> = records
-        .iter()
-        .zip(&on_surface)
-        .map(|(c, s)| {
-            Some(SqueezeContact {
-                link: hand.link_index(&c.link)?,
-                hand_point: Point3::from(c.point),
-                inward: s.normal,
-                distance: c.distance,
-            })
-        })
-        .collect::<Option<_>>()?;
-    let coords = FreeCoordinates::new(hand, space, q);
-    let drive = SqueezeDrive::new(hand, q, params);
-    let actuated_coordinates = drive.actuated_coordinates(&coords);
-    let requested = params.grip_weights * params.object_mass_kg * GRAVITY_M_S2;
-    let scaling = WrenchScaling::default();
-    // Through fewer actuators than freedoms, the forces must also leave no joint torque the
-    // actuators cannot exert: P (Jᵀ f − τ_springs) = 0 over the directions P they miss.
-    let missed = actuated_coordinates
-        .as_ref()
-        .and_then(|c| c.missed.as_ref());
-    let actuated = missed.and_then(|missed| {
-        let (rows, rhs) = drive.actuation_rows(hand, state, &contacts, missed, requested);
-        margin_forces_constrained(&on_surface, params.friction, &scaling, &rows, &rhs)
-            .ok()
-            .flatten()
-            .filter(|s| s.margin > 0.0)
-    });
-    let actuated_equilibrium = actuated.is_some() || drive.diagonal.is_some();
-    let solution = match actuated {
-        Some(solution) => solution,
-        None => margin_forces(&on_surface, params.friction, &scaling).ok()??,
+    let problem = SqueezeProblem::new(hand, space, q, records, params)?;
+    let actuated = problem.held_forces(hand, state, q, params.friction);
+    let actuated_equilibrium = actuated.is_some() || problem.drive.diagonal.is_some();
+    let (solution, stop_torque) = match actuated {
+        Some(found) => found,
+        None => (
+            margin_forces(
+                &problem.on_surface,
+                params.friction,
+                &WrenchScaling::default(),
+            )
+            .ok()??,
+            vec![0.0; hand.dof()],
+        ),
     };
+    let SqueezeProblem {
+        contacts,
+        coords,
+        drive,
+        actuated_coordinates,
+        requested,
+        ..
+    } = problem;
     if solution.margin <= 0.0 {
         return None;
     }
-    // Joint torques per newton of grip: τ_q = Jᵀ f̂ / n (f̂ has mean normal force 1 N).
+    // Joint torques per newton of grip: τ_q = (Jᵀ f̂ − τ_stops) / n (f̂ has mean normal force
+    // 1 N): what the drive exerts, the joint stops taking the rest.
     let per_newton = 1.0 / contacts.len() as f64;
     let mut torque_q = vec![0.0; hand.jacobian_cols()];
     for (c, f) in contacts.iter().zip(&solution.forces) {
@@ -252,6 +345,9 @@ pub fn balanced_squeeze(
             &(f * per_newton),
             &mut torque_q,
         );
+    }
+    for (t, stop) in torque_q[6..].iter_mut().zip(&stop_torque) {
+        *t -= stop * per_newton;
     }
     let press = drive.press(&coords, actuated_coordinates.as_ref(), &torque_q[6..])?;
     let grip_n = drive.grip_within_bounds(&press, requested);
@@ -267,7 +363,10 @@ pub fn balanced_squeeze(
         space.project(&mut t);
         t
     };
-    let squeeze = targets(&|k| reach[k] + grip_n * press.per_newton[k] + press.passive[k]);
+    let squeeze_motion = |k: usize| reach[k] + grip_n * press.per_newton[k] + press.passive[k];
+    let mut squeeze = targets(&squeeze_motion);
+    let intended: Vec<f64> = (0..hand.dof()).map(squeeze_motion).collect();
+    drive.restore_forces(hand, space, q, &intended, &mut squeeze);
     let pregrasp = targets(&|k| open[k]);
     Some(BalancedSqueeze {
         squeeze,
@@ -293,6 +392,15 @@ struct DriveElement {
 }
 
 impl DriveElement {
+    /// The sign its force keeps (+1 or −1) when its bounds allow one sign only.
+    fn force_sign(&self) -> Option<f64> {
+        match self.bounds {
+            [lo, _] if lo >= 0.0 => Some(1.0),
+            [_, hi] if hi <= 0.0 => Some(-1.0),
+            _ => None,
+        }
+    }
+
     /// Its force for target offsets `motion` (N or N·m).
     fn force(&self, motion: &[f64]) -> f64 {
         self.per_target.iter().map(|&(k, w)| w * motion[k]).sum()
@@ -305,8 +413,8 @@ struct ActuatedCoordinates {
     a: DMatrix<f64>,
     /// (A′ᵀ T A′)⁺ (u′ × u′).
     inverse: DMatrix<f64>,
-    /// Pᵀ A′ᵀ (directions × dof), when the actuators miss some directions.
-    missed: Option<DMatrix<f64>>,
+    /// Whether the actuators miss some directions of u′ (A′ᵀ T A′ is singular).
+    underactuated: bool,
 }
 
 /// The squeeze's joint motion: per newton of grip, and at zero grip (what the springs need
@@ -314,6 +422,28 @@ struct ActuatedCoordinates {
 struct Press {
     per_newton: Vec<f64>,
     passive: Vec<f64>,
+}
+
+/// The joint equilibrium of a hand at rest at a grasp ([`SqueezeDrive::joint_equilibrium`]).
+struct JointEquilibrium {
+    equalities: ForceEqualities,
+    /// Index of the first stop reaction among the unknowns (the drive's forces come first).
+    first_stop: usize,
+    /// The joints at a limit, with the sign of the torque their stop exerts.
+    stops: Vec<(usize, f64)>,
+    dof: usize,
+}
+
+impl JointEquilibrium {
+    /// The joint torques of the stops (per joint, N·m or N per N of mean normal force) at
+    /// the programme's `unknowns`.
+    fn stop_torques(&self, unknowns: &[f64]) -> Vec<f64> {
+        let mut torques = vec![0.0; self.dof];
+        for (s, &(k, sign)) in self.stops.iter().enumerate() {
+            torques[k] += sign * unknowns[self.first_stop + s].max(0.0);
+        }
+        torques
+    }
 }
 
 /// What the squeeze's targets drive: a motor of the protocol's stiffness on every joint, or
@@ -424,9 +554,8 @@ impl SqueezeDrive {
     /// The coordinates the actuators move the hand in (`None` with a motor on every joint, or
     /// when no actuator moves any): A′ = ∂q/∂u′, the free coordinates less the
     /// tendon-coupled followers, which move with their leaders; the pseudo-inverse of the
-    /// drive torques per target offset in them, (A′ᵀ T A′)⁺ with T = Σ a wᵀ; and Pᵀ A′ᵀ, the
-    /// joint-torque directions over u′ that the drive cannot exert (an orthonormal basis of
-    /// the complement of the range of A′ᵀ T A′; `None` when it exerts every one).
+    /// drive torques per target offset in them, (A′ᵀ T A′)⁺ with T = Σ a wᵀ; and whether
+    /// that is singular (the drive cannot exert every joint torque over u′).
     fn actuated_coordinates(&self, coords: &FreeCoordinates) -> Option<ActuatedCoordinates> {
         if self.diagonal.is_some() {
             return None;
@@ -456,29 +585,33 @@ impl SqueezeDrive {
         }
         let tolerance = 1e-9 * largest;
         let svd = t_u.svd(true, true);
-        let missed_columns: Vec<usize> = (0..svd.singular_values.len())
-            .filter(|&i| svd.singular_values[i] <= tolerance)
-            .collect();
-        let missed = match (&svd.u, missed_columns.is_empty()) {
-            (Some(u), false) => Some(u.select_columns(&missed_columns).transpose() * a.transpose()),
-            _ => None,
-        };
+        let underactuated = svd.singular_values.iter().any(|&v| v <= tolerance);
         let inverse = svd.pseudo_inverse(tolerance).ok()?;
-        Some(ActuatedCoordinates { a, inverse, missed })
+        Some(ActuatedCoordinates {
+            a,
+            inverse,
+            underactuated,
+        })
     }
 
-    /// The equalities `rows · f = rhs` on the margin programme's forces (mean normal force
-    /// 1 N, so the springs' torques scale by n / `grip_n`) that leave no torque along the
-    /// `missed` directions: P A′ᵀ (Jᵀ f − τ_springs) = 0, each row scaled to unit norm.
-    fn actuation_rows(
+    /// The joint equilibrium of the hand at rest at the grasp, over the coordinates u′, as
+    /// equalities on the margin programme's forces f (mean normal force 1 N, so the springs'
+    /// torques scale by n / `grip_n`): A′ᵀ (Jᵀ f − Σₑ aₑ Fₑ − Σₖ σₖ λₖ eₖ) = A′ᵀ τ_springs.
+    /// The unknowns are every drive element's force Fₑ (≥ 0 or ≤ 0 where its bounds have one
+    /// sign) and the reaction λₖ ≥ 0 of each joint within [`AT_LIMIT_RAD`] (or
+    /// [`AT_LIMIT_M`]) of a limit, σₖ = +1 at its lower limit and −1 at its upper. Each row
+    /// is scaled to unit norm.
+    fn joint_equilibrium(
         &self,
         hand: &HandModel,
         state: &KinematicState,
+        q: &[f64],
         contacts: &[SqueezeContact],
-        missed: &DMatrix<f64>,
+        coordinates: &ActuatedCoordinates,
         grip_n: f64,
-    ) -> (DMatrix<f64>, Vec<f64>) {
-        let mut jt = DMatrix::zeros(hand.dof(), 3 * contacts.len());
+    ) -> JointEquilibrium {
+        let dof = hand.dof();
+        let mut jt = DMatrix::zeros(dof, 3 * contacts.len());
         for (i, c) in contacts.iter().enumerate() {
             for axis in 0..3 {
                 let mut column = vec![0.0; hand.jacobian_cols()];
@@ -492,20 +625,137 @@ impl SqueezeDrive {
                 jt.column_mut(3 * i + axis).copy_from_slice(&column[6..]);
             }
         }
-        let mut rows = missed * jt;
-        let spring = missed * DVector::from_column_slice(&self.spring_torque);
-        let mut rhs: Vec<f64> = spring
+        let stops: Vec<(usize, f64)> = (0..dof)
+            .filter_map(|k| {
+                let joint = hand.dof_joint(k);
+                let near = match joint.kind {
+                    JointKind::Prismatic => AT_LIMIT_M,
+                    _ => AT_LIMIT_RAD,
+                };
+                if q[k] - joint.lower <= near {
+                    Some((k, 1.0))
+                } else if joint.upper - q[k] <= near {
+                    Some((k, -1.0))
+                } else {
+                    None
+                }
+            })
+            .collect();
+        // Joint torques per unit of each unknown, with its sign condition.
+        let mut columns = DMatrix::zeros(dof, self.elements.len() + stops.len());
+        let mut nonnegative = Vec::with_capacity(columns.ncols());
+        for (e, element) in self.elements.iter().enumerate() {
+            let sign = element.force_sign();
+            for &(k, arm) in &element.arms {
+                columns[(k, e)] -= arm * sign.unwrap_or(1.0);
+            }
+            nonnegative.push(sign.is_some());
+        }
+        for (s, &(k, sign)) in stops.iter().enumerate() {
+            columns[(k, self.elements.len() + s)] = -sign;
+            nonnegative.push(true);
+        }
+        let a_t = coordinates.a.transpose();
+        let mut forces = &a_t * jt;
+        let mut unknowns = &a_t * columns;
+        let springs = &a_t * DVector::from_column_slice(&self.spring_torque);
+        let mut rhs: Vec<f64> = springs
             .iter()
             .map(|t| t * contacts.len() as f64 / grip_n)
             .collect();
+        // The drive's share: Σₑ ‖A′ᵀ aₑ‖ Fₑ − slack = MIN_DRIVE_SHARE · T over the one-signed
+        // actuators, slack ≥ 0, with T the mean joint torque (over u′) of one contact's unit
+        // normal force.
+        let mean_contact_torque = contacts
+            .iter()
+            .enumerate()
+            .map(|(i, c)| (forces.columns(3 * i, 3) * c.inward).norm())
+            .sum::<f64>()
+            / contacts.len() as f64;
+        let signed: Vec<usize> = (0..self.elements.len())
+            .filter(|&e| nonnegative[e])
+            .collect();
+        if !signed.is_empty() && mean_contact_torque > 0.0 {
+            let rows = forces.nrows();
+            let columns = unknowns.ncols();
+            forces = forces.insert_row(rows, 0.0);
+            unknowns = unknowns.insert_row(rows, 0.0).insert_column(columns, 0.0);
+            for &e in &signed {
+                unknowns[(rows, e)] = unknowns.column(e).norm();
+            }
+            unknowns[(rows, columns)] = -1.0;
+            nonnegative.push(true);
+            rhs.push(MIN_DRIVE_SHARE * mean_contact_torque);
+        }
         for (r, value) in rhs.iter_mut().enumerate() {
-            let norm = rows.row(r).norm();
+            let norm = (forces.row(r).norm_squared() + unknowns.row(r).norm_squared()).sqrt();
             if norm > 0.0 {
-                rows.row_mut(r).scale_mut(1.0 / norm);
+                forces.row_mut(r).scale_mut(1.0 / norm);
+                unknowns.row_mut(r).scale_mut(1.0 / norm);
                 *value /= norm;
             }
         }
-        (rows, rhs)
+        JointEquilibrium {
+            equalities: ForceEqualities {
+                forces,
+                unknowns,
+                nonnegative,
+                rhs,
+            },
+            first_stop: self.elements.len(),
+            stops,
+            dof,
+        }
+    }
+
+    /// Through the hand's own actuators, gives back to each the force its target offsets
+    /// `intended` (rad or m per joint) asked of it and the joint limits clipped from
+    /// `targets`: an actuator whose arms span several joints (a tendon) reads its force from
+    /// all of their targets, so what a curled joint's limit removes is moved onto its joints
+    /// that have room, along its gradient w. A motor on every joint keeps the clipped
+    /// targets (the stop takes that joint's share).
+    fn restore_forces(
+        &self,
+        hand: &HandModel,
+        space: &JointSpace,
+        q: &[f64],
+        intended: &[f64],
+        targets: &mut [f64],
+    ) {
+        if self.diagonal.is_some() {
+            return;
+        }
+        for element in &self.elements {
+            // Two passes: a shifted target may itself reach a limit.
+            for _ in 0..2 {
+                let motion: Vec<f64> = (0..hand.dof()).map(|k| targets[k] - q[k]).collect();
+                let missing = element.force(intended) - element.force(&motion);
+                let room: Vec<(usize, f64)> = element
+                    .per_target
+                    .iter()
+                    .copied()
+                    .filter(|&(k, w)| {
+                        let joint = hand.dof_joint(k);
+                        let up = missing * w > 0.0;
+                        w != 0.0
+                            && if up {
+                                targets[k] < joint.upper
+                            } else {
+                                targets[k] > joint.lower
+                            }
+                    })
+                    .collect();
+                let norm2: f64 = room.iter().map(|(_, w)| w * w).sum();
+                if missing.abs() <= 1e-12 * element.force(intended).abs().max(1e-9) || norm2 == 0.0
+                {
+                    break;
+                }
+                for (k, w) in room {
+                    targets[k] += missing * w / norm2;
+                }
+                space.project(targets);
+            }
+        }
     }
 
     /// The largest grip (N) up to `requested` at which every element stays within its
@@ -776,46 +1026,41 @@ mod tests {
         );
     }
 
-    /// The tendon gripper has six freedoms and one motor: the squeeze's motor force is the
-    /// least-squares match, F = aᵀ (Jᵀ f − τ_springs) / aᵀa over the flexor's moment arms a,
-    /// of the joint torques its contact forces need; where no balanced forces at these
-    /// contacts lie in the motor's reach, the record says so.
-    #[test]
-    fn through_one_tendon_motor_the_squeeze_is_the_least_squares_match() {
+    /// The tendon gripper at joint values `q`, touching at `touches` (link, distance along
+    /// the phalanx in m) on the phalanges' inner sides (local −y, outward normal +y): its
+    /// balanced squeeze, and Jᵀ f of its forces (per Jacobian column).
+    fn tendon_grasp(q: &[f64], touches: &[(&str, f64)]) -> (HandModel, BalancedSqueeze, Vec<f64>) {
         let path = concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/fixtures/hands/tendon_gripper.xml"
         );
         let hand = HandModel::load(path, &HandLoadOptions::default()).unwrap();
         let space = JointSpace::new(&hand);
-        let q = vec![0.1; hand.dof()];
         let mut state = hand.new_state();
-        hand.update_state(&Isometry3::identity(), &q, &mut state)
+        hand.update_state(&Isometry3::identity(), q, &mut state)
             .unwrap();
         let mut poses = Vec::new();
-        hand.forward_kinematics(&Isometry3::identity(), &q, &mut poses)
+        hand.forward_kinematics(&Isometry3::identity(), q, &mut poses)
             .unwrap();
-        // Each finger's middle and distal phalanx touch, on their inner sides (local −y).
-        let contacts: Vec<GraspContact> =
-            ["right_middle", "right_distal", "left_middle", "left_distal"]
-                .iter()
-                .map(|link| {
-                    let pose = poses[hand.link_index(link).unwrap()];
-                    let p = pose * Point3::new(0.0, -0.008, 0.012);
-                    let outward = pose.rotation * Vector3::y();
-                    GraspContact {
-                        link: link.to_string(),
-                        point: [p.x, p.y, p.z],
-                        normal: [outward.x, outward.y, outward.z],
-                        distance: 0.0,
-                    }
-                })
-                .collect();
+        let contacts: Vec<GraspContact> = touches
+            .iter()
+            .map(|&(link, along)| {
+                let pose = poses[hand.link_index(link).unwrap()];
+                let p = pose * Point3::new(0.0, -0.008, along);
+                let outward = pose.rotation * Vector3::y();
+                GraspContact {
+                    link: link.to_string(),
+                    point: [p.x, p.y, p.z],
+                    normal: [outward.x, outward.y, outward.z],
+                    distance: 0.0,
+                }
+            })
+            .collect();
         let b = balanced_squeeze(
             &hand,
             &space,
             &state,
-            &q,
+            q,
             &contacts,
             &SqueezeParams::default(),
         )
@@ -825,6 +1070,24 @@ mod tests {
             let link = hand.link_index(&c.link).unwrap();
             hand.add_jacobian_transpose(&state, link, &Point3::from(c.point), f, &mut torque);
         }
+        (hand, b, torque)
+    }
+
+    /// The tendon gripper has six freedoms and one motor: the squeeze's motor force is the
+    /// least-squares match, F = aᵀ (Jᵀ f − τ_springs) / aᵀa over the flexor's moment arms a,
+    /// of the joint torques its contact forces need; where no balanced forces at these
+    /// contacts lie in the motor's reach, the record says so.
+    #[test]
+    fn through_one_tendon_motor_the_squeeze_is_the_least_squares_match() {
+        let q = vec![0.1; 6];
+        // Each finger's middle and distal phalanx touch.
+        let touches = [
+            ("right_middle", 0.012),
+            ("right_distal", 0.012),
+            ("left_middle", 0.012),
+            ("left_distal", 0.012),
+        ];
+        let (hand, b, torque) = tendon_grasp(&q, &touches);
         let needed: Vec<f64> = (0..hand.dof())
             .map(|k| {
                 let spring = hand.dof_joint(k).spring.unwrap();
@@ -850,6 +1113,57 @@ mod tests {
             residual < 1e-6,
             "residual {residual} N·m"
         );
+    }
+
+    /// The tendon gripper's fingers curled shut at their middle and distal joints' upper
+    /// limits, touching the object with their proximal phalanges only: the stops take the
+    /// flexor's pull on the curled joints, so the mechanism holds still, and the motor's force
+    /// is the one that balances the proximal joints exactly (not a least-squares match).
+    /// A hair short of the limits nothing holds the curled joints: no equilibrium.
+    #[test]
+    fn stops_hold_what_the_tendon_pulls_past_the_contacts() {
+        // Proximal joints at 0.3 rad, the others curled (right then left, proximal to distal:
+        // the file's order, checked below).
+        let curled = |curl: f64| [0.3, curl, curl, 0.3, curl, curl];
+        let touches = [
+            ("right_proximal", 0.015),
+            ("right_proximal", 0.03),
+            ("left_proximal", 0.015),
+            ("left_proximal", 0.03),
+        ];
+        let q = curled(1.6);
+        let (hand, b, torque) = tendon_grasp(&q, &touches);
+        assert!(b.actuated_equilibrium);
+        for (k, &value) in q.iter().enumerate() {
+            let proximal = hand.dof_joint(k).name.ends_with("proximal_joint");
+            assert_eq!(value == 0.3, proximal, "joint order");
+        }
+        let motor = &hand.actuators[0];
+        let force = motor.force_towards(&q, &b.squeeze, &vec![2.0; hand.dof()]);
+        assert!(force > 0.0, "the flexor pulls: {force} N");
+        for (k, arm) in motor.moment_arms() {
+            let spring = hand.dof_joint(k).spring.unwrap();
+            let needed = torque[6 + k] + spring.stiffness * (q[k] - spring.reference);
+            if hand.dof_joint(k).name.ends_with("proximal_joint") {
+                assert!(
+                    (needed - arm * force).abs() < 1e-6 * needed.abs().max(1e-3),
+                    "{}: contacts and spring need {needed} N·m, the flexor gives {}",
+                    hand.dof_joint(k).name,
+                    arm * force
+                );
+            } else {
+                // No contact beyond the proximal phalanx: the pull exceeds what the spring
+                // needs, and the stop takes the rest.
+                assert!(torque[6 + k].abs() < 1e-12, "{}", torque[6 + k]);
+                assert!(
+                    arm * force > needed,
+                    "pull {} N·m, spring {needed}",
+                    arm * force
+                );
+            }
+        }
+        let (_, short, _) = tendon_grasp(&curled(1.5), &touches);
+        assert!(!short.actuated_equilibrium);
     }
 
     /// One finger alone cannot balance: no squeeze (the validator's rule stands in).
