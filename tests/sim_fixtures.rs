@@ -6,7 +6,7 @@
 
 mod sim_common;
 
-use holdfast::hand::Coupling;
+use holdfast::hand::{Coupling, HandLoadOptions, HandModel};
 use holdfast::sim::{BodyParams, FailureReason, Phase, ProtocolParams, ReportParams, TrialEnd};
 use nalgebra::Isometry3;
 use sim_common::*;
@@ -449,6 +449,41 @@ fn a_pinched_sphere_turns_with_point_contacts_and_holds_with_soft_fingers() {
     assert!(v8.contacts.iter().all(|c| c.torsional_moment_nm.is_some()));
 }
 
+/// The linkage gripper with the Robotiq 2F-85's servo (kp 100 and kv 10 on the tendon over
+/// both drivers, ±5 N) and armature: the same known-good pinch holds under v11. The tendon's
+/// joints all follow one driver, so the drive holds its stiffness and damping implicitly on
+/// that driver; applied explicitly step by step (v10), kv 10 on drivers of 5 g·m² flipped them
+/// between the pinch and their open limit every step and the pads lost the box.
+#[test]
+fn a_stiff_tendon_servo_over_coupled_drivers_squeezes_without_flipping() {
+    let text = std::fs::read_to_string(fixture("hands/linkage_gripper.xml"))
+        .unwrap()
+        .replace(
+            r#"kp="2" kv="0.1" ctrlrange="0 0.9" forcerange="-1 1""#,
+            r#"kp="100" kv="10" ctrlrange="0 0.9" forcerange="-5 5""#,
+        )
+        .replace(r#"armature="0.0005""#, r#"armature="0.005""#);
+    assert!(text.contains(r#"kv="10""#) && text.contains(r#"armature="0.005""#));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("stiff_linkage_gripper.xml");
+    std::fs::write(&path, text).unwrap();
+    let h = HandModel::load(&path, &HandLoadOptions::default()).unwrap();
+    let o = object("box.stl");
+    let g = linkage_pinch(0.02);
+    let out = run(&h, &o, std::slice::from_ref(&g), &ProtocolParams::default());
+    let r = &out.results[0];
+    assert_holds(r, "stiff linkage/box");
+    assert_contact_links(r, &["left_finger", "right_finger"], &["palm"]);
+    let driver = r.squeezed_joints[h.joints[h.joint_index("left_driver_joint").unwrap()]
+        .dof_index
+        .unwrap()];
+    let pinch = ((0.057 - 0.02) / 0.06_f64).asin();
+    assert!(
+        (driver - pinch).abs() < 0.02,
+        "driver at {driver} rad after the squeeze, the pinch at {pinch}"
+    );
+}
+
 /// The linkage gripper's pads (inner faces 57 mm − 60 mm · sin θ off the centre plane) on the
 /// box's faces y = ±2 cm: the drivers at θ = asin(37/60). Only the drivers are given; the
 /// loops set the fingers and the rockers.
@@ -470,15 +505,19 @@ fn linkage_pinch(opening_m: f64) -> holdfast::grasp::GraspRecord {
 /// still a parallelogram after the squeeze (each finger turned back by its driver's angle):
 /// with the protocol's motor on every joint (v9) and driven as its file says (v10: one
 /// position servo on the tendon over both drivers, the rockers on their springs, the drivers'
-/// equality a constraint). Opened 2 cm wider the same gripper touches nothing and loses
-/// contact.
+/// equality a constraint; v11: that servo on the leading driver). Opened 2 cm wider the same
+/// gripper touches nothing and loses contact.
 #[test]
 fn linkage_gripper_pinching_the_box_holds_with_its_loops_closed() {
     let h = hand("linkage_gripper.xml");
     let o = object("box.stl");
     let g = linkage_pinch(0.02);
     assert_touching(&h, &o, &g);
-    for version in ["six_axis_gravity/v9", "six_axis_gravity/v10"] {
+    for version in [
+        "six_axis_gravity/v9",
+        "six_axis_gravity/v10",
+        "six_axis_gravity/v11",
+    ] {
         let params = ProtocolParams::named(version).unwrap();
         let out = run(&h, &o, std::slice::from_ref(&g), &params);
         let r = &out.results[0];
@@ -510,7 +549,7 @@ fn linkage_gripper_pinching_the_box_holds_with_its_loops_closed() {
         // The drivers' joint equality is a constraint under file actuation (v9's follower
         // motor lets them differ by 5 mrad).
         let drivers = joint("left_driver_joint") - joint("right_driver_joint");
-        if version.ends_with("v10") {
+        if !version.ends_with("v9") {
             assert!(
                 drivers.abs() < 1e-4,
                 "{version}: drivers differ by {drivers} rad"

@@ -102,8 +102,8 @@ fn batch_output_has_the_documented_shape_in_input_order() {
 /// off centre, a lost contact), v2 in half the steps; v3 only in the equilibrium end, which v1
 /// and v2 do not have, v4 only in the bounded-drift end, which v1–v3 do not have, v5 only in
 /// the cold release, v6 only in two solver passes per substep, v7 only in holding tendons, v8
-/// only in soft-finger contacts, v10 only in driving the hand as its file says; each output
-/// names its version.
+/// only in soft-finger contacts, v10 only in driving the hand as its file says, v11 only in
+/// driving tendons over coupled joints through their leader; each output names its version.
 #[test]
 fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v1 = ProtocolParams::named("six_axis_gravity/v1").unwrap();
@@ -116,9 +116,22 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     let v8 = ProtocolParams::named("six_axis_gravity/v8").unwrap();
     let v9 = ProtocolParams::named("six_axis_gravity/v9").unwrap();
     let v10 = ProtocolParams::named("six_axis_gravity/v10").unwrap();
-    assert_eq!(CURRENT_VERSION, 10);
-    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v10);
-    assert_eq!(v10, ProtocolParams::default());
+    let v11 = ProtocolParams::named("six_axis_gravity/v11").unwrap();
+    assert_eq!(CURRENT_VERSION, 11);
+    assert_eq!(ProtocolParams::named("six_axis_gravity").unwrap(), v11);
+    assert_eq!(v11, ProtocolParams::default());
+    assert_eq!(
+        v10,
+        ProtocolParams {
+            motors: MotorParams {
+                implicit_coupled_tendons: false,
+                ..v11.motors.clone()
+            },
+            ..v11.clone()
+        }
+    );
+    assert!(v11.motors.implicit_coupled_tendons && v11.header().version == 11);
+    assert!(!v10.motors.implicit_coupled_tendons);
     assert_eq!(
         v9,
         ProtocolParams {
@@ -263,7 +276,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
     assert_eq!(drop_v1.protocol, ProtocolKind::Drop);
     assert_eq!(drop_v1.header().version, 1);
     for bad in [
-        "six_axis_gravity/v11",
+        "six_axis_gravity/v12",
         "six_axis_gravity/v0",
         "six_axis_gravity/",
         "drop/2",
@@ -272,7 +285,7 @@ fn protocol_versions_name_their_integration_and_agree_on_the_jaw_batch() {
         let err = ProtocolParams::named(bad).unwrap_err();
         assert!(err.message.contains(bad), "{bad}: {}", err.message);
     }
-    assert!(ProtocolParams::for_version(ProtocolKind::Drop, 11).is_err());
+    assert!(ProtocolParams::for_version(ProtocolKind::Drop, 12).is_err());
 
     let h = hand("parallel_jaw.urdf");
     let o = object("box.stl");
@@ -328,7 +341,7 @@ fn drop_protocol_holds_the_box_and_drops_the_heavy_one() {
     let o = object("box.stl");
     let g = grasp(&jaw_root(0.0), &[("left_finger_joint", 0.02)]);
     let params = ProtocolParams::for_protocol(ProtocolKind::Drop);
-    assert_eq!(params, ProtocolParams::named("drop/v10").unwrap());
+    assert_eq!(params, ProtocolParams::named("drop/v11").unwrap());
     let out = run(&h, &o, std::slice::from_ref(&g), &params);
     let r = &out.results[0];
     assert!(r.success, "{r:?}");

@@ -14,7 +14,7 @@
 //!
 //! Both are clamped where the file says: the control to its range, the force to its range.
 
-use super::{Actuator, Coupling, HandModel};
+use super::{Actuator, Coupling, HandModel, Transmission};
 
 /// What holds one configuration entry when the file's actuators drive the hand.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -120,6 +120,57 @@ impl HandModel {
 }
 
 impl Actuator {
+    /// A tendon actuator whose joints all move with one leader through the linear
+    /// `couplings` (`(follower, leader, coefficient, offset)`, [`HandModel::linear_couplings`];
+    /// chains followed to their root) as the same actuator on that leader's joint: its length
+    /// gear Σ cₖ qₖ is then gear α q_l + gear Σ cₖ dₖ with α = Σ cₖ Cₖ (qₖ = Cₖ q_l + dₖ), so
+    /// the gear becomes gear α and the constant length moves into the bias b₀. The same
+    /// forces at every coupled configuration, but a simulator can hold its stiffness and
+    /// damping implicitly on one joint (explicit, a stiff servo's damping flips the joints
+    /// step by step). `None` for any other actuator.
+    pub fn on_coupled_leader(&self, couplings: &[(usize, usize, f64, f64)]) -> Option<Actuator> {
+        let Transmission::Tendon { terms, .. } = &self.transmission else {
+            return None;
+        };
+        // q_k = scale · q_root + offset, following the couplings to the root.
+        let root_of = |mut k: usize| {
+            let (mut scale, mut offset) = (1.0, 0.0);
+            for _ in 0..=couplings.len() {
+                let Some(&(_, leader, c, d)) = couplings.iter().find(|cp| cp.0 == k) else {
+                    return Some((k, scale, offset));
+                };
+                // q_k = scale (c q_leader + d) + offset.
+                offset += scale * d;
+                scale *= c;
+                k = leader;
+            }
+            None
+        };
+        let mut root = None;
+        let (mut alpha, mut constant) = (0.0, 0.0);
+        for &(k, coefficient) in terms {
+            let (r, scale, offset) = root_of(k)?;
+            if root.is_some_and(|root| root != r) {
+                return None;
+            }
+            root = Some(r);
+            alpha += coefficient * scale;
+            constant += coefficient * offset;
+        }
+        let root = root?;
+        if terms.len() < 2 || alpha == 0.0 {
+            return None;
+        }
+        let mut bias = self.bias;
+        bias[0] += self.bias[1] * self.gear * constant;
+        Some(Actuator {
+            transmission: Transmission::Joint(root),
+            gear: self.gear * alpha,
+            bias,
+            ..self.clone()
+        })
+    }
+
     /// Its length L = Σ aₖ qₖ at joint values `q` (m or rad).
     pub fn length(&self, q: &[f64]) -> f64 {
         self.moment_arms().iter().map(|&(k, arm)| arm * q[k]).sum()
@@ -185,6 +236,58 @@ mod tests {
     fn fixture(name: &str) -> HandModel {
         let path = format!("{}/fixtures/hands/{name}", env!("CARGO_MANIFEST_DIR"));
         HandModel::load(&path, &HandLoadOptions::default()).unwrap()
+    }
+
+    /// A tendon over joints that follow one leader (through a chain of couplings with
+    /// offsets) becomes an actuator on the leader with the same length and force at every
+    /// coupled configuration; a tendon over independent joints (the tendon gripper's) stays.
+    #[test]
+    fn a_tendon_over_coupled_joints_acts_on_their_leader() {
+        let servo = Actuator {
+            name: None,
+            kind: "general",
+            transmission: Transmission::Tendon {
+                name: None,
+                terms: vec![(0, 0.5), (1, 0.5), (2, -0.2)],
+            },
+            gear: 2.0,
+            gain: 0.3,
+            bias: [0.1, -100.0, -10.0],
+            ctrl_range: Some([0.0, 255.0]),
+            force_range: Some([-5.0, 5.0]),
+        };
+        // q1 = 1.5 q0 + 0.1, q2 = −2 q1 + 0.3 (a chain), q3 free.
+        let couplings = [(1, 0, 1.5, 0.1), (2, 1, -2.0, 0.3)];
+        let on_leader = servo.on_coupled_leader(&couplings).unwrap();
+        assert_eq!(on_leader.transmission, Transmission::Joint(0));
+        let force = |a: &Actuator, q: &[f64], rate: &[f64]| {
+            let rate: f64 = a.moment_arms().iter().map(|&(k, arm)| arm * rate[k]).sum();
+            a.gain * 40.0 + a.bias[0] + a.bias[1] * a.length(q) + a.bias[2] * rate
+        };
+        for q0 in [-0.3, 0.0, 0.2, 0.7] {
+            let q1 = 1.5 * q0 + 0.1;
+            let q = [q0, q1, -2.0 * q1 + 0.3, 0.9];
+            let rate = [0.4, 0.6, -1.2, 5.0];
+            let (original, moved) = (force(&servo, &q, &rate), force(&on_leader, &q, &rate));
+            assert!(
+                (original - moved).abs() < 1e-12,
+                "{original} N against {moved} N"
+            );
+        }
+        let unrelated = [(3, 0, 1.0, 0.0)];
+        assert!(servo.on_coupled_leader(&unrelated).is_none());
+        let gripper = fixture("tendon_gripper.xml");
+        let couplings = gripper.linear_couplings();
+        assert!(gripper.actuators[0].on_coupled_leader(&couplings).is_none());
+        let linkage = fixture("linkage_gripper.xml");
+        let couplings = linkage.linear_couplings();
+        assert!(matches!(
+            linkage.actuators[0].on_coupled_leader(&couplings),
+            Some(Actuator {
+                transmission: Transmission::Joint(_),
+                ..
+            })
+        ));
     }
 
     /// A servo's control from `control_for` of its own force towards the targets is the one

@@ -353,7 +353,7 @@ pub fn run_synthesis(
 
 /// `synth` with its balanced squeeze written for the drive `protocol` validates with: the
 /// hand's own actuators where the protocol drives the hand as its file says
-/// (`file_actuation`, `six_axis_gravity/v10` on), else the protocol's per-joint motors. A
+/// (`file_actuation`, `six_axis_gravity/v10` and later), else the protocol's per-joint motors. A
 /// squeeze written for one drive and pressed by the other gives other forces (v9 with
 /// records written for file actuation: Allegro held 80 of 171 grasps, 129 with its own).
 pub fn squeeze_written_for(synth: &SynthParams, protocol: &ProtocolParams) -> SynthParams {

@@ -122,6 +122,14 @@ pub struct MotorParams {
     /// (coupling followers keep following their leaders). Hands whose file declares no
     /// actuator keep the protocol's motors. See `sim/world/actuation.rs`.
     pub file_actuation: bool,
+    /// Under `file_actuation`, a tendon actuator whose joints all follow one leader through
+    /// linear couplings drives that leader as a joint actuator
+    /// ([`crate::hand::Actuator::on_coupled_leader`]: the same forces at every coupled
+    /// configuration), so its stiffness and damping are the leader's implicit PD, not a
+    /// torque recomputed once per step: a stiff servo's damping applied explicitly flips
+    /// light joints between their limits step by step (the Robotiq 2F-85's kv 10 on drivers
+    /// of 5 g·m²).
+    pub implicit_coupled_tendons: bool,
 }
 
 /// Pre-check, squeeze and release.

@@ -225,7 +225,7 @@ pub const DENSITY_RANGE_KG_M3: [f64; 2] = [1.0, 1e5];
 pub const MAX_GRAVITY_M_S2: f64 = 1000.0;
 
 /// The version [`ProtocolParams::default`] follows: `six_axis_gravity`'s newest.
-pub const CURRENT_VERSION: u32 = 10;
+pub const CURRENT_VERSION: u32 = 11;
 
 /// Every parameter of a validation run. `Default` is the current version of
 /// `six_axis_gravity`. In JSON the groups are flattened into one object (`{"friction": 0.6,

@@ -285,6 +285,12 @@ const GRAVITY_VERSIONS: &[Version] = &[
         },
         marks: |p| p.motors.file_actuation,
     },
+    Version {
+        number: 11,
+        change: "a tendon actuator over joints that follow one leader drives that leader, its stiffness and damping implicit (implicit_coupled_tendons)",
+        apply: |p| p.motors.implicit_coupled_tendons = true,
+        marks: |p| p.motors.implicit_coupled_tendons,
+    },
 ];
 
 /// Every parameter of `six_axis_gravity/v1` (or `drop/v1`).
@@ -328,6 +334,7 @@ fn gravity_v1(kind: ProtocolKind) -> ProtocolParams {
             enforce_tendons: false,
             constrain_couplings: false,
             file_actuation: false,
+            implicit_coupled_tendons: false,
         },
         squeeze: SqueezeParams {
             max_penetration_m: 0.005,

@@ -14,7 +14,10 @@
 //!   F = clamp(gain·ctrl + b₀ + b₁ L + b₂ L̇, force range) is recomputed every step and its
 //!   joint torques gear cₖ F are added to the joints' motors (a shift of the target by τ/K
 //!   where the motor has stiffness K, else a constant force), since one PD per joint cannot
-//!   couple the joints as the tendon does.
+//!   couple the joints as the tendon does. From v11 (`implicit_coupled_tendons`), a tendon
+//!   whose joints all follow one leader through linear couplings (the 2F-85's and the
+//!   linkage fixture's drivers) is an actuator on that leader's joint instead, with the same
+//!   forces, and its stiffness and damping join the leader's implicit PD.
 //! - Joints no actuator drives are passive: their spring, if any, and the file's damping.
 //!   Followers of linear couplings are held to their leaders by the coupling, a constraint
 //!   between the two coordinates (actuators on them still pull); followers of non-linear
@@ -107,7 +110,15 @@ impl FileDrive {
             joints: (0..hand.dof())
                 .map(|k| (hand.dof_joint(k).kind, hand.dof_joint(k).spring))
                 .collect(),
-            actuators: hand.actuators.clone(),
+            actuators: if params.motors.implicit_coupled_tendons {
+                let couplings = hand.linear_couplings();
+                hand.actuators
+                    .iter()
+                    .map(|a| a.on_coupled_leader(&couplings).unwrap_or_else(|| a.clone()))
+                    .collect()
+            } else {
+                hand.actuators.clone()
+            },
             controls: vec![0.0; hand.actuators.len()],
             grasp: q.to_vec(),
             protocol_motor,
