@@ -484,6 +484,72 @@ fn a_stiff_tendon_servo_over_coupled_drivers_squeezes_without_flipping() {
     );
 }
 
+/// A grasp synthesized for the underactuated tendon gripper on the sphere (seed 0, one of the
+/// grasps that held): the distal phalanges curled over the sphere pull it onto the palm, one
+/// motor on the flexor and every joint on its spring. It holds in every trial under v11 with
+/// the palm among its contacts; the same grasp of a 5 kg sphere, heavier than the 30 N flexor
+/// can carry by friction, holds in the release and slips in the trials.
+#[test]
+fn an_enveloping_grasp_of_the_tendon_gripper_holds_and_a_heavy_sphere_slips() {
+    let h = hand("tendon_gripper.xml");
+    let o = object("sphere.obj");
+    let joints = |values: [f64; 6]| -> std::collections::BTreeMap<String, f64> {
+        ["left_distal", "left_middle", "left_proximal"]
+            .iter()
+            .chain(&["right_distal", "right_middle", "right_proximal"])
+            .zip(values)
+            .map(|(name, v)| (format!("{name}_joint"), v))
+            .collect()
+    };
+    let mut g = grasp(&Isometry3::identity(), &[]);
+    g.root = holdfast::grasp::RootPose {
+        position: [
+            -0.010354543939367883,
+            0.01783326555762589,
+            0.06218453729186704,
+        ],
+        quat_wxyz: [
+            -0.08287413565380145,
+            0.28636878662892995,
+            -0.9414608379199825,
+            0.15740484855083228,
+        ],
+    };
+    g.joints = joints([
+        0.6647355218187244,
+        0.06383867685146079,
+        0.2413931359122967,
+        0.7219412272108411,
+        0.414787242812296,
+        0.13067818057060726,
+    ]);
+    g.squeeze_joints = Some(joints([
+        0.7222108972388492,
+        0.14946023201969075,
+        0.3877566995876093,
+        0.7822596034011852,
+        0.4699213120813567,
+        0.27589354259314397,
+    ]));
+    let r = &run(&h, &o, std::slice::from_ref(&g), &ProtocolParams::default()).results[0];
+    assert_holds(r, "tendon gripper/sphere");
+    assert!(
+        r.contacts.iter().any(|c| c.link == "palm"),
+        "{:?}",
+        r.contacts
+    );
+    let heavy = ProtocolParams {
+        bodies: BodyParams {
+            object_mass_kg: 5.0,
+            ..Default::default()
+        },
+        ..ProtocolParams::default()
+    };
+    let r = &run(&h, &o, &[g], &heavy).results[0];
+    assert_eq!(r.failure_reason, Some(FailureReason::Slipped), "{r:?}");
+    assert!(!r.trials.is_empty() && r.trials.iter().any(|t| !t.held));
+}
+
 /// The linkage gripper's pads (inner faces 57 mm − 60 mm · sin θ off the centre plane) on the
 /// box's faces y = ±2 cm: the drivers at θ = asin(37/60). Only the drivers are given; the
 /// loops set the fingers and the rockers.
