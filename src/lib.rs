@@ -8,6 +8,7 @@ pub mod cli;
 pub mod error;
 pub mod grasp;
 pub mod hand;
+pub mod jobs;
 pub mod math;
 pub mod mesh;
 pub mod quality;

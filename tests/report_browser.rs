@@ -12,10 +12,10 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use holdfast::hand::{HandLoadOptions, HandModel};
+use holdfast::jobs::shown_grasps;
 use holdfast::mesh::ObjectModel;
 use holdfast::render::raster::{self, View};
 use holdfast::render::{MeshRole, Scene};
-use holdfast::service::commands::shown_grasps;
 use serde_json::{Value, json};
 use service_common::{Server, fixture};
 

@@ -10,9 +10,9 @@ use serde_json::{Value, json};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::GraspRecord;
+use crate::jobs::builtins::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
+use crate::jobs::{SynthOptions, squeeze_written_for};
 use crate::mesh::ObjectModel;
-use crate::service::catalog::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
-use crate::service::commands::{SynthOptions, squeeze_written_for};
 use crate::sim::{ProtocolParams, validate_grasps, while_preparing_object};
 use crate::synth::{SynthParams, summarize_run, synthesize};
 

@@ -7,9 +7,9 @@ use serde_json::{Value, json};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::formats::GraspFormat;
+use crate::jobs::{ShownGrasp, shown_grasps};
 use crate::render::raster::{self, View};
 use crate::render::{Scene, glb};
-use crate::service::commands::{ShownGrasp, shown_grasps};
 
 /// What both commands take: the hand, the object and one grasp.
 #[derive(Debug, clap::Args)]

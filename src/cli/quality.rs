@@ -5,9 +5,9 @@ use std::path::Path;
 use serde_json::Value;
 
 use crate::error::Result;
+use crate::jobs::quality_document;
 use crate::mesh::{MeshScale, ObjectModel};
 use crate::quality::{ContactPointsParams, ContactsInput, force_closure_contact_points};
-use crate::service::commands::quality_document;
 
 /// Metrics of the contact set in `contacts_file`. L comes from the file, else the object's
 /// characteristic length, else 1 m; torques are about the object's centre of mass, else the origin.

@@ -6,7 +6,7 @@ use std::sync::atomic::AtomicBool;
 use serde_json::Value;
 
 use crate::error::Result;
-use crate::service::commands::{
+use crate::jobs::{
     HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis, synthesize_and_validate,
     synthesize_until_held,
 };

@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 use serde_json::Value;
 
 use crate::error::{ErrorKind, Result};
-use crate::service::commands::{GraspsInput, ValidateOptions, validate_at_object_scales};
+use crate::jobs::{GraspsInput, ValidateOptions, validate_at_object_scales};
 
 /// Arguments of `holdfast validate`.
 #[derive(Debug, clap::Args)]

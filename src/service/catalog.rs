@@ -13,6 +13,7 @@ use utoipa::ToSchema;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::hand::{FileConfinement, HandLoadOptions, HandModel};
+use crate::jobs::builtins::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
 use crate::mesh::{MeshFormat, MeshScale, ObjectModel, RawMesh, read_mesh_bytes};
 
 use super::auth::Tenant;
@@ -127,28 +128,6 @@ impl std::fmt::Debug for Catalog {
             .field("builtin_hands", &self.builtin_hands)
             .finish_non_exhaustive()
     }
-}
-
-/// File extensions of the built-in objects (`<fixtures>/objects`).
-pub(crate) const OBJECT_EXTENSIONS: [&str; 3] = ["obj", "stl", "ply"];
-/// File extensions of the built-in hands (`<fixtures>/hands`).
-pub(crate) const HAND_EXTENSIONS: [&str; 2] = ["urdf", "xml"];
-
-/// The files of `dir` with one of `extensions`, by file stem (the built-ins' names).
-pub(crate) fn files_by_stem(dir: &Path, extensions: &[&str]) -> BTreeMap<String, PathBuf> {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return BTreeMap::new();
-    };
-    entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| {
-            p.extension()
-                .and_then(|e| e.to_str())
-                .is_some_and(|e| extensions.contains(&e.to_ascii_lowercase().as_str()))
-        })
-        .filter_map(|p| Some((p.file_stem()?.to_str()?.to_string(), p)))
-        .collect()
 }
 
 fn hand_format(path: &Path) -> &'static str {

@@ -1,8 +1,8 @@
 //! The HTTP service (`holdfast serve`): objects and hands uploaded or built in, background
 //! synthesis and validation jobs with progress, synchronous quality metrics, health, metrics
 //! and the OpenAPI document. Routes live one file per resource in [`routes`]; the job queue
-//! ([`queue`]) and the store ([`store`]) know nothing of HTTP; [`commands`] holds what the CLI
-//! and the service share (parameters and result documents).
+//! ([`queue`]) and the store ([`store`]) know nothing of HTTP; what the CLI and the service
+//! share (parameters, runs and result documents) is [`crate::jobs`].
 //!
 //! CPU work never runs on the async runtime: jobs run on the queue's worker threads, quality
 //! requests and store calls on the blocking pool behind a semaphore, so `/healthz` answers
@@ -10,7 +10,6 @@
 
 pub mod auth;
 pub mod catalog;
-pub mod commands;
 pub mod connections;
 pub mod isolation;
 pub mod metrics;

@@ -1,6 +1,6 @@
 //! What a job is and how it runs: the job request (kind, hand, object and the CLI's
 //! parameters), its checks at submission (limits, absurd values, unknown ids), and the
-//! [`JobRunner`] that loads the models and calls the library through [`super::commands`].
+//! [`JobRunner`] that loads the models and calls the library through [`crate::jobs`].
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -19,14 +19,14 @@ use crate::synth::SynthParams;
 use super::Limits;
 use super::auth::Tenant;
 use super::catalog::Catalog;
-use super::commands::{
-    GraspsInput, HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis,
-    synthesize_and_validate, synthesize_until_held, validate_at_object_scales,
-};
 use super::metrics::Metrics;
 use super::problem::Problem;
 use super::queue::{JobRunner, Progress};
 use super::store::{AssetKind, JobRow};
+use crate::jobs::{
+    GraspsInput, HeldTarget, SynthOptions, Target, ValidateOptions, run_synthesis,
+    synthesize_and_validate, synthesize_until_held, validate_at_object_scales,
+};
 
 /// What a job does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]

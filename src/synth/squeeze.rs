@@ -91,7 +91,7 @@ pub struct SqueezeParams {
     /// control ranges, with the joints' springs. Off, or for a hand without actuators, they
     /// are written for a motor of the stiffnesses above on every joint. A job that
     /// validates what it synthesizes sets this from its protocol
-    /// (`service::commands::squeeze_written_for`).
+    /// (`jobs::squeeze_written_for`).
     pub file_actuation: bool,
 }
 

@@ -393,7 +393,7 @@ fn seed(name: impl Into<String>, bytes: impl Into<Vec<u8>>, shape: Shape) -> See
 /// Files of `dir` with `extension`, sorted (a campaign's inputs depend on the corpus order):
 /// the built-ins' listing, one extension at a time so no two share a stem.
 fn files(dir: &Path, extension: &str) -> Vec<PathBuf> {
-    crate::service::catalog::files_by_stem(dir, &[extension])
+    crate::jobs::builtins::files_by_stem(dir, &[extension])
         .into_values()
         .collect()
 }

@@ -8,9 +8,9 @@ use serde::Deserialize;
 use serde_json::Value;
 use utoipa::IntoParams;
 
+use crate::jobs::{ShownGrasp, shown_grasps};
 use crate::render::{Scene, glb, raster};
 use crate::service::auth::Tenant;
-use crate::service::commands::{ShownGrasp, shown_grasps};
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::report::{MAX_REPORT_THUMBNAILS, REPORT_TILE_PX, job_report_html};
 use crate::service::store::JobRow;

@@ -9,9 +9,9 @@ use serde::Deserialize;
 use serde_json::Value;
 use utoipa::ToSchema;
 
+use crate::jobs::quality_document;
 use crate::quality::{ContactRecord, ContactsInput, DEFAULT_CONE_EDGES, DEFAULT_FRICTION};
 use crate::service::SharedState;
-use crate::service::commands::quality_document;
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 
 use super::json_body;

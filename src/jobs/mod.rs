@@ -1,6 +1,10 @@
-//! What `synthesize`, `validate` and `synthesize_and_validate` mean, in one place for the CLI
-//! and the service: the library parameters built from the CLI's options, and the JSON
-//! document each writes (the service's job result is byte for byte the CLI's output document).
+//! Jobs, below the command line and the service: what `synthesize`, `validate`,
+//! `synthesize_and_validate` and `quality` mean, in one place for both: the library
+//! parameters built from the options, the runs, and the JSON document each writes (the
+//! service's job result is byte for byte the CLI's output document); and the built-in
+//! objects and hands ([`builtins`]).
+
+pub mod builtins;
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
