@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use super::config::HandConfig;
 use super::energy::{EnergyModel, EnergyTerms, pair_depth};
 use super::sampler::{ChainResult, Verdict};
-use super::squeeze::{SqueezeParams, balanced_squeeze, surface_contacts};
+use super::squeeze::{LoadResponse, SqueezeParams, balanced_squeeze, surface_contacts};
 use crate::grasp::{GraspContact, GraspRecord};
 use crate::math::farthest_point_sampling;
 use crate::mesh::SurfaceQuery;
@@ -44,6 +44,10 @@ pub struct FilterParams {
     /// Smallest force-closure margin of the contacts the squeeze presses
     /// ([`GraspMetrics::squeeze_margin`], N/N); `None`: not checked.
     pub min_squeeze_margin: Option<f64>,
+    /// Largest rotation (degrees) the record's squeeze lets the object turn under a load of
+    /// its weight along any axis ([`LoadResponse::rotation_deg`]); `None`: not checked (nor
+    /// without a squeeze).
+    pub max_load_rotation_deg: Option<f64>,
 }
 
 impl Default for FilterParams {
@@ -55,6 +59,7 @@ impl Default for FilterParams {
             max_self_penetration: 0.002,
             max_joint_violation: 0.01,
             min_squeeze_margin: Some(0.1),
+            max_load_rotation_deg: Some(0.5),
         }
     }
 }
@@ -87,6 +92,10 @@ pub struct GraspMetrics {
     /// where effort limits bind; `None` without one.
     #[serde(default)]
     pub squeeze_grip_n: Option<f64>,
+    /// How the object moves under the trials' loads while the record's squeeze holds it;
+    /// `None` without a squeeze.
+    #[serde(default)]
+    pub load_response: Option<LoadResponse>,
     /// Whether the grasp is the margin refinement's result (the estimate refinement's
     /// failed the filter and the exact margin's passed, or every grasp is refined on it).
     #[serde(default)]
@@ -101,6 +110,18 @@ impl FilterParams {
             && self
                 .min_squeeze_margin
                 .is_none_or(|min| m.squeeze_margin.is_some_and(|s| s >= min))
+            && (m.squeeze_grip_n.is_none() || self.passes_load(m))
+    }
+
+    /// Whether the load response of a grasp with a squeeze passes.
+    pub(crate) fn passes_load(&self, m: &GraspMetrics) -> bool {
+        self.load_rotation_passes(m.load_response.as_ref())
+    }
+
+    /// Whether a squeeze's `load` response passes (`None`: it has none).
+    fn load_rotation_passes(&self, load: Option<&LoadResponse>) -> bool {
+        self.max_load_rotation_deg
+            .is_none_or(|max| load.is_some_and(|l| l.rotation_deg <= max))
     }
 
     /// Whether `metrics` pass every threshold but force closure's (the estimate and the
@@ -143,9 +164,10 @@ pub(crate) fn dense_hand_samples(model: &EnergyModel<'_>) -> Vec<Vec<Point3<f64>
 /// and energy terms `energy`: cheap necessary conditions on the energy terms first (joints,
 /// Σ|d| ≤ contacts × the largest allowed |d|), then the measurements [`finish`] records, the
 /// contacts' distances (four mesh queries, the commonest failure) before the dense
-/// penetration, and last force closure (the estimate, then the squeeze's margin, a cone
-/// programme). A grasp that fails only on force closure is
-/// [`Verdict::FailsOnClosure`], the case the margin refinement is for.
+/// penetration, then force closure (the estimate, then the squeeze's margin, a cone
+/// programme), and last the balanced squeeze's turn under the trials' loads. A grasp that
+/// fails only on force closure is [`Verdict::FailsOnClosure`], the case the margin
+/// refinement is for; one that turns too far is [`Verdict::FailsOnLoad`].
 pub(crate) fn verdict(
     model: &EnergyModel<'_>,
     dense: &[Vec<Point3<f64>>],
@@ -176,10 +198,36 @@ pub(crate) fn verdict(
         return Verdict::FailsOnClosure;
     }
     // The squeeze's contacts only when everything else passes.
-    if let Some(min) = filter.min_squeeze_margin {
-        let touching = touching_contacts(model, dense, &poses, squeeze.contact_distance_m);
-        if squeeze_margin(&touching, squeeze.friction).is_none_or(|s| s < min) {
-            return Verdict::FailsOnClosure;
+    let judges_load = squeeze.enabled && filter.max_load_rotation_deg.is_some();
+    if filter.min_squeeze_margin.is_none() && !judges_load {
+        return Verdict::Passes;
+    }
+    let touching = touching_contacts(model, dense, &poses, squeeze.contact_distance_m);
+    if let Some(min) = filter.min_squeeze_margin
+        && squeeze_margin(&touching, squeeze.friction).is_none_or(|s| s < min)
+    {
+        return Verdict::FailsOnClosure;
+    }
+    if judges_load {
+        let mut state = model.hand.new_state();
+        model
+            .hand
+            .update_state(&config.root_pose(), &config.q, &mut state)
+            .expect("configuration has the hand's dof");
+        let balanced = balanced_squeeze(
+            model.hand,
+            &model.space,
+            &state,
+            &config.q,
+            &touching,
+            squeeze,
+            &model.object.center_of_mass(),
+        );
+        // Without a squeeze the record has none to judge, as in `FilterParams::passes`.
+        if let Some(b) = balanced
+            && !filter.load_rotation_passes(b.load.as_ref())
+        {
+            return Verdict::FailsOnLoad;
         }
     }
     Verdict::Passes
@@ -367,6 +415,7 @@ fn metrics_of(
         runs: 1,
         squeeze_margin: None,
         squeeze_grip_n: None,
+        load_response: None,
         margin_refined: false,
     }
 }
@@ -411,12 +460,14 @@ pub(crate) fn finish(
             &chain.config.q,
             &touching,
             squeeze,
+            &model.object.center_of_mass(),
         )
     });
     let as_map = |q: &[f64]| hand.joint_map(q).into_iter().collect();
     let (pregrasp_joints, squeeze_joints) = match balanced.flatten() {
         Some(b) => {
             metrics.squeeze_grip_n = Some(b.grip_n);
+            metrics.load_response = b.load;
             (Some(as_map(&b.pregrasp)), Some(as_map(&b.squeeze)))
         }
         None => (None, None),
@@ -432,4 +483,50 @@ pub(crate) fn finish(
         object_scale: None,
     };
     (record, metrics)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::synth::SynthParams;
+
+    fn metrics(grip: Option<f64>, rotation_deg: Option<f64>) -> GraspMetrics {
+        GraspMetrics {
+            squeeze_margin: Some(0.3),
+            squeeze_grip_n: grip,
+            load_response: rotation_deg.map(|rotation_deg| LoadResponse {
+                rotation_deg,
+                displacement_m: 1e-4,
+            }),
+            ..metrics_of(&[], (0.0, 0.0), &EnergyTerms::default(), 0.5)
+        }
+    }
+
+    /// A grasp with a squeeze passes while its predicted turn is at most the maximum, fails
+    /// above it or without a prediction; a record without a squeeze has none to judge.
+    #[test]
+    fn the_filter_judges_the_squeezes_turn_under_load() {
+        let filter = FilterParams::default();
+        let max = filter.max_load_rotation_deg.unwrap();
+        assert!(filter.passes(&metrics(Some(19.6), Some(max))));
+        assert!(!filter.passes(&metrics(Some(19.6), Some(max * 1.01))));
+        assert!(!filter.passes(&metrics(Some(19.6), None)));
+        assert!(filter.passes(&metrics(None, None)));
+        let unchecked = FilterParams {
+            max_load_rotation_deg: None,
+            ..filter
+        };
+        assert!(unchecked.passes(&metrics(Some(19.6), Some(max * 10.0))));
+    }
+
+    /// A maximum that is not a positive number is refused, naming the setting.
+    #[test]
+    fn a_maximum_turn_that_is_not_positive_is_refused() {
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let mut params = SynthParams::default();
+            params.filter.max_load_rotation_deg = Some(bad);
+            let error = params.validate().unwrap_err().to_string();
+            assert!(error.contains("filter.max_load_rotation_deg"), "{error}");
+        }
+    }
 }

@@ -370,6 +370,13 @@ fn check_params(params: &SynthParams) -> Result<()> {
             "filter.min_squeeze_margin must be finite, got {min:?}"
         ));
     }
+    if let Some(max) = params.filter.max_load_rotation_deg
+        && !(max.is_finite() && max > 0.0)
+    {
+        return invalid(format!(
+            "filter.max_load_rotation_deg must be finite and positive, got {max:?}"
+        ));
+    }
     let i = &params.init;
     if !(i.distance_min >= 0.0 && i.distance_max >= i.distance_min && i.distance_max.is_finite()) {
         return invalid(format!(

@@ -191,6 +191,10 @@ pub enum Verdict {
     FailsOnClosure,
     /// A geometric threshold fails (contact distance, penetration, joints): restart.
     FailsOnGeometry,
+    /// Everything else is met but the squeeze would let the object turn too far under the
+    /// trials' loads ([`super::FilterParams::max_load_rotation_deg`]): restart, as the
+    /// margin does not measure stiffness.
+    FailsOnLoad,
 }
 
 /// What one chain ends with.

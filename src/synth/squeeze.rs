@@ -196,7 +196,30 @@ pub struct BalancedSqueeze {
     /// forces at these contacts: the targets are then the least-squares match, and the
     /// mechanism settles elsewhere.
     pub actuated_equilibrium: bool,
+    /// How the object moves under the trials' loads while the squeeze holds it
+    /// ([`LoadResponse`]); `None` where its solution is not finite.
+    pub load: Option<LoadResponse>,
 }
+
+/// The object's predicted motion when a load of its weight pulls it along each of ±x, ±y,
+/// ±z (as in the gravity trials) and the squeeze's motors and contacts hold it, from the
+/// statics of the grasp's stiffness: the drive's stiffness T over the coordinates it moves
+/// (joint springs included) and stiff contacts that stick
+/// ([`LOAD_CONTACT_STIFFNESS_N_PER_M`]); the worst over the six directions (linear, so −w
+/// moves the object by the opposite of w's motion). A grasp whose fingers give way under the load turns
+/// the object in the trials: on the Shadow hand's servos (1 N·m/rad), 112 of 147 grasps
+/// predicted to turn under 1° held, 5 of 28 above it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LoadResponse {
+    /// Largest rotation of the object (degrees, small-angle).
+    pub rotation_deg: f64,
+    /// Largest displacement of its centre of mass (m).
+    pub displacement_m: f64,
+}
+
+/// Stiffness of a sticking contact in the load response (N/m): stiff beside the motors
+/// (a 2 N·m/rad motor at a 5 cm lever is 800 N/m), so the joints take the compliance.
+pub const LOAD_CONTACT_STIFFNESS_N_PER_M: f64 = 1e5;
 
 /// One contact as the squeeze sees it: its link, the hand point (world, m), the inward normal,
 /// and the signed distance from the surface (m, > 0 apart).
@@ -298,7 +321,8 @@ impl SqueezeProblem {
 /// The balanced squeeze of a grasp at joint values `q` (`state` its kinematics) with the
 /// record contacts `records` (world frame = object frame). `None` when the contacts have no
 /// balanced forces strictly inside their friction cones (s* ≤ 0), name an unknown link, or
-/// no joint moves them: the validator then squeezes by its own rule.
+/// no joint moves them: the validator then squeezes by its own rule. `center_of_mass`
+/// (object frame, m) is where the trials' loads act ([`LoadResponse`]).
 pub fn balanced_squeeze(
     hand: &HandModel,
     space: &JointSpace,
@@ -306,6 +330,7 @@ pub fn balanced_squeeze(
     q: &[f64],
     records: &[GraspContact],
     params: &SqueezeParams,
+    center_of_mass: &Point3<f64>,
 ) -> Option<BalancedSqueeze> {
     let problem = SqueezeProblem::new(hand, space, q, records, params)?;
     let actuated = problem.held_forces(hand, state, q, params.friction);
@@ -368,18 +393,122 @@ pub fn balanced_squeeze(
     let intended: Vec<f64> = (0..hand.dof()).map(squeeze_motion).collect();
     drive.restore_forces(hand, space, q, &intended, &mut squeeze);
     let pregrasp = targets(&|k| open[k]);
+    let forces: Vec<Vector3<f64>> = solution
+        .forces
+        .iter()
+        .map(|f| f * (grip_n * per_newton))
+        .collect();
+    let stiff_coordinates = actuated_coordinates.as_ref().map_or(&coords.a, |c| &c.a);
+    let load = load_response(
+        &contact_jacobians(hand, state, &contacts),
+        &drive.stiffness(hand),
+        stiff_coordinates,
+        &contacts,
+        center_of_mass,
+        params,
+    );
     Some(BalancedSqueeze {
         squeeze,
         pregrasp,
-        forces: solution
-            .forces
-            .iter()
-            .map(|f| f * (grip_n * per_newton))
-            .collect(),
+        forces,
         grip_n,
         margin: solution.margin,
         actuated_equilibrium,
+        load,
     })
+}
+
+/// The contacts' Jacobians: ∂xᵢ/∂q stacked (3n × dof), contact i in rows 3i..3i+3.
+fn contact_jacobians(
+    hand: &HandModel,
+    state: &KinematicState,
+    contacts: &[SqueezeContact],
+) -> DMatrix<f64> {
+    let dof = hand.dof();
+    let mut j = DMatrix::zeros(3 * contacts.len(), dof);
+    for (i, c) in contacts.iter().enumerate() {
+        for axis in 0..3 {
+            let mut column = vec![0.0; hand.jacobian_cols()];
+            hand.add_jacobian_transpose(
+                state,
+                c.link,
+                &c.hand_point,
+                &Vector3::ith(axis, 1.0),
+                &mut column,
+            );
+            j.row_mut(3 * i + axis)
+                .copy_from(&DVector::from_column_slice(&column[6..]).transpose());
+        }
+    }
+    j
+}
+
+/// [`LoadResponse`] of contacts with Jacobians `jacobians` (3n × dof), a drive of joint stiffness `stiffness` (dof × dof) over the
+/// coordinates `a` = ∂q/∂u it moves. Minimises the potential
+/// ½ δuᵀ Aᵀ T A δu + ½ k Σᵢ ‖Jᵢ A δu − (δt + δθ × rᵢ)‖² − wᵀ (δt, δθ) for each load w (the
+/// weight at the centre of mass, rᵢ from it to contact i).
+fn load_response(
+    jacobians: &DMatrix<f64>,
+    stiffness: &DMatrix<f64>,
+    a: &DMatrix<f64>,
+    contacts: &[SqueezeContact],
+    center_of_mass: &Point3<f64>,
+    params: &SqueezeParams,
+) -> Option<LoadResponse> {
+    let k = LOAD_CONTACT_STIFFNESS_N_PER_M;
+    let n = contacts.len();
+    let u = a.ncols();
+    let j = jacobians * a;
+    // Gᵀ: object motion (δt, δθ) to each contact point's motion, δt + δθ × rᵢ.
+    let mut g_t = DMatrix::zeros(3 * n, 6);
+    for (i, c) in contacts.iter().enumerate() {
+        let r = c.hand_point - center_of_mass;
+        for axis in 0..3 {
+            g_t[(3 * i + axis, axis)] = 1.0;
+        }
+        let cross = r.cross_matrix();
+        g_t.view_mut((3 * i, 3), (3, 3)).copy_from(&(-cross));
+    }
+    let size = u + 6;
+    let mut system = DMatrix::zeros(size, size);
+    let k_u = a.transpose() * stiffness * a;
+    let k_u = (&k_u + k_u.transpose()) * 0.5;
+    system
+        .view_mut((0, 0), (u, u))
+        .copy_from(&(k_u + j.transpose() * &j * k));
+    let coupling = j.transpose() * &g_t * (-k);
+    system.view_mut((0, u), (u, 6)).copy_from(&coupling);
+    system
+        .view_mut((u, 0), (6, u))
+        .copy_from(&coupling.transpose());
+    system
+        .view_mut((u, u), (6, 6))
+        .copy_from(&(g_t.transpose() * &g_t * k));
+    // Coordinates nothing holds (a finger neither driven nor touching) take no load.
+    let scale = (0..size).fold(0.0f64, |m, i| m.max(system[(i, i)]));
+    for i in 0..size {
+        system[(i, i)] += 1e-9 * scale;
+    }
+    let lu = system.lu();
+    let weight = params.object_mass_kg * GRAVITY_M_S2;
+    let mut worst = LoadResponse {
+        rotation_deg: 0.0,
+        displacement_m: 0.0,
+    };
+    for axis in 0..3 {
+        let mut rhs = DVector::zeros(size);
+        rhs[u + axis] = weight;
+        let solution = lu.solve(&rhs)?;
+        let motion = solution.rows(u, 6);
+        if !motion.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        worst.displacement_m = worst.displacement_m.max(motion.rows(0, 3).norm());
+        worst.rotation_deg = worst
+            .rotation_deg
+            .max(motion.rows(3, 3).norm().to_degrees());
+    }
+    Some(worst)
 }
 
 /// A source of joint torque the squeeze's targets set: at rest at the grasp it exerts
@@ -520,6 +649,35 @@ impl SqueezeDrive {
         }
     }
 
+    /// The drive's joint stiffness at rest at the grasp, T = Σₑ aₑ wₑᵀ plus the joints'
+    /// springs (dof × dof, N·m/rad or N/m).
+    fn stiffness(&self, hand: &HandModel) -> DMatrix<f64> {
+        let dof = hand.dof();
+        let mut t = self.torque_per_target(dof);
+        if self.diagonal.is_none() {
+            for k in 0..dof {
+                if let Some(spring) = hand.dof_joint(k).spring {
+                    t[(k, k)] += spring.stiffness;
+                }
+            }
+        }
+        t
+    }
+
+    /// The drive's joint torques per target offset at rest at the grasp, T = Σₑ aₑ wₑᵀ
+    /// (dof × dof).
+    fn torque_per_target(&self, dof: usize) -> DMatrix<f64> {
+        let mut t = DMatrix::zeros(dof, dof);
+        for e in &self.elements {
+            for &(i, arm) in &e.arms {
+                for &(j, w) in &e.per_target {
+                    t[(i, j)] += arm * w;
+                }
+            }
+        }
+        t
+    }
+
     /// The joint motion whose drive torques, at rest against the blocked contacts, are the
     /// joint torques `torque` per newton of grip (and hold the springs at zero grip). With a
     /// motor on every joint it is exact; through fewer actuators than free coordinates it is
@@ -569,16 +727,7 @@ impl SqueezeDrive {
             let row = a.row(leader) * coefficient;
             a.row_mut(follower).copy_from(&row);
         }
-        let dof = coords.a.nrows();
-        let mut t = DMatrix::zeros(dof, dof);
-        for e in &self.elements {
-            for &(i, arm) in &e.arms {
-                for &(j, w) in &e.per_target {
-                    t[(i, j)] += arm * w;
-                }
-            }
-        }
-        let t_u = a.transpose() * t * &a;
+        let t_u = a.transpose() * self.torque_per_target(coords.a.nrows()) * &a;
         let largest = t_u.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         if t_u.is_empty() || largest == 0.0 {
             return None;
@@ -611,20 +760,7 @@ impl SqueezeDrive {
         grip_n: f64,
     ) -> JointEquilibrium {
         let dof = hand.dof();
-        let mut jt = DMatrix::zeros(dof, 3 * contacts.len());
-        for (i, c) in contacts.iter().enumerate() {
-            for axis in 0..3 {
-                let mut column = vec![0.0; hand.jacobian_cols()];
-                hand.add_jacobian_transpose(
-                    state,
-                    c.link,
-                    &c.hand_point,
-                    &Vector3::ith(axis, 1.0),
-                    &mut column,
-                );
-                jt.column_mut(3 * i + axis).copy_from_slice(&column[6..]);
-            }
-        }
+        let jt = contact_jacobians(hand, state, contacts).transpose();
         let stops: Vec<(usize, f64)> = (0..dof)
             .filter_map(|k| {
                 let joint = hand.dof_joint(k);
@@ -848,6 +984,19 @@ mod tests {
     use crate::hand::HandLoadOptions;
     use nalgebra::{Isometry3, Point3, Vector3};
 
+    /// The balanced squeeze with the loads acting at the origin (the tests that do not look
+    /// at the load response).
+    fn squeeze_at_origin(
+        hand: &HandModel,
+        space: &JointSpace,
+        state: &KinematicState,
+        q: &[f64],
+        contacts: &[GraspContact],
+        params: &SqueezeParams,
+    ) -> Option<BalancedSqueeze> {
+        balanced_squeeze(hand, space, state, q, contacts, params, &Point3::origin())
+    }
+
     /// The jaw fixture with both fingers `opening` m from the centre plane: the hand, its
     /// joint space, its kinematics and its joint values.
     fn jaw_at(opening: f64) -> (HandModel, JointSpace, KinematicState, Vec<f64>) {
@@ -885,7 +1034,7 @@ mod tests {
             contact("right_finger", -0.02, -1.0, 0.0),
         ];
         let params = SqueezeParams::default();
-        let b = balanced_squeeze(&hand, &space, &state, &q, &contacts, &params).unwrap();
+        let b = squeeze_at_origin(&hand, &space, &state, &q, &contacts, &params).unwrap();
         let grip = 20.0 * 0.1 * 9.81;
         assert!((b.grip_n - grip).abs() < 1e-12, "grip {}", b.grip_n);
         assert!((b.margin - 0.6).abs() < 1e-6, "margin {}", b.margin);
@@ -915,6 +1064,52 @@ mod tests {
         }
     }
 
+    /// Under a load of its weight W, a box pinched by the jaw at y = ±0.02 m (centre of mass
+    /// on the line between the contacts) moves by the stiffnesses in series: the coupled
+    /// fingers cannot follow it, so the contacts alone give way, W / (2k); two independent
+    /// fingers follow it along y against their motors K, W (K + k) / (2 K k). It does not
+    /// turn. With the centre of mass 1 cm off that line, the load across it turns the box
+    /// about the line, which only the contacts' twist could resist: far past the trials' 15°.
+    #[test]
+    fn a_pinch_gives_way_by_its_stiffnesses_in_series() {
+        let (mut hand, _, state, q) = jaw_at(0.02);
+        let contacts = [
+            contact("left_finger", 0.02, 1.0, 0.0),
+            contact("right_finger", -0.02, -1.0, 0.0),
+        ];
+        let params = SqueezeParams::default();
+        let weight = params.object_mass_kg * GRAVITY_M_S2;
+        let (k, motor) = (
+            LOAD_CONTACT_STIFFNESS_N_PER_M,
+            params.prismatic_stiffness_n_per_m,
+        );
+        let on_line = Point3::new(0.0, 0.0, 0.03);
+        let response = |hand: &HandModel, center: &Point3<f64>| {
+            let space = JointSpace::new(hand);
+            balanced_squeeze(hand, &space, &state, &q, &contacts, &params, center)
+                .unwrap()
+                .load
+                .unwrap()
+        };
+        let coupled = response(&hand, &on_line);
+        let expected = weight / (2.0 * k);
+        assert!(
+            (coupled.displacement_m - expected).abs() < 1e-6 * expected,
+            "{coupled:?} against {expected}"
+        );
+        assert!(coupled.rotation_deg < 1e-6, "{coupled:?}");
+        hand.couplings.clear();
+        let independent = response(&hand, &on_line);
+        let expected = weight * (motor + k) / (2.0 * motor * k);
+        assert!(
+            (independent.displacement_m - expected).abs() < 1e-6 * expected,
+            "{independent:?} against {expected}"
+        );
+        assert!(independent.rotation_deg < 1e-6, "{independent:?}");
+        let off_line = response(&hand, &Point3::new(0.0, 0.0, 0.04));
+        assert!(off_line.rotation_deg > 1e3, "{off_line:?}");
+    }
+
     /// Fingers 2 mm off the faces first close the gap, then press as before; an effort limit
     /// below the grip's share lowers the grip to what the motors may give, still balanced.
     #[test]
@@ -925,7 +1120,7 @@ mod tests {
             contact("right_finger", -0.022, -1.0, 0.002),
         ];
         let params = SqueezeParams::default();
-        let free = balanced_squeeze(&hand, &space, &state, &q, &contacts, &params).unwrap();
+        let free = squeeze_at_origin(&hand, &space, &state, &q, &contacts, &params).unwrap();
         let reach = 2.0 * 0.002 / (2.0 + NORMAL_MOTION_DAMPING_M2);
         let close = free.grip_n / (2.0 * params.prismatic_stiffness_n_per_m);
         assert!((free.squeeze[0] - (0.022 - reach - close)).abs() < 1e-9);
@@ -937,7 +1132,7 @@ mod tests {
         {
             j.effort = Some(1.0);
         }
-        let limited = balanced_squeeze(&hand, &space, &state, &q, &contacts, &params).unwrap();
+        let limited = squeeze_at_origin(&hand, &space, &state, &q, &contacts, &params).unwrap();
         assert!(
             (limited.grip_n - 2.0 * 0.8).abs() < 1e-9,
             "grip {}",
@@ -996,7 +1191,7 @@ mod tests {
             .collect();
         let params = SqueezeParams::default();
         assert!(params.file_actuation);
-        let b = balanced_squeeze(&hand, &space, &state, &q, &contacts, &params).unwrap();
+        let b = squeeze_at_origin(&hand, &space, &state, &q, &contacts, &params).unwrap();
         let servo = &hand.actuators[0];
         let force = servo.force_towards(&q, &b.squeeze, &vec![2.0; hand.dof()]);
         assert!(
@@ -1056,7 +1251,7 @@ mod tests {
                 }
             })
             .collect();
-        let b = balanced_squeeze(
+        let b = squeeze_at_origin(
             &hand,
             &space,
             &state,
@@ -1172,7 +1367,7 @@ mod tests {
         let (hand, space, state, q) = jaw_at(0.02);
         let contacts = [contact("left_finger", 0.02, 1.0, 0.0)];
         assert!(
-            balanced_squeeze(
+            squeeze_at_origin(
                 &hand,
                 &space,
                 &state,

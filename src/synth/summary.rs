@@ -22,6 +22,10 @@ pub struct FilterFailures {
     pub joints: usize,
     /// Force-closure margin of the contacts the squeeze presses below its minimum (or none).
     pub squeeze_margin: usize,
+    /// The squeeze's predicted rotation under the trials' loads above its maximum (or none
+    /// predicted for a grasp with a squeeze).
+    #[serde(default)]
+    pub load_rotation: usize,
 }
 
 /// Spread of the filter-passing grasps: different chains must not collapse to one grasp.
@@ -96,6 +100,7 @@ pub fn summarize_run(hand: &HandModel, filter: &FilterParams, output: &SynthOutp
                 .min_squeeze_margin
                 .is_some_and(|min| m.squeeze_margin.is_none_or(|s| s < min))
         }),
+        load_rotation: exceeding(&|m| m.squeeze_grip_n.is_some() && !filter.passes_load(m)),
     };
     let passing = |which: &dyn Fn(&GraspMetrics) -> bool| {
         metrics
