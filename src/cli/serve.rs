@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::service::auth::{Access, Tokens};
+use crate::service::store::StoreLocation;
 use crate::service::{Limits, ServiceConfig};
 
 /// Log line format.
@@ -25,9 +26,20 @@ pub struct ServeArgs {
     /// Address to listen on (port 0: a free port; the bound address is printed on stdout).
     #[arg(long, default_value = "127.0.0.1:8080")]
     pub addr: SocketAddr,
-    /// Directory of the SQLite store and the uploaded files (created if missing).
+    /// Directory of the uploaded files and, with the SQLite store, its database (created if
+    /// missing). Nodes that share a PostgreSQL store must mount the same directory.
     #[arg(long, default_value = "holdfast-data")]
     pub data_dir: PathBuf,
+    /// Where the jobs and the uploads' rows live: `sqlite` (the file `holdfast.sqlite3` in
+    /// the data dir) or a PostgreSQL connection string, `postgres://user:password@host:port/db`
+    /// (the schema is created and migrated at start).
+    #[arg(
+        long,
+        default_value = "sqlite",
+        env = "HOLDFAST_STORE",
+        hide_env_values = true
+    )]
+    pub store: String,
     /// Directory with the built-in `hands/` and `objects/` (default: the crate's fixtures when
     /// present, else `fixtures` next to the binary, else `../share/holdfast/fixtures`).
     #[arg(long)]
@@ -133,6 +145,7 @@ pub fn serve(args: &ServeArgs) -> Result<()> {
     let config = ServiceConfig {
         addr: args.addr,
         data_dir: args.data_dir.clone(),
+        store: StoreLocation::parse(&args.store)?,
         fixtures_dir: args
             .fixtures_dir
             .clone()

@@ -24,7 +24,7 @@ use super::Limits;
 use super::catalog::Catalog;
 use super::metrics::Metrics;
 use super::queue::Progress;
-use super::store::{JobRow, Store};
+use super::store::{JobRow, Store, StoreLocation};
 use super::work::{RunCounts, Runner};
 
 /// The subcommand of the holdfast binary that runs one job.
@@ -38,8 +38,10 @@ const POLL: Duration = Duration::from_millis(50);
 pub struct Isolation {
     /// The holdfast binary.
     pub program: PathBuf,
-    /// The service's data dir (the child reads uploads and their rows there).
+    /// The service's data dir (the child reads uploads there).
     pub data_dir: PathBuf,
+    /// The service's store (the child reads the uploads' rows there).
+    pub store: StoreLocation,
     /// The built-ins.
     pub fixtures_dir: PathBuf,
     /// The child's address-space limit (bytes); `None`: unlimited.
@@ -50,6 +52,7 @@ pub struct Isolation {
 #[derive(Debug, Serialize, Deserialize)]
 struct ChildJob {
     data_dir: PathBuf,
+    store: StoreLocation,
     fixtures_dir: PathBuf,
     limits: Limits,
     job: JobRow,
@@ -145,6 +148,7 @@ impl Isolation {
         };
         let order = ChildJob {
             data_dir: self.data_dir.clone(),
+            store: self.store.clone(),
             fixtures_dir: self.fixtures_dir.clone(),
             limits: limits.clone(),
             job: job.clone(),
@@ -244,7 +248,7 @@ pub fn run_child() -> i32 {
 }
 
 fn run_order(order: &ChildJob, cancel: &AtomicBool) -> Result<(String, RunCounts)> {
-    let store = Arc::new(Store::open(&order.data_dir)?);
+    let store = Arc::new(Store::open_at(&order.store, &order.data_dir)?);
     let runner = Runner {
         catalog: Arc::new(Catalog::new(store, &order.fixtures_dir)),
         metrics: Arc::new(Metrics::default()),

@@ -43,7 +43,7 @@ use self::catalog::Catalog;
 use self::metrics::Metrics;
 use self::problem::{ApiResult, Problem};
 use self::queue::JobQueue;
-use self::store::Store;
+use self::store::{Store, StoreLocation};
 use self::work::Runner;
 
 /// Request header carrying the request id (set when the client sends none, echoed back).
@@ -110,8 +110,10 @@ impl Default for Limits {
 pub struct ServiceConfig {
     /// Address to listen on (port 0: any free port; the bound address is printed).
     pub addr: SocketAddr,
-    /// Directory of the database and the uploaded files.
+    /// Directory of the uploaded files (and of the SQLite database when `store` is SQLite).
     pub data_dir: PathBuf,
+    /// Where the store's rows live: the SQLite file in `data_dir`, or a PostgreSQL server.
+    pub store: StoreLocation,
     /// Directory holding `hands/` and `objects/` built-ins.
     pub fixtures_dir: PathBuf,
     /// Jobs run at once (each uses every core through rayon).
@@ -167,9 +169,9 @@ impl std::fmt::Debug for AppState {
 pub type SharedState = Arc<AppState>;
 
 impl AppState {
-    /// Opens the store in `config.data_dir`, recovers its jobs and starts the workers.
+    /// Opens the store at `config.store`, recovers its jobs and starts the workers.
     pub fn start(config: &ServiceConfig) -> Result<SharedState> {
-        let store = Arc::new(Store::open(&config.data_dir)?);
+        let store = Arc::new(Store::open_at(&config.store, &config.data_dir)?);
         let catalog = Arc::new(Catalog::new(Arc::clone(&store), &config.fixtures_dir));
         match catalog.sweep_orphans() {
             Ok(0) => {}
@@ -187,6 +189,7 @@ impl AppState {
                 .map(|program| isolation::Isolation {
                     program: program.clone(),
                     data_dir: config.data_dir.clone(),
+                    store: config.store.clone(),
                     fixtures_dir: config.fixtures_dir.clone(),
                     max_memory_bytes: config.max_job_memory_bytes,
                 }),
@@ -651,6 +654,7 @@ mod tests {
         let config = ServiceConfig {
             addr: "127.0.0.1:0".parse().unwrap(),
             data_dir: data.path().to_path_buf(),
+            store: StoreLocation::Sqlite,
             fixtures_dir: std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures"),
             job_workers: 1,
             quality_concurrency: 1,

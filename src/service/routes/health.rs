@@ -20,6 +20,9 @@ pub struct Health {
     pub queued_jobs: usize,
     /// Jobs running.
     pub running_jobs: usize,
+    /// The store that answered (`sqlite` or `postgres`); only `/readyz` asks it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub store: Option<String>,
 }
 
 fn health(state: &SharedState) -> Health {
@@ -28,6 +31,7 @@ fn health(state: &SharedState) -> Health {
         status: if stopping { "stopping" } else { "ok" }.into(),
         queued_jobs: state.queue.queued(),
         running_jobs: state.queue.running(),
+        store: None,
     }
 }
 
@@ -65,7 +69,10 @@ pub async fn readyz(State(state): State<SharedState>) -> ApiResult<Json<Health>>
     if !state.queue.accepting() {
         return Err(Problem::unavailable("the service is shutting down"));
     }
-    Ok(Json(health(&state)))
+    Ok(Json(Health {
+        store: Some(state.catalog.store().backend().into()),
+        ..health(&state)
+    }))
 }
 
 /// Prometheus metrics (text exposition format).

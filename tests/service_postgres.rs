@@ -1,0 +1,113 @@
+//! `holdfast serve --store postgres://…` against a real PostgreSQL server (the one
+//! `HOLDFAST_TEST_POSTGRES` names, e.g. `postgres://holdfast@127.0.0.1:55432/postgres`;
+//! `.ci/run` starts a throwaway cluster from Debian's package and sets it; without it these
+//! tests say so and pass): nothing accepted is lost across a crash, uploads included, and
+//! the rows are the server's, not a file's.
+
+mod service_common;
+
+use std::time::Duration;
+
+use serde_json::json;
+use service_common::{Server, fixture_bytes};
+
+/// A new empty database on the test server, or `None` (with a note) without one.
+fn fresh_database() -> Option<String> {
+    let Ok(admin) = std::env::var("HOLDFAST_TEST_POSTGRES") else {
+        assert!(
+            std::env::var_os("HOLDFAST_REQUIRE_POSTGRES").is_none(),
+            "HOLDFAST_REQUIRE_POSTGRES is set but HOLDFAST_TEST_POSTGRES is not"
+        );
+        eprintln!("HOLDFAST_TEST_POSTGRES unset: skipping the PostgreSQL store tests");
+        return None;
+    };
+    let name = format!(
+        "holdfast_serve_{}_{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos()
+    );
+    let mut client = postgres::Client::connect(&admin, postgres::NoTls)
+        .expect("HOLDFAST_TEST_POSTGRES names a server that accepts connections");
+    client
+        .batch_execute(&format!("CREATE DATABASE {name}"))
+        .unwrap();
+    let (server, _) = admin.rsplit_once('/').unwrap();
+    Some(format!("{server}/{name}"))
+}
+
+/// A job long enough (a few seconds) to be caught running.
+fn running_job(seed: u64) -> serde_json::Value {
+    json!({"kind": "synthesize", "hand": "parallel_jaw", "object": "sphere", "count": 4, "steps": 1500, "seed": seed})
+}
+
+#[test]
+fn a_postgres_store_keeps_jobs_and_uploads_across_a_crash() {
+    let Some(url) = fresh_database() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let args = ["--store", url.as_str()];
+    let server = Server::start(dir.path(), &args);
+    let ready = server.get("/readyz").json();
+    assert_eq!(ready["store"], "postgres", "{ready}");
+    let upload = server.post(
+        "/v1/objects?name=cube.stl",
+        "model/stl",
+        &fixture_bytes("objects/box.stl"),
+    );
+    assert_eq!(upload.status, 201, "{}", upload.body);
+    let object = upload.json()["id"].as_str().unwrap().to_string();
+    let id = server.submit(&running_job(7));
+    let on_upload = server.submit(&json!({"kind": "synthesize", "hand": "parallel_jaw", "object": object, "count": 2, "steps": 100, "seed": 1}));
+    server.wait_for(&id, &["running"], Duration::from_secs(30));
+    server.kill();
+
+    // The rows are on the server: a second process sees them before any restart.
+    let mut client = postgres::Client::connect(&url, postgres::NoTls).unwrap();
+    let status: String = client
+        .query_one("SELECT status FROM jobs WHERE id = $1", &[&id])
+        .unwrap()
+        .get(0);
+    assert_eq!(status, "running");
+    let objects: i64 = client
+        .query_one("SELECT COUNT(*) FROM objects WHERE id = $1", &[&object])
+        .unwrap()
+        .get(0);
+    assert_eq!(objects, 1);
+
+    let server = Server::start(dir.path(), &args);
+    let done = server.wait_for(&id, &["succeeded"], Duration::from_secs(180));
+    assert_eq!(
+        (done["attempts"].as_u64(), done["interruptions"].as_u64()),
+        (Some(2), Some(1)),
+        "{done}"
+    );
+    let result = server.get(&format!("/v1/jobs/{id}/result")).json();
+    assert_eq!(result["grasps"].as_array().unwrap().len(), 4);
+    let second = server.wait_for(&on_upload, &["succeeded"], Duration::from_secs(60));
+    assert_eq!(second["attempts"], 1, "{second}");
+}
+
+#[test]
+fn a_store_that_is_neither_sqlite_nor_postgres_is_refused_by_name() {
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_holdfast"))
+        .args([
+            "serve",
+            "--addr",
+            "127.0.0.1:0",
+            "--store",
+            "mysql://root:secret@db/x",
+        ])
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("--store"), "{stderr}");
+    assert!(
+        !stderr.contains("secret"),
+        "the password is echoed: {stderr}"
+    );
+}
