@@ -719,3 +719,30 @@ fn the_synthesized_squeeze_is_written_for_the_protocols_motors() {
     assert_eq!(squeeze.friction, protocol.contacts.friction);
     assert_eq!(squeeze.object_mass_kg, protocol.bodies.object_mass_kg);
 }
+
+/// One jaw finger pressing one face of the box 1 mm, the other finger 2 cm off the opposite
+/// face: the squeeze ends touching (the object is held), and the release pushes the box off
+/// the finger, a few millimetres in its 0.1 s, far less than the 2 cm that would be a slip.
+/// The grasp lost its contact in the release, and the summary says so.
+#[test]
+fn a_contact_the_release_lets_go_of_is_lost_in_the_release() {
+    let h = hand("parallel_jaw.urdf");
+    let o = object("box.stl");
+    // The hand 1 cm along +y, open 3 cm: the right finger on the face y = −0.02 m.
+    let shifted = nalgebra::Isometry3::translation(0.0, 0.01, 0.0) * jaw_root(0.0);
+    let mut one_finger = grasp(&shifted, &[("left_finger_joint", 0.03)]);
+    one_finger.squeeze_joints = Some(
+        [("left_finger_joint".to_string(), 0.029)]
+            .into_iter()
+            .collect(),
+    );
+    let out = run(&h, &o, &[one_finger], &ProtocolParams::default());
+    let r = &out.results[0];
+    assert_eq!(r.failure_reason, Some(FailureReason::LostContact), "{r:?}");
+    assert_eq!(r.failed_trial, Some(Phase::Release), "{r:?}");
+    assert_eq!(
+        out.summary.failure_phases["release"], 1,
+        "{:?}",
+        out.summary
+    );
+}

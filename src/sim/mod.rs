@@ -19,7 +19,8 @@
 //!    the object held in place so the fingers reach their forces without shoving it. No
 //!    contact carrying force ⇒ `lost_contact`. Then the object is released and settles into
 //!    the grasp, still without gravity; if it moves or turns past the hold thresholds
-//!    meanwhile ⇒ `slipped` (phase `release`). The contact set after the release (link, point,
+//!    meanwhile ⇒ `slipped` (phase `release`); if no contact carries force once it settled
+//!    ⇒ `lost_contact` (phase `release`: the release pushed it off the hand). The contact set after the release (link, point,
 //!    normal, forces, torsional moment) and its quality metrics are recorded.
 //! 4. Trials, each from a clone of the squeezed world: gravity along ±x, ±y, ±z (object frame);
 //!    a trial holds while the object stays within the hold limits, and ends early, held, once

@@ -291,8 +291,9 @@ fn record_start(
     if matches!(sequence, Sequence::SqueezeRelease | Sequence::Approach) {
         let raw = start.contacts(params);
         result.contacts = raw.iter().map(|c| sim_contact(hand, c, params)).collect();
+        // The squeeze ended touching (checked there): the release let go of the object.
         if raw.is_empty() && sequence == Sequence::SqueezeRelease {
-            return Err(Failure::without_phase(FailureReason::LostContact));
+            return Err(Failure::lost_contact(Phase::Release));
         }
         if !raw.is_empty() {
             result.metrics = contact_metrics(&raw, start.object_com(), ctx);

@@ -150,6 +150,14 @@ impl Failure {
         }
     }
 
+    /// No contact carries force at the end of `phase`.
+    pub fn lost_contact(phase: Phase) -> Self {
+        Self {
+            reason: FailureReason::LostContact,
+            phase: Some(phase),
+        }
+    }
+
     pub fn without_phase(reason: FailureReason) -> Self {
         Self {
             reason,
