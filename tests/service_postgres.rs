@@ -111,3 +111,38 @@ fn a_store_that_is_neither_sqlite_nor_postgres_is_refused_by_name() {
         "the password is echoed: {stderr}"
     );
 }
+
+/// The database server drops the service's connection (as a restart or a failover would):
+/// the next store calls open a new one, `/readyz` is ready again within seconds, and jobs are
+/// accepted and run.
+#[test]
+fn a_dropped_postgres_connection_is_opened_again() {
+    let Some(url) = fresh_database() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &["--store", url.as_str()]);
+    assert_eq!(server.get("/readyz").status, 200);
+    let database = url.rsplit_once('/').unwrap().1.to_string();
+    let mut admin = postgres::Client::connect(&url, postgres::NoTls).unwrap();
+    let dropped: i64 = admin
+        .query_one(
+            "SELECT COUNT(pg_terminate_backend(pid)) FROM pg_stat_activity \
+             WHERE datname = $1 AND pid <> pg_backend_pid()",
+            &[&database],
+        )
+        .unwrap()
+        .get(0);
+    assert!(dropped >= 1, "the service held no connection to {database}");
+    let start = std::time::Instant::now();
+    while server.get("/readyz").status != 200 {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "/readyz did not recover"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let id = server.submit(&json!({"kind": "synthesize", "hand": "parallel_jaw", "object": "box", "count": 2, "steps": 100, "seed": 3}));
+    let done = server.wait_for(&id, &["succeeded"], Duration::from_secs(60));
+    assert_eq!(done["attempts"], 1, "{done}");
+}

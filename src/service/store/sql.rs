@@ -286,8 +286,40 @@ impl<C: postgres::GenericClient> Session for PostgresSession<'_, C> {
 pub enum Database {
     /// The embedded SQLite file.
     Sqlite(Mutex<rusqlite::Connection>),
-    /// A PostgreSQL server (its connection string is not kept: it may hold a password).
-    Postgres(Mutex<postgres::Client>),
+    /// A PostgreSQL server.
+    Postgres(Box<Postgres>),
+}
+
+/// A PostgreSQL connection and how to open it again when the server drops it (a restart, a
+/// failover, an administrator's `pg_terminate_backend`).
+pub struct Postgres {
+    client: Mutex<postgres::Client>,
+    /// The connection string (never printed: it may hold a password).
+    url: String,
+}
+
+impl Postgres {
+    /// Runs `f` on the connection, first opening a new one if the server closed the last.
+    fn on_client<T>(&self, f: impl FnOnce(&mut postgres::Client) -> Result<T>) -> Result<T> {
+        let mut client = self.client.lock().unwrap_or_else(|p| p.into_inner());
+        if client.is_closed() {
+            tracing::warn!(store = %redacted(&self.url), "the PostgreSQL connection closed; reconnecting");
+            *client = connect(&self.url)?;
+        }
+        f(&mut client)
+    }
+}
+
+fn connect(url: &str) -> Result<postgres::Client> {
+    postgres::Client::connect(url, postgres::NoTls).map_err(|e| {
+        HoldfastError::new(
+            ErrorKind::Io,
+            format!(
+                "database (PostgreSQL): cannot connect to {}: {e}",
+                redacted(url)
+            ),
+        )
+    })
 }
 
 impl std::fmt::Debug for Database {
@@ -330,17 +362,12 @@ impl Database {
     }
 
     fn connect_postgres_here(url: &str) -> Result<Database> {
-        let mut client = postgres::Client::connect(url, postgres::NoTls).map_err(|e| {
-            HoldfastError::new(
-                ErrorKind::Io,
-                format!(
-                    "database (PostgreSQL): cannot connect to {}: {e}",
-                    redacted(url)
-                ),
-            )
-        })?;
+        let mut client = connect(url)?;
         migrate_postgres(&mut client)?;
-        Ok(Database::Postgres(Mutex::new(client)))
+        Ok(Database::Postgres(Box::new(Postgres {
+            client: Mutex::new(client),
+            url: url.to_owned(),
+        })))
     }
 
     /// Runs `f` on the database, each statement committed on its own.
@@ -350,10 +377,9 @@ impl Database {
                 let conn = conn.lock().unwrap_or_else(|p| p.into_inner());
                 f(&mut SqliteSession(&conn))
             }
-            Database::Postgres(client) => off_runtime(|| {
-                let mut client = client.lock().unwrap_or_else(|p| p.into_inner());
-                f(&mut PostgresSession(&mut *client))
-            }),
+            Database::Postgres(pg) => {
+                off_runtime(|| pg.on_client(|client| f(&mut PostgresSession(client))))
+            }
         }
     }
 
@@ -370,12 +396,13 @@ impl Database {
                 tx.commit().map_err(sqlite_error)?;
                 Ok(out)
             }
-            Database::Postgres(client) => off_runtime(|| {
-                let mut client = client.lock().unwrap_or_else(|p| p.into_inner());
-                let mut tx = client.transaction().map_err(postgres_error)?;
-                let out = f(&mut PostgresSession(&mut tx))?;
-                tx.commit().map_err(postgres_error)?;
-                Ok(out)
+            Database::Postgres(pg) => off_runtime(|| {
+                pg.on_client(|client| {
+                    let mut tx = client.transaction().map_err(postgres_error)?;
+                    let out = f(&mut PostgresSession(&mut tx))?;
+                    tx.commit().map_err(postgres_error)?;
+                    Ok(out)
+                })
             }),
         }
     }
