@@ -146,3 +146,48 @@ fn a_dropped_postgres_connection_is_opened_again() {
     let done = server.wait_for(&id, &["succeeded"], Duration::from_secs(60));
     assert_eq!(done["attempts"], 1, "{done}");
 }
+
+/// The must-show load: 10 000 queued chunks claimed and completed by 8 worker loops, each on
+/// its own connection, with no compute between; every chunk is taken once. Prints the rate
+/// (chunks per second, loopback, this machine's 2 cores shared with the server).
+#[test]
+fn eight_worker_loops_claim_ten_thousand_chunks_once_each() {
+    use holdfast::service::store::{Store, StoreLocation};
+    let Some(url) = fresh_database() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let location = StoreLocation::Postgres(url);
+    let store = Store::open_at(&location, dir.path()).unwrap();
+    const CHUNKS: u64 = 10_000;
+    store.insert_chunks("load", CHUNKS).unwrap();
+    let start = std::time::Instant::now();
+    let taken: Vec<u64> = std::thread::scope(|scope| {
+        let loops: Vec<_> = (0..8)
+            .map(|w| {
+                let (location, dir) = (&location, dir.path());
+                scope.spawn(move || {
+                    let store = Store::open_at(location, dir).unwrap();
+                    let owner = format!("loop-{w}");
+                    let mut taken = 0u64;
+                    while let Some(claim) = store.claim_chunk(&owner, 60.0).unwrap() {
+                        assert!(store.complete_chunk(&claim, "r").unwrap());
+                        taken += 1;
+                    }
+                    taken
+                })
+            })
+            .collect();
+        loops.into_iter().map(|l| l.join().unwrap()).collect()
+    });
+    let seconds = start.elapsed().as_secs_f64();
+    assert_eq!(taken.iter().sum::<u64>(), CHUNKS);
+    assert!(store.chunk_claims("load").unwrap().iter().all(|&c| c == 1));
+    let counts = store.chunk_counts("load").unwrap();
+    assert_eq!((counts.total, counts.done), (CHUNKS, CHUNKS));
+    eprintln!(
+        "chunk load: {CHUNKS} claimed and completed by 8 loops in {seconds:.2} s: {:.0} chunks/s \
+         (per loop: {taken:?})",
+        CHUNKS as f64 / seconds
+    );
+}

@@ -9,6 +9,7 @@
 //! exists on disk before its `202 Accepted` is sent. Calls block (file or network I/O): the
 //! HTTP layer runs them off the async runtime.
 
+pub mod chunks;
 mod sql;
 
 use std::path::{Path, PathBuf};

@@ -351,6 +351,7 @@ impl Database {
             add_missing_column(&conn, table, column, declaration).map_err(sqlite_error)?;
         }
         conn.execute_batch(SQLITE_INDEXES).map_err(sqlite_error)?;
+        conn.execute_batch(SQLITE_CHUNKS).map_err(sqlite_error)?;
         Ok(Database::Sqlite(Mutex::new(conn)))
     }
 
@@ -487,6 +488,23 @@ CREATE INDEX IF NOT EXISTS jobs_by_status ON jobs (status);
 const SQLITE_INDEXES: &str = "CREATE INDEX IF NOT EXISTS jobs_by_tenant ON jobs (tenant, seq); \
      CREATE INDEX IF NOT EXISTS jobs_by_end ON jobs (finished_at);";
 
+/// The chunks of jobs split for many workers ([`super::chunks`]), on SQLite.
+const SQLITE_CHUNKS: &str = "
+CREATE TABLE IF NOT EXISTS chunks (
+    job TEXT NOT NULL,
+    idx INTEGER NOT NULL,
+    status TEXT NOT NULL,
+    lease_owner TEXT,
+    lease_until REAL,
+    claims INTEGER NOT NULL DEFAULT 0,
+    result TEXT,
+    queued_at REAL NOT NULL,
+    PRIMARY KEY (job, idx)
+);
+CREATE INDEX IF NOT EXISTS chunks_queued ON chunks (status, queued_at, job, idx);
+CREATE INDEX IF NOT EXISTS chunks_leased ON chunks (status, lease_until);
+";
+
 /// Adds `column` to `table` unless it is there (a migration of a store from an earlier
 /// version; SQLite has no `ADD COLUMN IF NOT EXISTS`).
 fn add_missing_column(
@@ -509,7 +527,8 @@ fn add_missing_column(
 /// PostgreSQL's schema, one migration per version in order: a server at version n runs
 /// those after n, each in the transaction that records it. Integers are `BIGINT` and times
 /// `DOUBLE PRECISION` (Unix seconds), the kinds [`Value`] reads.
-pub const POSTGRES_MIGRATIONS: &[&str] = &["
+pub const POSTGRES_MIGRATIONS: &[&str] = &[
+    "
 CREATE TABLE objects (
     id TEXT PRIMARY KEY,
     name TEXT NOT NULL,
@@ -553,7 +572,23 @@ CREATE TABLE jobs (
 CREATE INDEX jobs_by_status ON jobs (status);
 CREATE INDEX jobs_by_tenant ON jobs (tenant, seq);
 CREATE INDEX jobs_by_end ON jobs (finished_at);
-"];
+",
+    "
+CREATE TABLE chunks (
+    job TEXT NOT NULL,
+    idx BIGINT NOT NULL,
+    status TEXT NOT NULL,
+    lease_owner TEXT,
+    lease_until DOUBLE PRECISION,
+    claims BIGINT NOT NULL DEFAULT 0,
+    result TEXT,
+    queued_at DOUBLE PRECISION NOT NULL,
+    PRIMARY KEY (job, idx)
+);
+CREATE INDEX chunks_queued ON chunks (status, queued_at, job, idx);
+CREATE INDEX chunks_leased ON chunks (status, lease_until);
+",
+];
 
 /// Key of the advisory lock under which a node migrates (any constant the other users of
 /// the database do not take).
