@@ -746,3 +746,22 @@ fn a_contact_the_release_lets_go_of_is_lost_in_the_release() {
         out.summary
     );
 }
+
+/// Grasps validated in ranges (the chunks several workers would run) give the results the
+/// whole batch gives them, byte for byte: each grasp's world is its own.
+#[test]
+fn grasps_validated_in_ranges_match_the_whole_batch() {
+    let h = hand("parallel_jaw.urdf");
+    let o = object("box.stl");
+    let grasps = jaw_batch();
+    let params = ProtocolParams::default();
+    let whole = run(&h, &o, &grasps, &params);
+    let mut joined = Vec::new();
+    for range in [0..1, 1..3, 3..4] {
+        joined.extend(run(&h, &o, &grasps[range], &params).results);
+    }
+    assert_eq!(
+        serde_json::to_string(&joined).unwrap(),
+        serde_json::to_string(&whole.results).unwrap()
+    );
+}

@@ -10,7 +10,7 @@ use holdfast::ErrorKind;
 use holdfast::hand::{HandLoadOptions, HandModel};
 use holdfast::math::from_parry_point;
 use holdfast::mesh::{ObjectModel, RawMesh};
-use holdfast::synth::{SynthOutput, SynthParams, synthesize};
+use holdfast::synth::{SynthOutput, SynthParams, synthesize, synthesize_chains};
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -62,6 +62,52 @@ fn same_seed_gives_identical_grasps_with_one_and_two_threads() {
         serde_json::to_string(&run(&hand, &object, &SynthParams { seed: 4, ..params }).grasps)
             .unwrap();
     assert_ne!(one, other, "a different seed must give different grasps");
+}
+
+/// A job split into ranges of chains (the chunks several workers would run) and joined in
+/// order gives the one-process grasps and metrics, byte for byte; a range outside the job is
+/// refused by name.
+#[test]
+fn chains_synthesized_in_ranges_join_into_the_whole_jobs_grasps() {
+    let hand = three_finger(&HandLoadOptions::default());
+    let object = sphere();
+    let params = small(7, 60);
+    let whole = run(&hand, &object, &params);
+    let mut grasps = Vec::new();
+    let mut metrics = Vec::new();
+    for chains in [0..3, 3..4, 4..7] {
+        let part = synthesize_chains(
+            &hand,
+            &object,
+            &params,
+            chains.clone(),
+            &|_, _| {},
+            &AtomicBool::new(false),
+        )
+        .unwrap();
+        assert_eq!(part.stats.requested, chains.len());
+        grasps.extend(part.grasps);
+        metrics.extend(part.metrics);
+    }
+    assert_eq!(
+        serde_json::to_string(&grasps).unwrap(),
+        serde_json::to_string(&whole.grasps).unwrap()
+    );
+    assert_eq!(
+        serde_json::to_string(&metrics).unwrap(),
+        serde_json::to_string(&whole.metrics).unwrap()
+    );
+    let outside = synthesize_chains(
+        &hand,
+        &object,
+        &params,
+        5..9,
+        &|_, _| {},
+        &AtomicBool::new(false),
+    )
+    .unwrap_err();
+    assert_eq!(outside.kind, ErrorKind::InvalidArgument);
+    assert!(outside.message.contains("5..9"), "{}", outside.message);
 }
 
 #[test]

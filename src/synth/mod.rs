@@ -141,9 +141,36 @@ pub fn synthesize(
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<SynthOutput> {
+    synthesize_chains(hand, object, params, 0..params.count, progress, cancel)
+}
+
+/// The chains `chains` (a range within `0..params.count`) of the job [`synthesize`] runs
+/// with `params`: their grasps are those of the whole job's same chains, bit for bit, since
+/// every chain draws from its own generator ([`chain_rng`]) and the job's setup depends on
+/// `params` alone. A job split into ranges (chunks for several workers) and joined in order
+/// gives the one-process grasps and metrics. `progress` counts within the range; the
+/// stats describe the range. Errors as [`synthesize`], and on a range outside the job.
+pub fn synthesize_chains(
+    hand: &HandModel,
+    object: &ObjectModel,
+    params: &SynthParams,
+    chains: std::ops::Range<usize>,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<SynthOutput> {
     let start = Instant::now();
     let allowed = allowed_candidates(hand, params)?;
     check_params(params)?;
+    if chains.start > chains.end || chains.end > params.count {
+        return Err(HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!(
+                "chains {}..{} are not within the job's {} chains",
+                chains.start, chains.end, params.count
+            ),
+        ));
+    }
+    let requested = chains.len();
     // The setup's independent parts side by side: the energy model (surface samples and
     // their grids), the object's query grid, and the initialisation's hull points.
     let (model, hull) = rayon::join(
@@ -161,7 +188,7 @@ pub fn synthesize(
     let done = AtomicUsize::new(0);
     let cancelled = || cancel.load(Ordering::Relaxed);
 
-    let results: Vec<Option<(GraspRecord, GraspMetrics)>> = (0..params.count)
+    let results: Vec<Option<(GraspRecord, GraspMetrics)>> = chains
         .into_par_iter()
         .map_init(EnergyScratch::default, |scratch, i| {
             if cancelled() {
@@ -202,7 +229,7 @@ pub fn synthesize(
                 &cancelled,
             )?;
             let out = filter::finish(&model, &dense, &params.filter, &params.squeeze, &chain);
-            progress(done.fetch_add(1, Ordering::Relaxed) + 1, params.count);
+            progress(done.fetch_add(1, Ordering::Relaxed) + 1, requested);
             Some(out)
         })
         .collect();
@@ -215,7 +242,7 @@ pub fn synthesize(
     let seconds = start.elapsed().as_secs_f64();
     Ok(SynthOutput {
         stats: SynthStats {
-            requested: params.count,
+            requested,
             passed_filter: passed,
             seconds,
             grasps_per_second: passed as f64 / seconds.max(1e-9),
