@@ -15,6 +15,7 @@ pub mod quality;
 pub mod render;
 pub mod service;
 pub mod sim;
+pub mod store;
 pub mod synth;
 
 pub use error::{ErrorKind, HoldfastError, Result};

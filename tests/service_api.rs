@@ -197,15 +197,6 @@ fn cli_validate(
     cli(&args)
 }
 
-/// Timing fields differ between runs.
-fn without_timings(mut doc: Value) -> Value {
-    if let Some(stats) = doc.get_mut("stats").and_then(Value::as_object_mut) {
-        stats.remove("seconds");
-        stats.remove("grasps_per_second");
-    }
-    doc
-}
-
 /// Validate jobs take the datasets' `.npy` files (base64 in `grasp_files`) and give the
 /// document `holdfast validate --grasps-format` gives on the same files, each grasp on the
 /// object at its dataset scale; files for another hand, bad base64, and both lists at once
@@ -369,7 +360,13 @@ fn job_results_are_the_documents_the_cli_writes() {
     ]);
     local["hand"] = json!("parallel_jaw");
     local["object"] = json!("box");
-    assert_eq!(without_timings(served.clone()), without_timings(local));
+    // No wall time in the document: the same job gives the same document on any machine.
+    assert_eq!(served, local);
+    assert!(
+        served["stats"].get("seconds").is_none(),
+        "{}",
+        served["stats"]
+    );
 
     // Validate those grasps: same document as `holdfast validate` on the same grasps.
     let grasps = served["grasps"].clone();

@@ -118,7 +118,7 @@ fn the_document_passes_openapi_spec_validator() {
 fn request_examples_are_valid_requests() {
     let doc: serde_json::Value = serde_json::from_str(&holdfast::service::openapi_json()).unwrap();
     let example = |schema: &str| doc["components"]["schemas"][schema]["example"].clone();
-    let job: holdfast::service::work::JobRequest =
+    let job: holdfast::jobs::request::JobRequest =
         serde_json::from_value(example("JobRequest")).expect("the JobRequest example reads");
     assert_eq!(job.hand, "three_finger");
     let quality: holdfast::service::routes::quality::QualityRequest =

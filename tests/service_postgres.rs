@@ -9,34 +9,7 @@ mod service_common;
 use std::time::Duration;
 
 use serde_json::json;
-use service_common::{Server, fixture_bytes};
-
-/// A new empty database on the test server, or `None` (with a note) without one.
-fn fresh_database() -> Option<String> {
-    let Ok(admin) = std::env::var("HOLDFAST_TEST_POSTGRES") else {
-        assert!(
-            std::env::var_os("HOLDFAST_REQUIRE_POSTGRES").is_none(),
-            "HOLDFAST_REQUIRE_POSTGRES is set but HOLDFAST_TEST_POSTGRES is not"
-        );
-        eprintln!("HOLDFAST_TEST_POSTGRES unset: skipping the PostgreSQL store tests");
-        return None;
-    };
-    let name = format!(
-        "holdfast_serve_{}_{}",
-        std::process::id(),
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .unwrap()
-            .as_nanos()
-    );
-    let mut client = postgres::Client::connect(&admin, postgres::NoTls)
-        .expect("HOLDFAST_TEST_POSTGRES names a server that accepts connections");
-    client
-        .batch_execute(&format!("CREATE DATABASE {name}"))
-        .unwrap();
-    let (server, _) = admin.rsplit_once('/').unwrap();
-    Some(format!("{server}/{name}"))
-}
+use service_common::{Server, fixture_bytes, fresh_database};
 
 /// A job long enough (a few seconds) to be caught running.
 fn running_job(seed: u64) -> serde_json::Value {
@@ -87,8 +60,14 @@ fn a_postgres_store_keeps_jobs_and_uploads_across_a_crash() {
     );
     let result = server.get(&format!("/v1/jobs/{id}/result")).json();
     assert_eq!(result["grasps"].as_array().unwrap().len(), 4);
+    // A shared store's server coordinates several jobs at once: the second ran beside the
+    // first, whole before the kill or run again after it.
     let second = server.wait_for(&on_upload, &["succeeded"], Duration::from_secs(60));
-    assert_eq!(second["attempts"], 1, "{second}");
+    assert_eq!(
+        second["attempts"].as_u64(),
+        second["interruptions"].as_u64().map(|n| n + 1),
+        "{second}"
+    );
 }
 
 #[test]
@@ -152,7 +131,7 @@ fn a_dropped_postgres_connection_is_opened_again() {
 /// (chunks per second, loopback, this machine's 2 cores shared with the server).
 #[test]
 fn eight_worker_loops_claim_ten_thousand_chunks_once_each() {
-    use holdfast::service::store::{Store, StoreLocation};
+    use holdfast::store::{Store, StoreLocation};
     let Some(url) = fresh_database() else {
         return;
     };
@@ -171,7 +150,7 @@ fn eight_worker_loops_claim_ten_thousand_chunks_once_each() {
                     let owner = format!("loop-{w}");
                     let mut taken = 0u64;
                     while let Some(claim) = store.claim_chunk(&owner, 60.0).unwrap() {
-                        assert!(store.complete_chunk(&claim, "r").unwrap());
+                        assert!(store.complete_chunk(&claim, "r", 0).unwrap());
                         taken += 1;
                     }
                     taken

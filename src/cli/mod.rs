@@ -14,6 +14,7 @@ mod serve;
 mod synthesize;
 mod table;
 mod validate;
+mod worker;
 
 use std::path::PathBuf;
 
@@ -120,6 +121,9 @@ pub enum Command {
     Export(picture::ExportArgs),
     /// Run the HTTP service (jobs, uploads, quality, metrics) until SIGTERM or Ctrl-C.
     Serve(serve::ServeArgs),
+    /// Claim and run chunks of the jobs in a shared store (PostgreSQL) until SIGTERM or
+    /// Ctrl-C: many workers on many machines share one server's jobs.
+    Worker(worker::WorkerArgs),
     /// Write the service's OpenAPI 3.1 document (as checked in at `api/openapi.json`).
     Openapi {
         /// Write here instead of stdout.
@@ -299,6 +303,7 @@ pub fn run(cli: Cli) -> i32 {
         match cli.command {
             Command::Serve(args) => return exit_code(serve::serve(&args)),
             Command::JobChild => return crate::service::isolation::run_child(),
+            Command::Worker(args) => return exit_code(worker::worker(&args)),
             Command::Fuzz(args) => return fuzz::fuzz(&args),
             Command::Openapi { out } => return exit_code(serve::openapi(out.as_deref())),
             Command::Healthcheck { addr, timeout } => {

@@ -8,8 +8,8 @@ use std::time::Duration;
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::service::auth::{Access, Tokens};
-use crate::service::store::StoreLocation;
 use crate::service::{Limits, ServiceConfig};
+use crate::store::StoreLocation;
 
 /// Log line format.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -47,7 +47,9 @@ pub struct ServeArgs {
     /// Log line format.
     #[arg(long, value_enum, default_value_t = LogFormat::Text)]
     pub log_format: LogFormat,
-    /// Jobs run at once (each spreads over every core).
+    /// With the SQLite store: jobs run at once (each spreads over every core). With a
+    /// PostgreSQL store: chunk workers this server runs itself beside any `holdfast worker`
+    /// (0: none, it only coordinates).
     #[arg(long, default_value_t = 1)]
     pub job_workers: usize,
     /// Quality requests computed at once (default: the number of cores).
@@ -125,7 +127,8 @@ pub struct ServeArgs {
     pub max_job_memory_mb: u64,
 }
 
-fn init_logging(format: LogFormat) {
+/// Logs to stderr at `RUST_LOG`'s level (info by default), in `format`.
+pub fn init_logging(format: LogFormat) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     let builder = tracing_subscriber::fmt()

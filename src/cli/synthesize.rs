@@ -86,7 +86,7 @@ pub fn synthesize(args: &SynthesizeArgs) -> Result<Value> {
     let cancel = AtomicBool::new(false);
     let (hand_label, object_label) = (args.hand.to_string_lossy(), args.object.to_string_lossy());
     if !args.validate {
-        let (doc, _) = run_synthesis(
+        let doc = run_synthesis(
             &hand_label,
             &object_label,
             &hand,

@@ -276,11 +276,8 @@ pub fn synthesis(doc: &Value) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "synthesis: {} of {} grasps passed the filter in {:.1} s ({:.2} grasps/s)\n",
-        stats["passed_filter"],
-        stats["requested"],
-        stats["seconds"].as_f64().unwrap_or(0.0),
-        stats["grasps_per_second"].as_f64().unwrap_or(0.0)
+        "synthesis: {} of {} grasps passed the filter\n",
+        stats["passed_filter"], stats["requested"],
     );
     let mut rows = vec![
         [

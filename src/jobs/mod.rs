@@ -5,6 +5,10 @@
 //! objects and hands ([`builtins`]).
 
 pub mod builtins;
+pub mod catalog;
+pub mod parts;
+pub mod request;
+pub mod worker;
 
 use std::sync::Arc;
 use std::sync::atomic::AtomicBool;
@@ -24,7 +28,7 @@ use crate::sim::{
     GraspResult, ProtocolParams, SimContact, ValidationOutput, validate_grasps, validate_grasps_on,
     while_preparing_object,
 };
-use crate::synth::{SynthOutput, SynthParams, synthesize};
+use crate::synth::{SynthParams, synthesize};
 
 /// The synthesis options the CLI takes (`--count`, `--seed`, `--contacts`, `--steps`,
 /// `--contact-links`); `None` keeps the base parameters' value.
@@ -104,26 +108,6 @@ impl ValidateOptions {
         params.validate()?;
         Ok(params)
     }
-}
-
-/// The `holdfast synthesize` document: `{"hand", "object", "seed", "grasps", "metrics",
-/// "warnings", "stats"}`; `hand` and `object` name the inputs (file paths in the CLI, ids or
-/// built-in names in the service).
-pub fn synthesis_document(
-    hand: &str,
-    object: &str,
-    params: &SynthParams,
-    output: &SynthOutput,
-) -> Value {
-    json!({
-        "hand": hand,
-        "object": object,
-        "seed": params.seed,
-        "grasps": output.grasps,
-        "metrics": output.metrics,
-        "warnings": output.warnings,
-        "stats": output.stats,
-    })
 }
 
 /// The `holdfast validate` document: `{"protocol", "summary", "results"}`.
@@ -334,8 +318,8 @@ fn cancelled() -> HoldfastError {
     HoldfastError::new(ErrorKind::Cancelled, "the job was cancelled")
 }
 
-/// Runs synthesis and returns its document. A cancelled run is an error of kind `Cancelled`
-/// (the partial output is dropped).
+/// Runs synthesis and returns its document ([`parts::assemble_synthesis`] without a
+/// protocol). A cancelled run is an error of kind `Cancelled` (the partial output is dropped).
 pub fn run_synthesis(
     hand_label: &str,
     object_label: &str,
@@ -344,15 +328,17 @@ pub fn run_synthesis(
     params: &SynthParams,
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
-) -> Result<(Value, SynthOutput)> {
-    let output = synthesize(hand, object, params, progress, cancel)?;
-    if output.stats.cancelled {
-        return Err(cancelled());
-    }
-    Ok((
-        synthesis_document(hand_label, object_label, params, &output),
-        output,
-    ))
+) -> Result<Value> {
+    let part = parts::synthesis_part(
+        hand,
+        object,
+        params,
+        None,
+        0..params.count,
+        &|_, done, total| progress(done, total),
+        cancel,
+    )?;
+    parts::assemble_synthesis(hand_label, object_label, params, None, vec![part])
 }
 
 /// `synth` with its balanced squeeze written for the drive `protocol` validates with: the
@@ -381,11 +367,8 @@ pub struct ContactSet {
     pub contacts: Vec<crate::sim::SimContact>,
 }
 
-/// Synthesizes, then validates the grasps that passed the filter. The document is
-/// `{"synthesis": <synthesize document>, "validation": <validate document>, "validated":
-/// "passed_filter", "validated_grasps": [index into synthesis.grasps], "success_rate",
-/// "contact_sets": [{"grasp", "success", "contacts"}]}`; `success_rate` is over the validated
-/// grasps (0 when none passed the filter).
+/// Synthesizes, then validates the grasps that passed the filter: the document of
+/// [`parts::assemble_synthesis`] with `protocol`, of one part of all the chains.
 #[allow(clippy::too_many_arguments)]
 pub fn synthesize_and_validate(
     hand_label: &str,
@@ -397,51 +380,16 @@ pub fn synthesize_and_validate(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<Value> {
-    let synth = &squeeze_written_for(synth, protocol);
-    let (synthesis, output) = while_preparing_object(object, || {
-        run_synthesis(
-            hand_label,
-            object_label,
-            hand,
-            object,
-            synth,
-            &|done, total| progress("synthesize", done, total),
-            cancel,
-        )
-    })?;
-    let (indices, grasps): (Vec<usize>, Vec<GraspRecord>) = output
-        .grasps
-        .iter()
-        .enumerate()
-        .filter(|(_, g)| g.passed_filter == Some(true))
-        .map(|(i, g)| (i, g.clone()))
-        .unzip();
-    progress("validate", 0, grasps.len());
-    let validation = validate_grasps(
+    let part = parts::synthesis_part(
         hand,
         object,
-        &grasps,
-        protocol,
-        &|done, total| progress("validate", done, total),
+        synth,
+        Some(protocol),
+        0..synth.count,
+        progress,
         cancel,
     )?;
-    let contact_sets: Vec<ContactSet> = indices
-        .iter()
-        .zip(&validation.results)
-        .map(|(&grasp, r)| ContactSet {
-            grasp,
-            success: r.success,
-            contacts: r.contacts.clone(),
-        })
-        .collect();
-    Ok(json!({
-        "synthesis": synthesis,
-        "validated": VALIDATED_GRASPS,
-        "validated_grasps": indices,
-        "success_rate": validation.summary.success_rate,
-        "contact_sets": contact_sets,
-        "validation": validation_document(&validation),
-    }))
+    parts::assemble_synthesis(hand_label, object_label, synth, Some(protocol), vec![part])
 }
 
 /// What `count` counts in `synthesize_and_validate` (the CLI's `--target`, the job's
@@ -613,6 +561,62 @@ pub fn quality_document(
     };
     let report = evaluate_contacts(&input.to_contacts(), &params)?;
     Ok(serde_json::to_value(report).expect("reports serialise"))
+}
+
+/// Limits on what one request may ask; exceeding one is a problem naming it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Limits {
+    /// Largest request body (bytes): 413 `max_body_bytes`.
+    pub max_body_bytes: usize,
+    /// Most triangles in an uploaded mesh: 413 `max_triangles`.
+    pub max_triangles: usize,
+    /// Most grasps a job synthesizes or validates: 422 `max_grasps_per_job`.
+    pub max_grasps_per_job: usize,
+    /// Most steps of each descent per chain (annealing, the estimate refinement, the margin
+    /// refinement): 422 `max_sampler_steps`.
+    pub max_sampler_steps: usize,
+    /// Most jobs waiting to run: 429 `max_queued_jobs`.
+    pub max_queued_jobs: usize,
+    /// Most contacts in a quality request: 422 `max_quality_contacts`.
+    pub max_quality_contacts: usize,
+    /// Most job event streams open at once: 429 `max_event_streams` (each holds a
+    /// connection and wakes on every progress change).
+    pub max_event_streams: usize,
+    /// Most connections open at once; more wait to be accepted.
+    pub max_connections: usize,
+    /// A connection with no traffic for this long (s) is closed.
+    pub idle_timeout_s: usize,
+    /// Largest JSON body (bytes; jobs and quality requests): 413 `max_json_bytes`. Parsed
+    /// JSON takes several times its text in memory, so this is well below `max_body_bytes`.
+    pub max_json_bytes: usize,
+    /// Longest time (s) a request's headers may take to arrive.
+    pub header_timeout_s: usize,
+    /// Longest time (s) a request may take until its response starts (bodies included):
+    /// 408 `request_timeout_s` after it.
+    pub request_timeout_s: usize,
+    /// Longest time (s) one run of a job may take, and the largest `deadline_s` a request may
+    /// set: 422 `max_job_seconds`.
+    pub max_job_seconds: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            max_body_bytes: 64 << 20,
+            max_triangles: 1_000_000,
+            max_grasps_per_job: 4096,
+            max_sampler_steps: 100_000,
+            max_queued_jobs: 256,
+            max_quality_contacts: 64,
+            max_event_streams: 256,
+            max_connections: 4096,
+            idle_timeout_s: 60,
+            max_json_bytes: 16 << 20,
+            header_timeout_s: 10,
+            request_timeout_s: 300,
+            max_job_seconds: 6 * 3600,
+        }
+    }
 }
 
 #[cfg(test)]

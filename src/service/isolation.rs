@@ -21,11 +21,12 @@ use serde::{Deserialize, Serialize};
 use crate::error::{ErrorKind, HoldfastError, Result};
 
 use super::Limits;
-use super::catalog::Catalog;
 use super::metrics::Metrics;
 use super::queue::Progress;
-use super::store::{JobRow, Store, StoreLocation};
-use super::work::{RunCounts, Runner};
+use super::work::Runner;
+use crate::jobs::catalog::Catalog;
+use crate::jobs::request::RunCounts;
+use crate::store::{JobRow, Store, StoreLocation};
 
 /// The subcommand of the holdfast binary that runs one job.
 pub const CHILD_COMMAND: &str = "job-child";
@@ -254,6 +255,7 @@ fn run_order(order: &ChildJob, cancel: &AtomicBool) -> Result<(String, RunCounts
         metrics: Arc::new(Metrics::default()),
         limits: order.limits.clone(),
         isolation: None,
+        chunked: false,
     };
     let progress = Progress::default();
     let finished = AtomicBool::new(false);

@@ -9,7 +9,6 @@
 //! while the machine is busy.
 
 pub mod auth;
-pub mod catalog;
 pub mod connections;
 pub mod isolation;
 pub mod metrics;
@@ -17,7 +16,6 @@ pub mod problem;
 pub mod queue;
 pub mod report;
 pub mod routes;
-pub mod store;
 pub mod work;
 
 use std::net::SocketAddr;
@@ -39,71 +37,17 @@ use utoipa::OpenApi;
 use crate::error::{ErrorKind, HoldfastError, Result};
 
 use self::auth::Access;
-use self::catalog::Catalog;
 use self::metrics::Metrics;
 use self::problem::{ApiResult, Problem};
 use self::queue::JobQueue;
-use self::store::{Store, StoreLocation};
 use self::work::Runner;
+use crate::jobs::catalog::Catalog;
+use crate::store::{Store, StoreLocation};
 
 /// Request header carrying the request id (set when the client sends none, echoed back).
 pub const REQUEST_ID_HEADER: &str = "x-request-id";
 
-/// Limits on what one request may ask; exceeding one is a problem naming it.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Limits {
-    /// Largest request body (bytes): 413 `max_body_bytes`.
-    pub max_body_bytes: usize,
-    /// Most triangles in an uploaded mesh: 413 `max_triangles`.
-    pub max_triangles: usize,
-    /// Most grasps a job synthesizes or validates: 422 `max_grasps_per_job`.
-    pub max_grasps_per_job: usize,
-    /// Most steps of each descent per chain (annealing, the estimate refinement, the margin
-    /// refinement): 422 `max_sampler_steps`.
-    pub max_sampler_steps: usize,
-    /// Most jobs waiting to run: 429 `max_queued_jobs`.
-    pub max_queued_jobs: usize,
-    /// Most contacts in a quality request: 422 `max_quality_contacts`.
-    pub max_quality_contacts: usize,
-    /// Most job event streams open at once: 429 `max_event_streams` (each holds a
-    /// connection and wakes on every progress change).
-    pub max_event_streams: usize,
-    /// Most connections open at once; more wait to be accepted.
-    pub max_connections: usize,
-    /// A connection with no traffic for this long (s) is closed.
-    pub idle_timeout_s: usize,
-    /// Largest JSON body (bytes; jobs and quality requests): 413 `max_json_bytes`. Parsed
-    /// JSON takes several times its text in memory, so this is well below `max_body_bytes`.
-    pub max_json_bytes: usize,
-    /// Longest time (s) a request's headers may take to arrive.
-    pub header_timeout_s: usize,
-    /// Longest time (s) a request may take until its response starts (bodies included):
-    /// 408 `request_timeout_s` after it.
-    pub request_timeout_s: usize,
-    /// Longest time (s) one run of a job may take, and the largest `deadline_s` a request may
-    /// set: 422 `max_job_seconds`.
-    pub max_job_seconds: usize,
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        Self {
-            max_body_bytes: 64 << 20,
-            max_triangles: 1_000_000,
-            max_grasps_per_job: 4096,
-            max_sampler_steps: 100_000,
-            max_queued_jobs: 256,
-            max_quality_contacts: 64,
-            max_event_streams: 256,
-            max_connections: 4096,
-            idle_timeout_s: 60,
-            max_json_bytes: 16 << 20,
-            header_timeout_s: 10,
-            request_timeout_s: 300,
-            max_job_seconds: 6 * 3600,
-        }
-    }
-}
+pub use crate::jobs::Limits;
 
 /// Everything `holdfast serve` is configured with.
 #[derive(Debug, Clone)]
@@ -116,7 +60,9 @@ pub struct ServiceConfig {
     pub store: StoreLocation,
     /// Directory holding `hands/` and `objects/` built-ins.
     pub fixtures_dir: PathBuf,
-    /// Jobs run at once (each uses every core through rayon).
+    /// With a SQLite store: jobs run at once (each uses every core through rayon). With a
+    /// PostgreSQL store: chunk workers this server runs itself beside any `holdfast worker`
+    /// (0: none; it then only coordinates).
     pub job_workers: usize,
     /// Quality requests computed at once.
     pub quality_concurrency: usize,
@@ -155,6 +101,63 @@ pub struct AppState {
     pub event_streams: Arc<std::sync::atomic::AtomicUsize>,
     /// Wakes event streams when shutdown begins.
     pub stop_signal: tokio::sync::watch::Sender<bool>,
+    /// This server's own chunk workers (with a shared store).
+    pub chunk_workers: ChunkWorkers,
+}
+
+/// Jobs a server with a shared store coordinates at once: each is a thread that mostly
+/// waits on its chunks, so many cost little.
+pub const COORDINATED_JOBS: usize = 16;
+
+/// The chunk workers a server with a shared store runs in threads of its own.
+#[derive(Debug, Default)]
+pub struct ChunkWorkers {
+    stop: Arc<AtomicBool>,
+    handles: std::sync::Mutex<Vec<std::thread::JoinHandle<()>>>,
+}
+
+impl ChunkWorkers {
+    /// Starts `config.job_workers` worker loops on `catalog`'s store.
+    fn start(catalog: &Arc<Catalog>, config: &ServiceConfig) -> Result<ChunkWorkers> {
+        let workers = ChunkWorkers::default();
+        let host = std::process::id();
+        for index in 0..config.job_workers {
+            let catalog = Arc::clone(catalog);
+            let stop = Arc::clone(&workers.stop);
+            let worker = crate::jobs::worker::WorkerConfig::new(
+                format!("serve-{host}-{index}"),
+                crate::jobs::worker::DEFAULT_LEASE_S,
+                config.limits.clone(),
+            );
+            let handle = std::thread::Builder::new()
+                .name(format!("holdfast-chunks-{index}"))
+                .spawn(move || {
+                    if let Err(e) =
+                        crate::jobs::worker::run_worker(catalog.store(), &catalog, &worker, &stop)
+                    {
+                        tracing::error!(error = %e.message, "a chunk worker stopped");
+                    }
+                })
+                .map_err(|e| {
+                    HoldfastError::new(ErrorKind::Io, format!("cannot start a worker: {e}"))
+                })?;
+            workers
+                .handles
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push(handle);
+        }
+        Ok(workers)
+    }
+
+    /// Stops the loops (a chunk running is put back for another worker) and waits for them.
+    pub fn shutdown(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+        let handles = std::mem::take(&mut *self.handles.lock().unwrap_or_else(|p| p.into_inner()));
+        for handle in handles {
+            let _ = handle.join();
+        }
+    }
 }
 
 impl std::fmt::Debug for AppState {
@@ -179,7 +182,10 @@ impl AppState {
             Err(e) => tracing::warn!(error = %e.message, "could not sweep the upload directories"),
         }
         let metrics = Arc::new(Metrics::default());
+        // A shared store splits jobs into chunks that any worker on it claims.
+        let chunked = store.backend() == "postgres";
         let runner = Runner {
+            chunked,
             catalog: Arc::clone(&catalog),
             metrics: Arc::clone(&metrics),
             limits: config.limits.clone(),
@@ -194,10 +200,19 @@ impl AppState {
                     max_memory_bytes: config.max_job_memory_bytes,
                 }),
         };
+        let chunk_workers = if chunked {
+            ChunkWorkers::start(&catalog, config)?
+        } else {
+            ChunkWorkers::default()
+        };
         let queue = JobQueue::start(
             store,
             Arc::new(runner),
-            config.job_workers,
+            if chunked {
+                COORDINATED_JOBS
+            } else {
+                config.job_workers
+            },
             config.limits.max_queued_jobs,
         )?;
         Ok(Arc::new(AppState {
@@ -210,6 +225,7 @@ impl AppState {
             stopping: AtomicBool::new(false),
             event_streams: Arc::default(),
             stop_signal: tokio::sync::watch::channel(false).0,
+            chunk_workers,
         }))
     }
 
@@ -279,9 +295,9 @@ impl AppState {
     ),
     components(schemas(
         problem::ProblemDocument,
-        catalog::Asset,
-        work::JobRequest,
-        work::JobKind,
+        crate::jobs::catalog::Asset,
+        crate::jobs::request::JobRequest,
+        crate::jobs::request::JobKind,
         routes::jobs::JobStatus,
         routes::jobs::JobProgress,
         routes::quality::QualityRequest,
@@ -493,30 +509,6 @@ pub fn router(state: SharedState, cors_origins: &[String]) -> Result<Router> {
         .with_state(state))
 }
 
-/// Waits for SIGTERM or Ctrl-C.
-async fn termination() {
-    #[cfg(unix)]
-    {
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(s) => s,
-                Err(e) => {
-                    tracing::error!(error = %e, "cannot listen for SIGTERM");
-                    let _ = tokio::signal::ctrl_c().await;
-                    return;
-                }
-            };
-        tokio::select! {
-            _ = term.recv() => {},
-            _ = tokio::signal::ctrl_c() => {},
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = tokio::signal::ctrl_c().await;
-    }
-}
-
 /// How long running jobs, then open requests, may take to stop after shutdown began (each).
 const DRAIN_TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -539,7 +531,7 @@ async fn retain_jobs(state: SharedState, retention: Duration) {
     let period = (retention / 10).clamp(Duration::from_secs(1), Duration::from_secs(60));
     loop {
         tokio::time::sleep(period).await;
-        let cutoff = store::now() - retention.as_secs_f64();
+        let cutoff = crate::store::now() - retention.as_secs_f64();
         match state
             .blocking(move |s| Ok(s.catalog.store().delete_jobs_ended_before(cutoff)?))
             .await
@@ -607,7 +599,7 @@ async fn serve_async(config: &ServiceConfig) -> Result<()> {
 
     let header_timeout = Duration::from_secs(config.limits.header_timeout_s as u64);
     let connections = hyper_util::server::graceful::GracefulShutdown::new();
-    let mut stop = std::pin::pin!(termination());
+    let mut stop = std::pin::pin!(crate::jobs::worker::termination());
     loop {
         tokio::select! {
             (stream, _) = listener.accept() => {
@@ -631,7 +623,11 @@ async fn serve_async(config: &ServiceConfig) -> Result<()> {
     state.stopping.store(true, Ordering::SeqCst);
     state.stop_signal.send_replace(true);
     let queue_state = Arc::clone(&state);
-    let _ = tokio::task::spawn_blocking(move || queue_state.queue.shutdown(DRAIN_TIMEOUT)).await;
+    let _ = tokio::task::spawn_blocking(move || {
+        queue_state.queue.shutdown(DRAIN_TIMEOUT);
+        queue_state.chunk_workers.shutdown();
+    })
+    .await;
     tokio::select! {
         () = connections.shutdown() => {},
         () = tokio::time::sleep(DRAIN_TIMEOUT) => {

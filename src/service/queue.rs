@@ -20,7 +20,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::{ErrorKind, HoldfastError, Result};
 
-use super::store::{JobEnd, JobRow, Store, now};
+use crate::store::{JobEnd, JobRow, Store, now};
 
 /// Progress of a running job in units the job chooses (chains, then grasps), with the phase
 /// it is in. Updated from the library's worker threads.
@@ -64,8 +64,16 @@ impl Progress {
 /// Runs one job's work. `Ok` is the result document; a run that saw `cancel` set must return
 /// an error of kind [`ErrorKind::Cancelled`].
 pub trait JobRunner: Send + Sync + 'static {
-    /// Runs `job`, reporting into `progress`, stopping soon after `cancel` is set.
-    fn run(&self, job: &JobRow, progress: &Progress, cancel: &AtomicBool) -> Result<String>;
+    /// Runs `job`, reporting into `progress`, stopping soon after `cancel` is set; `shutdown`
+    /// is set with it when the server is stopping (the job is then re-run at the next
+    /// start, so work it shares with other processes goes on).
+    fn run(
+        &self,
+        job: &JobRow,
+        progress: &Progress,
+        cancel: &AtomicBool,
+        shutdown: &AtomicBool,
+    ) -> Result<String>;
 
     /// The problem document (JSON text) stored for a failed job.
     fn problem_json(&self, error: &HoldfastError) -> String;
@@ -483,7 +491,9 @@ fn run_one(shared: &Shared, id: &str, running: &Running) -> JobEnd {
     tracing::info!(job = %id, kind = %row.kind, attempt = row.attempts, "job started");
     let started = now();
     let outcome = catch_unwind(AssertUnwindSafe(|| {
-        shared.runner.run(&row, &running.progress, &running.cancel)
+        shared
+            .runner
+            .run(&row, &running.progress, &running.cancel, &running.shutdown)
     }));
     tracing::debug!(job = %id, seconds = now() - started, "job run returned");
     let interrupted = running.shutdown.load(Ordering::Relaxed);
@@ -529,7 +539,13 @@ mod tests {
     struct Counter;
 
     impl JobRunner for Counter {
-        fn run(&self, job: &JobRow, progress: &Progress, cancel: &AtomicBool) -> Result<String> {
+        fn run(
+            &self,
+            job: &JobRow,
+            progress: &Progress,
+            cancel: &AtomicBool,
+            _shutdown: &AtomicBool,
+        ) -> Result<String> {
             match job.request.as_str() {
                 "fail" => return Err(HoldfastError::new(ErrorKind::InvalidArgument, "bad")),
                 "panic" => panic!("boom"),

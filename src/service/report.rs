@@ -8,8 +8,8 @@ use std::fmt::Write as _;
 
 use serde_json::Value;
 
-use super::store::JobRow;
 use crate::jobs::ShownGrasp;
+use crate::store::JobRow;
 
 /// Most grasps a report draws thumbnails for (the rest are listed without one): each is a
 /// render, and the page carries them inline.

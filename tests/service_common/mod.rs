@@ -469,3 +469,30 @@ pub fn read_body(stream: &mut std::net::TcpStream, head: RawHead) -> String {
     }
     String::from_utf8_lossy(&body).to_string()
 }
+
+/// A new empty database on the test server, or `None` (with a note) without one.
+pub fn fresh_database() -> Option<String> {
+    let Ok(admin) = std::env::var("HOLDFAST_TEST_POSTGRES") else {
+        assert!(
+            std::env::var_os("HOLDFAST_REQUIRE_POSTGRES").is_none(),
+            "HOLDFAST_REQUIRE_POSTGRES is set but HOLDFAST_TEST_POSTGRES is not"
+        );
+        eprintln!("HOLDFAST_TEST_POSTGRES unset: skipping the PostgreSQL store tests");
+        return None;
+    };
+    let name = format!(
+        "holdfast_serve_{}_{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos()
+    );
+    let mut client = postgres::Client::connect(&admin, postgres::NoTls)
+        .expect("HOLDFAST_TEST_POSTGRES names a server that accepts connections");
+    client
+        .batch_execute(&format!("CREATE DATABASE {name}"))
+        .unwrap();
+    let (server, _) = admin.rsplit_once('/').unwrap();
+    Some(format!("{server}/{name}"))
+}

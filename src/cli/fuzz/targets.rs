@@ -8,11 +8,11 @@ use serde_json::json;
 use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::{formats, parse_grasps};
 use crate::hand::{FileConfinement, HandLoadOptions, HandModel};
+use crate::jobs::catalog::Catalog;
+use crate::jobs::request::JobRequest;
 use crate::mesh::{MeshFormat, ObjectModel};
 use crate::service::Limits;
-use crate::service::catalog::Catalog;
 use crate::service::routes::parse_json;
-use crate::service::work::JobRequest;
 
 use super::mutate::{Seed, Shape};
 
@@ -310,10 +310,10 @@ impl Harness {
     }
 }
 
-fn rejection(r: crate::service::work::Rejection) -> HoldfastError {
+fn rejection(r: crate::jobs::request::Rejection) -> HoldfastError {
     match r {
-        crate::service::work::Rejection::Invalid(e) => e,
-        crate::service::work::Rejection::Limit { detail, .. } => {
+        crate::jobs::request::Rejection::Invalid(e) => e,
+        crate::jobs::request::Rejection::Limit { detail, .. } => {
             HoldfastError::new(ErrorKind::InvalidArgument, detail)
         }
     }

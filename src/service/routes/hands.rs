@@ -9,11 +9,11 @@ use axum::http::StatusCode;
 use serde::Deserialize;
 use utoipa::IntoParams;
 
+use crate::jobs::catalog::{Asset, UploadedFile};
 use crate::service::SharedState;
 use crate::service::auth::Tenant;
-use crate::service::catalog::{Asset, UploadedFile};
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
-use crate::service::store::AssetKind;
+use crate::store::AssetKind;
 
 use super::{
     FileBody, PageQuery, QueryOrProblem, body_or_problem, is_multipart, multipart_problem,
@@ -134,7 +134,7 @@ pub async fn create(
     let asset = state
         .compute(move |s| {
             Ok(s.catalog.add_hand(
-                &tenant,
+                tenant.name(),
                 &name,
                 &bytes,
                 &meshes,

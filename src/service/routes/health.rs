@@ -85,7 +85,14 @@ pub async fn readyz(State(state): State<SharedState>) -> ApiResult<Json<Health>>
 )]
 pub async fn metrics(State(state): State<SharedState>) -> ApiResult<Response> {
     let text = state
-        .blocking(|s| Ok(s.metrics.render(&s.catalog.store().job_counts()?)))
+        .blocking(|s| {
+            let store = s.catalog.store();
+            let chunks = super::super::metrics::ChunkReading {
+                totals: store.chunk_totals()?,
+                by_worker: store.chunks_by_worker()?,
+            };
+            Ok(s.metrics.render(&store.job_counts()?, &chunks))
+        })
         .await?;
     Ok((
         StatusCode::OK,

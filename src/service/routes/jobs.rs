@@ -17,13 +17,14 @@ use serde_json::Value;
 use utoipa::ToSchema;
 
 use crate::grasp::formats::GraspFormat;
+use crate::jobs::catalog::new_id;
+use crate::jobs::request::{JobRequest, Rejection};
 use crate::service::auth::Tenant;
-use crate::service::catalog::new_id;
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::queue::{CancelOutcome, SubmitError};
-use crate::service::store::{JobRow, now};
-use crate::service::work::{JobRequest, Rejection, check_references};
+use crate::service::work::check_references;
 use crate::service::{AppState, SharedState};
+use crate::store::{JobRow, now};
 
 use super::{PageQuery, QueryOrProblem, json_body, page, unknown_cursor};
 

@@ -18,9 +18,9 @@ use serde::de::DeserializeOwned;
 
 use super::SharedState;
 use super::auth::Tenant;
-use super::catalog::Asset;
 use super::problem::{ApiResult, Problem};
-use super::store::AssetKind;
+use crate::jobs::catalog::Asset;
+use crate::store::AssetKind;
 use axum::Json;
 
 /// Every route of the service.
@@ -155,7 +155,7 @@ pub async fn list_assets(
     let (items, more) = state
         .blocking(move |s| {
             s.catalog
-                .list(kind, &tenant, query.after.as_deref(), limit)?
+                .list(kind, tenant.name(), query.after.as_deref(), limit)?
                 .ok_or_else(|| unknown_cursor(query.after.as_deref()))
         })
         .await?;
@@ -178,7 +178,7 @@ pub async fn get_asset(
     let asset = state
         .compute(move |s| {
             s.catalog
-                .get(kind, &id, &tenant)?
+                .get(kind, &id, tenant.name())?
                 .ok_or_else(|| Problem::not_found(kind.noun(), &id))
         })
         .await?;
@@ -193,11 +193,11 @@ pub async fn delete_asset(
     tenant: Tenant,
     id: String,
 ) -> ApiResult<StatusCode> {
-    use crate::service::catalog::DeleteRefusal;
+    use crate::jobs::catalog::DeleteRefusal;
     state
         .blocking(move |s| {
             s.catalog
-                .delete(kind, &id, &tenant)
+                .delete(kind, &id, tenant.name())
                 .map_err(|refusal| match refusal {
                     DeleteRefusal::Unknown => Problem::not_found(kind.noun(), &id),
                     DeleteRefusal::Builtin => {

@@ -8,12 +8,12 @@ use axum::http::StatusCode;
 use serde::Deserialize;
 use utoipa::IntoParams;
 
+use crate::jobs::catalog::{Asset, Catalog};
 use crate::mesh::{MeshFormat, MeshScale, MeshUnits};
 use crate::service::SharedState;
 use crate::service::auth::Tenant;
-use crate::service::catalog::{Asset, Catalog};
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
-use crate::service::store::AssetKind;
+use crate::store::AssetKind;
 
 use super::{
     FileBody, PageQuery, QueryOrProblem, body_or_problem, content_type, is_multipart,
@@ -202,7 +202,7 @@ pub async fn create(
                 Err(e) => Problem::from(e),
             })?;
             Ok(s.catalog
-                .add_object(&tenant, &name, format, &bytes, (&raw, scale))?)
+                .add_object(tenant.name(), &name, format, &bytes, (&raw, scale))?)
         })
         .await?;
     tracing::info!(object = %asset.id, name = %asset.name, "object stored");

@@ -8,14 +8,14 @@ use serde::Deserialize;
 use serde_json::Value;
 use utoipa::IntoParams;
 
+use crate::jobs::request::{JobKind, JobRequest};
 use crate::jobs::{ShownGrasp, shown_grasps};
 use crate::render::{Scene, glb, raster};
 use crate::service::auth::Tenant;
 use crate::service::problem::{ApiResult, Problem, ProblemDocument};
 use crate::service::report::{MAX_REPORT_THUMBNAILS, REPORT_TILE_PX, job_report_html};
-use crate::service::store::JobRow;
-use crate::service::work::{JobKind, JobRequest};
 use crate::service::{AppState, SharedState};
+use crate::store::JobRow;
 
 use super::QueryOrProblem;
 

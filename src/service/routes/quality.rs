@@ -80,7 +80,7 @@ pub async fn quality(
                 Some(id) => {
                     if !s
                         .catalog
-                        .exists(crate::service::store::AssetKind::Object, id, &tenant)?
+                        .exists(crate::store::AssetKind::Object, id, tenant.name())?
                     {
                         return Err(Problem::invalid(format!("unknown object '{id}'")));
                     }

@@ -352,6 +352,12 @@ impl Database {
         }
         conn.execute_batch(SQLITE_INDEXES).map_err(sqlite_error)?;
         conn.execute_batch(SQLITE_CHUNKS).map_err(sqlite_error)?;
+        for (column, declaration) in [
+            ("progress", "INTEGER NOT NULL DEFAULT 0"),
+            ("error", "TEXT"),
+        ] {
+            add_missing_column(&conn, "chunks", column, declaration).map_err(sqlite_error)?;
+        }
         Ok(Database::Sqlite(Mutex::new(conn)))
     }
 
@@ -587,6 +593,10 @@ CREATE TABLE chunks (
 );
 CREATE INDEX chunks_queued ON chunks (status, queued_at, job, idx);
 CREATE INDEX chunks_leased ON chunks (status, lease_until);
+",
+    "
+ALTER TABLE chunks ADD COLUMN progress BIGINT NOT NULL DEFAULT 0;
+ALTER TABLE chunks ADD COLUMN error TEXT;
 ",
 ];
 

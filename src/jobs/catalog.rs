@@ -16,8 +16,7 @@ use crate::hand::{FileConfinement, HandLoadOptions, HandModel};
 use crate::jobs::builtins::{HAND_EXTENSIONS, OBJECT_EXTENSIONS, files_by_stem};
 use crate::mesh::{MeshFormat, MeshScale, ObjectModel, RawMesh, read_mesh_bytes};
 
-use super::auth::Tenant;
-use super::store::{AssetDeletion, AssetKind, AssetRow, Store, now};
+use crate::store::{AssetDeletion, AssetKind, AssetRow, Store, now};
 
 /// Models kept in memory per kind; the cache is emptied when it grows past this.
 const CACHE_CAPACITY: usize = 32;
@@ -327,10 +326,10 @@ impl Catalog {
         }))
     }
 
-    /// Whether `tenant` sees an object or hand `id`: a built-in, or one of its uploads.
-    pub fn exists(&self, kind: AssetKind, id: &str, tenant: &Tenant) -> Result<bool> {
+    /// Whether `tenant` (its stored name; the anonymous tenant is "") sees an object or hand `id`: a built-in, or one of its uploads.
+    pub fn exists(&self, kind: AssetKind, id: &str, tenant: &str) -> Result<bool> {
         Ok(match self.store.asset(kind, id)? {
-            Some(row) => row.tenant == tenant.name(),
+            Some(row) => row.tenant == tenant,
             None => self.builtins(kind).contains_key(id),
         })
     }
@@ -341,7 +340,7 @@ impl Catalog {
     pub fn list(
         &self,
         kind: AssetKind,
-        tenant: &Tenant,
+        tenant: &str,
         after: Option<&str>,
         limit: usize,
     ) -> Result<Option<(Vec<Asset>, bool)>> {
@@ -367,7 +366,7 @@ impl Catalog {
             let wanted = limit + 1 - out.len();
             let Some(rows) = self
                 .store
-                .tenant_assets(kind, tenant.name(), upload_after, wanted)?
+                .tenant_assets(kind, tenant, upload_after, wanted)?
             else {
                 return Ok(None);
             };
@@ -379,9 +378,9 @@ impl Catalog {
     }
 
     /// The object or hand `id` with its report, or `None` (also for another tenant's).
-    pub fn get(&self, kind: AssetKind, id: &str, tenant: &Tenant) -> Result<Option<Asset>> {
+    pub fn get(&self, kind: AssetKind, id: &str, tenant: &str) -> Result<Option<Asset>> {
         if let Some(row) = self.store.asset(kind, id)? {
-            if row.tenant != tenant.name() {
+            if row.tenant != tenant {
                 return Ok(None);
             }
             let report = serde_json::from_str(&row.report).ok();
@@ -480,13 +479,13 @@ impl Catalog {
 
     /// Deletes `tenant`'s upload `id` and frees its files, unless a job that has not ended
     /// uses it (409) or it is a built-in (409); 404 for an unknown id or another tenant's.
-    pub fn delete(&self, kind: AssetKind, id: &str, tenant: &Tenant) -> Result<(), DeleteRefusal> {
+    pub fn delete(&self, kind: AssetKind, id: &str, tenant: &str) -> Result<(), DeleteRefusal> {
         if self.builtins(kind).contains_key(id) {
             return Err(DeleteRefusal::Builtin);
         }
         let row = match self
             .store
-            .delete_asset(kind, id, tenant.name())
+            .delete_asset(kind, id, tenant)
             .map_err(DeleteRefusal::Store)?
         {
             AssetDeletion::Unknown => return Err(DeleteRefusal::Unknown),
@@ -542,7 +541,7 @@ impl Catalog {
     /// later load reads the file at.
     pub fn add_object(
         &self,
-        tenant: &Tenant,
+        tenant: &str,
         name: &str,
         format: MeshFormat,
         bytes: &[u8],
@@ -562,7 +561,7 @@ impl Catalog {
             allow_unsupported: false,
             report: serde_json::to_string(&report).expect("reports serialise"),
             created_at: now(),
-            tenant: tenant.name().to_string(),
+            tenant: tenant.to_string(),
         };
         self.store.insert_asset(AssetKind::Object, &row)?;
         self.remember(&self.objects, &id, &Arc::new(model));
@@ -578,7 +577,7 @@ impl Catalog {
     /// files by their upload names.
     pub fn add_hand(
         &self,
-        tenant: &Tenant,
+        tenant: &str,
         name: &str,
         description: &[u8],
         meshes: &[UploadedFile],
@@ -649,7 +648,7 @@ impl Catalog {
             allow_unsupported,
             report: serde_json::to_string(&report).expect("reports serialise"),
             created_at: now(),
-            tenant: tenant.name().to_string(),
+            tenant: tenant.to_string(),
         };
         self.store.insert_asset(AssetKind::Hand, &row)?;
         self.remember(&self.hands, &id, &Arc::new(model));
@@ -744,7 +743,7 @@ mod tests {
         let raw = Catalog::parse_mesh(&stl, MeshFormat::Stl, "box.stl", 1_000_000).unwrap();
         let object = catalog
             .add_object(
-                &Tenant::anonymous(),
+                "",
                 "box.stl",
                 MeshFormat::Stl,
                 &stl,
@@ -753,14 +752,7 @@ mod tests {
             .unwrap();
         let urdf = std::fs::read(fixtures.join("hands/three_finger.urdf")).unwrap();
         let hand = catalog
-            .add_hand(
-                &Tenant::anonymous(),
-                "three_finger.urdf",
-                &urdf,
-                &[],
-                None,
-                false,
-            )
+            .add_hand("", "three_finger.urdf", &urdf, &[], None, false)
             .unwrap();
         let orphans = [
             data.path().join("objects/0123.stl"),
@@ -817,7 +809,7 @@ mod tests {
         let scale = MeshScale::new(None, Some(crate::mesh::MeshUnits::Mm)).unwrap();
         let object = catalog
             .add_object(
-                &Tenant::anonymous(),
+                "",
                 "box_mm.obj",
                 MeshFormat::Obj,
                 obj.as_bytes(),

@@ -559,6 +559,11 @@ impl Store {
         self.db
             .with(|c| {
                 c.execute(
+                    "DELETE FROM chunks WHERE job IN (SELECT id FROM jobs WHERE status IN \
+                     ('succeeded', 'failed', 'cancelled') AND finished_at < $1)",
+                    &[cutoff.into()],
+                )?;
+                c.execute(
                     "DELETE FROM jobs WHERE status IN ('succeeded', 'failed', 'cancelled') \
                      AND finished_at < $1",
                     &[cutoff.into()],

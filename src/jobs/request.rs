@@ -1,0 +1,908 @@
+//! What a job is: the request (kind, hand, object and the CLI's parameters) as the service
+//! stores it, its checks at submission (limits, absurd values), and its run, whole on one
+//! process or in parts that workers share ([`Job`]).
+
+use std::sync::atomic::AtomicBool;
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use utoipa::ToSchema;
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::grasp::formats::{self, Converted, GraspFormat};
+use crate::grasp::{GraspRecord, parse_grasps};
+use crate::hand::HandModel;
+use crate::sim::ProtocolParams;
+use crate::synth::SynthParams;
+
+use super::catalog::Catalog;
+use super::parts::{
+    CHAINS_PER_PART, SynthesisPart, assemble_synthesis, part_chains, part_count, synthesis_part,
+};
+use super::{
+    GraspsInput, HeldTarget, Limits, SynthOptions, Target, ValidateOptions, synthesize_until_held,
+    validate_at_object_scales,
+};
+
+/// What a job does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum JobKind {
+    /// Synthesize grasps (the `holdfast synthesize` document).
+    Synthesize,
+    /// Validate the given grasps (the `holdfast validate` document).
+    Validate,
+    /// Synthesize, then validate the grasps that passed the filter.
+    SynthesizeAndValidate,
+}
+
+impl JobKind {
+    /// The kind's name as stored and shown.
+    pub fn name(self) -> &'static str {
+        match self {
+            JobKind::Synthesize => "synthesize",
+            JobKind::Validate => "validate",
+            JobKind::SynthesizeAndValidate => "synthesize_and_validate",
+        }
+    }
+}
+
+/// `POST /v1/jobs` body: the kind, the hand and object (ids or built-in names) and the CLI's
+/// parameters. `synth_params` / `protocol_params` set any other library parameter (every field
+/// optional; the flat fields override them).
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+#[schema(example = json!({
+    "kind": "synthesize_and_validate", "hand": "three_finger", "object": "sphere",
+    "count": 8, "seed": 0
+}))]
+pub struct JobRequest {
+    /// What to run.
+    pub kind: JobKind,
+    /// Hand id (from `POST /v1/hands`) or built-in name (e.g. `three_finger`).
+    pub hand: String,
+    /// Object id (from `POST /v1/objects`) or built-in name (e.g. `sphere`).
+    pub object: String,
+    /// Grasps to synthesize (default 64).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count: Option<usize>,
+    /// Random seed (default 0): same seed, same grasps.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
+    /// Contacts per grasp (default 4).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contacts: Option<usize>,
+    /// Sampler steps per chain (default: the sampler's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps: Option<usize>,
+    /// Only these links may carry contacts (at most as many as a hand has links).
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "at_most_max_links"
+    )]
+    pub contact_links: Option<Vec<String>>,
+    /// Validation protocol: a name (`six_axis_gravity`, the default, `drop`, or an anchor's:
+    /// `dexgraspbench`, `dexgraspnet`, `liu2021_drop`), optionally with a version suffix `/vN`
+    /// (without one: the current version; every earlier version reproduces its results).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<String>,
+    /// Coulomb friction of hand and object (default 0.6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mu: Option<f64>,
+    /// Object mass (kg, default 0.1).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass: Option<f64>,
+    /// Grasp records to validate (kind `validate` with `grasps_format` `holdfast`, the
+    /// default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Vec<Object>>)]
+    pub grasps: Option<Vec<Value>>,
+    /// Format of the grasps to validate: `holdfast` (the default: records in `grasps`),
+    /// `dexgraspnet` or `bodex` (`.npy` files in `grasp_files`; see `holdfast convert`).
+    /// Joints are matched by name (BODex's vectors: in the hand file's order); each grasp
+    /// is validated on the object at its dataset scale.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<String>, example = "dexgraspnet")]
+    pub grasps_format: Option<GraspFormat>,
+    /// The dataset's `.npy` files, each as base64 (standard alphabet, padded): one
+    /// DexGraspNet file of records, or BODex's per-grasp files (or a batched one), in
+    /// order. At most `max_grasps_per_job` files.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "at_most_max_grasp_files"
+    )]
+    pub grasp_files: Option<Vec<String>>,
+    /// Any synthesis parameter (`SynthParams` as JSON).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub synth_params: Option<SynthParams>,
+    /// What `count` counts (kind `synthesize_and_validate`): `grasps` (default) or `held`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target: Option<Target>,
+    /// With `target: "held"`: most grasps synthesized over all rounds (default 10 × count;
+    /// at most `max_grasps_per_job`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_attempts: Option<usize>,
+    /// Any validation protocol parameter (`ProtocolParams` fields as JSON); the fields not
+    /// given take the defaults of `protocol`'s version.
+    #[serde(
+        default,
+        skip_serializing_if = "Option::is_none",
+        deserialize_with = "scalar_parameters"
+    )]
+    #[schema(value_type = Option<Object>)]
+    pub protocol_params: Option<serde_json::Map<String, Value>>,
+    /// Longest time one run may take (s, default and at most the server's
+    /// `max_job_seconds`): a run still going then is stopped and the job fails
+    /// (`deadline_exceeded`) with the progress it made.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub deadline_s: Option<f64>,
+}
+
+/// Most entries of `grasp_files` a request may hold before it is refused as it is read
+/// (each holds at least one grasp; the plan then checks `max_grasps_per_job`).
+const MAX_GRASP_FILES: usize = 1 << 16;
+
+/// `grasp_files`, refused past [`MAX_GRASP_FILES`] entries while it is read.
+fn at_most_max_grasp_files<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<Vec<String>>, D::Error> {
+    struct Files;
+    impl<'de> serde::de::Visitor<'de> for Files {
+        type Value = Vec<String>;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "a list of at most {MAX_GRASP_FILES} base64 strings")
+        }
+        fn visit_seq<A: serde::de::SeqAccess<'de>>(
+            self,
+            mut seq: A,
+        ) -> std::result::Result<Vec<String>, A::Error> {
+            let mut files = Vec::new();
+            while let Some(file) = seq.next_element::<String>()? {
+                if files.len() == MAX_GRASP_FILES {
+                    return Err(serde::de::Error::custom(format!(
+                        "more than {MAX_GRASP_FILES} grasp files"
+                    )));
+                }
+                files.push(file);
+            }
+            Ok(files)
+        }
+    }
+    struct Optional(Vec<String>);
+    impl<'de> Deserialize<'de> for Optional {
+        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+            d.deserialize_seq(Files).map(Optional)
+        }
+    }
+    Ok(Option::<Optional>::deserialize(deserializer)?.map(|f| f.0))
+}
+
+/// A list of link names, refused as soon as it holds more than [`crate::hand::MAX_LINKS`]
+/// (no hand has more links), so that millions of names are not held only to be refused.
+fn at_most_max_links<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<Vec<String>>, D::Error> {
+    Ok(Option::<LinkNames>::deserialize(deserializer)?.map(|n| n.0))
+}
+
+/// The list [`at_most_max_links`] reads.
+struct LinkNames(Vec<String>);
+
+impl<'de> Deserialize<'de> for LinkNames {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_seq(LinkNamesVisitor).map(LinkNames)
+    }
+}
+
+/// Most entries of `protocol_params` (the protocols have about sixty parameters).
+const MAX_PROTOCOL_PARAMETERS: usize = 256;
+
+/// `protocol_params`: an object of at most [`MAX_PROTOCOL_PARAMETERS`] numbers, booleans,
+/// strings or nulls (every protocol parameter is one), refused at the first list or object
+/// inside it, so that a body of millions of nested values is not built to be refused.
+fn scalar_parameters<'de, D: serde::Deserializer<'de>>(
+    deserializer: D,
+) -> std::result::Result<Option<serde_json::Map<String, Value>>, D::Error> {
+    Ok(Option::<Parameters>::deserialize(deserializer)?.map(|p| p.0))
+}
+
+/// The map [`scalar_parameters`] reads.
+struct Parameters(serde_json::Map<String, Value>);
+
+impl<'de> Deserialize<'de> for Parameters {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        d.deserialize_map(ParametersVisitor).map(Parameters)
+    }
+}
+
+struct ParametersVisitor;
+
+impl<'de> serde::de::Visitor<'de> for ParametersVisitor {
+    type Value = serde_json::Map<String, Value>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "an object of protocol parameters")
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(
+        self,
+        mut map: A,
+    ) -> std::result::Result<Self::Value, A::Error> {
+        let mut parameters = serde_json::Map::new();
+        while let Some(name) = map.next_key::<String>()? {
+            if parameters.len() == MAX_PROTOCOL_PARAMETERS {
+                return Err(serde::de::Error::custom(format!(
+                    "more than {MAX_PROTOCOL_PARAMETERS} protocol parameters"
+                )));
+            }
+            let value = map.next_value::<Scalar>()?.0;
+            parameters.insert(name, value);
+        }
+        Ok(parameters)
+    }
+}
+
+/// A JSON number, boolean, string or null.
+struct Scalar(Value);
+
+impl<'de> Deserialize<'de> for Scalar {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct ScalarVisitor;
+        impl<'de> serde::de::Visitor<'de> for ScalarVisitor {
+            type Value = Value;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(
+                    f,
+                    "a number, boolean, string or null (a protocol parameter)"
+                )
+            }
+            fn visit_bool<E>(self, v: bool) -> std::result::Result<Value, E> {
+                Ok(Value::Bool(v))
+            }
+            fn visit_i64<E>(self, v: i64) -> std::result::Result<Value, E> {
+                Ok(Value::from(v))
+            }
+            fn visit_u64<E>(self, v: u64) -> std::result::Result<Value, E> {
+                Ok(Value::from(v))
+            }
+            fn visit_f64<E>(self, v: f64) -> std::result::Result<Value, E> {
+                Ok(Value::from(v))
+            }
+            fn visit_str<E>(self, v: &str) -> std::result::Result<Value, E> {
+                Ok(Value::from(v))
+            }
+            fn visit_unit<E>(self) -> std::result::Result<Value, E> {
+                Ok(Value::Null)
+            }
+        }
+        d.deserialize_any(ScalarVisitor).map(Scalar)
+    }
+}
+
+/// At most [`crate::hand::MAX_LINKS`] strings.
+struct LinkNamesVisitor;
+
+impl<'de> serde::de::Visitor<'de> for LinkNamesVisitor {
+    type Value = Vec<String>;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "a list of at most {} link names", crate::hand::MAX_LINKS)
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+        self,
+        mut seq: A,
+    ) -> std::result::Result<Vec<String>, A::Error> {
+        let mut names = Vec::new();
+        while let Some(name) = seq.next_element::<String>()? {
+            if names.len() == crate::hand::MAX_LINKS {
+                return Err(serde::de::Error::custom(format!(
+                    "more than {} link names (max_links)",
+                    crate::hand::MAX_LINKS
+                )));
+            }
+            names.push(name);
+        }
+        Ok(names)
+    }
+}
+
+/// Why a job request was refused.
+#[derive(Debug)]
+pub enum Rejection {
+    /// The request is inconsistent or names something unknown.
+    Invalid(HoldfastError),
+    /// It asks for more work than the limit `name` (value `value`) allows.
+    Limit {
+        /// Limit name.
+        name: &'static str,
+        /// Its configured value.
+        value: u64,
+        /// What was asked.
+        detail: String,
+    },
+}
+
+impl From<HoldfastError> for Rejection {
+    fn from(e: HoldfastError) -> Self {
+        Rejection::Invalid(e)
+    }
+}
+
+/// A request turned into library parameters.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Synthesis parameters (synthesis kinds).
+    pub synth: Option<SynthParams>,
+    /// Validation parameters (validation kinds).
+    pub protocol: Option<ProtocolParams>,
+    /// Grasps to validate (kind `validate`, format `holdfast`).
+    pub grasps: Vec<GraspRecord>,
+    /// Format of the grasps to validate.
+    pub grasps_format: GraspFormat,
+    /// The dataset files to validate, decoded (kind `validate`, other formats).
+    pub grasp_files: Vec<Vec<u8>>,
+    /// Progress units known up front (chains, grasps to validate, or grasps to hold).
+    pub total: u64,
+    /// Rounds until this many grasps held (`target: "held"`).
+    pub held: Option<HeldTarget>,
+}
+
+/// How errors name the `index`th of a request's `grasp_files`.
+fn grasp_file_name(index: usize) -> String {
+    format!("grasp_files[{index}]")
+}
+
+impl Plan {
+    /// The grasps to validate, read for `hand` (dataset files are converted by joint name);
+    /// errors name the file.
+    pub fn grasps_for(&self, hand: &HandModel) -> Result<Converted> {
+        if self.grasps_format == GraspFormat::Holdfast {
+            return Ok(Converted {
+                grasps: self.grasps.clone(),
+                warnings: Vec::new(),
+            });
+        }
+        formats::read_files(
+            hand,
+            self.grasps_format,
+            self.grasp_files
+                .iter()
+                .enumerate()
+                .map(|(index, bytes)| (grasp_file_name(index), &bytes[..])),
+        )
+    }
+}
+
+fn invalid(message: impl Into<String>) -> Rejection {
+    Rejection::Invalid(HoldfastError::new(ErrorKind::InvalidArgument, message))
+}
+
+impl JobRequest {
+    /// The library parameters of this request, checked against `limits`: grasp count and
+    /// grasps list (`max_grasps_per_job`), sampler steps (`max_sampler_steps`), contacts,
+    /// protocol values; fields that do not belong to the kind are refused.
+    pub fn plan(&self, limits: &Limits) -> std::result::Result<Plan, Rejection> {
+        let synthesizes = self.kind != JobKind::Validate;
+        let validates = self.kind != JobKind::Synthesize;
+        let synth_fields = [
+            ("count", self.count.is_some()),
+            ("seed", self.seed.is_some()),
+            ("contacts", self.contacts.is_some()),
+            ("steps", self.steps.is_some()),
+            ("contact_links", self.contact_links.is_some()),
+            ("synth_params", self.synth_params.is_some()),
+        ];
+        let validate_fields = [
+            ("protocol", self.protocol.is_some()),
+            ("mu", self.mu.is_some()),
+            ("mass", self.mass.is_some()),
+            ("protocol_params", self.protocol_params.is_some()),
+        ];
+        fn stray(fields: &[(&'static str, bool)]) -> Option<&'static str> {
+            fields.iter().find(|(_, set)| *set).map(|f| f.0)
+        }
+        if !synthesizes && let Some(field) = stray(&synth_fields) {
+            return Err(invalid(format!(
+                "'{field}' is a synthesis parameter; a validate job takes grasps"
+            )));
+        }
+        if !validates && let Some(field) = stray(&validate_fields) {
+            return Err(invalid(format!(
+                "'{field}' is a validation parameter; use kind synthesize_and_validate"
+            )));
+        }
+        let grasps_format = self.grasps_format.unwrap_or(GraspFormat::Holdfast);
+        let (needed, stray_field) = match grasps_format {
+            GraspFormat::Holdfast => (("grasps", self.grasps.is_some()), "grasp_files"),
+            _ => (("grasp_files", self.grasp_files.is_some()), "grasps"),
+        };
+        if self.kind != JobKind::Validate {
+            if let Some(field) = stray(&[
+                ("grasps", self.grasps.is_some()),
+                ("grasps_format", self.grasps_format.is_some()),
+                ("grasp_files", self.grasp_files.is_some()),
+            ]) {
+                return Err(invalid(format!("'{field}' is only for validate jobs")));
+            }
+        } else if !needed.1 {
+            return Err(invalid(match grasps_format {
+                GraspFormat::Holdfast => {
+                    "a validate job needs 'grasps': a list of grasp records (or 'grasp_files' \
+                     with a 'grasps_format' of dexgraspnet or bodex)"
+                        .to_owned()
+                }
+                format => format!(
+                    "a validate job of grasps_format {} needs 'grasp_files': its .npy files \
+                     as base64",
+                    format.name()
+                ),
+            }));
+        } else if self.grasps.is_some() && self.grasp_files.is_some() {
+            return Err(invalid(format!(
+                "'{stray_field}' is not for grasps_format {}; send '{}' only",
+                grasps_format.name(),
+                needed.0
+            )));
+        }
+        let max_grasps = limits.max_grasps_per_job;
+        let synth = synthesizes
+            .then(|| {
+                SynthOptions {
+                    count: self.count,
+                    seed: self.seed,
+                    contacts: self.contacts,
+                    steps: self.steps,
+                    contact_links: self.contact_links.clone(),
+                }
+                .apply(self.synth_params.clone().unwrap_or_default())
+            })
+            .map(|p| check_synth(&p, limits).map(|()| p))
+            .transpose()?;
+        let protocol = validates
+            .then(|| {
+                ValidateOptions {
+                    protocol: self.protocol.clone(),
+                    mu: self.mu,
+                    mass: self.mass,
+                }
+                .apply(self.protocol_params.as_ref())
+            })
+            .transpose()?;
+        let grasps = match &self.grasps {
+            Some(list) if list.len() > max_grasps => {
+                return Err(Rejection::Limit {
+                    name: "max_grasps_per_job",
+                    value: max_grasps as u64,
+                    detail: format!(
+                        "{} grasps to validate exceed the limit of {max_grasps} per job",
+                        list.len()
+                    ),
+                });
+            }
+            Some(list) if list.is_empty() => return Err(invalid("'grasps' is empty")),
+            Some(list) => parse_grasps(&serde_json::json!({ "grasps": list }).to_string())?,
+            None => Vec::new(),
+        };
+        let (grasp_files, file_grasps) = self.decoded_grasp_files(grasps_format, max_grasps)?;
+        let held = self.held_target(synth.as_ref(), limits)?;
+        self.time_limit(limits)?;
+        let total = match (&held, &synth) {
+            (Some(target), _) => target.count,
+            (None, Some(p)) => p.count,
+            (None, None) => grasps.len() + file_grasps,
+        } as u64;
+        Ok(Plan {
+            synth,
+            protocol,
+            grasps,
+            grasps_format,
+            grasp_files,
+            total,
+            held,
+        })
+    }
+
+    /// `grasp_files` decoded, and how many grasps they hold, at most `max_grasps` in all;
+    /// errors name the file by its index.
+    fn decoded_grasp_files(
+        &self,
+        format: GraspFormat,
+        max_grasps: usize,
+    ) -> std::result::Result<(Vec<Vec<u8>>, usize), Rejection> {
+        use base64::Engine as _;
+        let Some(files) = &self.grasp_files else {
+            return Ok((Vec::new(), 0));
+        };
+        if files.is_empty() {
+            return Err(invalid("'grasp_files' is empty"));
+        }
+        let mut decoded = Vec::with_capacity(files.len().min(max_grasps));
+        let mut count = 0usize;
+        for (index, text) in files.iter().enumerate() {
+            let name = grasp_file_name(index);
+            let bytes = base64::engine::general_purpose::STANDARD
+                .decode(text)
+                .map_err(|e| invalid(format!("{name} is not base64: {e}")))?;
+            count += formats::count_grasps(format, &bytes).map_err(|e| e.in_file(&name))?;
+            if count > max_grasps {
+                return Err(Rejection::Limit {
+                    name: "max_grasps_per_job",
+                    value: max_grasps as u64,
+                    detail: format!(
+                        "the grasp files hold more than {max_grasps} grasps to validate (the \
+                         limit per job) by {name}"
+                    ),
+                });
+            }
+            decoded.push(bytes);
+        }
+        Ok((decoded, count))
+    }
+
+    /// How long one run may take: `deadline_s`, else the server's `max_job_seconds`; a
+    /// deadline that is not a positive number of seconds within that cap is refused.
+    pub fn time_limit(
+        &self,
+        limits: &Limits,
+    ) -> std::result::Result<std::time::Duration, Rejection> {
+        let cap = limits.max_job_seconds as f64;
+        match self.deadline_s {
+            None => Ok(std::time::Duration::from_secs(
+                limits.max_job_seconds as u64,
+            )),
+            Some(d) if !(d.is_finite() && d > 0.0) => Err(invalid(format!(
+                "deadline_s must be a positive number of seconds, not {d}"
+            ))),
+            Some(d) if d > cap => Err(Rejection::Limit {
+                name: "max_job_seconds",
+                value: limits.max_job_seconds as u64,
+                detail: format!("deadline_s {d} exceeds the limit of {cap} s per job run"),
+            }),
+            Some(d) => Ok(std::time::Duration::from_secs_f64(d)),
+        }
+    }
+
+    /// The held target of a `target: "held"` request, its attempts bounded by
+    /// `max_grasps_per_job`; `None` for `target: "grasps"` (or none).
+    fn held_target(
+        &self,
+        synth: Option<&SynthParams>,
+        limits: &Limits,
+    ) -> std::result::Result<Option<HeldTarget>, Rejection> {
+        let held = self.target == Some(Target::Held);
+        if (self.target.is_some() || self.max_attempts.is_some())
+            && self.kind != JobKind::SynthesizeAndValidate
+        {
+            return Err(invalid(
+                "'target' and 'max_attempts' are for kind synthesize_and_validate",
+            ));
+        }
+        if self.max_attempts.is_some() && !held {
+            return Err(invalid("'max_attempts' needs target \"held\""));
+        }
+        let (Some(synth), true) = (synth, held) else {
+            return Ok(None);
+        };
+        let limit = limits.max_grasps_per_job;
+        let target = HeldTarget::new(synth.count, self.max_attempts, limit);
+        let max_attempts = target.max_attempts;
+        if max_attempts < synth.count {
+            return Err(invalid(format!(
+                "max_attempts {max_attempts} is below count {}: fewer attempts cannot hold that many",
+                synth.count
+            )));
+        }
+        if max_attempts > limit {
+            return Err(Rejection::Limit {
+                name: "max_grasps_per_job",
+                value: limit as u64,
+                detail: format!(
+                    "max_attempts {max_attempts} exceeds the limit of {limit} grasps per job"
+                ),
+            });
+        }
+        Ok(Some(target))
+    }
+}
+
+fn check_synth(p: &SynthParams, limits: &Limits) -> std::result::Result<(), Rejection> {
+    if p.count == 0 {
+        return Err(invalid("count must be at least 1"));
+    }
+    if p.count > limits.max_grasps_per_job {
+        return Err(Rejection::Limit {
+            name: "max_grasps_per_job",
+            value: limits.max_grasps_per_job as u64,
+            detail: format!(
+                "count {} exceeds the limit of {} grasps per job",
+                p.count, limits.max_grasps_per_job
+            ),
+        });
+    }
+    // Every descent the request sizes: annealing, the estimate refinement and the margin
+    // refinement, each per chain and run.
+    let descents = [
+        ("steps", p.sampler.steps),
+        ("sampler.refine_steps", p.sampler.refine_steps),
+        (
+            "sampler.margin_refinement.steps",
+            p.sampler.margin_refinement.steps,
+        ),
+    ];
+    for (name, steps) in descents {
+        if steps > limits.max_sampler_steps {
+            return Err(Rejection::Limit {
+                name: "max_sampler_steps",
+                value: limits.max_sampler_steps as u64,
+                detail: format!(
+                    "{name} {steps} exceed the limit of {} sampler steps per chain",
+                    limits.max_sampler_steps
+                ),
+            });
+        }
+    }
+    if p.contacts == 0 {
+        return Err(invalid("contacts must be at least 1"));
+    }
+    p.validate()?;
+    Ok(())
+}
+
+/// Grasps one run synthesized, validated and saw hold: what the metrics count of it.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunCounts {
+    /// Grasps synthesized.
+    pub synthesized: usize,
+    /// Grasps validated.
+    pub validated: usize,
+    /// Validated grasps that held.
+    pub held: usize,
+}
+
+impl RunCounts {
+    /// What the result document `doc` of a `kind` job counts.
+    pub fn of(kind: JobKind, doc: &Value) -> RunCounts {
+        let length = |v: &Value| v.as_array().map_or(0, Vec::len);
+        let held = |v: &Value| {
+            v.as_array()
+                .map_or(0, |a| a.iter().filter(|e| e["success"] == true).count())
+        };
+        let number = |key: &str| doc[key].as_u64().unwrap_or(0) as usize;
+        match kind {
+            JobKind::Synthesize => RunCounts {
+                synthesized: length(&doc["grasps"]),
+                ..RunCounts::default()
+            },
+            JobKind::Validate => RunCounts {
+                synthesized: 0,
+                validated: length(&doc["results"]),
+                held: held(&doc["results"]),
+            },
+            JobKind::SynthesizeAndValidate if doc.get("target").is_some() => RunCounts {
+                synthesized: number("attempts"),
+                validated: number("validated"),
+                held: number("succeeded"),
+            },
+            JobKind::SynthesizeAndValidate => RunCounts {
+                synthesized: length(&doc["synthesis"]["grasps"]),
+                validated: length(&doc["contact_sets"]),
+                held: held(&doc["contact_sets"]),
+            },
+        }
+    }
+}
+
+/// Progress of a job's run: `(phase, done, total)` in the job's progress units.
+pub type JobProgress<'a> = &'a (dyn Fn(&'static str, u64, u64) + Sync);
+
+/// A stored job request with its plan: run whole on one process ([`Job::run`]), or in parts
+/// that workers claim ([`Job::run_part`]) and that are assembled in order when the last ends
+/// ([`Job::assemble`]), into the same bytes.
+#[derive(Debug, Clone)]
+pub struct Job {
+    /// The request as submitted.
+    pub request: JobRequest,
+    /// Its library parameters.
+    pub plan: Plan,
+}
+
+impl Job {
+    /// The stored request `text` planned against `limits` (checked again: they may have
+    /// changed since submission).
+    pub fn parse(text: &str, limits: &Limits) -> Result<Job> {
+        let request: JobRequest = serde_json::from_str(text).map_err(|e| {
+            HoldfastError::new(ErrorKind::Io, format!("stored request does not parse: {e}"))
+        })?;
+        let plan = request.plan(limits).map_err(|r| match r {
+            Rejection::Invalid(e) => e,
+            Rejection::Limit { detail, .. } => {
+                HoldfastError::new(ErrorKind::InvalidArgument, detail)
+            }
+        })?;
+        Ok(Job { request, plan })
+    }
+
+    /// The synthesis parameters and protocol of a job whose chains split into parts: kinds
+    /// `synthesize` and `synthesize_and_validate` counting grasps. A validate job and a
+    /// `target: "held"` job (whose rounds depend on the ones before) are one part.
+    fn chain_parts(&self) -> Option<(&SynthParams, Option<&ProtocolParams>)> {
+        match (self.request.kind, &self.plan.synth, &self.plan.held) {
+            (JobKind::Synthesize, Some(synth), _) => Some((synth, None)),
+            (JobKind::SynthesizeAndValidate, Some(synth), None) => {
+                Some((synth, self.plan.protocol.as_ref()))
+            }
+            _ => None,
+        }
+    }
+
+    /// Whether the job's chains split into parts (else it is one part, the whole job).
+    pub fn splits(&self) -> bool {
+        self.chain_parts().is_some()
+    }
+
+    /// How many parts the job has: [`CHAINS_PER_PART`] chains each for the kinds whose
+    /// chains split, else 1.
+    pub fn part_count(&self) -> usize {
+        match self.chain_parts() {
+            Some((synth, _)) => part_count(synth.count, CHAINS_PER_PART),
+            None => 1,
+        }
+    }
+
+    /// Runs part `index` and returns it as stored: a [`SynthesisPart`]'s JSON, or the whole
+    /// result document of a job of one part. Progress counts the part's chains (its
+    /// validation included), or the whole job's units.
+    pub fn run_part(
+        &self,
+        catalog: &Catalog,
+        index: usize,
+        progress: JobProgress<'_>,
+        cancel: &AtomicBool,
+    ) -> Result<String> {
+        let Some((synth, protocol)) = self.chain_parts() else {
+            return Ok(self.run(catalog, progress, cancel)?.0);
+        };
+        let chains = part_chains(synth.count, CHAINS_PER_PART, index);
+        if chains.is_empty() {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!("the job has no part {index}"),
+            ));
+        }
+        let hand = catalog.hand(&self.request.hand)?;
+        let object = catalog.object(&self.request.object)?;
+        let part = synthesis_part(
+            &hand,
+            &object,
+            synth,
+            protocol,
+            chains,
+            &|phase, done, total| progress(phase, done as u64, total as u64),
+            cancel,
+        )?;
+        Ok(serde_json::to_string(&part).expect("parts serialise"))
+    }
+
+    /// The result document of the job from its stored parts, in order, and what it counted.
+    pub fn assemble(&self, parts: &[String]) -> Result<(String, RunCounts)> {
+        let Some((synth, protocol)) = self.chain_parts() else {
+            let [doc] = parts else {
+                return Err(HoldfastError::new(
+                    ErrorKind::Parse,
+                    format!("a job of one part has {} stored", parts.len()),
+                ));
+            };
+            let value: Value = serde_json::from_str(doc).map_err(|e| {
+                HoldfastError::new(ErrorKind::Parse, format!("a stored result: {e}"))
+            })?;
+            return Ok((doc.clone(), RunCounts::of(self.request.kind, &value)));
+        };
+        let parts = parts
+            .iter()
+            .enumerate()
+            .map(|(index, text)| {
+                serde_json::from_str::<SynthesisPart>(text).map_err(|e| {
+                    HoldfastError::new(ErrorKind::Parse, format!("stored part {index}: {e}"))
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let doc = assemble_synthesis(
+            &self.request.hand,
+            &self.request.object,
+            synth,
+            protocol,
+            parts,
+        )?;
+        let counts = RunCounts::of(self.request.kind, &doc);
+        Ok((
+            serde_json::to_string(&doc).expect("documents serialise"),
+            counts,
+        ))
+    }
+
+    /// Runs the whole job here: its result document and what it counted. A synthesizing
+    /// job's progress counts chains, then (validating) the validated grasps after them.
+    pub fn run(
+        &self,
+        catalog: &Catalog,
+        progress: JobProgress<'_>,
+        cancel: &AtomicBool,
+    ) -> Result<(String, RunCounts)> {
+        let (request, plan) = (&self.request, &self.plan);
+        let hand = catalog.hand(&request.hand)?;
+        if let Some((synth, protocol)) = self.chain_parts() {
+            let object = catalog.object(&request.object)?;
+            let chains = synth.count as u64;
+            let part = synthesis_part(
+                &hand,
+                &object,
+                synth,
+                protocol,
+                0..synth.count,
+                // One scale for both phases: chains, then the validated grasps.
+                &|phase, done, total| match phase {
+                    "synthesize" => progress(phase, done as u64, chains),
+                    _ => progress(phase, chains + done as u64, chains + total as u64),
+                },
+                cancel,
+            )?;
+            let doc =
+                assemble_synthesis(&request.hand, &request.object, synth, protocol, vec![part])?;
+            let counts = RunCounts::of(request.kind, &doc);
+            return Ok((
+                serde_json::to_string(&doc).expect("documents serialise"),
+                counts,
+            ));
+        }
+        let doc = match (request.kind, plan.held) {
+            (JobKind::Validate, _) => {
+                let converted = plan.grasps_for(&hand)?;
+                // A validate job loads the object at the scales its grasps name.
+                let object_at = |scale: f64| catalog.object_at_scale(&request.object, scale);
+                validate_at_object_scales(
+                    &hand,
+                    &object_at,
+                    &GraspsInput {
+                        grasps: &converted.grasps,
+                        format: plan.grasps_format,
+                        warnings: &converted.warnings,
+                    },
+                    plan.protocol.as_ref().expect("validation plan"),
+                    &|done, total| progress("validate", done as u64, total as u64),
+                    cancel,
+                )?
+                .document
+            }
+            (_, Some(target)) => {
+                let object = catalog.object(&request.object)?;
+                let mut doc = synthesize_until_held(
+                    &hand,
+                    &object,
+                    plan.synth.as_ref().expect("synthesis plan"),
+                    plan.protocol.as_ref().expect("validation plan"),
+                    target,
+                    &|phase, done, total| progress(phase, done as u64, total as u64),
+                    cancel,
+                )?;
+                doc["hand"] = Value::from(request.hand.as_str());
+                doc["object"] = Value::from(request.object.as_str());
+                doc
+            }
+            _ => {
+                return Err(HoldfastError::new(
+                    ErrorKind::InvalidArgument,
+                    "the plan has no synthesis parameters for a synthesizing job",
+                ));
+            }
+        };
+        let counts = RunCounts::of(request.kind, &doc);
+        Ok((
+            serde_json::to_string(&doc).expect("documents serialise"),
+            counts,
+        ))
+    }
+}

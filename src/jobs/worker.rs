@@ -1,0 +1,241 @@
+//! A chunk worker: the loop of `holdfast worker`, and of `serve`'s own job workers when its
+//! store is shared. It claims a chunk of any job (one part of its work, see
+//! [`super::parts`]) under a lease, runs it with every core while a heartbeat renews the
+//! lease and reports progress, and stores the part. A chunk whose lease ran out (its worker
+//! was killed) is claimed again by another; a chunk claimed a third time has stopped two
+//! workers and fails its job instead of stopping a third. A cancelled job's chunks are no
+//! longer the worker's at the next heartbeat, which stops the run at its next check.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::error::{ErrorKind, HoldfastError, Result};
+use crate::store::Store;
+use crate::store::chunks::ChunkClaim;
+
+use super::Limits;
+use super::catalog::Catalog;
+use super::request::Job;
+
+/// Claims after which a chunk is not run again: two workers stopped (or were killed)
+/// while they ran it, the rule a job that stopped the server twice follows.
+pub const MAX_CHUNK_CLAIMS: u64 = 3;
+
+/// A worker's lease on a chunk without a heartbeat (s): 20 heartbeats, so a slow store
+/// call does not lose it, while a killed worker's chunk waits only this long.
+pub const DEFAULT_LEASE_S: f64 = 10.0;
+
+/// How a worker claims and holds chunks.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    /// The name the worker claims under (unique among the workers of a store).
+    pub name: String,
+    /// How long a claim holds without a heartbeat (s): a killed worker's chunk is claimed
+    /// again this long after its last heartbeat.
+    pub lease_s: f64,
+    /// Time between heartbeats (s): how soon a cancellation reaches a running chunk.
+    pub heartbeat_s: f64,
+    /// Wait between claims when no chunk is waiting (s).
+    pub idle_s: f64,
+    /// The limits a job's request is planned under (as the server's).
+    pub limits: Limits,
+}
+
+impl WorkerConfig {
+    /// A worker named `name` with a lease of `lease_s` seconds, heartbeats a quarter of it
+    /// apart (at most half a second, so that cancellations arrive quickly).
+    pub fn new(name: impl Into<String>, lease_s: f64, limits: Limits) -> Self {
+        Self {
+            name: name.into(),
+            lease_s,
+            heartbeat_s: (lease_s / 4.0).min(0.5),
+            idle_s: 0.2,
+            limits,
+        }
+    }
+}
+
+/// What became of a claimed chunk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChunkOutcome {
+    /// Its part is stored (by this worker, or the same bytes already by another).
+    Stored,
+    /// Its run failed; the failure is stored and fails the job.
+    Failed,
+    /// It stopped: cancelled, its lease lost, or the worker stopping (then it is put back).
+    Stopped,
+}
+
+/// The error text a failed chunk stores: the error as JSON ([`HoldfastError`]).
+pub fn chunk_error_text(error: &HoldfastError) -> String {
+    serde_json::to_string(error).expect("errors serialise")
+}
+
+/// The error a failed chunk stored (text that is not an error's JSON is kept as the
+/// message).
+pub fn chunk_error(text: &str) -> HoldfastError {
+    serde_json::from_str(text).unwrap_or_else(|_| HoldfastError::new(ErrorKind::Io, text))
+}
+
+/// Claims and runs chunks until `stop` is set: returns how many chunks it stored. Store
+/// errors end the loop (a worker that cannot reach its store has nothing to do).
+pub fn run_worker(
+    store: &Store,
+    catalog: &Catalog,
+    config: &WorkerConfig,
+    stop: &AtomicBool,
+) -> Result<u64> {
+    let mut stored = 0;
+    while !stop.load(Ordering::Relaxed) {
+        let Some(claim) = store.claim_chunk(&config.name, config.lease_s)? else {
+            sleep_unless(stop, Duration::from_secs_f64(config.idle_s));
+            continue;
+        };
+        let started = Instant::now();
+        let outcome = run_chunk(store, catalog, config, &claim, stop)?;
+        tracing::info!(
+            job = %claim.job, chunk = claim.index, claims = claim.claims,
+            seconds = started.elapsed().as_secs_f64(), outcome = ?outcome, "chunk ended"
+        );
+        stored += u64::from(outcome == ChunkOutcome::Stored);
+    }
+    Ok(stored)
+}
+
+/// Sleeps `time`, waking early when `stop` is set.
+fn sleep_unless(stop: &AtomicBool, time: Duration) {
+    let end = Instant::now() + time;
+    while !stop.load(Ordering::Relaxed) {
+        let left = end.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return;
+        }
+        std::thread::sleep(left.min(Duration::from_millis(50)));
+    }
+}
+
+/// Runs one claimed chunk to its end.
+pub fn run_chunk(
+    store: &Store,
+    catalog: &Catalog,
+    config: &WorkerConfig,
+    claim: &ChunkClaim,
+    stop: &AtomicBool,
+) -> Result<ChunkOutcome> {
+    let fail = |error: HoldfastError| -> Result<ChunkOutcome> {
+        store.fail_chunk(claim, &chunk_error_text(&error))?;
+        Ok(ChunkOutcome::Failed)
+    };
+    if claim.claims >= MAX_CHUNK_CLAIMS {
+        return fail(HoldfastError::new(
+            ErrorKind::Crashed,
+            format!(
+                "chunk {} of the job stopped its worker (a crash, a kill or a lost lease) {} \
+                 times; it is not run again",
+                claim.index,
+                claim.claims - 1
+            ),
+        ));
+    }
+    let Some(row) = store.job(&claim.job)? else {
+        return fail(HoldfastError::new(
+            ErrorKind::Io,
+            format!("job {} of the chunk is not in the store", claim.job),
+        ));
+    };
+    let job = match Job::parse(&row.request, &config.limits) {
+        Ok(job) => job,
+        Err(e) => return fail(e),
+    };
+    let cancel = AtomicBool::new(false);
+    let lost = AtomicBool::new(false);
+    let finished = AtomicBool::new(false);
+    let progress = AtomicU64::new(0);
+    let index = usize::try_from(claim.index).unwrap_or(usize::MAX);
+    let splits = job.splits();
+    let (run, heartbeat) = std::thread::scope(|scope| {
+        let heartbeat = scope.spawn(|| -> Result<()> {
+            let beat = Duration::from_secs_f64(config.heartbeat_s);
+            while !finished.load(Ordering::Relaxed) {
+                sleep_unless(&finished, beat);
+                if finished.load(Ordering::Relaxed) {
+                    break;
+                }
+                if stop.load(Ordering::Relaxed) {
+                    cancel.store(true, Ordering::Relaxed);
+                }
+                let done = progress.load(Ordering::Relaxed);
+                if !store.renew_chunk(claim, &config.name, config.lease_s, done)? {
+                    lost.store(true, Ordering::Relaxed);
+                    cancel.store(true, Ordering::Relaxed);
+                }
+            }
+            Ok(())
+        });
+        let run = catch_unwind(AssertUnwindSafe(|| {
+            job.run_part(
+                catalog,
+                index,
+                &|phase, done, _total| {
+                    // A part's progress counts its chains (its validation comes after them);
+                    // a job of one part counts in the job's own units.
+                    if !splits || phase == "synthesize" {
+                        progress.store(done, Ordering::Relaxed);
+                    }
+                },
+                &cancel,
+            )
+        }));
+        finished.store(true, Ordering::Relaxed);
+        (run, heartbeat.join())
+    });
+    // A heartbeat that could not reach the store leaves the lease to run out.
+    let heartbeat = heartbeat.unwrap_or(Ok(()));
+    match run {
+        Ok(Ok(part)) => {
+            heartbeat?;
+            // Stored unless another worker stored the same bytes first (or it was cancelled).
+            store.complete_chunk(claim, &part, progress.load(Ordering::Relaxed))?;
+            Ok(ChunkOutcome::Stored)
+        }
+        Ok(Err(e)) if e.kind == ErrorKind::Cancelled => {
+            if stop.load(Ordering::Relaxed) && !lost.load(Ordering::Relaxed) {
+                store.release_chunk(claim, &config.name)?;
+            }
+            Ok(ChunkOutcome::Stopped)
+        }
+        Ok(Err(e)) => fail(e),
+        Err(_) => fail(HoldfastError::new(
+            ErrorKind::Io,
+            format!(
+                "internal error: the worker running chunk {} of job {} panicked",
+                claim.index, claim.job
+            ),
+        )),
+    }
+}
+
+/// Waits for SIGTERM or Ctrl-C.
+pub async fn termination() {
+    #[cfg(unix)]
+    {
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(e) => {
+                    tracing::error!(error = %e, "cannot listen for SIGTERM");
+                    let _ = tokio::signal::ctrl_c().await;
+                    return;
+                }
+            };
+        tokio::select! {
+            _ = term.recv() => {},
+            _ = tokio::signal::ctrl_c() => {},
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
