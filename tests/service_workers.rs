@@ -1,8 +1,8 @@
 //! One `serve` that only coordinates (`--job-workers 0`) and `holdfast worker` processes
 //! sharing a real PostgreSQL store (`HOLDFAST_TEST_POSTGRES`, as in service_postgres.rs):
 //! a job split into chunks gives the bytes of the same job on SQLite in one process, also
-//! when a worker is killed in the middle of a chunk; a cancellation stops every worker's
-//! chunk of the job at its next heartbeat.
+//! when a worker is killed in the middle of a chunk, and for a `target: "held"` job's rounds;
+//! a cancellation stops every worker's chunk of the job at its next heartbeat.
 
 mod service_common;
 
@@ -116,6 +116,11 @@ fn three_workers_give_the_one_process_bytes_also_when_one_is_killed_mid_chunk() 
     let id = alone.submit(&job);
     alone.wait_for(&id, &["succeeded"], Duration::from_secs(600));
     let expected = alone.get(&format!("/v1/jobs/{id}/result")).body;
+    let held_job = json!({"kind": "synthesize_and_validate", "hand": "three_finger",
+        "object": "sphere", "count": 20, "seed": 4, "steps": 300, "target": "held"});
+    let held_id = alone.submit(&held_job);
+    alone.wait_for(&held_id, &["succeeded"], Duration::from_secs(600));
+    let held_expected = alone.get(&format!("/v1/jobs/{held_id}/result")).body;
     drop(alone);
 
     let dir = tempfile::tempdir().unwrap();
@@ -171,6 +176,13 @@ fn three_workers_give_the_one_process_bytes_also_when_one_is_killed_mid_chunk() 
     assert_eq!(stored, 1);
     let doc: Value = serde_json::from_str(&result).unwrap();
     assert_eq!(doc["synthesis"]["grasps"].as_array().unwrap().len(), 96);
+    // A `target: "held"` job runs its rounds as chunks too, into the same bytes.
+    let held_id = server.submit(&held_job);
+    server.wait_for(&held_id, &["succeeded"], Duration::from_secs(600));
+    let held = server.get(&format!("/v1/jobs/{held_id}/result")).body;
+    assert!(held == held_expected, "the held job's result differs");
+    let held_chunks = chunks(&mut db, &held_id);
+    assert!(held_chunks.len() >= 3, "{held_chunks:?}");
     // The other workers did the rest: each stored chunks.
     for worker in &workers {
         assert!(

@@ -25,10 +25,9 @@ use crate::mesh::ObjectModel;
 use crate::quality::{ContactsInput, QualityParams, WrenchScaling, evaluate_contacts};
 use crate::render::Measured;
 use crate::sim::{
-    GraspResult, ProtocolParams, SimContact, ValidationOutput, validate_grasps, validate_grasps_on,
-    while_preparing_object,
+    GraspResult, ProtocolParams, SimContact, ValidationOutput, summarize, validate_grasps_on,
 };
-use crate::synth::{SynthParams, synthesize};
+use crate::synth::SynthParams;
 
 /// The synthesis options the CLI takes (`--count`, `--seed`, `--contacts`, `--steps`,
 /// `--contact-links`); `None` keeps the base parameters' value.
@@ -130,22 +129,13 @@ pub struct GraspsInput<'a> {
     pub warnings: &'a [String],
 }
 
-/// Validates each grasp on the object at its `object_scale` (1 without one): `object_at`
-/// gives the object at a scale, called once per distinct scale in order of first use. The
-/// document is [`validation_document`]'s, with an `input` entry (`grasps_format`,
-/// `object_scales`, `warnings`) when the grasps came from a dataset's format or at another
-/// scale.
-pub fn validate_at_object_scales(
-    hand: &HandModel,
-    object_at: &dyn Fn(f64) -> Result<Arc<ObjectModel>>,
-    input: &GraspsInput<'_>,
-    protocol: &ProtocolParams,
-    progress: &(dyn Fn(usize, usize) + Sync),
-    cancel: &AtomicBool,
-) -> Result<ValidationOutputDocument> {
+/// The distinct object scales of `grasps` in order of first use (1 for a grasp without
+/// one; `[1]` for no grasps) and the slot of each grasp's; an error names the grasp of a scale
+/// that is not a positive number, or the one past [`MAX_OBJECT_SCALES`].
+pub fn object_scales(grasps: &[GraspRecord]) -> Result<(Vec<f64>, Vec<usize>)> {
     let mut scales: Vec<f64> = Vec::new();
-    let mut object_of = Vec::with_capacity(input.grasps.len());
-    for (index, grasp) in input.grasps.iter().enumerate() {
+    let mut object_of = Vec::with_capacity(grasps.len());
+    for (index, grasp) in grasps.iter().enumerate() {
         let scale = grasp.object_scale.unwrap_or(1.0);
         if !(scale.is_finite() && scale > 0.0) {
             return Err(HoldfastError::new(
@@ -174,6 +164,35 @@ pub fn validate_at_object_scales(
     if scales.is_empty() {
         scales.push(1.0);
     }
+    Ok((scales, object_of))
+}
+
+/// Validates `range` of `input`'s grasps, each on the object at its `object_scale`:
+/// `object_at` gives the object at a scale, called once per distinct scale of the range in
+/// order of first use. The scales of all the grasps are checked first, so that every range
+/// of a bad input fails as the whole does. Progress counts the range's grasps.
+pub fn validate_grasp_range(
+    hand: &HandModel,
+    object_at: &dyn Fn(f64) -> Result<Arc<ObjectModel>>,
+    input: &GraspsInput<'_>,
+    range: std::ops::Range<usize>,
+    protocol: &ProtocolParams,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<Vec<GraspResult>> {
+    object_scales(input.grasps)?;
+    let grasps = input.grasps.get(range.clone()).ok_or_else(|| {
+        HoldfastError::new(
+            ErrorKind::InvalidArgument,
+            format!(
+                "grasps {}..{} of {}: not a range of the input",
+                range.start,
+                range.end,
+                input.grasps.len()
+            ),
+        )
+    })?;
+    let (scales, object_of) = object_scales(grasps)?;
     let objects = scales
         .iter()
         .map(|&scale| object_at(scale))
@@ -183,11 +202,38 @@ pub fn validate_at_object_scales(
         hand,
         &object_refs,
         &object_of,
-        input.grasps,
+        grasps,
         protocol,
         progress,
         cancel,
     )?;
+    Ok(output.results)
+}
+
+/// The validation of all of `input`'s grasps from their `results` in input order:
+/// [`validation_document`]'s, with an `input` entry (`grasps_format`, `object_scales`,
+/// `warnings`) when the grasps came from a dataset's format or at another scale.
+pub fn assemble_validation(
+    input: &GraspsInput<'_>,
+    protocol: &ProtocolParams,
+    results: Vec<GraspResult>,
+) -> Result<ValidationOutputDocument> {
+    if results.len() != input.grasps.len() {
+        return Err(HoldfastError::new(
+            ErrorKind::Parse,
+            format!(
+                "{} results for {} grasps to validate",
+                results.len(),
+                input.grasps.len()
+            ),
+        ));
+    }
+    let (scales, _) = object_scales(input.grasps)?;
+    let output = ValidationOutput {
+        protocol: protocol.header(),
+        summary: summarize(&results, protocol),
+        results,
+    };
     let mut document = validation_document(&output);
     if input.format != GraspFormat::Holdfast || scales != [1.0] {
         document["input"] = json!({
@@ -197,6 +243,28 @@ pub fn validate_at_object_scales(
         });
     }
     Ok(ValidationOutputDocument { output, document })
+}
+
+/// Validates each grasp of `input` on the object at its `object_scale` (1 without one):
+/// [`validate_grasp_range`] of all of them, then [`assemble_validation`].
+pub fn validate_at_object_scales(
+    hand: &HandModel,
+    object_at: &dyn Fn(f64) -> Result<Arc<ObjectModel>>,
+    input: &GraspsInput<'_>,
+    protocol: &ProtocolParams,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<ValidationOutputDocument> {
+    let results = validate_grasp_range(
+        hand,
+        object_at,
+        input,
+        0..input.grasps.len(),
+        protocol,
+        progress,
+        cancel,
+    )?;
+    assemble_validation(input, protocol, results)
 }
 
 /// A validation's output and its document.
@@ -438,17 +506,143 @@ fn round_seed(seed: u64, round: usize) -> u64 {
     seed.wrapping_add((round as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
-/// Synthesizes and validates in rounds until `target.count` grasps held or `target.max_attempts`
-/// were synthesized. Round r synthesizes with [`round_seed`]`(seed, r)` as many chains as the
+/// The rounds of a `target: "held"` run: what the next round synthesizes, and what the
+/// rounds done held. Round r synthesizes with [`round_seed`]`(seed, r)` as many chains as the
 /// held grasps still missing need at the rate held so far (at least the number missing, at
 /// most the attempts left) and validates the ones that pass the filter; every outcome is
-/// deterministic, so the rounds and the result are the same at any thread count. The document
-/// is `{"target": "held", "count", "max_attempts", "attempts", "passed_filter", "validated",
-/// "succeeded" (all that held, also past `count`), "held" (those returned),
-/// "held_per_attempt", "success_rate" (succeeded over validated), "rounds": [{"seed",
-/// "attempts", "passed_filter", "held"}], "grasps": [the first `count` held records, in
-/// round and chain order], "contact_sets": [{"grasp", "success", "contacts"}], "protocol"}`.
-/// `progress("held", held, count)` after every round.
+/// deterministic, so the rounds and the result are the same at any thread count and however
+/// a round's chains are split among workers.
+#[derive(Debug, Clone)]
+pub struct HeldRounds {
+    synth: SynthParams,
+    protocol: ProtocolParams,
+    target: HeldTarget,
+    held: Vec<(GraspRecord, ContactSet)>,
+    attempts: usize,
+    passed: usize,
+    validated: usize,
+    succeeded: usize,
+    rounds: Vec<Value>,
+}
+
+impl HeldRounds {
+    /// No round done yet.
+    pub fn new(synth: &SynthParams, protocol: &ProtocolParams, target: HeldTarget) -> Self {
+        Self {
+            synth: synth.clone(),
+            protocol: protocol.clone(),
+            target,
+            held: Vec::new(),
+            attempts: 0,
+            passed: 0,
+            validated: 0,
+            succeeded: 0,
+            rounds: Vec::new(),
+        }
+    }
+
+    /// The synthesis parameters of the next round (its chains `0..count`, validated with
+    /// [`Self::protocol`]), or `None` when `count` held or the attempts are spent.
+    pub fn next_round(&self) -> Option<SynthParams> {
+        let target = self.target;
+        if self.held.len() >= target.count || self.attempts >= target.max_attempts {
+            return None;
+        }
+        let missing = target.count - self.held.len();
+        // The rate held so far, floored so that one bad round cannot ask for a huge one.
+        let rate = if self.attempts == 0 {
+            1.0
+        } else {
+            (self.held.len() as f64 / self.attempts as f64).max(0.05)
+        };
+        let batch = ((missing as f64 / rate).ceil() as usize)
+            .max(missing)
+            .min(target.max_attempts - self.attempts);
+        Some(SynthParams {
+            count: batch,
+            seed: round_seed(self.synth.seed, self.rounds.len()),
+            ..self.synth.clone()
+        })
+    }
+
+    /// The protocol the rounds validate with.
+    pub fn protocol(&self) -> &ProtocolParams {
+        &self.protocol
+    }
+
+    /// Grasps held so far (at most `count`).
+    pub fn held(&self) -> usize {
+        self.held.len()
+    }
+
+    /// Takes the round `params` (from [`Self::next_round`]) as its parts, in chain order.
+    pub fn add_round(&mut self, params: &SynthParams, parts: Vec<parts::SynthesisPart>) {
+        let before = self.held.len();
+        let mut passing = 0;
+        for part in parts {
+            passing += part
+                .grasps
+                .iter()
+                .filter(|g| g.passed_filter == Some(true))
+                .count();
+            for (index, result) in part.validated {
+                self.validated += 1;
+                self.succeeded += usize::from(result.success);
+                let grasp = part.grasps.get(index - part.first_chain);
+                if let (true, Some(grasp)) = (result.success, grasp)
+                    && self.held.len() < self.target.count
+                {
+                    let set = ContactSet {
+                        grasp: self.held.len(),
+                        success: true,
+                        contacts: result.contacts,
+                    };
+                    self.held.push((grasp.clone(), set));
+                }
+            }
+        }
+        self.attempts += params.count;
+        self.passed += passing;
+        self.rounds.push(json!({
+            "seed": params.seed,
+            "attempts": params.count,
+            "passed_filter": passing,
+            "held": self.held.len() - before,
+        }));
+    }
+
+    /// The document: `{"target": "held", "count", "max_attempts", "attempts",
+    /// "passed_filter", "validated", "succeeded" (all that held, also past `count`), "held"
+    /// (those returned), "held_per_attempt", "success_rate" (succeeded over validated),
+    /// "rounds": [{"seed", "attempts", "passed_filter", "held"}], "grasps": [the first
+    /// `count` held records, in round and chain order], "contact_sets": [{"grasp",
+    /// "success", "contacts"}], "protocol"}`.
+    pub fn document(self) -> Value {
+        let (grasps, contact_sets): (Vec<GraspRecord>, Vec<ContactSet>) =
+            self.held.into_iter().unzip();
+        let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+        json!({
+            "target": "held",
+            "count": self.target.count,
+            "max_attempts": self.target.max_attempts,
+            "attempts": self.attempts,
+            "passed_filter": self.passed,
+            "validated": self.validated,
+            "succeeded": self.succeeded,
+            "held": grasps.len(),
+            "held_per_attempt": ratio(grasps.len(), self.attempts),
+            "success_rate": ratio(self.succeeded, self.validated),
+            "rounds": self.rounds,
+            "protocol": self.protocol.header(),
+            "grasps": grasps,
+            "contact_sets": contact_sets,
+        })
+    }
+}
+
+/// Synthesizes and validates in [`HeldRounds`] until `target.count` grasps held or
+/// `target.max_attempts` were synthesized, each round one part of all its chains; the
+/// document is [`HeldRounds::document`]'s. `progress("held", held, count)` after every round.
 #[allow(clippy::too_many_arguments)]
 pub fn synthesize_until_held(
     hand: &HandModel,
@@ -459,79 +653,22 @@ pub fn synthesize_until_held(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<Value> {
-    let mut held: Vec<(GraspRecord, ContactSet)> = Vec::new();
-    let (mut attempts, mut passed, mut validated, mut succeeded) = (0, 0, 0, 0);
-    let mut rounds = Vec::new();
+    let mut rounds = HeldRounds::new(synth, protocol, target);
     progress("held", 0, target.count);
-    while held.len() < target.count && attempts < target.max_attempts {
-        let missing = target.count - held.len();
-        // The rate held so far, floored so that one bad round cannot ask for a huge one.
-        let rate = if attempts == 0 {
-            1.0
-        } else {
-            (held.len() as f64 / attempts as f64).max(0.05)
-        };
-        let batch = ((missing as f64 / rate).ceil() as usize)
-            .max(missing)
-            .min(target.max_attempts - attempts);
-        let params = SynthParams {
-            count: batch,
-            seed: round_seed(synth.seed, rounds.len()),
-            ..squeeze_written_for(synth, protocol)
-        };
-        let output = while_preparing_object(object, || {
-            synthesize(hand, object, &params, &|_, _| {}, cancel)
-        })?;
-        if output.stats.cancelled {
-            return Err(cancelled());
-        }
-        let passing: Vec<GraspRecord> = output
-            .grasps
-            .into_iter()
-            .filter(|g| g.passed_filter == Some(true))
-            .collect();
-        let validation = validate_grasps(hand, object, &passing, protocol, &|_, _| {}, cancel)?;
-        let before = held.len();
-        for (grasp, result) in passing.iter().zip(&validation.results) {
-            if result.success && held.len() < target.count {
-                let set = ContactSet {
-                    grasp: held.len(),
-                    success: true,
-                    contacts: result.contacts.clone(),
-                };
-                held.push((grasp.clone(), set));
-            }
-        }
-        attempts += batch;
-        passed += passing.len();
-        validated += validation.results.len();
-        succeeded += validation.results.iter().filter(|r| r.success).count();
-        rounds.push(json!({
-            "seed": params.seed,
-            "attempts": batch,
-            "passed_filter": passing.len(),
-            "held": held.len() - before,
-        }));
-        progress("held", held.len(), target.count);
+    while let Some(params) = rounds.next_round() {
+        let part = parts::synthesis_part(
+            hand,
+            object,
+            &params,
+            Some(protocol),
+            0..params.count,
+            &|_, _, _| {},
+            cancel,
+        )?;
+        rounds.add_round(&params, vec![part]);
+        progress("held", rounds.held(), target.count);
     }
-    let (grasps, contact_sets): (Vec<GraspRecord>, Vec<ContactSet>) = held.into_iter().unzip();
-    let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
-    Ok(json!({
-        "target": "held",
-        "count": target.count,
-        "max_attempts": target.max_attempts,
-        "attempts": attempts,
-        "passed_filter": passed,
-        "validated": validated,
-        "succeeded": succeeded,
-        "held": grasps.len(),
-        "held_per_attempt": ratio(grasps.len(), attempts),
-        "success_rate": ratio(succeeded, validated),
-        "rounds": rounds,
-        "protocol": protocol.header(),
-        "grasps": grasps,
-        "contact_sets": contact_sets,
-    }))
+    Ok(rounds.document())
 }
 
 /// Exact metrics of a contact set as `holdfast quality` computes them: L from the input, else
@@ -623,6 +760,7 @@ impl Default for Limits {
 mod tests {
     use super::*;
     use crate::sim::{BodyParams, ContactParams};
+    use crate::synth::synthesize;
 
     fn fields(doc: Value) -> serde_json::Map<String, Value> {
         doc.as_object().expect("an object").clone()

@@ -29,8 +29,12 @@ use super::{ContactSet, VALIDATED_GRASPS, cancelled, squeeze_written_for, valida
 /// (about a millisecond) is noise.
 pub const CHAINS_PER_PART: usize = 8;
 
-/// The chains of part `index` of a job of `count` chains split into parts of `per_part`.
-pub fn part_chains(count: usize, per_part: usize, index: usize) -> Range<usize> {
+/// Grasps per part of a validate job: a part of chains validates about 6 of its 8, so this
+/// is about twice a synthesizing part's validation.
+pub const GRASPS_PER_PART: usize = 16;
+
+/// The chains (or grasps) of part `index` of a job of `count` split into parts of `per_part`.
+pub fn part_range(count: usize, per_part: usize, index: usize) -> Range<usize> {
     let start = (index * per_part).min(count);
     start..(start + per_part).min(count)
 }
@@ -269,7 +273,7 @@ mod tests {
             assert_eq!(count, 3);
             let mut parts: Vec<SynthesisPart> = (0..count)
                 .rev()
-                .map(|i| stored(part(protocol, part_chains(synth.count, 4, i))))
+                .map(|i| stored(part(protocol, part_range(synth.count, 4, i))))
                 .collect();
             parts.reverse();
             assert_eq!(parts[2].grasps.len(), 2);

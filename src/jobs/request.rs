@@ -17,11 +17,11 @@ use crate::synth::SynthParams;
 
 use super::catalog::Catalog;
 use super::parts::{
-    CHAINS_PER_PART, SynthesisPart, assemble_synthesis, part_chains, part_count, synthesis_part,
+    CHAINS_PER_PART, GRASPS_PER_PART, assemble_synthesis, part_count, part_range, synthesis_part,
 };
 use super::{
-    GraspsInput, HeldTarget, Limits, SynthOptions, Target, ValidateOptions, synthesize_until_held,
-    validate_at_object_scales,
+    GraspsInput, HeldRounds, HeldTarget, Limits, SynthOptions, Target, ValidateOptions,
+    assemble_validation, synthesize_until_held, validate_at_object_scales, validate_grasp_range,
 };
 
 /// What a job does.
@@ -699,6 +699,37 @@ impl RunCounts {
 /// Progress of a job's run: `(phase, done, total)` in the job's progress units.
 pub type JobProgress<'a> = &'a (dyn Fn(&'static str, u64, u64) + Sync);
 
+/// How a job's work splits into parts.
+enum Split<'a> {
+    /// Chains of synthesis (validated after, with a protocol).
+    Chains(&'a SynthParams, Option<&'a ProtocolParams>),
+    /// A validate job's grasps: the protocol and how many.
+    Grasps(&'a ProtocolParams, usize),
+    /// One part: the whole job (`target: "held"`, whose rounds depend on the ones before).
+    Whole,
+}
+
+/// One part of a validate job: the results of its grasps.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ValidationPart {
+    /// Index of the part's first grasp in the job's.
+    pub first_grasp: usize,
+    /// One result per grasp of the part, in order.
+    pub results: Vec<crate::sim::GraspResult>,
+}
+
+/// One part of a round of a `target: "held"` job, as its chunk's spec says: the round's
+/// seed and chain count ([`HeldRounds::next_round`]) and which part of its chains.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RoundPart {
+    /// The round's seed.
+    pub seed: u64,
+    /// Chains the round synthesizes.
+    pub count: usize,
+    /// The part of them ([`CHAINS_PER_PART`] chains each).
+    pub part: usize,
+}
+
 /// A stored job request with its plan: run whole on one process ([`Job::run`]), or in parts
 /// that workers claim ([`Job::run_part`]) and that are assembled in order when the last ends
 /// ([`Job::assemble`]), into the same bytes.
@@ -726,60 +757,79 @@ impl Job {
         Ok(Job { request, plan })
     }
 
-    /// The synthesis parameters and protocol of a job whose chains split into parts: kinds
-    /// `synthesize` and `synthesize_and_validate` counting grasps. A validate job and a
-    /// `target: "held"` job (whose rounds depend on the ones before) are one part.
-    fn chain_parts(&self) -> Option<(&SynthParams, Option<&ProtocolParams>)> {
+    /// How the job splits into parts.
+    fn split(&self) -> Split<'_> {
         match (self.request.kind, &self.plan.synth, &self.plan.held) {
-            (JobKind::Synthesize, Some(synth), _) => Some((synth, None)),
+            (JobKind::Synthesize, Some(synth), _) => Split::Chains(synth, None),
             (JobKind::SynthesizeAndValidate, Some(synth), None) => {
-                Some((synth, self.plan.protocol.as_ref()))
+                Split::Chains(synth, self.plan.protocol.as_ref())
+            }
+            (JobKind::Validate, _, _) => match &self.plan.protocol {
+                Some(protocol) => Split::Grasps(protocol, self.plan.total as usize),
+                None => Split::Whole,
+            },
+            _ => Split::Whole,
+        }
+    }
+
+    /// The rounds of a `target: "held"` job, none done (`None` for other jobs).
+    pub fn held_rounds(&self) -> Option<HeldRounds> {
+        match (&self.plan.held, &self.plan.synth, &self.plan.protocol) {
+            (Some(target), Some(synth), Some(protocol)) => {
+                Some(HeldRounds::new(synth, protocol, *target))
             }
             _ => None,
         }
     }
 
-    /// Whether the job's chains split into parts (else it is one part, the whole job).
-    pub fn splits(&self) -> bool {
-        self.chain_parts().is_some()
+    /// The specs of the chunks of the round `params` of a `target: "held"` job.
+    pub fn round_specs(params: &SynthParams) -> Vec<Option<String>> {
+        (0..part_count(params.count, CHAINS_PER_PART))
+            .map(|part| {
+                let spec = RoundPart {
+                    seed: params.seed,
+                    count: params.count,
+                    part,
+                };
+                Some(serde_json::to_string(&spec).expect("specs serialise"))
+            })
+            .collect()
     }
 
-    /// How many parts the job has: [`CHAINS_PER_PART`] chains each for the kinds whose
-    /// chains split, else 1.
-    pub fn part_count(&self) -> usize {
-        match self.chain_parts() {
-            Some((synth, _)) => part_count(synth.count, CHAINS_PER_PART),
-            None => 1,
-        }
-    }
-
-    /// Runs part `index` and returns it as stored: a [`SynthesisPart`]'s JSON, or the whole
-    /// result document of a job of one part. Progress counts the part's chains (its
-    /// validation included), or the whole job's units.
-    pub fn run_part(
+    /// Runs the part of a `target: "held"` job's round that `spec` ([`RoundPart`]'s JSON)
+    /// names: its chains synthesized and those that pass the filter validated, as
+    /// [`SynthesisPart`](super::parts::SynthesisPart) JSON.
+    pub fn run_round_part(
         &self,
         catalog: &Catalog,
-        index: usize,
+        spec: &str,
         progress: JobProgress<'_>,
         cancel: &AtomicBool,
     ) -> Result<String> {
-        let Some((synth, protocol)) = self.chain_parts() else {
-            return Ok(self.run(catalog, progress, cancel)?.0);
+        let bad = |m: String| HoldfastError::new(ErrorKind::Parse, format!("chunk spec: {m}"));
+        let spec: RoundPart = serde_json::from_str(spec).map_err(|e| bad(e.to_string()))?;
+        let Some(rounds) = self.held_rounds() else {
+            return Err(bad("the job has no rounds".into()));
         };
-        let chains = part_chains(synth.count, CHAINS_PER_PART, index);
-        if chains.is_empty() {
-            return Err(HoldfastError::new(
-                ErrorKind::InvalidArgument,
-                format!("the job has no part {index}"),
-            ));
+        let chains = part_range(spec.count, CHAINS_PER_PART, spec.part);
+        if chains.is_empty() || spec.count > self.plan.held.map_or(0, |t| t.max_attempts) {
+            return Err(bad(format!(
+                "no part {} of {} chains",
+                spec.part, spec.count
+            )));
         }
+        let params = SynthParams {
+            count: spec.count,
+            seed: spec.seed,
+            ..self.plan.synth.clone().unwrap_or_default()
+        };
         let hand = catalog.hand(&self.request.hand)?;
         let object = catalog.object(&self.request.object)?;
         let part = synthesis_part(
             &hand,
             &object,
-            synth,
-            protocol,
+            &params,
+            Some(rounds.protocol()),
             chains,
             &|phase, done, total| progress(phase, done as u64, total as u64),
             cancel,
@@ -787,36 +837,165 @@ impl Job {
         Ok(serde_json::to_string(&part).expect("parts serialise"))
     }
 
-    /// The result document of the job from its stored parts, in order, and what it counted.
-    pub fn assemble(&self, parts: &[String]) -> Result<(String, RunCounts)> {
-        let Some((synth, protocol)) = self.chain_parts() else {
-            let [doc] = parts else {
-                return Err(HoldfastError::new(
-                    ErrorKind::Parse,
-                    format!("a job of one part has {} stored", parts.len()),
-                ));
-            };
-            let value: Value = serde_json::from_str(doc).map_err(|e| {
-                HoldfastError::new(ErrorKind::Parse, format!("a stored result: {e}"))
-            })?;
-            return Ok((doc.clone(), RunCounts::of(self.request.kind, &value)));
+    /// A `target: "held"` job's result document from its rounds, naming the hand and
+    /// object as the request does.
+    pub fn held_document(&self, rounds: HeldRounds) -> (String, RunCounts) {
+        let mut doc = rounds.document();
+        doc["hand"] = Value::from(self.request.hand.as_str());
+        doc["object"] = Value::from(self.request.object.as_str());
+        let counts = RunCounts::of(self.request.kind, &doc);
+        (
+            serde_json::to_string(&doc).expect("documents serialise"),
+            counts,
+        )
+    }
+
+    /// Whether a part's progress in `phase` is the job's progress: a part of chains counts
+    /// its chains (its validation comes after them), a part of grasps its grasps, a job of
+    /// one part every phase in the job's own units.
+    pub fn counts_progress_of(&self, phase: &str) -> bool {
+        match self.split() {
+            Split::Chains(..) => phase == "synthesize",
+            Split::Grasps(..) => phase == "validate",
+            Split::Whole => true,
+        }
+    }
+
+    /// How many parts the job has: [`CHAINS_PER_PART`] chains each for the synthesizing
+    /// kinds counting grasps, [`GRASPS_PER_PART`] grasps each for `validate`, else 1.
+    pub fn part_count(&self) -> usize {
+        match self.split() {
+            Split::Chains(synth, _) => part_count(synth.count, CHAINS_PER_PART),
+            Split::Grasps(_, grasps) => part_count(grasps, GRASPS_PER_PART),
+            Split::Whole => 1,
+        }
+    }
+
+    /// Runs part `index` and returns it as stored: a [`super::parts::SynthesisPart`]'s or a
+    /// [`ValidationPart`]'s JSON, or the whole result document of a job of one part.
+    /// Progress as [`Job::counts_progress_of`] says.
+    pub fn run_part(
+        &self,
+        catalog: &Catalog,
+        index: usize,
+        progress: JobProgress<'_>,
+        cancel: &AtomicBool,
+    ) -> Result<String> {
+        let no_part = || {
+            HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!("the job has no part {index}"),
+            )
         };
-        let parts = parts
-            .iter()
-            .enumerate()
-            .map(|(index, text)| {
-                serde_json::from_str::<SynthesisPart>(text).map_err(|e| {
-                    HoldfastError::new(ErrorKind::Parse, format!("stored part {index}: {e}"))
+        match self.split() {
+            Split::Whole => Ok(self.run(catalog, progress, cancel)?.0),
+            Split::Chains(synth, protocol) => {
+                let chains = part_range(synth.count, CHAINS_PER_PART, index);
+                if chains.is_empty() {
+                    return Err(no_part());
+                }
+                let hand = catalog.hand(&self.request.hand)?;
+                let object = catalog.object(&self.request.object)?;
+                let part = synthesis_part(
+                    &hand,
+                    &object,
+                    synth,
+                    protocol,
+                    chains,
+                    &|phase, done, total| progress(phase, done as u64, total as u64),
+                    cancel,
+                )?;
+                Ok(serde_json::to_string(&part).expect("parts serialise"))
+            }
+            Split::Grasps(protocol, count) => {
+                let grasps = part_range(count, GRASPS_PER_PART, index);
+                if grasps.is_empty() {
+                    return Err(no_part());
+                }
+                let hand = catalog.hand(&self.request.hand)?;
+                let converted = self.plan.grasps_for(&hand)?;
+                let object_at = |scale: f64| catalog.object_at_scale(&self.request.object, scale);
+                let results = validate_grasp_range(
+                    &hand,
+                    &object_at,
+                    &self.grasps_input(&converted),
+                    grasps.clone(),
+                    protocol,
+                    &|done, total| progress("validate", done as u64, total as u64),
+                    cancel,
+                )?;
+                let part = ValidationPart {
+                    first_grasp: grasps.start,
+                    results,
+                };
+                Ok(serde_json::to_string(&part).expect("parts serialise"))
+            }
+        }
+    }
+
+    /// The grasps a validate job validates, as converted.
+    fn grasps_input<'a>(&self, converted: &'a Converted) -> GraspsInput<'a> {
+        GraspsInput {
+            grasps: &converted.grasps,
+            format: self.plan.grasps_format,
+            warnings: &converted.warnings,
+        }
+    }
+
+    /// The result document of the job from its stored parts, in order, and what it counted
+    /// (`catalog`: a validate job's grasps are read for its hand again).
+    pub fn assemble(&self, catalog: &Catalog, parts: &[String]) -> Result<(String, RunCounts)> {
+        fn read<T: serde::de::DeserializeOwned>(parts: &[String]) -> Result<Vec<T>> {
+            parts
+                .iter()
+                .enumerate()
+                .map(|(index, text)| {
+                    serde_json::from_str::<T>(text).map_err(|e| {
+                        HoldfastError::new(ErrorKind::Parse, format!("stored part {index}: {e}"))
+                    })
                 })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        let doc = assemble_synthesis(
-            &self.request.hand,
-            &self.request.object,
-            synth,
-            protocol,
-            parts,
-        )?;
+                .collect()
+        }
+        let doc = match self.split() {
+            Split::Whole => {
+                let [doc] = parts else {
+                    return Err(HoldfastError::new(
+                        ErrorKind::Parse,
+                        format!("a job of one part has {} stored", parts.len()),
+                    ));
+                };
+                let value: Value = serde_json::from_str(doc).map_err(|e| {
+                    HoldfastError::new(ErrorKind::Parse, format!("a stored result: {e}"))
+                })?;
+                return Ok((doc.clone(), RunCounts::of(self.request.kind, &value)));
+            }
+            Split::Chains(synth, protocol) => assemble_synthesis(
+                &self.request.hand,
+                &self.request.object,
+                synth,
+                protocol,
+                read(parts)?,
+            )?,
+            Split::Grasps(protocol, _) => {
+                let hand = catalog.hand(&self.request.hand)?;
+                let converted = self.plan.grasps_for(&hand)?;
+                let mut results = Vec::with_capacity(converted.grasps.len());
+                for part in read::<ValidationPart>(parts)? {
+                    if part.first_grasp != results.len() {
+                        return Err(HoldfastError::new(
+                            ErrorKind::Parse,
+                            format!(
+                                "a part starting at grasp {} does not follow grasp {}",
+                                part.first_grasp,
+                                results.len()
+                            ),
+                        ));
+                    }
+                    results.extend(part.results);
+                }
+                assemble_validation(&self.grasps_input(&converted), protocol, results)?.document
+            }
+        };
         let counts = RunCounts::of(self.request.kind, &doc);
         Ok((
             serde_json::to_string(&doc).expect("documents serialise"),
@@ -834,7 +1013,7 @@ impl Job {
     ) -> Result<(String, RunCounts)> {
         let (request, plan) = (&self.request, &self.plan);
         let hand = catalog.hand(&request.hand)?;
-        if let Some((synth, protocol)) = self.chain_parts() {
+        if let Split::Chains(synth, protocol) = self.split() {
             let object = catalog.object(&request.object)?;
             let chains = synth.count as u64;
             let part = synthesis_part(
@@ -866,11 +1045,7 @@ impl Job {
                 validate_at_object_scales(
                     &hand,
                     &object_at,
-                    &GraspsInput {
-                        grasps: &converted.grasps,
-                        format: plan.grasps_format,
-                        warnings: &converted.warnings,
-                    },
+                    &self.grasps_input(&converted),
                     plan.protocol.as_ref().expect("validation plan"),
                     &|done, total| progress("validate", done as u64, total as u64),
                     cancel,
@@ -904,5 +1079,99 @@ impl Job {
             serde_json::to_string(&doc).expect("documents serialise"),
             counts,
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Arc;
+
+    fn catalog(dir: &std::path::Path) -> Catalog {
+        let store = Arc::new(crate::store::Store::open(dir).unwrap());
+        Catalog::new(
+            store,
+            std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures")),
+        )
+    }
+
+    fn job(request: Value) -> Job {
+        Job::parse(&request.to_string(), &Limits::default()).unwrap()
+    }
+
+    /// Every kind that splits gives, run part by part (each part through its stored text)
+    /// and assembled, the bytes of the job run whole: a synthesize job and a
+    /// synthesize_and_validate job of 3 parts of chains, a validate job of 2 parts of grasps
+    /// at two object scales (its `input` entry), and a `target: "held"` job whose rounds are
+    /// run part by part from their chunks' specs.
+    #[test]
+    fn a_job_in_parts_gives_the_bytes_of_the_job_run_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let catalog = catalog(dir.path());
+        let cancel = AtomicBool::new(false);
+        let whole = |job: &Job| job.run(&catalog, &|_, _, _| {}, &cancel).unwrap();
+        let in_parts = |job: &Job| {
+            let parts: Vec<String> = (0..job.part_count())
+                .map(|i| job.run_part(&catalog, i, &|_, _, _| {}, &cancel).unwrap())
+                .collect();
+            job.assemble(&catalog, &parts).unwrap()
+        };
+        let synthesis = job(
+            serde_json::json!({"kind": "synthesize", "hand": "three_finger",
+            "object": "sphere", "count": 20, "seed": 2, "steps": 200}),
+        );
+        assert_eq!(synthesis.part_count(), 3);
+        let (doc, counts) = whole(&synthesis);
+        assert_eq!(in_parts(&synthesis), (doc.clone(), counts));
+        assert_eq!(counts.synthesized, 20);
+
+        let both = job(serde_json::json!({"kind": "synthesize_and_validate",
+            "hand": "three_finger", "object": "sphere", "count": 20, "seed": 2, "steps": 200}));
+        let (both_doc, both_counts) = whole(&both);
+        assert_eq!(in_parts(&both), (both_doc, both_counts));
+        assert!(both_counts.validated > 0);
+
+        let mut grasps: Vec<Value> = serde_json::from_str::<Value>(&doc).unwrap()["grasps"]
+            .as_array()
+            .unwrap()
+            .clone();
+        for grasp in grasps.iter_mut().step_by(3) {
+            grasp["object_scale"] = serde_json::json!(0.9);
+        }
+        let validation = job(
+            serde_json::json!({"kind": "validate", "hand": "three_finger",
+            "object": "sphere", "grasps": grasps}),
+        );
+        assert_eq!(validation.part_count(), 2);
+        let (validated, counts) = whole(&validation);
+        assert_eq!(in_parts(&validation), (validated.clone(), counts));
+        assert_eq!(counts.validated, 20);
+        let document: Value = serde_json::from_str(&validated).unwrap();
+        assert_eq!(
+            document["input"]["object_scales"],
+            serde_json::json!([0.9, 1.0])
+        );
+
+        let held = job(serde_json::json!({"kind": "synthesize_and_validate",
+            "hand": "three_finger", "object": "sphere", "count": 12, "seed": 2, "steps": 200,
+            "target": "held", "max_attempts": 60}));
+        let mut rounds = held.held_rounds().unwrap();
+        let mut specs_seen = 0;
+        while let Some(params) = rounds.next_round() {
+            let specs = Job::round_specs(&params);
+            specs_seen += specs.len();
+            let parts = specs
+                .iter()
+                .map(|spec| {
+                    let text = held
+                        .run_round_part(&catalog, spec.as_deref().unwrap(), &|_, _, _| {}, &cancel)
+                        .unwrap();
+                    serde_json::from_str(&text).unwrap()
+                })
+                .collect();
+            rounds.add_round(&params, parts);
+        }
+        assert!(specs_seen >= 2, "the rounds were one part");
+        assert_eq!(held.held_document(rounds), whole(&held));
     }
 }

@@ -153,7 +153,6 @@ pub fn run_chunk(
     let finished = AtomicBool::new(false);
     let progress = AtomicU64::new(0);
     let index = usize::try_from(claim.index).unwrap_or(usize::MAX);
-    let splits = job.splits();
     let (run, heartbeat) = std::thread::scope(|scope| {
         let heartbeat = scope.spawn(|| -> Result<()> {
             let beat = Duration::from_secs_f64(config.heartbeat_s);
@@ -174,18 +173,15 @@ pub fn run_chunk(
             Ok(())
         });
         let run = catch_unwind(AssertUnwindSafe(|| {
-            job.run_part(
-                catalog,
-                index,
-                &|phase, done, _total| {
-                    // A part's progress counts its chains (its validation comes after them);
-                    // a job of one part counts in the job's own units.
-                    if !splits || phase == "synthesize" {
-                        progress.store(done, Ordering::Relaxed);
-                    }
-                },
-                &cancel,
-            )
+            let report = |phase: &'static str, done: u64, _total: u64| {
+                if job.counts_progress_of(phase) {
+                    progress.store(done, Ordering::Relaxed);
+                }
+            };
+            match &claim.spec {
+                Some(spec) => job.run_round_part(catalog, spec, &report, &cancel),
+                None => job.run_part(catalog, index, &report, &cancel),
+            }
         }));
         finished.store(true, Ordering::Relaxed);
         (run, heartbeat.join())

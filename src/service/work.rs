@@ -90,9 +90,10 @@ impl Runner {
 impl Runner {
     /// Runs `row` as chunks that workers claim: stores the job's chunks (keeping those an
     /// earlier run of this coordinator stored), follows their progress, and assembles the
-    /// result when the last is done. A failed chunk fails the job; a cancellation (or the
-    /// deadline) cancels the chunks not done, so that their workers stop; a shutdown leaves
-    /// them to the workers, for the next start to assemble.
+    /// result when the last is done; a `target: "held"` job round by round, each round's
+    /// chunks stored when the rounds before have ended. A failed chunk fails the job; a
+    /// cancellation (or the deadline) cancels the chunks not done, so that their workers
+    /// stop; a shutdown leaves them to the workers, for the next start to assemble.
     pub fn coordinate(
         &self,
         row: &JobRow,
@@ -102,30 +103,74 @@ impl Runner {
     ) -> Result<(String, RunCounts)> {
         let job = Job::parse(&row.request, &self.limits)?;
         let store = self.catalog.store();
+        let total = job.plan.total;
+        if let Some(mut rounds) = job.held_rounds() {
+            progress.phase("held");
+            progress.set(0, total);
+            let mut stored = 0u64;
+            while let Some(params) = rounds.next_round() {
+                let specs = Job::round_specs(&params);
+                store.insert_chunk_specs(&row.id, stored, &specs)?;
+                stored += specs.len() as u64;
+                let parts = self.wait_for_chunks(&row.id, stored, cancel, shutdown, &|_| {})?;
+                let parts = parts[parts.len() - specs.len()..]
+                    .iter()
+                    .enumerate()
+                    .map(|(index, text)| {
+                        serde_json::from_str(text).map_err(|e| {
+                            HoldfastError::new(
+                                ErrorKind::Parse,
+                                format!("stored part {index} of a round: {e}"),
+                            )
+                        })
+                    })
+                    .collect::<Result<Vec<_>>>()?;
+                rounds.add_round(&params, parts);
+                progress.set(rounds.held() as u64, total);
+            }
+            return Ok(job.held_document(rounds));
+        }
         let parts = job.part_count() as u64;
         store.insert_chunks(&row.id, parts)?;
         progress.phase("chunks");
+        let results = self.wait_for_chunks(&row.id, parts, cancel, shutdown, &|done| {
+            progress.set(done.min(total), total)
+        })?;
+        progress.set(total, total);
+        job.assemble(&self.catalog, &results)
+    }
+
+    /// Waits until job `id` has `chunks` chunks done and returns their parts in order,
+    /// reporting the chunks' progress; an error when a chunk failed (the others are
+    /// cancelled) or on `cancel` (the chunks are cancelled unless it is a `shutdown`).
+    fn wait_for_chunks(
+        &self,
+        id: &str,
+        chunks: u64,
+        cancel: &AtomicBool,
+        shutdown: &AtomicBool,
+        progress: &dyn Fn(u64),
+    ) -> Result<Vec<String>> {
+        let store = self.catalog.store();
         loop {
-            let state = store.chunk_counts(&row.id)?;
-            progress.set(state.progress.min(job.plan.total), job.plan.total);
+            let state = store.chunk_counts(id)?;
+            progress(state.progress);
             if let Some(error) = state.failure {
-                store.cancel_chunks(&row.id)?;
+                store.cancel_chunks(id)?;
                 return Err(chunk_error(&error));
             }
-            if state.done == parts {
-                let results = store
-                    .chunk_results(&row.id)?
+            if state.done >= chunks {
+                return store
+                    .chunk_results(id)?
                     .into_iter()
                     .collect::<Option<Vec<String>>>()
                     .ok_or_else(|| {
                         HoldfastError::new(ErrorKind::Io, "a done chunk has no stored part")
-                    })?;
-                progress.set(job.plan.total, job.plan.total);
-                return job.assemble(&results);
+                    });
             }
             if cancel.load(Ordering::Relaxed) {
                 if !shutdown.load(Ordering::Relaxed) {
-                    store.cancel_chunks(&row.id)?;
+                    store.cancel_chunks(id)?;
                 }
                 return Err(HoldfastError::new(
                     ErrorKind::Cancelled,

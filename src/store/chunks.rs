@@ -23,6 +23,9 @@ pub struct ChunkClaim {
     /// How many times the chunk has been claimed, this claim included (more than 1 after a
     /// lease expired).
     pub claims: u64,
+    /// What the chunk is, where its index alone does not say (a round of a `target: "held"`
+    /// job), as its coordinator stored it.
+    pub spec: Option<String>,
 }
 
 /// Where a job's chunks stand.
@@ -58,13 +61,29 @@ impl Store {
     /// transaction; chunks the job has already are kept as they are (a coordinator started
     /// again after a restart finds the work done so far).
     pub fn insert_chunks(&self, job: &str, count: u64) -> Result<()> {
+        self.insert_chunk_specs(job, 0, &vec![None; count as usize])
+    }
+
+    /// Adds chunks `first..first + specs.len()` to job `job` with their specs, as
+    /// [`Store::insert_chunks`] does.
+    pub fn insert_chunk_specs(
+        &self,
+        job: &str,
+        first: u64,
+        specs: &[Option<String>],
+    ) -> Result<()> {
         let queued_at = now();
         self.db.transaction(|tx| {
-            for index in 0..count {
+            for (index, spec) in (first..).zip(specs) {
                 tx.execute(
-                    "INSERT INTO chunks (job, idx, status, queued_at) VALUES ($1, $2, 'queued', $3) \
-                     ON CONFLICT (job, idx) DO NOTHING",
-                    &[job.into(), index.into(), queued_at.into()],
+                    "INSERT INTO chunks (job, idx, status, queued_at, spec) \
+                     VALUES ($1, $2, 'queued', $3, $4) ON CONFLICT (job, idx) DO NOTHING",
+                    &[
+                        job.into(),
+                        index.into(),
+                        queued_at.into(),
+                        spec.as_deref().into(),
+                    ],
                 )?;
             }
             Ok(())
@@ -84,7 +103,7 @@ impl Store {
             format!(
                 "UPDATE chunks SET status = 'claimed', lease_owner = $1, lease_until = $2, \
                  claims = claims + 1 WHERE (job, idx) = (SELECT job, idx FROM chunks \
-                 WHERE {pick} LIMIT 1{skip_locked}) RETURNING job, idx, claims"
+                 WHERE {pick} LIMIT 1{skip_locked}) RETURNING job, idx, claims, spec"
             )
         };
         let expired = claim("status = 'claimed' AND lease_until < $3 ORDER BY lease_until");
@@ -102,6 +121,7 @@ impl Store {
                         job: r[0].text("job")?,
                         index: u64::try_from(r[1].int("idx")?).unwrap_or(0),
                         claims: u64::try_from(r[2].int("claims")?).unwrap_or(0),
+                        spec: r[3].optional_text("spec")?,
                     })
                 })
                 .transpose()

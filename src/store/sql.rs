@@ -355,6 +355,7 @@ impl Database {
         for (column, declaration) in [
             ("progress", "INTEGER NOT NULL DEFAULT 0"),
             ("error", "TEXT"),
+            ("spec", "TEXT"),
         ] {
             add_missing_column(&conn, "chunks", column, declaration).map_err(sqlite_error)?;
         }
@@ -597,6 +598,7 @@ CREATE INDEX chunks_leased ON chunks (status, lease_until);
     "
 ALTER TABLE chunks ADD COLUMN progress BIGINT NOT NULL DEFAULT 0;
 ALTER TABLE chunks ADD COLUMN error TEXT;
+ALTER TABLE chunks ADD COLUMN spec TEXT;
 ",
 ];
 
