@@ -235,3 +235,82 @@ pub async fn termination() {
         let _ = tokio::signal::ctrl_c().await;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::JobRow;
+    use std::sync::Arc;
+
+    /// A job of two chunks on a store of `dir`, and its catalog.
+    fn job_of_two_chunks(
+        dir: &std::path::Path,
+        request: serde_json::Value,
+    ) -> (Arc<Store>, Catalog) {
+        let store = Arc::new(Store::open(dir).unwrap());
+        let row = JobRow::queued(
+            "",
+            "j".into(),
+            "synthesize",
+            "three_finger",
+            "sphere",
+            request.to_string(),
+            16,
+        );
+        store.insert_job(&row).unwrap();
+        store.insert_chunks("j", 2).unwrap();
+        let fixtures = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures"));
+        (Arc::clone(&store), Catalog::new(store, fixtures))
+    }
+
+    /// A chunk claimed a third time (two leases ran out on it) is failed, not run, with the
+    /// reason; a chunk whose job names an unknown hand fails with that error, read back as
+    /// the same error; a worker told to stop puts its chunk back without counting the claim;
+    /// a chunk run to its end stores its part with its chains as progress.
+    #[test]
+    fn chunks_end_as_the_rules_say() {
+        let dir = tempfile::tempdir().unwrap();
+        let request = serde_json::json!({"kind": "synthesize", "hand": "three_finger",
+            "object": "sphere", "count": 16, "seed": 1, "steps": 100});
+        let (store, catalog) = job_of_two_chunks(dir.path(), request);
+        let config = WorkerConfig::new("w", 30.0, Limits::default());
+        let never = AtomicBool::new(false);
+        for _ in 0..2 {
+            store.claim_chunk("dead", -1.0).unwrap().unwrap();
+        }
+        let third = store.claim_chunk("w", 30.0).unwrap().unwrap();
+        assert_eq!((third.index, third.claims), (0, 3));
+        let outcome = run_chunk(&store, &catalog, &config, &third, &never).unwrap();
+        assert_eq!(outcome, ChunkOutcome::Failed);
+        let failure = chunk_error(&store.chunk_counts("j").unwrap().failure.unwrap());
+        assert_eq!(failure.kind, ErrorKind::Crashed, "{failure:?}");
+        assert!(failure.message.contains("2 times"), "{}", failure.message);
+
+        let stop = AtomicBool::new(true);
+        let second = store.claim_chunk("w", 30.0).unwrap().unwrap();
+        assert_eq!(second.index, 1);
+        let outcome = run_chunk(&store, &catalog, &config, &second, &stop).unwrap();
+        // A stop seen at the first heartbeat cancels the run; a run that ends first stores.
+        match outcome {
+            ChunkOutcome::Stopped => {
+                let again = store.claim_chunk("w", 30.0).unwrap().unwrap();
+                assert_eq!((again.index, again.claims), (1, 1), "the claim was counted");
+                let outcome = run_chunk(&store, &catalog, &config, &again, &never).unwrap();
+                assert_eq!(outcome, ChunkOutcome::Stored);
+            }
+            outcome => assert_eq!(outcome, ChunkOutcome::Stored),
+        }
+        let counts = store.chunk_counts("j").unwrap();
+        assert_eq!((counts.done, counts.progress), (1, 8), "{counts:?}");
+
+        let dir = tempfile::tempdir().unwrap();
+        let unknown = serde_json::json!({"kind": "synthesize", "hand": "no_such_hand",
+            "object": "sphere", "count": 16});
+        let (store, catalog) = job_of_two_chunks(dir.path(), unknown);
+        let claim = store.claim_chunk("w", 30.0).unwrap().unwrap();
+        let outcome = run_chunk(&store, &catalog, &config, &claim, &never).unwrap();
+        assert_eq!(outcome, ChunkOutcome::Failed);
+        let failure = chunk_error(&store.chunk_counts("j").unwrap().failure.unwrap());
+        assert!(failure.message.contains("no_such_hand"), "{failure:?}");
+    }
+}
