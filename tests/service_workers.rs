@@ -239,3 +239,31 @@ fn a_cancelled_job_stops_every_workers_chunk_at_the_next_heartbeat() {
     assert!(rows.iter().all(|r| r.1 == "cancelled"), "{rows:?}");
     eprintln!("every worker stopped within {stopped_in:?} of the cancellation");
 }
+
+/// A job past its deadline fails `deadline_exceeded` with the progress its chunks made, and
+/// its chunks are cancelled, so the workers go on to the next job, which succeeds.
+#[test]
+fn a_deadline_stops_a_jobs_chunks_on_every_worker() {
+    let Some(url) = fresh_database() else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let server = Server::start(dir.path(), &["--store", &url, "--job-workers", "0"]);
+    let _workers: Vec<Worker> = (1..=2)
+        .map(|i| Worker::start(&url, dir.path(), &format!("d{i}"), 2.0))
+        .collect();
+    let mut job = job_of_96(20_000);
+    job["deadline_s"] = json!(3.0);
+    let id = server.submit(&job);
+    let end = server.wait_for(&id, &["failed"], Duration::from_secs(60));
+    assert_eq!(end["error"]["kind"], "deadline_exceeded", "{end}");
+    let mut db = postgres::Client::connect(&url, postgres::NoTls).unwrap();
+    let rows = chunks(&mut db, &id);
+    assert!(
+        rows.iter().all(|r| r.1 == "cancelled" || r.1 == "done"),
+        "{rows:?}"
+    );
+    let next = server.submit(&json!({"kind": "synthesize", "hand": "three_finger",
+        "object": "sphere", "count": 4, "seed": 1, "steps": 100}));
+    server.wait_for(&next, &["succeeded"], Duration::from_secs(30));
+}
