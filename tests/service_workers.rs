@@ -14,7 +14,8 @@ use std::time::{Duration, Instant};
 use serde_json::{Value, json};
 use service_common::{Server, fresh_database};
 
-/// A `holdfast worker` process and the lines of its log.
+/// A `holdfast worker` process (two chunks at once, claimed as `<name>/0` and `<name>/1`)
+/// and the lines of its log.
 struct Worker {
     child: Child,
     name: String,
@@ -131,13 +132,16 @@ fn three_workers_give_the_one_process_bytes_also_when_one_is_killed_mid_chunk() 
     let id = server.submit(&job);
     let mut db = postgres::Client::connect(&url, postgres::NoTls).unwrap();
     // Kill w1 while it holds a chunk that is not done.
+    let held_by = |r: &(i64, String, Option<String>, i64), worker: &str| {
+        r.2.as_deref()
+            .is_some_and(|owner| owner.starts_with(&format!("{worker}/")))
+    };
     let rows = wait_chunks(&mut db, &id, Duration::from_secs(120), |rows| {
-        rows.iter()
-            .any(|r| r.1 == "claimed" && r.2.as_deref() == Some("w1"))
+        rows.iter().any(|r| r.1 == "claimed" && held_by(r, "w1"))
     });
     let killed = rows
         .iter()
-        .find(|r| r.1 == "claimed" && r.2.as_deref() == Some("w1"))
+        .find(|r| r.1 == "claimed" && held_by(r, "w1"))
         .unwrap()
         .0;
     let w1 = workers.remove(0);
@@ -165,7 +169,7 @@ fn three_workers_give_the_one_process_bytes_also_when_one_is_killed_mid_chunk() 
         again.3, 2,
         "the killed worker's chunk claimed twice: {rows:?}"
     );
-    assert_ne!(again.2.as_deref(), Some("w1"), "{rows:?}");
+    assert!(!held_by(again, "w1"), "{rows:?}");
     let stored: i64 = db
         .query_one(
             "SELECT COUNT(*) FROM chunks WHERE job = $1 AND idx = $2 AND result IS NOT NULL",
@@ -186,8 +190,7 @@ fn three_workers_give_the_one_process_bytes_also_when_one_is_killed_mid_chunk() 
     // The other workers did the rest: each stored chunks.
     for worker in &workers {
         assert!(
-            rows.iter()
-                .any(|r| r.2.as_deref() == Some(worker.name.as_str())),
+            rows.iter().any(|r| held_by(r, &worker.name)),
             "{} stored no chunk: {rows:?}",
             worker.name
         );
@@ -207,9 +210,19 @@ fn a_cancelled_job_stops_every_workers_chunk_at_the_next_heartbeat() {
     // Long chunks (about ten seconds each): cancelled well inside them.
     let id = server.submit(&job_of_96(20_000));
     let mut db = postgres::Client::connect(&url, postgres::NoTls).unwrap();
+    // Every worker holds a chunk of the job.
     wait_chunks(&mut db, &id, Duration::from_secs(120), |rows| {
-        rows.iter().filter(|r| r.1 == "claimed").count() == 3
+        workers.iter().all(|w| {
+            rows.iter().any(|r| {
+                r.1 == "claimed"
+                    && r.2
+                        .as_deref()
+                        .is_some_and(|o| o.starts_with(&format!("{}/", w.name)))
+            })
+        })
     });
+    // Past the job's setup (built once per worker loop, a fraction of a second), in the chains.
+    std::thread::sleep(Duration::from_millis(1500));
     let cancel = server.delete(&format!("/v1/jobs/{id}"));
     assert!(cancel.status < 300, "{}", cancel.body);
     let cancelled_at = Instant::now();

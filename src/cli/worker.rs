@@ -30,6 +30,11 @@ pub struct WorkerArgs {
     /// The name this worker claims chunks under (default: host name and process id).
     #[arg(long)]
     pub name: Option<String>,
+    /// Chunks run at once, sharing the cores: the last chains of one chunk leave cores idle
+    /// that the other's fill (one at a time took 1.10–1.29 times a single process's wall
+    /// time on 2 cores; two, 1.05). Each claims as `<name>/<k>`.
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub chunks_at_once: u64,
     /// How long a claimed chunk stays this worker's without a heartbeat (s): a killed
     /// worker's chunk is claimed again this long after it died.
     #[arg(long, default_value_t = crate::jobs::worker::DEFAULT_LEASE_S)]
@@ -104,7 +109,38 @@ pub fn worker(args: &WorkerArgs) -> Result<()> {
     tracing::info!(worker = %name, store = %redacted(&args.store), "worker started");
     // A line on stdout that scripts wait for, as `serve` prints its address.
     println!("holdfast worker {name} claiming chunks");
-    let stored = run_worker(&store, &catalog, &config, &stop)?;
+    let stored = std::thread::scope(|scope| {
+        let loops: Vec<_> = (0..args.chunks_at_once)
+            .map(|k| {
+                let config = WorkerConfig {
+                    name: format!("{name}/{k}"),
+                    ..config.clone()
+                };
+                let (store, catalog, stop) = (&store, &catalog, &stop);
+                scope.spawn(move || {
+                    let run = run_worker(store, catalog, &config, stop);
+                    if run.is_err() {
+                        // A loop that cannot reach the store stops the others too.
+                        stop.store(true, Ordering::Relaxed);
+                    }
+                    run
+                })
+            })
+            .collect();
+        let mut stored = 0;
+        let mut failure = None;
+        for handle in loops {
+            match handle.join() {
+                Ok(Ok(n)) => stored += n,
+                Ok(Err(e)) => failure = Some(e),
+                Err(_) => {
+                    stop.store(true, Ordering::Relaxed);
+                    failure = Some(HoldfastError::new(ErrorKind::Io, "a chunk loop panicked"));
+                }
+            }
+        }
+        failure.map_or(Ok(stored), Err)
+    })?;
     tracing::info!(worker = %name, chunks = stored, "worker stopped");
     Ok(())
 }

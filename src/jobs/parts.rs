@@ -19,7 +19,7 @@ use crate::sim::{
     GraspResult, ProtocolParams, ValidationOutput, summarize, validate_grasps,
     while_preparing_object,
 };
-use crate::synth::{GraspMetrics, SynthParams, synthesize_chains};
+use crate::synth::{ChainSetup, GraspMetrics, SynthParams};
 
 use super::{ContactSet, VALIDATED_GRASPS, cancelled, squeeze_written_for, validation_document};
 
@@ -62,6 +62,15 @@ pub struct SynthesisPart {
     pub validated: Vec<(usize, GraspResult)>,
 }
 
+/// The parameters a part's chains are synthesized with: `synth`, its squeeze written for
+/// the drive of `protocol` when the part validates ([`squeeze_written_for`]).
+pub fn part_params(synth: &SynthParams, protocol: Option<&ProtocolParams>) -> SynthParams {
+    match protocol {
+        Some(protocol) => squeeze_written_for(synth, protocol),
+        None => synth.clone(),
+    }
+}
+
 /// Synthesizes `chains` of the job `synth` and, with a `protocol`, validates those of them
 /// that passed the filter (their squeeze written for the protocol's drive). Progress as
 /// `progress("synthesize", chains done, chains)`, then `("validate", done, to validate)`; a
@@ -76,12 +85,23 @@ pub fn synthesis_part(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<SynthesisPart> {
+    let setup = ChainSetup::new(hand, object, &part_params(synth, protocol))?;
+    synthesis_part_with(&setup, protocol, chains, progress, cancel)
+}
+
+/// [`synthesis_part`] with the job's setup built already (for [`part_params`] of the same
+/// job and protocol), as a worker that runs several parts of one job does.
+pub fn synthesis_part_with(
+    setup: &ChainSetup<'_>,
+    protocol: Option<&ProtocolParams>,
+    chains: Range<usize>,
+    progress: &(dyn Fn(&'static str, usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<SynthesisPart> {
+    let (hand, object) = (setup.hand(), setup.object());
     let first_chain = chains.start;
-    let synthesize = |params: &SynthParams| {
-        synthesize_chains(
-            hand,
-            object,
-            params,
+    let synthesize = || {
+        setup.synthesize(
             chains.clone(),
             &|done, total| progress("synthesize", done, total),
             cancel,
@@ -89,11 +109,8 @@ pub fn synthesis_part(
     };
     let output = match protocol {
         // The decomposition the validation needs is built beside the synthesis.
-        Some(protocol) => {
-            let params = squeeze_written_for(synth, protocol);
-            while_preparing_object(object, || synthesize(&params))?
-        }
-        None => synthesize(synth)?,
+        Some(_) => while_preparing_object(object, synthesize)?,
+        None => synthesize()?,
     };
     if output.stats.cancelled {
         return Err(cancelled());

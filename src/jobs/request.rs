@@ -12,12 +12,14 @@ use crate::error::{ErrorKind, HoldfastError, Result};
 use crate::grasp::formats::{self, Converted, GraspFormat};
 use crate::grasp::{GraspRecord, parse_grasps};
 use crate::hand::HandModel;
+use crate::mesh::ObjectModel;
 use crate::sim::ProtocolParams;
-use crate::synth::SynthParams;
+use crate::synth::{ChainSetup, SynthParams};
 
 use super::catalog::Catalog;
 use super::parts::{
-    CHAINS_PER_PART, GRASPS_PER_PART, assemble_synthesis, part_count, part_range, synthesis_part,
+    CHAINS_PER_PART, GRASPS_PER_PART, assemble_synthesis, part_count, part_params, part_range,
+    synthesis_part, synthesis_part_with,
 };
 use super::{
     GraspsInput, HeldRounds, HeldTarget, Limits, SynthOptions, Target, ValidateOptions,
@@ -871,6 +873,60 @@ impl Job {
         }
     }
 
+    /// Whether the job's parts are ranges of its chains.
+    pub fn splits_into_chains(&self) -> bool {
+        matches!(self.split(), Split::Chains(..))
+    }
+
+    /// The setup the job's chain parts share, on `hand` and `object` (the request's, loaded),
+    /// for [`Job::run_chain_part`]; `None` for a job whose parts are not chains.
+    pub fn chain_setup<'a>(
+        &self,
+        hand: &'a HandModel,
+        object: &'a ObjectModel,
+    ) -> Result<Option<ChainSetup<'a>>> {
+        match self.split() {
+            Split::Chains(synth, protocol) => Ok(Some(ChainSetup::new(
+                hand,
+                object,
+                &part_params(synth, protocol),
+            )?)),
+            _ => Ok(None),
+        }
+    }
+
+    /// Part `index` of a job of chain parts with its [`Job::chain_setup`], as
+    /// [`Job::run_part`] runs it.
+    pub fn run_chain_part(
+        &self,
+        setup: &ChainSetup<'_>,
+        index: usize,
+        progress: JobProgress<'_>,
+        cancel: &AtomicBool,
+    ) -> Result<String> {
+        let Split::Chains(synth, protocol) = self.split() else {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                "the job's parts are not chains",
+            ));
+        };
+        let chains = part_range(synth.count, CHAINS_PER_PART, index);
+        if chains.is_empty() {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!("the job has no part {index}"),
+            ));
+        }
+        let part = synthesis_part_with(
+            setup,
+            protocol,
+            chains,
+            &|phase, done, total| progress(phase, done as u64, total as u64),
+            cancel,
+        )?;
+        Ok(serde_json::to_string(&part).expect("parts serialise"))
+    }
+
     /// Runs part `index` and returns it as stored: a [`super::parts::SynthesisPart`]'s or a
     /// [`ValidationPart`]'s JSON, or the whole result document of a job of one part.
     /// Progress as [`Job::counts_progress_of`] says.
@@ -889,23 +945,11 @@ impl Job {
         };
         match self.split() {
             Split::Whole => Ok(self.run(catalog, progress, cancel)?.0),
-            Split::Chains(synth, protocol) => {
-                let chains = part_range(synth.count, CHAINS_PER_PART, index);
-                if chains.is_empty() {
-                    return Err(no_part());
-                }
+            Split::Chains(..) => {
                 let hand = catalog.hand(&self.request.hand)?;
                 let object = catalog.object(&self.request.object)?;
-                let part = synthesis_part(
-                    &hand,
-                    &object,
-                    synth,
-                    protocol,
-                    chains,
-                    &|phase, done, total| progress(phase, done as u64, total as u64),
-                    cancel,
-                )?;
-                Ok(serde_json::to_string(&part).expect("parts serialise"))
+                let setup = self.chain_setup(&hand, &object)?.ok_or_else(no_part)?;
+                self.run_chain_part(&setup, index, progress, cancel)
             }
             Split::Grasps(protocol, count) => {
                 let grasps = part_range(count, GRASPS_PER_PART, index);

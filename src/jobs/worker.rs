@@ -16,7 +16,7 @@ use crate::store::chunks::ChunkClaim;
 
 use super::Limits;
 use super::catalog::Catalog;
-use super::request::Job;
+use super::request::{Job, JobProgress};
 
 /// Claims after which a chunk is not run again: two workers stopped (or were killed)
 /// while they ran it, the rule a job that stopped the server twice follows.
@@ -78,8 +78,10 @@ pub fn chunk_error(text: &str) -> HoldfastError {
     serde_json::from_str(text).unwrap_or_else(|_| HoldfastError::new(ErrorKind::Io, text))
 }
 
-/// Claims and runs chunks until `stop` is set: returns how many chunks it stored. Store
-/// errors end the loop (a worker that cannot reach its store has nothing to do).
+/// Claims and runs chunks until `stop` is set: returns how many chunks it stored. After a
+/// chunk it goes on with the same job while the job has chunks waiting, its models and chain
+/// setup loaded once for them. Store errors end the loop (a worker that cannot reach its
+/// store has nothing to do).
 pub fn run_worker(
     store: &Store,
     catalog: &Catalog,
@@ -92,15 +94,131 @@ pub fn run_worker(
             sleep_unless(stop, Duration::from_secs_f64(config.idle_s));
             continue;
         };
-        let started = Instant::now();
-        let outcome = run_chunk(store, catalog, config, &claim, stop)?;
-        tracing::info!(
-            job = %claim.job, chunk = claim.index, claims = claim.claims,
-            seconds = started.elapsed().as_secs_f64(), outcome = ?outcome, "chunk ended"
-        );
-        stored += u64::from(outcome == ChunkOutcome::Stored);
+        stored += run_job_chunks(store, catalog, config, claim, stop)?;
     }
     Ok(stored)
+}
+
+fn log_end(claim: &ChunkClaim, started: Instant, outcome: ChunkOutcome) {
+    tracing::info!(
+        job = %claim.job, chunk = claim.index, claims = claim.claims,
+        seconds = started.elapsed().as_secs_f64(), outcome = ?outcome, "chunk ended"
+    );
+}
+
+/// Runs `first`, then its job's further waiting chunks: how many it stored.
+fn run_job_chunks(
+    store: &Store,
+    catalog: &Catalog,
+    config: &WorkerConfig,
+    first: ChunkClaim,
+    stop: &AtomicBool,
+) -> Result<u64> {
+    let started = Instant::now();
+    let job = match claimed_job(store, config, &first)? {
+        Ok(job) => job,
+        Err(outcome) => {
+            log_end(&first, started, outcome);
+            return Ok(0);
+        }
+    };
+    let models = if job.splits_into_chains() {
+        match catalog
+            .hand(&job.request.hand)
+            .and_then(|hand| Ok((hand, catalog.object(&job.request.object)?)))
+        {
+            Ok(models) => Some(models),
+            Err(e) => {
+                store.fail_chunk(&first, &chunk_error_text(&e))?;
+                log_end(&first, started, ChunkOutcome::Failed);
+                return Ok(0);
+            }
+        }
+    } else {
+        None
+    };
+    let setup = match &models {
+        Some((hand, object)) => match job.chain_setup(hand, object) {
+            Ok(setup) => setup,
+            Err(e) => {
+                store.fail_chunk(&first, &chunk_error_text(&e))?;
+                log_end(&first, started, ChunkOutcome::Failed);
+                return Ok(0);
+            }
+        },
+        None => None,
+    };
+    let mut claim = first;
+    let mut stored = 0;
+    loop {
+        let started = Instant::now();
+        let index = usize::try_from(claim.index).unwrap_or(usize::MAX);
+        let outcome = if let Some(refused) = refused_claim(store, &claim)? {
+            refused
+        } else {
+            run_claim(store, config, &job, &claim, stop, &|report, cancel| match (
+                &claim.spec,
+                &setup,
+            ) {
+                (Some(spec), _) => job.run_round_part(catalog, spec, report, cancel),
+                (None, Some(setup)) => job.run_chain_part(setup, index, report, cancel),
+                (None, None) => job.run_part(catalog, index, report, cancel),
+            })?
+        };
+        log_end(&claim, started, outcome);
+        stored += u64::from(outcome == ChunkOutcome::Stored);
+        if outcome == ChunkOutcome::Stopped || stop.load(Ordering::Relaxed) {
+            return Ok(stored);
+        }
+        match store.claim_chunk_of(&config.name, config.lease_s, &claim.job)? {
+            Some(next) => claim = next,
+            None => return Ok(stored),
+        }
+    }
+}
+
+/// A claim that is not run: a chunk claimed [`MAX_CHUNK_CLAIMS`] times is failed instead.
+fn refused_claim(store: &Store, claim: &ChunkClaim) -> Result<Option<ChunkOutcome>> {
+    if claim.claims < MAX_CHUNK_CLAIMS {
+        return Ok(None);
+    }
+    let error = HoldfastError::new(
+        ErrorKind::Crashed,
+        format!(
+            "chunk {} of the job stopped its worker (a crash, a kill or a lost lease) {} \
+             times; it is not run again",
+            claim.index,
+            claim.claims - 1
+        ),
+    );
+    store.fail_chunk(claim, &chunk_error_text(&error))?;
+    Ok(Some(ChunkOutcome::Failed))
+}
+
+/// The job of a claimed chunk, or the outcome of a chunk that cannot run (claimed too
+/// often, its job gone or no longer planned), stored.
+fn claimed_job(
+    store: &Store,
+    config: &WorkerConfig,
+    claim: &ChunkClaim,
+) -> Result<std::result::Result<Job, ChunkOutcome>> {
+    if let Some(refused) = refused_claim(store, claim)? {
+        return Ok(Err(refused));
+    }
+    let fail = |error: HoldfastError| -> Result<std::result::Result<Job, ChunkOutcome>> {
+        store.fail_chunk(claim, &chunk_error_text(&error))?;
+        Ok(Err(ChunkOutcome::Failed))
+    };
+    let Some(row) = store.job(&claim.job)? else {
+        return fail(HoldfastError::new(
+            ErrorKind::Io,
+            format!("job {} of the chunk is not in the store", claim.job),
+        ));
+    };
+    match Job::parse(&row.request, &config.limits) {
+        Ok(job) => Ok(Ok(job)),
+        Err(e) => fail(e),
+    }
 }
 
 /// Sleeps `time`, waking early when `stop` is set.
@@ -115,7 +233,7 @@ fn sleep_unless(stop: &AtomicBool, time: Duration) {
     }
 }
 
-/// Runs one claimed chunk to its end.
+/// Runs one claimed chunk to its end (its job's models loaded for it alone).
 pub fn run_chunk(
     store: &Store,
     catalog: &Catalog,
@@ -123,36 +241,49 @@ pub fn run_chunk(
     claim: &ChunkClaim,
     stop: &AtomicBool,
 ) -> Result<ChunkOutcome> {
+    let job = match claimed_job(store, config, claim)? {
+        Ok(job) => job,
+        Err(outcome) => return Ok(outcome),
+    };
+    let index = usize::try_from(claim.index).unwrap_or(usize::MAX);
+    run_claim(
+        store,
+        config,
+        &job,
+        claim,
+        stop,
+        &|report, cancel| match &claim.spec {
+            Some(spec) => job.run_round_part(catalog, spec, report, cancel),
+            None => job.run_part(catalog, index, report, cancel),
+        },
+    )
+}
+
+/// How a claim's part is run: with the progress to report and the flag to stop at.
+type PartRun<'a> = dyn Fn(JobProgress<'_>, &AtomicBool) -> Result<String> + Sync + 'a;
+
+/// Runs `part` for `claim` while a heartbeat renews the lease and reports progress, and
+/// stores what it gave.
+fn run_claim(
+    store: &Store,
+    config: &WorkerConfig,
+    job: &Job,
+    claim: &ChunkClaim,
+    stop: &AtomicBool,
+    part: &PartRun<'_>,
+) -> Result<ChunkOutcome> {
     let fail = |error: HoldfastError| -> Result<ChunkOutcome> {
         store.fail_chunk(claim, &chunk_error_text(&error))?;
         Ok(ChunkOutcome::Failed)
     };
-    if claim.claims >= MAX_CHUNK_CLAIMS {
-        return fail(HoldfastError::new(
-            ErrorKind::Crashed,
-            format!(
-                "chunk {} of the job stopped its worker (a crash, a kill or a lost lease) {} \
-                 times; it is not run again",
-                claim.index,
-                claim.claims - 1
-            ),
-        ));
+    // A chunk cancelled while the job's setup was built is not started.
+    if !store.renew_chunk(claim, &config.name, config.lease_s, 0)? {
+        return Ok(ChunkOutcome::Stopped);
     }
-    let Some(row) = store.job(&claim.job)? else {
-        return fail(HoldfastError::new(
-            ErrorKind::Io,
-            format!("job {} of the chunk is not in the store", claim.job),
-        ));
-    };
-    let job = match Job::parse(&row.request, &config.limits) {
-        Ok(job) => job,
-        Err(e) => return fail(e),
-    };
     let cancel = AtomicBool::new(false);
     let lost = AtomicBool::new(false);
     let finished = AtomicBool::new(false);
     let progress = AtomicU64::new(0);
-    let index = usize::try_from(claim.index).unwrap_or(usize::MAX);
     let (run, heartbeat) = std::thread::scope(|scope| {
         let heartbeat = scope.spawn(|| -> Result<()> {
             let beat = Duration::from_secs_f64(config.heartbeat_s);
@@ -178,10 +309,7 @@ pub fn run_chunk(
                     progress.store(done, Ordering::Relaxed);
                 }
             };
-            match &claim.spec {
-                Some(spec) => job.run_round_part(catalog, spec, &report, &cancel),
-                None => job.run_part(catalog, index, &report, &cancel),
-            }
+            part(&report, &cancel)
         }));
         finished.store(true, Ordering::Relaxed);
         (run, heartbeat.join())

@@ -94,26 +94,58 @@ impl Store {
     /// out longest ago, else the oldest waiting; `None` when there is neither. Each is one
     /// indexed statement (status, then lease end or queue order).
     pub fn claim_chunk(&self, owner: &str, lease_s: f64) -> Result<Option<ChunkClaim>> {
+        self.claim_chunk_where(owner, lease_s, None)
+    }
+
+    /// As [`Store::claim_chunk`], among `job`'s chunks only (a worker that has the job's
+    /// models and setup loaded goes on with the job).
+    pub fn claim_chunk_of(
+        &self,
+        owner: &str,
+        lease_s: f64,
+        job: &str,
+    ) -> Result<Option<ChunkClaim>> {
+        self.claim_chunk_where(owner, lease_s, Some(job))
+    }
+
+    fn claim_chunk_where(
+        &self,
+        owner: &str,
+        lease_s: f64,
+        job: Option<&str>,
+    ) -> Result<Option<ChunkClaim>> {
         let skip_locked = if self.backend() == "postgres" {
             " FOR UPDATE SKIP LOCKED"
         } else {
             ""
         };
-        let claim = |pick: &str| {
+        let claim = |pick: &str, job_param: usize| {
+            let of_job = match job {
+                Some(_) => format!("job = ${job_param} AND "),
+                None => String::new(),
+            };
             format!(
                 "UPDATE chunks SET status = 'claimed', lease_owner = $1, lease_until = $2, \
                  claims = claims + 1 WHERE (job, idx) = (SELECT job, idx FROM chunks \
-                 WHERE {pick} LIMIT 1{skip_locked}) RETURNING job, idx, claims, spec"
+                 WHERE {of_job}{pick} LIMIT 1{skip_locked}) RETURNING job, idx, claims, spec"
             )
         };
-        let expired = claim("status = 'claimed' AND lease_until < $3 ORDER BY lease_until");
-        let queued = claim("status = 'queued' ORDER BY queued_at, job, idx");
+        let expired = claim(
+            "status = 'claimed' AND lease_until < $3 ORDER BY lease_until",
+            4,
+        );
+        let queued = claim("status = 'queued' ORDER BY queued_at, job, idx", 3);
         let at = now();
-        let params = [owner.into(), (at + lease_s).into(), at.into()];
+        let mut expired_params = vec![owner.into(), (at + lease_s).into(), at.into()];
+        let mut queued_params = vec![owner.into(), (at + lease_s).into()];
+        if let Some(job) = job {
+            expired_params.push(job.into());
+            queued_params.push(job.into());
+        }
         self.db.with(|c| {
-            let mut rows = c.query(&expired, &params)?;
+            let mut rows = c.query(&expired, &expired_params)?;
             if rows.is_empty() {
-                rows = c.query(&queued, &params[..2])?;
+                rows = c.query(&queued, &queued_params)?;
             }
             rows.first()
                 .map(|r| {
@@ -474,6 +506,26 @@ mod tests {
                 store.chunks_by_worker().unwrap(),
                 vec![("w1".to_string(), 1), ("w2".to_string(), 1)]
             );
+        }
+    }
+
+    /// A claim among one job's chunks takes only that job's, an expired one first, and none
+    /// when the job has none waiting, though others do.
+    #[test]
+    fn a_claim_of_one_job_takes_only_its_chunks() {
+        for place in places() {
+            let store = place.open().unwrap();
+            store.insert_chunks("x", 2).unwrap();
+            store.insert_chunks("y", 2).unwrap();
+            let y0 = store.claim_chunk_of("w", -1.0, "y").unwrap().unwrap();
+            assert_eq!((y0.job.as_str(), y0.index), ("y", 0));
+            let again = store.claim_chunk_of("v", 30.0, "y").unwrap().unwrap();
+            assert_eq!((again.index, again.claims), (0, 2), "the expired one first");
+            let y1 = store.claim_chunk_of("v", 30.0, "y").unwrap().unwrap();
+            assert_eq!(y1.index, 1);
+            assert!(store.claim_chunk_of("v", 30.0, "y").unwrap().is_none());
+            let x = store.claim_chunk("v", 30.0).unwrap().unwrap();
+            assert_eq!(x.job, "x");
         }
     }
 }

@@ -158,100 +158,164 @@ pub fn synthesize_chains(
     progress: &(dyn Fn(usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<SynthOutput> {
-    let start = Instant::now();
-    let allowed = allowed_candidates(hand, params)?;
-    check_params(params)?;
-    if chains.start > chains.end || chains.end > params.count {
-        return Err(HoldfastError::new(
-            ErrorKind::InvalidArgument,
-            format!(
-                "chains {}..{} are not within the job's {} chains",
-                chains.start, chains.end, params.count
-            ),
-        ));
-    }
-    let requested = chains.len();
-    // The setup's independent parts side by side: the energy model (surface samples and
-    // their grids), the object's query grid, and the initialisation's hull points.
-    let (model, hull) = rayon::join(
-        || EnergyModel::new(hand, object, &params.energy),
-        || {
-            object.prepare_queries();
-            init::hull_points(object, params.count.min(MAX_HULL_POINTS), params.seed)
-        },
-    );
-    let model = model?;
-    let approach = init::approach(hand, &model.space, &allowed)?;
-    let warnings = size_warnings(hand, object, &approach)?;
-    let hull = hull?;
-    let dense = filter::dense_hand_samples(&model);
-    let done = AtomicUsize::new(0);
-    let cancelled = || cancel.load(Ordering::Relaxed);
+    ChainSetup::new(hand, object, params)?.synthesize(chains, progress, cancel)
+}
 
-    let results: Vec<Option<(GraspRecord, GraspMetrics)>> = chains
-        .into_par_iter()
-        .map_init(EnergyScratch::default, |scratch, i| {
-            if cancelled() {
-                return None;
-            }
-            let mut rng = chain_rng(params.seed, i);
-            let mut start = |rng: &mut ChaCha8Rng| {
-                let config = init::initial_config(
-                    hand,
-                    object,
-                    &model.space,
-                    &approach,
-                    &hull[i % hull.len()],
-                    &params.init,
-                    rng,
-                );
-                let contacts: Vec<usize> = allowed.sample(rng, params.contacts).copied().collect();
-                sampler::ChainStart { config, contacts }
-            };
-            let judge = |config: &HandConfig, contacts: &[usize], energy: &EnergyTerms| {
-                filter::verdict(
-                    &model,
-                    &dense,
-                    (&params.filter, &params.squeeze),
-                    config,
-                    contacts,
-                    energy,
-                )
-            };
-            let chain = sampler::run_chain(
-                &model,
-                &params.sampler,
-                &allowed,
-                &mut start,
-                &mut rng,
-                scratch,
-                &judge,
-                &cancelled,
-            )?;
-            let out = filter::finish(&model, &dense, &params.filter, &params.squeeze, &chain);
-            progress(done.fetch_add(1, Ordering::Relaxed) + 1, requested);
-            Some(out)
+/// What every chain of a job shares, built once ([`ChainSetup::new`]): the energy model
+/// (surface samples and their grids), the approach, the initialisation's hull points, the
+/// dense hand samples of the filter, the allowed contact candidates and the warnings. A worker
+/// that runs several ranges of one job builds it once for them (it takes about as long as a
+/// few chains); the grasps do not depend on it being shared.
+pub struct ChainSetup<'a> {
+    params: SynthParams,
+    allowed: Vec<usize>,
+    model: EnergyModel<'a>,
+    approach: init::Approach,
+    warnings: Vec<String>,
+    hull: Vec<(nalgebra::Point3<f64>, nalgebra::Vector3<f64>)>,
+    dense: Vec<Vec<nalgebra::Point3<f64>>>,
+}
+
+impl<'a> ChainSetup<'a> {
+    /// The setup of the job `params` of `hand` on `object`; errors as [`synthesize`].
+    pub fn new(
+        hand: &'a HandModel,
+        object: &'a ObjectModel,
+        params: &SynthParams,
+    ) -> Result<ChainSetup<'a>> {
+        let allowed = allowed_candidates(hand, params)?;
+        check_params(params)?;
+        // The setup's independent parts side by side: the energy model (surface samples and
+        // their grids), the object's query grid, and the initialisation's hull points.
+        let (model, hull) = rayon::join(
+            || EnergyModel::new(hand, object, &params.energy),
+            || {
+                object.prepare_queries();
+                init::hull_points(object, params.count.min(MAX_HULL_POINTS), params.seed)
+            },
+        );
+        let model = model?;
+        let approach = init::approach(hand, &model.space, &allowed)?;
+        let warnings = size_warnings(hand, object, &approach)?;
+        let hull = hull?;
+        let dense = filter::dense_hand_samples(&model);
+        Ok(ChainSetup {
+            params: params.clone(),
+            allowed,
+            model,
+            approach,
+            warnings,
+            hull,
+            dense,
         })
-        .collect();
+    }
 
-    let (grasps, metrics): (Vec<_>, Vec<_>) = results.into_iter().flatten().unzip();
-    let passed = grasps
-        .iter()
-        .filter(|g: &&GraspRecord| g.passed_filter == Some(true))
-        .count();
-    let seconds = start.elapsed().as_secs_f64();
-    Ok(SynthOutput {
-        stats: SynthStats {
-            requested,
-            passed_filter: passed,
-            seconds,
-            grasps_per_second: passed as f64 / seconds.max(1e-9),
-            cancelled: cancel.load(Ordering::Relaxed),
-        },
-        grasps,
-        metrics,
-        warnings,
-    })
+    /// The parameters it was built for.
+    pub fn params(&self) -> &SynthParams {
+        &self.params
+    }
+
+    /// The hand.
+    pub fn hand(&self) -> &'a HandModel {
+        self.model.hand
+    }
+
+    /// The object.
+    pub fn object(&self) -> &'a ObjectModel {
+        self.model.object
+    }
+
+    /// Synthesizes `chains` (a range of `0..params.count`), as [`synthesize_chains`].
+    pub fn synthesize(
+        &self,
+        chains: std::ops::Range<usize>,
+        progress: &(dyn Fn(usize, usize) + Sync),
+        cancel: &AtomicBool,
+    ) -> Result<SynthOutput> {
+        let start = Instant::now();
+        let params = &self.params;
+        if chains.start > chains.end || chains.end > params.count {
+            return Err(HoldfastError::new(
+                ErrorKind::InvalidArgument,
+                format!(
+                    "chains {}..{} are not within the job's {} chains",
+                    chains.start, chains.end, params.count
+                ),
+            ));
+        }
+        let (model, allowed, hull, dense) = (&self.model, &self.allowed, &self.hull, &self.dense);
+        let (hand, object) = (model.hand, model.object);
+        let approach = &self.approach;
+        let requested = chains.len();
+        let done = AtomicUsize::new(0);
+        let cancelled = || cancel.load(Ordering::Relaxed);
+
+        let results: Vec<Option<(GraspRecord, GraspMetrics)>> = chains
+            .into_par_iter()
+            .map_init(EnergyScratch::default, |scratch, i| {
+                if cancelled() {
+                    return None;
+                }
+                let mut rng = chain_rng(params.seed, i);
+                let mut start = |rng: &mut ChaCha8Rng| {
+                    let config = init::initial_config(
+                        hand,
+                        object,
+                        &model.space,
+                        approach,
+                        &hull[i % hull.len()],
+                        &params.init,
+                        rng,
+                    );
+                    let contacts: Vec<usize> =
+                        allowed.sample(rng, params.contacts).copied().collect();
+                    sampler::ChainStart { config, contacts }
+                };
+                let judge = |config: &HandConfig, contacts: &[usize], energy: &EnergyTerms| {
+                    filter::verdict(
+                        model,
+                        dense,
+                        (&params.filter, &params.squeeze),
+                        config,
+                        contacts,
+                        energy,
+                    )
+                };
+                let chain = sampler::run_chain(
+                    model,
+                    &params.sampler,
+                    allowed,
+                    &mut start,
+                    &mut rng,
+                    scratch,
+                    &judge,
+                    &cancelled,
+                )?;
+                let out = filter::finish(model, dense, &params.filter, &params.squeeze, &chain);
+                progress(done.fetch_add(1, Ordering::Relaxed) + 1, requested);
+                Some(out)
+            })
+            .collect();
+
+        let (grasps, metrics): (Vec<_>, Vec<_>) = results.into_iter().flatten().unzip();
+        let passed = grasps
+            .iter()
+            .filter(|g: &&GraspRecord| g.passed_filter == Some(true))
+            .count();
+        let seconds = start.elapsed().as_secs_f64();
+        Ok(SynthOutput {
+            stats: SynthStats {
+                requested,
+                passed_filter: passed,
+                seconds,
+                grasps_per_second: passed as f64 / seconds.max(1e-9),
+                cancelled: cancel.load(Ordering::Relaxed),
+            },
+            grasps,
+            metrics,
+            warnings: self.warnings.clone(),
+        })
+    }
 }
 
 /// Most object surface samples of the penetration term (`energy.object_samples`; DexGraspNet
