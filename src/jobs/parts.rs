@@ -85,8 +85,15 @@ pub fn synthesis_part(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<SynthesisPart> {
-    let setup = ChainSetup::new(hand, object, &part_params(synth, protocol))?;
-    synthesis_part_with(&setup, protocol, chains, progress, cancel)
+    let run = || {
+        let setup = ChainSetup::new(hand, object, &part_params(synth, protocol))?;
+        chains_of_part(&setup, protocol, chains, progress, cancel)
+    };
+    match protocol {
+        // The decomposition the validation needs is built beside the setup and the chains.
+        Some(_) => while_preparing_object(object, run),
+        None => run(),
+    }
 }
 
 /// [`synthesis_part`] with the job's setup built already (for [`part_params`] of the same
@@ -98,20 +105,30 @@ pub fn synthesis_part_with(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<SynthesisPart> {
+    match protocol {
+        // The decomposition the validation needs is built beside the chains.
+        Some(_) => while_preparing_object(setup.object(), || {
+            chains_of_part(setup, protocol, chains, progress, cancel)
+        }),
+        None => chains_of_part(setup, protocol, chains, progress, cancel),
+    }
+}
+
+/// The chains of a part, then the validation of those that passed.
+fn chains_of_part(
+    setup: &ChainSetup<'_>,
+    protocol: Option<&ProtocolParams>,
+    chains: Range<usize>,
+    progress: &(dyn Fn(&'static str, usize, usize) + Sync),
+    cancel: &AtomicBool,
+) -> Result<SynthesisPart> {
     let (hand, object) = (setup.hand(), setup.object());
     let first_chain = chains.start;
-    let synthesize = || {
-        setup.synthesize(
-            chains.clone(),
-            &|done, total| progress("synthesize", done, total),
-            cancel,
-        )
-    };
-    let output = match protocol {
-        // The decomposition the validation needs is built beside the synthesis.
-        Some(_) => while_preparing_object(object, synthesize)?,
-        None => synthesize()?,
-    };
+    let output = setup.synthesize(
+        chains.clone(),
+        &|done, total| progress("synthesize", done, total),
+        cancel,
+    )?;
     if output.stats.cancelled {
         return Err(cancelled());
     }
