@@ -85,14 +85,22 @@ pub fn synthesis_part(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<SynthesisPart> {
-    let run = || {
+    beside_decomposition(object, protocol, || {
         let setup = ChainSetup::new(hand, object, &part_params(synth, protocol))?;
         chains_of_part(&setup, protocol, chains, progress, cancel)
-    };
+    })
+}
+
+/// Runs `work`, with a `protocol` (a part that validates) while the object's decomposition
+/// the validation needs is built beside it ([`while_preparing_object`]).
+fn beside_decomposition<R: Send>(
+    object: &ObjectModel,
+    protocol: Option<&ProtocolParams>,
+    work: impl FnOnce() -> R + Send,
+) -> R {
     match protocol {
-        // The decomposition the validation needs is built beside the setup and the chains.
-        Some(_) => while_preparing_object(object, run),
-        None => run(),
+        Some(_) => while_preparing_object(object, work),
+        None => work(),
     }
 }
 
@@ -105,13 +113,9 @@ pub fn synthesis_part_with(
     progress: &(dyn Fn(&'static str, usize, usize) + Sync),
     cancel: &AtomicBool,
 ) -> Result<SynthesisPart> {
-    match protocol {
-        // The decomposition the validation needs is built beside the chains.
-        Some(_) => while_preparing_object(setup.object(), || {
-            chains_of_part(setup, protocol, chains, progress, cancel)
-        }),
-        None => chains_of_part(setup, protocol, chains, progress, cancel),
-    }
+    beside_decomposition(setup.object(), protocol, || {
+        chains_of_part(setup, protocol, chains, progress, cancel)
+    })
 }
 
 /// The chains of a part, then the validation of those that passed.
