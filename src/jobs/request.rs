@@ -328,6 +328,19 @@ pub enum Rejection {
     },
 }
 
+/// A refusal as a library error (a stored request planned again, a fuzz input): a limit's
+/// refusal is an invalid argument that says which limit.
+impl From<Rejection> for HoldfastError {
+    fn from(r: Rejection) -> Self {
+        match r {
+            Rejection::Invalid(e) => e,
+            Rejection::Limit { detail, .. } => {
+                HoldfastError::new(ErrorKind::InvalidArgument, detail)
+            }
+        }
+    }
+}
+
 impl From<HoldfastError> for Rejection {
     fn from(e: HoldfastError) -> Self {
         Rejection::Invalid(e)
@@ -750,12 +763,7 @@ impl Job {
         let request: JobRequest = serde_json::from_str(text).map_err(|e| {
             HoldfastError::new(ErrorKind::Io, format!("stored request does not parse: {e}"))
         })?;
-        let plan = request.plan(limits).map_err(|r| match r {
-            Rejection::Invalid(e) => e,
-            Rejection::Limit { detail, .. } => {
-                HoldfastError::new(ErrorKind::InvalidArgument, detail)
-            }
-        })?;
+        let plan = request.plan(limits).map_err(HoldfastError::from)?;
         Ok(Job { request, plan })
     }
 

@@ -291,7 +291,7 @@ impl Harness {
                     };
                     HoldfastError::new(kind, p.detail.clone())
                 })?;
-                let plan = request.plan(limits).map_err(rejection)?;
+                let plan = request.plan(limits).map_err(HoldfastError::from)?;
                 // The runner re-reads the stored request and plans it again: a request that
                 // was accepted must still plan the same way from what was stored.
                 let stored = serde_json::to_string(&request).expect("requests serialise");
@@ -300,21 +300,12 @@ impl Harness {
                 let replanned = again.plan(limits).unwrap_or_else(|r| {
                     panic!(
                         "an accepted job request is refused when re-planned: {}",
-                        rejection(r).message
+                        HoldfastError::from(r).message
                     )
                 });
                 assert_eq!(plan.total, replanned.total, "a re-planned job's total");
                 Ok(())
             }
-        }
-    }
-}
-
-fn rejection(r: crate::jobs::request::Rejection) -> HoldfastError {
-    match r {
-        crate::jobs::request::Rejection::Invalid(e) => e,
-        crate::jobs::request::Rejection::Limit { detail, .. } => {
-            HoldfastError::new(ErrorKind::InvalidArgument, detail)
         }
     }
 }
